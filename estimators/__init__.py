@@ -1,0 +1,1 @@
+"""manipgraph.estimators — see DESIGN.md."""

@@ -1,0 +1,1 @@
+"""manipgraph.factors — see DESIGN.md."""

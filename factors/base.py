@@ -1,0 +1,116 @@
+"""What every factor family shares: the shape-checked CustomFactor wrapper and noise models.
+
+A factor is keys + a validated measurement record + a noise model (GTSAM's
+Python examples).  :func:`custom_factor` turns an ``evaluate(values, want_H)``
+function that returns the unwhitened residual and, when asked, one Jacobian
+per key into a :class:`gtsam.CustomFactor`.  It checks, in Python, before
+GTSAM sees anything, that the residual has the noise model's dimension and is
+finite, and that every Jacobian is ``(len(r), dim(key))`` — a wrong row count
+corrupts GTSAM's memory, a wrong column count is silently accepted.
+
+:class:`Factor` pairs the GTSAM factor with its family name, so estimators can
+report residuals per family.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Literal, Sequence
+
+import gtsam
+import numpy as np
+
+from manipgraph.errors import FactorError
+
+RobustKind = Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"]
+
+_KERNELS = {
+    "huber": gtsam.noiseModel.mEstimator.Huber,
+    "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
+    "tukey": gtsam.noiseModel.mEstimator.Tukey,
+    "geman_mcclure": gtsam.noiseModel.mEstimator.GemanMcClure,
+    "dcs": gtsam.noiseModel.mEstimator.DCS,
+    "welsch": gtsam.noiseModel.mEstimator.Welsch,
+}
+
+Evaluate = Callable[[gtsam.Values, bool], tuple[np.ndarray, Sequence[np.ndarray] | None]]
+
+
+@dataclass(frozen=True)
+class Factor:
+    """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …)."""
+
+    family: str
+    factor: gtsam.NonlinearFactor
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return tuple(self.factor.keys())
+
+
+def noise_model(*, sigmas: Sequence[float] | np.ndarray | None = None, covariance: np.ndarray | None = None,
+                dim: int | None = None, robust: RobustKind | None = None, robust_k: float = 1.345,
+                field: str = "noise") -> gtsam.noiseModel.Base:
+    """A Gaussian noise model from per-dimension ``sigmas`` (or one sigma broadcast to ``dim``) or a
+    full ``covariance``, optionally wrapped in a robust kernel (``k`` in whitened units)."""
+    if (sigmas is None) == (covariance is None):
+        raise FactorError(f"{field}: give exactly one of sigmas= or covariance=")
+    if covariance is not None:
+        cov = np.asarray(covariance, dtype=float)
+        if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or (dim is not None and cov.shape[0] != dim):
+            raise FactorError(f"{field}: covariance must be square{'' if dim is None else f' ({dim}×{dim})'}, got shape {cov.shape}")
+        if not np.all(np.isfinite(cov)) or np.linalg.eigvalsh((cov + cov.T) / 2).min() <= 0:
+            raise FactorError(f"{field}: covariance must be finite and positive definite")
+        base = gtsam.noiseModel.Gaussian.Covariance((cov + cov.T) / 2)
+    else:
+        s = np.atleast_1d(np.asarray(sigmas, dtype=float))
+        if s.ndim != 1:
+            raise FactorError(f"{field}: sigmas must be 1-D, got shape {s.shape}")
+        if s.size == 1 and dim is not None:
+            s = np.full(dim, s[0])
+        if dim is not None and s.size != dim:
+            raise FactorError(f"{field}: expected {dim} sigmas, got {s.size}")
+        if not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise FactorError(f"{field}: sigmas must be finite and > 0, got {s}")
+        base = gtsam.noiseModel.Diagonal.Sigmas(s)
+    if robust is None:
+        return base
+    if robust not in _KERNELS:
+        raise FactorError(f"{field}: unknown robust kernel {robust!r}; choose one of {sorted(_KERNELS)}")
+    if not (np.isfinite(robust_k) and robust_k > 0):
+        raise FactorError(f"{field}: robust_k must be > 0, got {robust_k}")
+    return gtsam.noiseModel.Robust.Create(_KERNELS[robust].Create(robust_k), base)
+
+
+def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseModel.Base,
+                  evaluate: Evaluate, family: str) -> Factor:
+    """Wrap ``evaluate`` as a shape-checked :class:`gtsam.CustomFactor`.
+
+    ``evaluate(values, want_H)`` returns ``(r, Hs)`` with ``r`` the unwhitened
+    residual of length ``noise.dim()`` and, when ``want_H``, ``Hs[i]`` of shape
+    ``(len(r), dims[i])`` for ``keys[i]``.
+    """
+    keys, dims = list(keys), [int(d) for d in dims]
+    if len(keys) != len(dims) or len(set(keys)) != len(keys):
+        raise FactorError(f"{family}: keys {[gtsam.DefaultKeyFormatter(k) for k in keys]} must be distinct, one dim each")
+    m = noise.dim()
+
+    def callback(this: gtsam.CustomFactor, values: gtsam.Values, H):
+        r, Hs = evaluate(values, H is not None)
+        r = np.asarray(r, dtype=float)
+        if r.shape != (m,):
+            raise FactorError(f"{family}: residual has shape {r.shape}, the noise model expects ({m},)")
+        if not np.all(np.isfinite(r)):
+            raise FactorError(f"{family}: non-finite residual at {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
+        if H is not None:
+            if Hs is None or len(Hs) != len(keys):
+                raise FactorError(f"{family}: expected {len(keys)} Jacobians")
+            for i, (J, d) in enumerate(zip(Hs, dims)):
+                J = np.asarray(J, dtype=float)
+                if J.shape != (m, d):
+                    raise FactorError(f"{family}: Jacobian {i} ({gtsam.DefaultKeyFormatter(keys[i])}) has shape "
+                                      f"{J.shape}, expected ({m}, {d})")
+                H[i] = J
+        return r
+
+    return Factor(family, gtsam.CustomFactor(noise, keys, callback))

@@ -1,0 +1,1 @@
+"""manipgraph.frontends — see DESIGN.md."""

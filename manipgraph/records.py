@@ -1,0 +1,392 @@
+"""Typed, validated measurement records — one per measurement kind of the factor catalogue.
+
+A record is what a producer (a scenario, a front-end, a log reader) hands to a
+factor.  Validation happens at construction, so a bad measurement is rejected
+with a message naming the field before it can reach GTSAM:
+
+* NaN / inf, wrong shapes, non-unit directions, negative ranges → :class:`MeasurementError`;
+* values that look like millimetres where metres are expected (a contact point
+  400 units from its sensor, a 57-unit cube) → a :class:`MeasurementError`
+  telling the caller to convert with :func:`manipgraph.units.mm`;
+* out-of-order timestamps → rejected by :class:`Stream`.
+
+Arrays are copied and made read-only, so a record cannot change after it was
+validated.  Frames are in the field names (``p_S``: points in the sensor frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator, Sequence
+
+import gtsam
+import numpy as np
+
+from manipgraph.errors import MeasurementError
+
+# Largest plausible magnitudes (metres) before we suspect millimetres.
+_MAX_LOCAL_M = 1.0  # points in a sensor / gripper / object frame
+_MAX_SCENE_M = 20.0  # points and translations in a camera or world frame
+_MAX_RANGE_M = 5.0  # proximity / ToF / IR ranges
+_UNIT_TOL = 1e-6
+
+
+def _array(value, name: str, shape: tuple, dtype=float) -> np.ndarray:
+    """Copy to a read-only array of the given shape (``-1`` = any length ≥ 0)."""
+    arr = np.array(value, dtype=dtype, copy=True)
+    if arr.ndim != len(shape) or any(s != -1 and s != a for s, a in zip(shape, arr.shape)):
+        dims = ["N" if s == -1 else str(s) for s in shape]
+        want = f"({dims[0]},)" if len(dims) == 1 else "(" + ", ".join(dims) + ")"
+        raise MeasurementError(f"{name}: expected shape {want}, got {arr.shape}; pass the array in that shape (it is not reshaped for you)")
+    if dtype is float and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise MeasurementError(f"{name}: contains NaN or inf (first at index {tuple(int(i) for i in bad)}); drop invalid samples before building the record")
+    arr.setflags(write=False)
+    return arr
+
+
+def _nonempty(arr: np.ndarray, name: str, minimum: int = 1) -> None:
+    if arr.shape[0] < minimum:
+        raise MeasurementError(f"{name}: needs at least {minimum} entries, got {arr.shape[0]}")
+
+
+def _plausible_metres(arr: np.ndarray, name: str, limit: float) -> None:
+    if arr.size and float(np.max(np.abs(arr))) > limit:
+        raise MeasurementError(
+            f"{name}: magnitude {float(np.max(np.abs(arr))):.4g} exceeds {limit} m — this looks like millimetres; "
+            "convert with manipgraph.units.mm() (all interfaces are in metres)"
+        )
+
+
+def _unit_vectors(arr: np.ndarray, name: str) -> None:
+    norms = np.linalg.norm(arr, axis=-1)
+    if np.any(norms < 1e-12):
+        raise MeasurementError(f"{name}: zero-length direction at index {int(np.argmin(norms))}")
+    if np.any(np.abs(norms - 1.0) > _UNIT_TOL):
+        i = int(np.argmax(np.abs(norms - 1.0)))
+        raise MeasurementError(f"{name}: directions must be unit vectors (index {i} has norm {norms[i]:.6g}); normalise them first")
+
+
+def _covariance(value, name: str, dim: int) -> np.ndarray:
+    cov = _array(value, name, (dim, dim))
+    if not np.allclose(cov, cov.T, atol=1e-12 + 1e-9 * np.abs(cov).max()):
+        raise MeasurementError(f"{name}: covariance must be symmetric")
+    if np.linalg.eigvalsh(cov).min() <= 0.0:
+        raise MeasurementError(f"{name}: covariance must be positive definite (smallest eigenvalue ≤ 0); "
+                               "use a large variance, not zero information, for unobserved directions")
+    return cov
+
+
+def _stamp(value: float, name: str = "stamp") -> float:
+    t = float(value)
+    if not np.isfinite(t) or t < 0.0:
+        raise MeasurementError(f"{name}: timestamp must be a finite number of seconds ≥ 0, got {value!r}")
+    return t
+
+
+def _pose(value, name: str) -> gtsam.Pose3:
+    if not isinstance(value, gtsam.Pose3):
+        raise MeasurementError(f"{name}: expected a gtsam.Pose3, got {type(value).__name__}; build one with manipgraph.se3.pose(R, t)")
+    M = value.matrix()
+    if not np.all(np.isfinite(M)):
+        raise MeasurementError(f"{name}: pose contains NaN or inf")
+    _plausible_metres(np.asarray(value.translation()), f"{name}.translation", _MAX_SCENE_M)
+    return value
+
+
+@dataclass(frozen=True)
+class PoseDetection:
+    """An object pose seen by a camera, ``C_T_O``, with a 6×6 body-frame covariance ([ω; v])."""
+
+    C_T_O: gtsam.Pose3
+    covariance: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "C_T_O", _pose(self.C_T_O, "C_T_O"))
+        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 6))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class CentroidObservation:
+    """Centroid of the object points a camera sees, ``p_C`` (camera frame), with 3×3 covariance.
+
+    It is the centroid of the *visible* surface, not of the object: the
+    vision-centroid factor predicts it from the model points visible at the
+    current pose, so the visible-side bias is modelled.
+    """
+
+    p_C: np.ndarray
+    covariance: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _array(self.p_C, "p_C", (3,))
+        _plausible_metres(p, "p_C", _MAX_SCENE_M)
+        object.__setattr__(self, "p_C", p)
+        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 3))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class SilhouetteRays:
+    """Unit rays through the silhouette pixels of a mask, in the camera frame (SilRef eq. 1)."""
+
+    d_C: np.ndarray
+    sigma: float
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        d = _array(self.d_C, "d_C", (-1, 3))
+        _nonempty(d, "d_C")
+        _unit_vectors(d, "d_C")
+        object.__setattr__(self, "d_C", d)
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class SilhouetteMask:
+    """A binary object mask with its pinhole intrinsics ``K`` (pixels)."""
+
+    mask: np.ndarray
+    K: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        m = np.array(self.mask, copy=True)
+        if m.ndim != 2 or m.dtype != bool:
+            raise MeasurementError(f"mask: expected a 2-D boolean array, got shape {m.shape} dtype {m.dtype}")
+        if not m.any():
+            raise MeasurementError("mask: no pixel is set; an empty silhouette carries no object")
+        m.setflags(write=False)
+        K = _array(self.K, "K", (3, 3))
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
+            raise MeasurementError("K: expected pinhole intrinsics [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+        object.__setattr__(self, "mask", m)
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class ContactPoints:
+    """Contact points ``p_S`` (and optional outward surface normals ``n_S``) in a sensor frame S."""
+
+    p_S: np.ndarray
+    sigma: float
+    n_S: np.ndarray | None = None
+    sensor: str = "contact"
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _array(self.p_S, "p_S", (-1, 3))
+        _nonempty(p, "p_S")
+        _plausible_metres(p, "p_S", _MAX_LOCAL_M)
+        object.__setattr__(self, "p_S", p)
+        if self.n_S is not None:
+            n = _array(self.n_S, "n_S", (p.shape[0], 3))
+            _unit_vectors(n, "n_S")
+            object.__setattr__(self, "n_S", n)
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class TactileDepthImage:
+    """A GelSight-style depth image (metres of indentation per pixel)."""
+
+    depth: np.ndarray
+    pixel_pitch: float
+    max_depth: float
+    sensor: str = "gelsight"
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        d = _array(self.depth, "depth", (-1, -1))
+        if d.size == 0:
+            raise MeasurementError("depth: empty image")
+        if d.min() < 0.0:
+            raise MeasurementError("depth: indentation must be ≥ 0 m")
+        _plausible_metres(d, "depth", 0.05)
+        object.__setattr__(self, "depth", d)
+        object.__setattr__(self, "pixel_pitch", _positive(self.pixel_pitch, "pixel_pitch", limit=0.01))
+        object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", limit=0.05))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class TactilePatch:
+    """A dense tactile contact patch as points ``p_S`` in the sensor frame (from a depth image)."""
+
+    p_S: np.ndarray
+    sigma: float
+    sensor: str = "gelsight"
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _array(self.p_S, "p_S", (-1, 3))
+        _nonempty(p, "p_S", minimum=3)
+        _plausible_metres(p, "p_S", _MAX_LOCAL_M)
+        object.__setattr__(self, "p_S", p)
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class ProximityBeams:
+    """Proximity / ToF / IR beam readings in a sensor frame S.
+
+    Beam ``i`` starts at ``origin_S[i]`` along unit ``direction_S[i]`` and
+    reads ``range[i]`` metres.  ``returned[i]`` False means "no return": the
+    whole beam up to ``max_range`` is free space (its ``range`` is ignored).
+    """
+
+    origin_S: np.ndarray
+    direction_S: np.ndarray
+    range: np.ndarray
+    sigma: float
+    max_range: float
+    returned: np.ndarray | None = None
+    sensor: str = "tof"
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        o = _array(self.origin_S, "origin_S", (-1, 3))
+        _nonempty(o, "origin_S")
+        _plausible_metres(o, "origin_S", _MAX_LOCAL_M)
+        d = _array(self.direction_S, "direction_S", (o.shape[0], 3))
+        _unit_vectors(d, "direction_S")
+        r = _array(self.range, "range", (o.shape[0],))
+        if np.any(r < 0.0):
+            raise MeasurementError(f"range: negative range at index {int(np.argmin(r))} ({r.min():.4g} m); ranges are ≥ 0 m")
+        max_range = _positive(self.max_range, "max_range", limit=_MAX_RANGE_M)
+        returned = r < max_range if self.returned is None else np.array(self.returned, dtype=bool, copy=True)
+        if returned.shape != r.shape:
+            raise MeasurementError(f"returned: expected shape ({r.shape[0]},), got {returned.shape}")
+        if np.any(r[returned] > max_range):
+            raise MeasurementError(f"range: a returned reading exceeds max_range {max_range} m; mark it returned=False or convert units")
+        returned.setflags(write=False)
+        for name, arr in (("origin_S", o), ("direction_S", d), ("range", r)):
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "returned", returned)
+        object.__setattr__(self, "max_range", max_range)
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class JointReading:
+    """Encoder readings of an arm (radians / metres per joint) with per-joint standard deviations."""
+
+    names: tuple[str, ...]
+    q: np.ndarray
+    sigma: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        names = tuple(self.names)
+        if len(set(names)) != len(names):
+            raise MeasurementError(f"names: duplicate joint names in {names}")
+        q = _array(self.q, "q", (len(names),))
+        s = _array(np.broadcast_to(self.sigma, q.shape) if np.ndim(self.sigma) == 0 else self.sigma, "sigma", (len(names),))
+        if np.any(s <= 0.0):
+            raise MeasurementError("sigma: every joint standard deviation must be > 0")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "sigma", s)
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A supporting plane ``{p_W : n_W · p_W = offset}`` with unit normal pointing into free space."""
+
+    n_W: np.ndarray
+    offset: float
+
+    def __post_init__(self):
+        n = _array(self.n_W, "n_W", (3,))
+        _unit_vectors(n[None], "n_W")
+        off = float(self.offset)
+        if not np.isfinite(off):
+            raise MeasurementError("offset: must be finite")
+        _plausible_metres(np.array([off]), "offset", _MAX_SCENE_M)
+        object.__setattr__(self, "n_W", n)
+        object.__setattr__(self, "offset", off)
+
+
+@dataclass(frozen=True)
+class TouchedCentroid:
+    """An object centroid measured by touch in the robot/world frame, ``p_W``, with 3×3 covariance."""
+
+    p_W: np.ndarray
+    covariance: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _array(self.p_W, "p_W", (3,))
+        _plausible_metres(p, "p_W", _MAX_SCENE_M)
+        object.__setattr__(self, "p_W", p)
+        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 3))
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+Record = (PoseDetection | CentroidObservation | SilhouetteRays | SilhouetteMask | ContactPoints
+          | TactileDepthImage | TactilePatch | ProximityBeams | JointReading | TouchedCentroid)
+
+
+@dataclass
+class Stream:
+    """An append-only, time-ordered sequence of records from one source.
+
+    ``append`` rejects a record older than the last one and leaves the stream
+    unchanged, so nothing already stored is lost.
+    """
+
+    source: str
+    _records: list = field(default_factory=list)
+
+    def append(self, record) -> None:
+        stamp = getattr(record, "stamp", None)
+        if stamp is None:
+            raise MeasurementError(f"{self.source}: {type(record).__name__} has no timestamp and cannot join a stream")
+        if self._records and stamp < self._records[-1].stamp:
+            raise MeasurementError(
+                f"{self.source}: timestamp {stamp} s is older than the last record ({self._records[-1].stamp} s); "
+                "records must arrive in time order"
+            )
+        self._records.append(record)
+
+    def extend(self, records: Iterable) -> None:
+        for r in records:
+            self.append(r)
+
+    def __iter__(self) -> Iterator:
+        return iter(self._records)
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+    def __getitem__(self, i):
+        return self._records[i]
+
+
+def _positive(value, name: str, limit: float | None = None) -> float:
+    v = float(value)
+    if not np.isfinite(v) or v <= 0.0:
+        raise MeasurementError(f"{name}: must be a finite number > 0, got {value!r}")
+    if limit is not None and v > limit:
+        raise MeasurementError(f"{name}: {v:.4g} exceeds {limit} m — this looks like millimetres; convert with manipgraph.units.mm()")
+    return v
+
+
+def stamps_in_order(stamps: Sequence[float], name: str = "stamps") -> np.ndarray:
+    """Validate a sequence of timestamps: finite, ≥ 0 and non-decreasing."""
+    s = _array(stamps, name, (-1,))
+    if np.any(s < 0):
+        raise MeasurementError(f"{name}: timestamps must be ≥ 0 s")
+    if np.any(np.diff(s) < 0):
+        i = int(np.argmax(np.diff(s) < 0))
+        raise MeasurementError(f"{name}: out of order at index {i + 1} ({s[i + 1]} s after {s[i]} s)")
+    return s

@@ -1,0 +1,1 @@
+"""manipgraph.robots — see DESIGN.md."""

@@ -1,0 +1,1 @@
+"""manipgraph.scenarios — see DESIGN.md."""

@@ -1,0 +1,10 @@
+"""Shared pytest fixtures."""
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator: every test is reproducible."""
+    return np.random.default_rng(20261213)
