@@ -114,3 +114,19 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseMo
         return r
 
     return Factor(family, gtsam.CustomFactor(noise, keys, callback))
+
+
+def distinct_keys(family: str, **keys) -> list[int]:
+    """The named keys as ints, in argument order; a :class:`FactorError` naming the argument when one is not
+    a GTSAM key or when two arguments name the same variable (a factor between a variable and itself)."""
+    out: dict[str, int] = {}
+    for name, key in keys.items():
+        if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
+            raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
+                              f"got {key!r}")
+        same = [other for other, k in out.items() if k == key]
+        if same:
+            raise FactorError(f"{family}: {name} and {same[0]} are the same key {gtsam.DefaultKeyFormatter(int(key))}; "
+                              "they must be distinct variables")
+        out[name] = int(key)
+    return list(out.values())

@@ -146,6 +146,21 @@ def relative_points(W_T_A: gtsam.Pose3, W_T_B: gtsam.Pose3, p_A: np.ndarray, jac
     return p_B, J_A, J_B
 
 
+def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> gtsam.Pose3:
+    """Camera pose ``W_T_C`` at ``eye`` looking at ``target``: +z (optical axis) toward the target, +x image
+    right (perpendicular to ``up``), +y image down — the pinhole/OpenCV camera frame."""
+    e, g, u = (np.asarray(a, dtype=float) for a in (eye, target, up))
+    z = g - e
+    if np.linalg.norm(z) < 1e-12:
+        raise MeasurementError("look_at: eye and target coincide; the viewing direction is undefined")
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, u)
+    if np.linalg.norm(x) < 1e-9 * max(np.linalg.norm(u), 1e-300):
+        raise MeasurementError("look_at: up is parallel to the viewing direction; pass another up vector")
+    x = x / np.linalg.norm(x)
+    return pose(np.stack([x, np.cross(z, x), z], axis=1), e)
+
+
 def adjoint(T: gtsam.Pose3) -> np.ndarray:
     """6×6 adjoint ``Ad(T)`` in [ω; v] ordering: ``T Exp(ξ) T⁻¹ = Exp(Ad(T) ξ)``."""
     return np.asarray(T.AdjointMap())

@@ -1,0 +1,41 @@
+"""Batch forward kinematics of the Panda: poses/s of one batched call (as Pose3 objects and as raw
+4×4 matrices) vs a loop of single ``fk`` calls."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from manipgraph.robots.assets import panda
+
+BATCH_SIZES = (1, 100, 10_000)
+LOOP_CALLS = 200  # single calls timed for the baseline rate
+
+
+def run() -> list[dict]:
+    robot = panda()
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(0.9 * robot.lower, 0.9 * robot.upper, (max(BATCH_SIZES), robot.n_joints))
+    robot.fk_batch(Q[:10])  # warm-up (torch kernels, lazy caches)
+    t0 = time.perf_counter()
+    for q in Q[:LOOP_CALLS]:
+        robot.fk(q)
+    loop_rate = LOOP_CALLS / (time.perf_counter() - t0)
+    rows = []
+    for label, batched in (("Pose3", robot.fk_batch), ("4x4", robot.fk_matrices)):
+        for n in BATCH_SIZES:
+            repeats = max(1, 1000 // n)
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                batched(Q[:n])
+            rate = n * repeats / (time.perf_counter() - t0)
+            rows.append({"name": f"robots.fk batch {n} panda {label}", "value": rate, "unit": "poses/s",
+                         "baseline": "loop of single fk() calls", "baseline_value": loop_rate,
+                         "ratio": rate / loop_rate})
+    return rows
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(f"{row['name']:36s} {row['value']:12.0f} {row['unit']}  vs {row['baseline_value']:8.0f}  ×{row['ratio']:.1f}")

@@ -1,0 +1,110 @@
+"""Kinematic factors: the gripper pose G from joint readings (seeds 003, 004).
+
+Model: the encoders read ``q_meas = q + b + ε`` with ε ~ N(0, Σq) and b a
+constant joint offset; the gripper (tool link) pose is
+``W_T_G = W_T_Base · FK(q)``.  To first order
+``FK(q_meas − b) = FK(q + ε) ≈ FK(q) · Exp(J ε)``, so the tool-frame pose error
+has covariance ``J Σq Jᵀ`` (J the body Jacobian at ``q_meas − b``, GTSAM order
+[ω; v]).  A floor ``sigma_floor`` (rad, m) is added to its diagonal: with fewer
+than six joints, or at a singular configuration, ``J Σq Jᵀ`` is rank-deficient.
+
+* :func:`kinematic_pose_factor` — base and offsets known: exactly a
+  ``PriorFactorPose3`` on G at ``W_T_Base · FK(q_meas)``.
+* :func:`kinematic_calibration_factor` — base pose (Pose3) and joint offsets
+  (Vector of n) are variables: a ``CustomFactor`` with residual
+  ``r = Local(W_T_Base · FK(q_meas − b), G)`` and analytic Jacobians.  Its noise
+  model is J Σq Jᵀ evaluated once at construction (at ``q_meas − b0``).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike
+
+from manipgraph import se3
+from manipgraph.errors import FactorError
+from manipgraph.robots.model import RobotModel
+
+DEFAULT_SIGMA_FLOOR = 1e-6  # rad and m
+
+
+def kinematic_noise(robot: RobotModel, q: np.ndarray, sigma_q: ArrayLike, link: str | None = None,
+                    sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> tuple[gtsam.Pose3, gtsam.noiseModel.Gaussian]:
+    """``(B_T_G, N(0, J Σq Jᵀ + σ_floor² I))`` at q; ``sigma_q`` (n,) sigmas or (n, n) covariance."""
+    if not np.isfinite(sigma_floor) or sigma_floor <= 0:
+        raise FactorError(f"sigma_floor must be a positive number of rad / m, got {sigma_floor}")
+    B_T_G, cov = robot.pose_covariance(q, sigma_q, link)
+    return B_T_G, gtsam.noiseModel.Gaussian.Covariance(cov + sigma_floor ** 2 * np.eye(6))
+
+
+def kinematic_pose_factor(key_G: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
+                          W_T_Base: gtsam.Pose3 | None = None, link: str | None = None,
+                          sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> gtsam.PriorFactorPose3:
+    """Prior on G at ``W_T_Base · FK(q_meas)`` with noise J Σq Jᵀ (body frame of G)."""
+    q = robot.check_joints(q_meas)[0]
+    B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor)
+    W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
+    return gtsam.PriorFactorPose3(key_G, W_T_G, noise)
+
+
+def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, robot: RobotModel,
+                                 q_meas: ArrayLike, sigma_q: ArrayLike, *, link: str | None = None,
+                                 b0: ArrayLike | None = None,
+                                 sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> gtsam.CustomFactor:
+    """Factor on (G: Pose3, W_T_Base: Pose3, b: Vector(n)) for one joint reading.
+
+    Residual ``r = Log((W_T_Base · FK(q_meas − b))⁻¹ · G)`` (6,), Jacobians
+    (A = W_T_Base · F, E = A⁻¹ G, Jr⁻¹ = the Logmap derivative at E)::
+
+        ∂r/∂G    = Jr⁻¹
+        ∂r/∂Base = −Jr⁻¹ Ad(E⁻¹) Ad(F⁻¹)
+        ∂r/∂b    =  Jr⁻¹ Ad(E⁻¹) J_F(q_meas − b)
+
+    ``b0`` (default zeros) is where the noise model's Jacobian is evaluated.
+    """
+    q = robot.check_joints(q_meas)[0]
+    if len({key_G, key_base, key_offset}) != 3:
+        raise FactorError("kinematic_calibration_factor needs three distinct keys (G, base, joint offsets)")
+    b0_ = np.zeros(robot.n_joints) if b0 is None else np.asarray(b0, dtype=float)
+    if b0_.shape != (robot.n_joints,) or not np.all(np.isfinite(b0_)):
+        raise FactorError(f"b0 must be {robot.n_joints} finite joint offsets {list(robot.joint_names)}, "
+                          f"got shape {b0_.shape}")
+    _, noise = kinematic_noise(robot, robot.check_joints(q - b0_, check_limits=False)[0], sigma_q, link,
+                               sigma_floor)
+    return gtsam.CustomFactor(noise, [key_G, key_base, key_offset],
+                              partial(_calibration_error, robot, link, q, key_G, key_base, key_offset))
+
+
+def joint_offset_prior(key_offset: int, sigma_b: ArrayLike, n: int, mean: ArrayLike | None = None
+                       ) -> gtsam.PriorFactorVector:
+    """Prior N(mean, diag σ_b²) on the joint-offset vector b (rad / m), mean zeros by default."""
+    sig = np.broadcast_to(np.asarray(sigma_b, dtype=float), (n,)).copy()
+    mu = np.zeros(n) if mean is None else np.asarray(mean, dtype=float)
+    if mu.shape != (n,) or not (np.all(np.isfinite(sig)) and np.all(sig > 0) and np.all(np.isfinite(mu))):
+        raise FactorError(f"joint_offset_prior needs {n} positive sigmas and a finite mean of shape ({n},)")
+    return gtsam.PriorFactorVector(key_offset, mu, gtsam.noiseModel.Diagonal.Sigmas(sig))
+
+
+def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, key_G: int, key_base: int,
+                       key_offset: int, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+    G = values.atPose3(key_G)
+    W_T_Base = values.atPose3(key_base)
+    b = np.asarray(values.atVector(key_offset), dtype=float)
+    if b.shape != q_meas.shape:
+        raise FactorError(f"joint-offset variable {gtsam.DefaultKeyFormatter(key_offset)} has {b.size} entries, "
+                          f"robot '{robot.name}' has {q_meas.size} joints")
+    F, J_F = robot.jacobian(q_meas - b, link, check_limits=False)
+    E = W_T_Base.compose(F).between(G)
+    r = se3.logmap(E)
+    if H is not None:
+        Jr_inv = np.asarray(gtsam.Pose3.LogmapDerivative(E))
+        Jr_inv_Ad = Jr_inv @ se3.adjoint(E.inverse())
+        blocks = [Jr_inv, -Jr_inv_Ad @ se3.adjoint(F.inverse()), Jr_inv_Ad @ J_F]
+        for i, (Ji, dim) in enumerate(zip(blocks, (6, 6, q_meas.size))):
+            if Ji.shape != (r.size, dim):
+                raise FactorError(f"kinematic factor Jacobian {i} has shape {Ji.shape}, expected {(r.size, dim)}")
+            H[i] = Ji
+    return r

@@ -1,0 +1,108 @@
+"""Built-in objects of the seed experiments, built lazily and cached per process.
+
+=====================  ===========================================================
+name                   geometry (frame O)
+=====================  ===========================================================
+``rubiks_cube``        57 mm cube, centred (seed 004)
+``calibration_cube``   25 mm cube, centred (seed 001)
+``tomato_soup_can``    cylinder r 30 mm, h 100 mm, axis z, centred (seed 003)
+``cup``                wall r 36–40 mm, h 100 mm, 6 mm floor, open top, C handle of three bars on +x
+``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z (seed 000/002)
+``two_cubes_handle``   two 40 mm cubes at x = ±60 mm joined by a 15 × 15 mm square bar (seed 000)
+``mug``                pybullet_data ``objects/mug.obj`` (metres), handle capped by repair
+``duck``               pybullet_data ``duck.obj`` × 0.05 (≈ 83 × 77 × 58 mm)
+``bunny``              pybullet_data ``bunny.obj`` × 0.1 (file ≈ 2 units tall → ≈ 0.20 m)
+=====================  ===========================================================
+
+Seed 000 gives no dimensions for its 3D-printed two-cube object; the ones above
+are chosen to fit the Robotiq 2F-85 (85 mm stroke) with the bar in the grasp.
+Its symmetry group is the 8 rotations mapping a square bar with identical cubes
+at both ends onto itself (90° turns about x, 180° turns about y and z), which is
+exactly the "flipped estimate" ambiguity the seed reports.  The mug's visual
+mesh is a closed body plus an open handle tube whose two ends stop inside the
+body; ``repair=True`` caps those ends and the SDF treats body and handle as a
+union (see :mod:`manipgraph.objects.mesh`).  The duck file is closed once its
+texture seams are welded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from manipgraph import se3
+from manipgraph.errors import ModelError
+from manipgraph.objects.model import ObjectModel
+from manipgraph.objects.primitives import Box, Cylinder, Sphere, Tube, Union
+from manipgraph.objects.symmetry import Symmetry, axis_angle
+from manipgraph.units import mm
+
+
+def _at(x: float = 0.0, y: float = 0.0, z: float = 0.0):
+    return se3.pose(t=[x, y, z])
+
+
+def _cup() -> ObjectModel:
+    wall = Tube(mm(36.0), mm(40.0), mm(100.0))
+    floor = Cylinder(mm(37.0), mm(6.0))  # 1 mm into the wall: no coincident faces
+    arm = Box(mm([24.0, 12.0, 8.0]))  # x 38–62 mm: starts inside the wall, ends inside the grip
+    grip = Box(mm([8.0, 14.0, 68.0]))  # x 56–64 mm, slightly wider and taller than the arms
+    return Union([(wall, _at()), (floor, _at(z=mm(-47.0))),
+                  (arm, _at(x=mm(50.0), z=mm(28.0))), (arm, _at(x=mm(50.0), z=mm(-28.0))),
+                  (grip, _at(x=mm(60.0)))], name="cup")
+
+
+def _test_tube() -> ObjectModel:
+    r, length = mm(8.0), mm(90.0)
+    return Union([(Cylinder(r, length), _at()), (Sphere(r), _at(z=-length / 2.0))], name="test_tube",
+                 symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
+def _two_cubes_handle() -> ObjectModel:
+    cube, bar = Box(mm(40.0)), Box(mm([90.0, 15.0, 15.0]))  # bar reaches 5 mm into each cube
+    symmetry = Symmetry.from_generators([axis_angle([1, 0, 0], np.pi / 2), axis_angle([0, 0, 1], np.pi)],
+                                        description="square bar with identical ends (8 rotations)")
+    return Union([(cube, _at(x=mm(-60.0))), (cube, _at(x=mm(60.0))), (bar, _at())], name="two_cubes_handle",
+                 symmetry=symmetry)
+
+
+def _pybullet_mesh(relative: str, name: str, scale: float, repair: bool) -> ObjectModel:
+    import pybullet_data
+
+    return ObjectModel.from_mesh(Path(pybullet_data.getDataPath()) / relative, units="m", scale=scale,
+                                 name=name, repair=repair)
+
+
+_BUILDERS: dict[str, Callable[[], ObjectModel]] = {
+    "rubiks_cube": lambda: Box(mm(57.0), name="rubiks_cube", symmetry=Symmetry.cube()),
+    "calibration_cube": lambda: Box(mm(25.0), name="calibration_cube", symmetry=Symmetry.cube()),
+    "tomato_soup_can": lambda: Cylinder(mm(30.0), mm(100.0), name="tomato_soup_can", symmetry=Symmetry.cylinder()),
+    "cup": _cup,
+    "test_tube": _test_tube,
+    "two_cubes_handle": _two_cubes_handle,
+    "mug": lambda: _pybullet_mesh("objects/mug.obj", "mug", 1.0, repair=True),
+    "duck": lambda: _pybullet_mesh("duck.obj", "duck", 0.05, repair=False),
+    "bunny": lambda: _pybullet_mesh("bunny.obj", "bunny", 0.1, repair=False),
+}
+
+
+def names() -> list[str]:
+    return list(_BUILDERS)
+
+
+@cache
+def get(name: str) -> ObjectModel:
+    """The built-in object ``name`` (built on first request, then shared: grids and samples are cached on it)."""
+    try:
+        builder = _BUILDERS[name]
+    except KeyError:
+        raise ModelError(f"unknown object {name!r}; built-in objects are {', '.join(_BUILDERS)}") from None
+    return builder()
+
+
+def catalogue() -> list[tuple[str, np.ndarray, str]]:
+    """(name, extent (3,) in metres, symmetry description) of every built-in object."""
+    return [(name, get(name).extent, get(name).symmetry.description) for name in _BUILDERS]

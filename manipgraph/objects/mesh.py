@@ -1,0 +1,299 @@
+"""Object models from triangle meshes, with a precomputed grid SDF.
+
+Loading (:meth:`MeshModel.load`)
+    Only the geometry is kept (vertices and faces; texture coordinates and
+    per-vertex normals are dropped), and coincident vertices are welded — texture
+    seams otherwise make a closed surface look open.  Coordinates are converted
+    to metres from the required ``units`` and multiplied by ``scale``; a result
+    whose largest extent is above 2 m or below 2 mm is refused as a units mistake.
+    Face winding is then made consistent and outward per body
+    (``trimesh.repair.fix_normals``; orientation only, the geometry is unchanged).
+
+Repair (``repair=True``, only for a mesh that is not watertight)
+    1. ``trimesh.repair.fill_holes`` (closes triangular and quadrilateral holes);
+    2. every remaining boundary loop is capped by a fan of triangles around the
+       loop's centroid, each triangle reusing a boundary edge in reverse so the
+       winding stays consistent (closes open tube ends such as a mug handle).
+    If the mesh is still not watertight the load fails with a :class:`ModelError`.
+
+Signed distance
+    A regular grid of spacing ``resolution`` (default 1 mm), padded by the 2 cm
+    band plus one cell, holds the signed distance of every node, computed once
+    with open3d's ``RaycastingScene`` (``compute_distance`` for the value,
+    ``compute_occupancy`` with a 3-ray majority vote for the sign; negative
+    inside, as ours).  A mesh made of several closed bodies (a mug body and its
+    capped handle) is treated as the union of the bodies (min of their SDFs):
+    one ray-parity test over overlapping bodies would call their overlap
+    "outside".  Queries use vectorised trilinear interpolation; the gradient is
+    the exact gradient of that interpolant.  Outside the grid the value is the
+    distance to the grid box plus the value at the clamped point.
+
+    Accuracy: trilinear interpolation is exact on planes and loses most on the
+    medial axis inside the object (a ridge of the distance field), where the
+    error reaches h/2 for a sheet-like ridge and up to h/√2 at a line-like one;
+    with h = 1 mm the largest error on random band points is 0.41 mm (torus),
+    0.44 mm (duck) and 0.49 mm (mug).  Surface samples are area-uniform on the
+    faces, with those lying inside another body rejected.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from trimesh.graph import connected_components
+from trimesh.grouping import group_rows
+
+from manipgraph.errors import ModelError
+from manipgraph.objects.model import ObjectModel, as_points, raycasting_scene
+from manipgraph.objects.symmetry import Symmetry
+
+BAND = 0.02  # the band around the surface where the grid meets its error budget, metres
+DEFAULT_RESOLUTION = 1e-3  # grid spacing: ≤ 0.5 mm interpolation error in the band (tests/core/test_objects.py)
+MAX_GRID_NODES = 20_000_000
+_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+_PLAUSIBLE = (2e-3, 2.0)  # largest extent of a manipulated object, metres
+_SIGN_RAYS = 3  # rays in the majority vote of the inside test
+
+
+class SdfGrid:
+    """Signed distances on a regular grid, queried by vectorised trilinear interpolation.
+
+    Node values are stored float32 (open3d's precision) and, for speed, also as
+    z-neighbour pairs (``v[i], v[i+1]`` packed in 8 bytes) so that the 8 corners of a
+    cell come from 4 gathers.  The interpolation itself runs in float64, so the
+    returned gradient matches finite differences of the returned value.
+    """
+
+    def __init__(self, origin: np.ndarray, spacing: float, values: np.ndarray):
+        self.origin = np.asarray(origin, dtype=float)
+        self.spacing = float(spacing)
+        self.shape = np.array(np.shape(values))
+        if self.shape.size != 3 or np.any(self.shape < 2):
+            raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, got shape {self.shape.tolist()}")
+        flat = np.asarray(values, dtype=np.float32).ravel()
+        pairs = np.empty((flat.size, 2), dtype=np.float32)
+        pairs[:, 0] = flat
+        pairs[:-1, 1] = flat[1:]
+        pairs[-1, 1] = flat[-1]
+        self.values = pairs[:, 0].reshape(self.shape)  # node values (a view, no copy)
+        self._pairs = pairs.view(np.complex64).ravel()
+        self._sx, self._sy = int(self.shape[1] * self.shape[2]), int(self.shape[2])
+        self._top = (self.shape - 1).astype(float)
+
+    @classmethod
+    def build(cls, signed_distance: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, spacing: float) -> SdfGrid:
+        """Grid over ``bounds`` padded by the band plus one cell; node values from ``signed_distance`` (N, 3) → (N,)."""
+        lo = bounds[0] - BAND - spacing
+        shape = np.ceil((bounds[1] + BAND + spacing - lo) / spacing).astype(int) + 1
+        if np.prod(shape) > MAX_GRID_NODES:
+            raise ModelError(f"SDF grid of {shape.tolist()} nodes at resolution {spacing} m exceeds {MAX_GRID_NODES}; "
+                             f"pass a coarser resolution")
+        axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return cls(lo, spacing, signed_distance(nodes).reshape(shape))
+
+    def evaluate(self, p: np.ndarray, gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Value (N,) and, if asked, gradient (N, 3) at (N, 3) points (callers chunk large inputs)."""
+        u = (p - self.origin) / self.spacing
+        c = np.clip(u, 0.0, self._top)
+        i0 = np.minimum(c.astype(np.intp), self.shape - 2)
+        f = c - i0
+        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+        base = i0[:, 0] * self._sx + i0[:, 1] * self._sy + i0[:, 2]
+        v00, v01 = self._pairs[base].view(np.float32), self._pairs[base + self._sy].view(np.float32)
+        v10, v11 = self._pairs[base + self._sx].view(np.float32), self._pairs[base + (self._sx + self._sy)].view(np.float32)
+        a00, a01, a10, a11 = v00[0::2].astype(float), v01[0::2].astype(float), v10[0::2].astype(float), v11[0::2].astype(float)
+        dz00, dz01, dz10, dz11 = v00[1::2] - a00, v01[1::2] - a01, v10[1::2] - a10, v11[1::2] - a11
+        c00, c01, c10, c11 = a00 + fz * dz00, a01 + fz * dz01, a10 + fz * dz10, a11 + fz * dz11
+        dy0, dy1 = c01 - c00, c11 - c10
+        c0, c1 = c00 + fy * dy0, c10 + fy * dy1
+        d = c0 + fx * (c1 - c0)
+        outside = bool(np.any(u != c))
+        if outside:
+            # d = |p − clamp(p)| + grid(clamp(p)); a clamped coordinate does not move the interpolant.
+            beyond = (u - c) * self.spacing
+            off = np.sqrt(np.einsum("ij,ij->i", beyond, beyond))
+            d += off
+        if not gradient:
+            return d, None
+        g = np.empty(p.shape)
+        g[:, 0] = c1 - c0
+        g[:, 1] = dy0 + fx * (dy1 - dy0)
+        ez0, ez1 = dz00 + fy * (dz01 - dz00), dz10 + fy * (dz11 - dz10)
+        g[:, 2] = ez0 + fx * (ez1 - ez0)
+        g /= self.spacing
+        if outside:
+            out = off > 0.0
+            b = beyond[out]
+            g[out] = np.where(b != 0.0, 0.0, g[out]) + b / off[out, None]
+        return d, g
+
+
+def exact_signed_distance(whole: o3d.t.geometry.RaycastingScene, bodies: list[o3d.t.geometry.RaycastingScene],
+                          p: np.ndarray) -> np.ndarray:
+    """open3d signed distance (negative inside) of the union of closed bodies, float32 (N,).
+
+    ``whole`` holds every body, ``bodies`` one scene each.  Outside every body the
+    value is the unsigned distance to the whole mesh; inside, the minimum of
+    ``−distance`` to each containing body (the union's min of SDFs).  The inside
+    test is ``compute_occupancy`` with a majority vote of ``_SIGN_RAYS`` rays — with
+    one ray, rays through an edge or vertex flip the sign of grid nodes aligned
+    with the mesh.
+    """
+    query = o3d.core.Tensor(np.asarray(p, dtype=np.float32))
+    unsigned = whole.compute_distance(query).numpy()
+    if len(bodies) == 1:
+        inside = bodies[0].compute_occupancy(query, nsamples=_SIGN_RAYS).numpy() > 0.5
+        return np.where(inside, -unsigned, unsigned)
+    d = unsigned.copy()
+    buried = np.zeros(len(d), dtype=bool)
+    for scene in bodies:
+        idx = np.flatnonzero(scene.compute_occupancy(query, nsamples=_SIGN_RAYS).numpy() > 0.5)
+        depth = scene.compute_distance(o3d.core.Tensor(np.asarray(p, dtype=np.float32)[idx])).numpy()
+        d[idx] = np.where(buried[idx], np.minimum(d[idx], -depth), -depth)
+        buried[idx] = True
+    return d
+
+
+class MeshModel(ObjectModel):
+    """An object given by a closed triangle mesh (metres, frame O); SDF from a lazily built grid."""
+
+    _UNPICKLABLE = ObjectModel._UNPICKLABLE + ("_body_scenes",)
+
+    def __init__(self, name: str, mesh: trimesh.Trimesh, symmetry: Symmetry | None = None,
+                 resolution: float | None = None):
+        if not mesh.is_watertight:
+            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with ObjectModel.from_mesh(..., repair=True)")
+        spacing = DEFAULT_RESOLUTION if resolution is None else float(resolution)
+        if not (np.isfinite(spacing) and 0.0 < spacing <= BAND):
+            raise ModelError(f"resolution must be a grid spacing in metres in (0, {BAND}], got {resolution!r}")
+        super().__init__(name, symmetry)
+        self._source_mesh = mesh
+        self.resolution = spacing
+        self._face_body = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+        self.grid_build_seconds: float | None = None
+
+    @classmethod
+    def load(cls, source: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None,
+             repair: bool = False, symmetry: Symmetry | None = None, scale: float = 1.0,
+             resolution: float | None = None) -> MeshModel:
+        if units not in _UNITS:
+            raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), got {units!r}")
+        if not (np.isfinite(scale) and scale > 0.0):
+            raise ModelError(f"scale must be a positive finite factor, got {scale!r}")
+        if isinstance(source, trimesh.Trimesh):
+            raw, label = source, name or "mesh"
+        else:
+            path = Path(source)
+            if not path.is_file():
+                raise ModelError(f"mesh file {str(path)!r} does not exist")
+            raw, label = trimesh.load(path, force="mesh", process=False), name or path.stem
+        if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
+            raise ModelError(f"mesh {label!r} has no faces")
+        # Geometry only: rebuilding from vertices and faces welds vertices split by texture seams.
+        mesh = trimesh.Trimesh(np.asarray(raw.vertices, dtype=float) * (_UNITS[units] * scale),
+                               np.asarray(raw.faces), process=True)
+        _check_extent(mesh, units, scale, label)
+        if not mesh.is_watertight:
+            if not repair:
+                open_edges = len(group_rows(mesh.edges_sorted, require_count=1))
+                raise ModelError(f"mesh {label!r} is not watertight ({open_edges} open edges), so its inside is undefined; "
+                                 f"pass repair=True (fill holes, cap open boundary loops, fix normals) or fix the file")
+            mesh = _repair(mesh, label)
+        trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
+        return cls(label, mesh, symmetry=symmetry, resolution=resolution)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.asarray(self.mesh.bounds, dtype=float)
+
+    @property
+    def n_bodies(self) -> int:
+        return int(self._face_body.max()) + 1
+
+    @cached_property
+    def grid(self) -> SdfGrid:
+        """The SDF grid, built on first use and kept for the lifetime of the model."""
+        start = time.perf_counter()
+        grid = SdfGrid.build(self.exact_sdf, self.bounds, self.resolution)
+        self.grid_build_seconds = time.perf_counter() - start
+        return grid
+
+    @cached_property
+    def _body_scenes(self) -> list[o3d.t.geometry.RaycastingScene]:
+        if self.n_bodies == 1:
+            return [self._raycasting_scene]
+        return [raycasting_scene(self.mesh.submesh([np.flatnonzero(self._face_body == k)], append=True))
+                for k in range(self.n_bodies)]
+
+    def exact_sdf(self, p_O: np.ndarray) -> np.ndarray:
+        """Signed distance straight from open3d (union of bodies), without the grid (slow; a reference)."""
+        return exact_signed_distance(self._raycasting_scene, self._body_scenes, as_points(p_O, "p_O")).astype(float)
+
+    def _sdf(self, p_O, gradient):
+        return self.grid.evaluate(p_O, gradient)
+
+    def _sample_surface(self, n, rng):
+        points, normals, total = [], [], 0
+        while total < n:
+            p, face = trimesh.sample.sample_surface(self.mesh, max(2 * (n - total), 64) if self.n_bodies > 1 else n,
+                                                    seed=rng)
+            keep = np.ones(len(p), dtype=bool)
+            if self.n_bodies > 1:  # drop samples buried inside another body
+                body = self._face_body[face]
+                for k, scene in enumerate(self._body_scenes):
+                    keep &= (body == k) | (exact_signed_distance(scene, [scene], p) >= -1e-6)
+            points.append(np.asarray(p)[keep])
+            normals.append(np.asarray(self.mesh.face_normals)[face[keep]])
+            total += int(keep.sum())
+        return np.concatenate(points)[:n], np.concatenate(normals)[:n]
+
+    def _build_mesh(self):
+        return self._source_mesh
+
+
+def _repair(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+    mesh = mesh.copy()
+    trimesh.repair.fill_holes(mesh)
+    mesh = _cap_boundary_loops(mesh)
+    if not mesh.is_watertight:
+        open_edges = len(group_rows(mesh.edges_sorted, require_count=1))
+        raise ModelError(f"mesh {name!r} is still not watertight after repair ({open_edges} open edges: "
+                         f"non-manifold or self-touching boundaries); fix the file in a mesh editor")
+    return mesh
+
+
+def _cap_boundary_loops(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Close every boundary loop with a triangle fan around its centroid, winding-consistent."""
+    open_edges = mesh.edges[group_rows(mesh.edges_sorted, require_count=1)]  # directed as in their face
+    if len(open_edges) == 0:
+        return mesh
+    loops = connected_components(open_edges, min_len=1)
+    vertex_loop = np.full(len(mesh.vertices), -1)
+    for k, loop in enumerate(loops):
+        vertex_loop[loop] = k
+    centroids = np.array([mesh.vertices[loop].mean(axis=0) for loop in loops])
+    centre = len(mesh.vertices) + vertex_loop[open_edges[:, 0]]
+    caps = np.stack([open_edges[:, 1], open_edges[:, 0], centre], axis=1)
+    return trimesh.Trimesh(np.vstack([mesh.vertices, centroids]), np.vstack([mesh.faces, caps]), process=True)
+
+
+def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) -> None:
+    largest = float(np.max(mesh.extents))
+    lo, hi = _PLAUSIBLE
+    if lo <= largest <= hi:
+        return
+    in_file_units = largest / (_UNITS[units] * scale)
+    words = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}
+    fits = [u for u in ("mm", "cm", "m") if lo <= in_file_units * _UNITS[u] * scale <= hi and u != units]
+    hint = (f"it looks like {words[fits[0]]}; pass units={fits[0]!r}" if fits
+            else "check the file's units and pass units= and scale= accordingly")
+    raise ModelError(f"mesh {name!r}: largest extent {largest:.4g} m after converting from units={units!r} "
+                     f"(scale {scale:g}) is implausible for a manipulated object (expected {lo * 1e3:g} mm to {hi:g} m); "
+                     f"{hint}")

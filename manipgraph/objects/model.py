@@ -1,0 +1,191 @@
+"""The object-model contract: geometry in the object frame O, in metres.
+
+Every model answers the same queries, whatever its geometry comes from
+(analytic primitives, unions of them, or a triangle mesh with a grid SDF):
+
+* ``sdf(p_O)`` / ``sdf_and_gradient(p_O)``: signed distance, **positive outside,
+  negative inside**, and its gradient ∂d/∂p_O (the outward normal direction);
+* ``surface_samples(n, seed)``: points on the surface with outward unit normals;
+* ``visible(camera_p_O, points, normals)``: back-face culling plus self-occlusion;
+* ``mesh``: a closed ``trimesh.Trimesh`` (metres, frame O) for rendering and ray casts.
+
+Queries take (N, 3) arrays and refuse anything else (a single point is
+``p[None]``); NaN/inf is refused with the argument's name.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from numpy.typing import ArrayLike
+
+from manipgraph.errors import MeasurementError
+from manipgraph.objects.symmetry import Symmetry
+
+CHUNK = 16384  # points per SDF evaluation chunk
+DEFAULT_SAMPLES = 4096
+DEFAULT_SEED = 0
+# A point counts as visible when the first hit along the camera ray lies no more than
+# this far in front of it (absorbs float32 ray casting and primitive tessellation).
+VISIBILITY_TOL = 2e-4
+
+
+class ObjectModel(ABC):
+    """A rigid object: surface geometry, signed distance field and rotational symmetry."""
+
+    def __init__(self, name: str, symmetry: Symmetry | None = None):
+        self.name = name
+        self.symmetry = Symmetry.none() if symmetry is None else symmetry
+        self._default_samples: tuple[np.ndarray, np.ndarray] | None = None
+
+    # --------------------------------------------------------- subclass hooks
+    @abstractmethod
+    def _sdf(self, p_O: np.ndarray, gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Validated (N, 3) float64 points → (d (N,), grad (N, 3) or None)."""
+
+    @abstractmethod
+    def _sample_surface(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` surface points and outward unit normals."""
+
+    @abstractmethod
+    def _build_mesh(self) -> trimesh.Trimesh:
+        """A closed triangle mesh of the surface in frame O, metres."""
+
+    @property
+    @abstractmethod
+    def bounds(self) -> np.ndarray:
+        """(2, 3) axis-aligned bounding box [min; max] in frame O, metres."""
+
+    # ---------------------------------------------------------------- geometry
+    @property
+    def extent(self) -> np.ndarray:
+        """(3,) bounding-box size in metres."""
+        b = self.bounds
+        return b[1] - b[0]
+
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        return self._build_mesh()
+
+    # ---------------------------------------------------------------- queries
+    def sdf(self, p_O: ArrayLike) -> np.ndarray:
+        """Signed distance (N,) in metres of points ``p_O`` (N, 3): positive outside."""
+        return self._chunked(as_points(p_O, "p_O"), gradient=False)[0]
+
+    def sdf_and_gradient(self, p_O: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance (N,) and its gradient ∂d/∂p_O (N, 3)."""
+        return self._chunked(as_points(p_O, "p_O"), gradient=True)
+
+    def _chunked(self, p_O: np.ndarray, gradient: bool):
+        # chunks keep the temporaries in cache: ~30 % faster than whole-array numpy on 1M points
+        if len(p_O) <= CHUNK:
+            return self._sdf(p_O, gradient)
+        d = np.empty(len(p_O))
+        g = np.empty((len(p_O), 3)) if gradient else None
+        for s in range(0, len(p_O), CHUNK):
+            d[s:s + CHUNK], g_chunk = self._sdf(p_O[s:s + CHUNK], gradient)
+            if gradient:
+                g[s:s + CHUNK] = g_chunk
+        return d, g
+
+    def closest_surface_point(self, p_O: ArrayLike) -> np.ndarray:
+        """Projection of each point onto the surface along the SDF gradient: ``p − d·g/|g|``."""
+        d, g = self.sdf_and_gradient(p_O)
+        g_unit = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+        return np.asarray(p_O, dtype=float) - d[:, None] * g_unit
+
+    def surface_samples(self, n: int = DEFAULT_SAMPLES, seed: int = DEFAULT_SEED) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` points on the surface (n, 3) and outward unit normals (n, 3), deterministic for ``seed``.
+
+        The default set (``n=DEFAULT_SAMPLES, seed=DEFAULT_SEED``) is computed once and cached.
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise MeasurementError(f"surface_samples: n must be a positive int, got {n!r}")
+        if (n, seed) != (DEFAULT_SAMPLES, DEFAULT_SEED):
+            return self._sample_surface(int(n), np.random.default_rng(seed))
+        if self._default_samples is None:
+            self._default_samples = self._sample_surface(DEFAULT_SAMPLES, np.random.default_rng(DEFAULT_SEED))
+        points, normals = self._default_samples
+        return points.copy(), normals.copy()
+
+    def visible(self, camera_p_O: ArrayLike, points: ArrayLike, normals: ArrayLike) -> np.ndarray:
+        """Boolean mask (N,): the surface point faces the camera and no part of the object hides it.
+
+        ``camera_p_O`` is the camera centre in frame O.  A point is visible when
+        ``normal · (camera − p) > 0`` and the first mesh hit of the ray from the camera
+        towards it lies within ``VISIBILITY_TOL`` of the point.
+        """
+        c = np.asarray(camera_p_O, dtype=float)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise MeasurementError(f"camera_p_O must be a finite (3,) position in metres, got shape {c.shape}")
+        p = as_points(points, "points")
+        nrm = as_points(normals, "normals")
+        if nrm.shape != p.shape:
+            raise MeasurementError(f"normals must match points: got {nrm.shape} for points {p.shape}")
+        to_cam = c - p
+        dist = np.linalg.norm(to_cam, axis=1)
+        facing = np.einsum("ij,ij->i", nrm, to_cam) > 0.0
+        rays = np.zeros((len(p), 6), dtype=np.float32)
+        rays[:, :3] = c
+        rays[:, 3:] = -to_cam / np.maximum(dist, 1e-12)[:, None]
+        t_hit = self._raycasting_scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        return facing & (t_hit >= dist - VISIBILITY_TOL)
+
+    @cached_property
+    def _raycasting_scene(self) -> o3d.t.geometry.RaycastingScene:
+        return raycasting_scene(self.mesh)
+
+    # ------------------------------------------------------------ constructors
+    @classmethod
+    def from_mesh(cls, mesh: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None,
+                  repair: bool = False, symmetry: Symmetry | None = None, scale: float = 1.0,
+                  resolution: float | None = None) -> ObjectModel:
+        """A model from a triangle mesh file or ``trimesh.Trimesh``; see :mod:`manipgraph.objects.mesh`.
+
+        ``units`` ('m', 'cm' or 'mm') is required: the coordinates are converted to
+        metres and multiplied by ``scale``.  A mesh that is not watertight is refused
+        unless ``repair=True``.  ``resolution`` is the SDF grid spacing in metres
+        (default meets 0.5 mm error in the 2 cm band).
+        """
+        from manipgraph.objects.mesh import MeshModel
+
+        return MeshModel.load(mesh, units=units, name=name, repair=repair, symmetry=symmetry,
+                              scale=scale, resolution=resolution)
+
+    # ------------------------------------------------------------------- misc
+    _UNPICKLABLE: tuple[str, ...] = ("_raycasting_scene",)
+
+    def __getstate__(self) -> dict:
+        # open3d scenes cannot be pickled (process pools); they are rebuilt on demand.
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLABLE}
+
+    def __repr__(self) -> str:
+        e = np.round(self.extent * 1e3, 1)
+        return f"{type(self).__name__}({self.name!r}, extent_mm={e.tolist()}, symmetry={self.symmetry.description})"
+
+
+def as_points(p: ArrayLike, name: str) -> np.ndarray:
+    """Validate an (N, 3) array of finite points (metres) and return it as float64 — never reshaped."""
+    arr = np.asarray(p, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MeasurementError(f"{name} must be an (N, 3) array of points in metres, got shape {arr.shape}; "
+                               f"pass a single point as p[None] and reshape explicitly")
+    bad = ~np.all(np.isfinite(arr), axis=1)
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        raise MeasurementError(f"{name} has {rows.size} row(s) with NaN or inf (first rows {rows[:5].tolist()}); "
+                               f"drop or fix them before querying the object model")
+    return arr
+
+
+def raycasting_scene(mesh: trimesh.Trimesh) -> o3d.t.geometry.RaycastingScene:
+    """An open3d ray-casting scene of a trimesh (float32 vertices, as open3d requires)."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
+    return scene

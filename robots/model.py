@@ -1,0 +1,244 @@
+"""Robot kinematics on pytorch-kinematics, spoken in GTSAM's conventions.
+
+:class:`RobotModel` wraps a pytorch-kinematics chain (float64, CPU or GPU) of a
+:class:`~manipgraph.robots.urdf.UrdfDescription` and adds mimic joints: the
+public joint vector ``q`` holds the **actuated** joints only (document order);
+every mimic joint follows ``multiplier · q[driver] + offset``.
+
+Jacobians are body-frame (right-perturbation) Jacobians in GTSAM's tangent
+order [ω; v]::
+
+    T(q + dq) ≈ T(q) · Exp(J(q) dq),      J = [Rᵀ J_ω ; Rᵀ J_v] · M
+
+where ``[J_v; J_ω]`` is pytorch-kinematics' world-frame geometric Jacobian of
+the link origin and ``M`` the (all joints × actuated joints) mimic map.  Poses
+are relative to the URDF root link (call it ``B``, the robot base).
+
+Bad joint vectors raise :class:`~manipgraph.errors.MeasurementError` naming
+the joint (count, NaN, limits); unknown links raise
+:class:`~manipgraph.errors.ModelError`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytorch_kinematics as pk
+import torch
+import trimesh
+from numpy.typing import ArrayLike
+
+from manipgraph import se3
+from manipgraph.errors import MeasurementError, ModelError
+from manipgraph.robots.urdf import Mimic, UrdfDescription, load_urdf, parse_urdf
+
+LIMIT_TOLERANCE = 1e-6  # rad or m beyond a URDF limit still accepted (encoder rounding)
+
+
+class RobotModel:
+    """Forward kinematics, Jacobians and joint-noise propagation of one URDF model.
+
+    ``tool_link`` is the link used when a call names none (``panda_grasptarget``
+    for the Panda).  ``device`` is a torch device ("cpu", "cuda").
+    """
+
+    def __init__(self, description: UrdfDescription, *, tool_link: str, device: str = "cpu"):
+        self.description = description
+        self.device = torch.device(device)
+        self._chain = pk.build_chain_from_urdf(description.skeleton).to(dtype=torch.float64, device=self.device)
+        self._pk_joints = list(self._chain.get_joint_parameter_names())
+        actuated = description.actuated_joints
+        self.joint_names: tuple[str, ...] = tuple(j.name for j in actuated)
+        self.lower = np.array([j.lower for j in actuated])
+        self.upper = np.array([j.upper for j in actuated])
+        M = np.zeros((len(self._pk_joints), len(actuated)))
+        c = np.zeros(len(self._pk_joints))
+        mimic = {m.joint: m for m in description.mimics}
+        for i, name in enumerate(self._pk_joints):
+            if name in mimic:
+                M[i, self.joint_names.index(mimic[name].driver)] = mimic[name].multiplier
+                c[i] = mimic[name].offset
+            else:
+                M[i, self.joint_names.index(name)] = 1.0
+        self.mimic_map = M  # q_all = M q + mimic_offset (pytorch-kinematics joint order)
+        self.mimic_offset = c
+        self._M = torch.as_tensor(M, dtype=torch.float64, device=self.device)
+        self._c = torch.as_tensor(c, dtype=torch.float64, device=self.device)
+        self._serial: dict[str, tuple[pk.SerialChain, list[int]]] = {}
+        self.tool_link = self._check_link(tool_link)
+
+    @classmethod
+    def from_urdf(cls, path: str | Path, *, tool_link: str, package_dirs: tuple[str | Path, ...] = (),
+                  extra_mimics: tuple[Mimic, ...] = (), device: str = "cpu") -> RobotModel:
+        return cls(load_urdf(path, package_dirs=package_dirs, extra_mimics=extra_mimics),
+                   tool_link=tool_link, device=device)
+
+    @classmethod
+    def from_urdf_string(cls, text: str, *, tool_link: str, extra_mimics: tuple[Mimic, ...] = (),
+                         device: str = "cpu") -> RobotModel:
+        return cls(parse_urdf(text, extra_mimics=extra_mimics), tool_link=tool_link, device=device)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def name(self) -> str:
+        return self.description.name
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def links(self) -> tuple[str, ...]:
+        return self.description.links
+
+    @property
+    def root_link(self) -> str:
+        return self.description.root_link
+
+    def check_joints(self, q: ArrayLike, *, check_limits: bool = True) -> np.ndarray:
+        """Validate joint values: (n,) or (B, n), finite, within limits → float array (B, n)."""
+        Q = np.atleast_2d(np.asarray(q, dtype=float))
+        if Q.ndim != 2 or Q.shape[1] != self.n_joints:
+            raise MeasurementError(
+                f"joint vector of shape {np.shape(q)} for robot '{self.name}': expected (n,) or (B, n) with "
+                f"n = {self.n_joints} actuated joints {list(self.joint_names)} (mimic joints are not inputs)")
+        bad = ~np.isfinite(Q)
+        if bad.any():
+            b, j = np.argwhere(bad)[0]
+            raise MeasurementError(f"joint '{self.joint_names[j]}' of robot '{self.name}' is {Q[b, j]} "
+                                   f"(configuration {b}); drop or repair the reading before FK")
+        if check_limits:
+            out = (Q < self.lower - LIMIT_TOLERANCE) | (Q > self.upper + LIMIT_TOLERANCE)
+            if out.any():
+                b, j = np.argwhere(out)[0]
+                raise MeasurementError(
+                    f"joint '{self.joint_names[j]}' of robot '{self.name}' = {Q[b, j]:.6g} is outside its limits "
+                    f"[{self.lower[j]:.6g}, {self.upper[j]:.6g}] (configuration {b}); check the units (rad / m) "
+                    "and the encoder offset")
+        return Q
+
+    def all_joint_values(self, q: ArrayLike, *, check_limits: bool = True) -> dict[str, np.ndarray]:
+        """Every movable joint (mimic joints included) for ``q``: name → (B,) values."""
+        Q = self._all(self.check_joints(q, check_limits=check_limits)).cpu().numpy()
+        return {name: Q[:, i] for i, name in enumerate(self._pk_joints)}
+
+    # ------------------------------------------------------------ kinematics
+    def fk_matrices(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> np.ndarray:
+        """``B_T_L`` as (B, 4, 4) homogeneous matrices for B configurations (one batched FK)."""
+        link = self._check_link(link or self.tool_link)
+        Q = self.check_joints(q, check_limits=check_limits)
+        idx = self._chain.frame_to_idx[link]
+        with torch.no_grad():
+            T = self._chain.forward_kinematics_tensor(self._all(Q))[idx]
+        return T.cpu().numpy()
+
+    def fk_batch(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> list[gtsam.Pose3]:
+        """``B_T_L`` as Pose3 for each of B configurations."""
+        return [gtsam.Pose3(T) for T in self.fk_matrices(q, link, check_limits=check_limits)]
+
+    def fk(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> gtsam.Pose3:
+        """``B_T_L`` for one configuration ``q`` of shape (n,)."""
+        return self.fk_batch(self._single(q), link, check_limits=check_limits)[0]
+
+    def jacobian_batch(self, q: ArrayLike, link: str | None = None, L_T_X: gtsam.Pose3 | None = None, *,
+                       check_limits: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``B_T_X`` (B, 4, 4) and body Jacobians (B, 6, n) in [ω; v] of frame X = L · L_T_X."""
+        link = self._check_link(link or self.tool_link)
+        Q = self.check_joints(q, check_limits=check_limits)
+        serial, cols = self._serial_chain(link)
+        with torch.no_grad():
+            J_world, T = serial.jacobian(self._all(Q)[:, cols], ret_eef_pose=True)  # [v; ω] world, (B, 6, m)
+            Rt = T[:, :3, :3].transpose(1, 2)
+            J_body = torch.cat([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], dim=1) @ self._M[cols]
+        T_np, J_np = T.cpu().numpy(), J_body.cpu().numpy()
+        if L_T_X is not None:
+            T_np = T_np @ L_T_X.matrix()
+            J_np = se3.adjoint(L_T_X.inverse()) @ J_np
+        return T_np, J_np
+
+    def jacobian(self, q: ArrayLike, link: str | None = None, L_T_X: gtsam.Pose3 | None = None, *,
+                 check_limits: bool = True) -> tuple[gtsam.Pose3, np.ndarray]:
+        """``(B_T_X, J)`` for one configuration: ``T(q + dq) ≈ T(q) Exp(J dq)``, J of shape (6, n)."""
+        T, J = self.jacobian_batch(self._single(q), link, L_T_X, check_limits=check_limits)
+        return gtsam.Pose3(T[0]), J[0]
+
+    def pose_covariance(self, q: ArrayLike, cov_q: ArrayLike, link: str | None = None,
+                        L_T_X: gtsam.Pose3 | None = None) -> tuple[gtsam.Pose3, np.ndarray]:
+        """``(B_T_X, J Σq Jᵀ)``: first-order body-frame 6×6 covariance from joint noise.
+
+        ``cov_q`` is an (n, n) joint covariance or (n,) joint standard deviations.
+        """
+        C = np.asarray(cov_q, dtype=float)
+        if C.shape == (self.n_joints,):
+            C = np.diag(C ** 2)
+        if C.shape != (self.n_joints, self.n_joints) or not np.all(np.isfinite(C)):
+            raise MeasurementError(f"cov_q must be finite with shape ({self.n_joints},) (sigmas) or "
+                                   f"({self.n_joints}, {self.n_joints}) for joints {list(self.joint_names)}, "
+                                   f"got shape {C.shape}")
+        if not np.allclose(C, C.T) or np.linalg.eigvalsh(C).min() < -1e-15:
+            raise MeasurementError("cov_q must be symmetric positive semi-definite")
+        T, J = self.jacobian(q, link, L_T_X)
+        return T, J @ C @ J.T
+
+    def inverse_kinematics(self, B_T_target: gtsam.Pose3, q0: ArrayLike, link: str | None = None, *,
+                           tol: float = 1e-10, max_iter: int = 200, damping: float = 1e-4,
+                           max_step: float = 0.2) -> np.ndarray:
+        """Joint vector with ``fk(q, link) == B_T_target``: damped Gauss–Newton on the body error
+        ``Local(T(q), target)``, steps of at most ``max_step`` per joint, clamped to the joint
+        limits, started at ``q0``."""
+        q = np.clip(self.check_joints(q0, check_limits=False)[0], self.lower, self.upper)
+        for _ in range(max_iter):
+            T, J = self.jacobian(q, link)
+            err = T.localCoordinates(B_T_target)
+            if err @ err < tol ** 2:
+                return q
+            dq = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), err)
+            dq *= min(1.0, max_step / max(np.max(np.abs(dq)), 1e-300))
+            q = np.clip(q + dq, self.lower, self.upper)
+        raise ModelError(f"inverse kinematics of '{link or self.tool_link}' on robot '{self.name}' did not converge "
+                         f"(body error {np.linalg.norm(err):.3g}); the target is out of reach or q0 is too far")
+
+    # ------------------------------------------------------------- geometry
+    def visual_mesh(self, link: str) -> trimesh.Trimesh:
+        """The link's visual geometry as one mesh in link coordinates, in metres (URDF ``scale`` applied)."""
+        link = self._check_link(link)
+        parts = []
+        for v in (v for v in self.description.visuals if v.link == link):
+            if v.kind == "mesh":
+                m = trimesh.load(v.mesh_path, force="mesh")
+                m.apply_transform(np.diag(np.append(v.scale, 1.0)))
+            elif v.kind == "box":
+                m = trimesh.creation.box(extents=v.size)
+            elif v.kind == "cylinder":
+                m = trimesh.creation.cylinder(radius=v.size[0], height=v.size[1])
+            else:
+                m = trimesh.creation.icosphere(radius=v.size[0])
+            m.apply_transform(v.L_T_V.matrix())
+            parts.append(m)
+        if not parts:
+            raise ModelError(f"link '{link}' of robot '{self.name}' has no <visual> geometry")
+        return trimesh.util.concatenate(parts)
+
+    # -------------------------------------------------------------- helpers
+    def _check_link(self, link: str) -> str:
+        if link not in self._chain.frame_to_idx:
+            raise ModelError(f"link '{link}' is not in robot '{self.name}'; its links are {list(self.links)}")
+        return link
+
+    def _single(self, q: ArrayLike) -> np.ndarray:
+        q_ = np.asarray(q, dtype=float)
+        if q_.ndim != 1:
+            raise MeasurementError(f"expected one joint vector of shape ({self.n_joints},), got {q_.shape}; "
+                                   "use the *_batch methods for several configurations")
+        return q_[None]
+
+    def _all(self, Q: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(Q, dtype=torch.float64, device=self.device) @ self._M.T + self._c
+
+    def _serial_chain(self, link: str) -> tuple[pk.SerialChain, list[int]]:
+        if link not in self._serial:
+            serial = pk.SerialChain(self._chain, link, dtype=torch.float64, device=self.device)
+            self._serial[link] = (serial, [self._pk_joints.index(n) for n in serial.get_joint_parameter_names()])
+        return self._serial[link]
