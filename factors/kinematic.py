@@ -18,7 +18,7 @@ than six joints, or at a singular configuration, ``J Σq Jᵀ`` is rank-deficien
 
 from __future__ import annotations
 
-from functools import partial
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
@@ -26,7 +26,12 @@ from numpy.typing import ArrayLike
 
 from manipgraph import se3
 from manipgraph.errors import FactorError
-from manipgraph.robots.model import RobotModel
+from manipgraph.factors.base import Factor, custom_factor, distinct_keys
+
+if TYPE_CHECKING:  # the model is passed in; importing it here would pull torch into every factor import
+    from manipgraph.robots.model import RobotModel
+
+FAMILY = "kinematic"
 
 DEFAULT_SIGMA_FLOOR = 1e-6  # rad and m
 
@@ -42,18 +47,18 @@ def kinematic_noise(robot: RobotModel, q: np.ndarray, sigma_q: ArrayLike, link: 
 
 def kinematic_pose_factor(key_G: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
                           W_T_Base: gtsam.Pose3 | None = None, link: str | None = None,
-                          sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> gtsam.PriorFactorPose3:
+                          sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> Factor:
     """Prior on G at ``W_T_Base · FK(q_meas)`` with noise J Σq Jᵀ (body frame of G)."""
     q = robot.check_joints(q_meas)[0]
     B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor)
     W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
-    return gtsam.PriorFactorPose3(key_G, W_T_G, noise)
+    return Factor(FAMILY, gtsam.PriorFactorPose3(distinct_keys(FAMILY, key_G=key_G)[0], W_T_G, noise))
 
 
 def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, robot: RobotModel,
                                  q_meas: ArrayLike, sigma_q: ArrayLike, *, link: str | None = None,
                                  b0: ArrayLike | None = None,
-                                 sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> gtsam.CustomFactor:
+                                 sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> Factor:
     """Factor on (G: Pose3, W_T_Base: Pose3, b: Vector(n)) for one joint reading.
 
     Residual ``r = Log((W_T_Base · FK(q_meas − b))⁻¹ · G)`` (6,), Jacobians
@@ -66,30 +71,34 @@ def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, rob
     ``b0`` (default zeros) is where the noise model's Jacobian is evaluated.
     """
     q = robot.check_joints(q_meas)[0]
-    if len({key_G, key_base, key_offset}) != 3:
-        raise FactorError("kinematic_calibration_factor needs three distinct keys (G, base, joint offsets)")
+    keys = distinct_keys(FAMILY, key_G=key_G, key_base=key_base, key_offset=key_offset)
     b0_ = np.zeros(robot.n_joints) if b0 is None else np.asarray(b0, dtype=float)
     if b0_.shape != (robot.n_joints,) or not np.all(np.isfinite(b0_)):
         raise FactorError(f"b0 must be {robot.n_joints} finite joint offsets {list(robot.joint_names)}, "
                           f"got shape {b0_.shape}")
     _, noise = kinematic_noise(robot, robot.check_joints(q - b0_, check_limits=False)[0], sigma_q, link,
                                sigma_floor)
-    return gtsam.CustomFactor(noise, [key_G, key_base, key_offset],
-                              partial(_calibration_error, robot, link, q, key_G, key_base, key_offset))
+
+    def evaluate(values: gtsam.Values, want_H: bool):
+        return _calibration_error(robot, link, q, keys, values, want_H)
+
+    return custom_factor(keys, [6, 6, robot.n_joints], noise, evaluate, FAMILY)
 
 
 def joint_offset_prior(key_offset: int, sigma_b: ArrayLike, n: int, mean: ArrayLike | None = None
-                       ) -> gtsam.PriorFactorVector:
+                       ) -> Factor:
     """Prior N(mean, diag σ_b²) on the joint-offset vector b (rad / m), mean zeros by default."""
     sig = np.broadcast_to(np.asarray(sigma_b, dtype=float), (n,)).copy()
     mu = np.zeros(n) if mean is None else np.asarray(mean, dtype=float)
     if mu.shape != (n,) or not (np.all(np.isfinite(sig)) and np.all(sig > 0) and np.all(np.isfinite(mu))):
         raise FactorError(f"joint_offset_prior needs {n} positive sigmas and a finite mean of shape ({n},)")
-    return gtsam.PriorFactorVector(key_offset, mu, gtsam.noiseModel.Diagonal.Sigmas(sig))
+    return Factor(FAMILY, gtsam.PriorFactorVector(distinct_keys(FAMILY, key_offset=key_offset)[0], mu,
+                                                  gtsam.noiseModel.Diagonal.Sigmas(sig)))
 
 
-def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, key_G: int, key_base: int,
-                       key_offset: int, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, keys: list[int],
+                       values: gtsam.Values, want_H: bool):
+    key_G, key_base, key_offset = keys
     G = values.atPose3(key_G)
     W_T_Base = values.atPose3(key_base)
     b = np.asarray(values.atVector(key_offset), dtype=float)
@@ -99,12 +108,8 @@ def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, 
     F, J_F = robot.jacobian(q_meas - b, link, check_limits=False)
     E = W_T_Base.compose(F).between(G)
     r = se3.logmap(E)
-    if H is not None:
-        Jr_inv = np.asarray(gtsam.Pose3.LogmapDerivative(E))
-        Jr_inv_Ad = Jr_inv @ se3.adjoint(E.inverse())
-        blocks = [Jr_inv, -Jr_inv_Ad @ se3.adjoint(F.inverse()), Jr_inv_Ad @ J_F]
-        for i, (Ji, dim) in enumerate(zip(blocks, (6, 6, q_meas.size))):
-            if Ji.shape != (r.size, dim):
-                raise FactorError(f"kinematic factor Jacobian {i} has shape {Ji.shape}, expected {(r.size, dim)}")
-            H[i] = Ji
-    return r
+    if not want_H:
+        return r, None
+    Jr_inv = np.asarray(gtsam.Pose3.LogmapDerivative(E))
+    Jr_inv_Ad = Jr_inv @ se3.adjoint(E.inverse())
+    return r, [Jr_inv, -Jr_inv_Ad @ se3.adjoint(F.inverse()), Jr_inv_Ad @ J_F]

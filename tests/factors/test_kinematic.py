@@ -28,7 +28,7 @@ def random_q(robot, rng, margin=0.8):
 
 def test_calibration_factor_jacobians_at_20_configurations(arm):
     def build(rng):
-        f = kinematic_calibration_factor(G(0), W(0), B(0), arm, random_q(arm, rng), np.full(8, 1e-2))
+        f = kinematic_calibration_factor(G(0), W(0), B(0), arm, random_q(arm, rng), np.full(8, 1e-2)).factor
         v = gtsam.Values()
         v.insert(G(0), se3.random_pose(rng, 1.0, 0.5))
         v.insert(W(0), se3.random_pose(rng, 1.0, 0.5))
@@ -42,7 +42,7 @@ def test_single_joint_gripper_factor_jacobians():
     robot = robotiq_2f_85()
 
     def build(rng):
-        f = kinematic_calibration_factor(G(1), W(1), B(1), robot, rng.uniform(0.1, 0.7, 1), [1e-3], sigma_floor=1e-3)
+        f = kinematic_calibration_factor(G(1), W(1), B(1), robot, rng.uniform(0.1, 0.7, 1), [1e-3], sigma_floor=1e-3).factor
         v = gtsam.Values()
         v.insert(G(1), se3.random_pose(rng, 0.3, 0.05))
         v.insert(W(1), se3.random_pose(rng, 0.3, 0.05))
@@ -56,6 +56,8 @@ def test_pose_factor_is_prior_with_propagated_covariance(arm, rng):
     q = random_q(arm, rng)
     W_T_Base = se3.random_pose(rng, 0.5, 0.5)
     f = kinematic_pose_factor(G(0), arm, q, SIGMA_Q, W_T_Base=W_T_Base)
+    assert f.family == "kinematic"
+    f = f.factor
     assert f.prior().equals(W_T_Base * arm.fk(q), 1e-12)
     _, cov = arm.pose_covariance(q, SIGMA_Q)
     R = f.noiseModel().R()
@@ -69,7 +71,7 @@ def test_residual_is_zero_at_truth_and_matches_joint_noise(arm, rng):
     v.insert(G(0), base * arm.fk(q))
     v.insert(W(0), base)
     v.insert(B(0), b)
-    f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q + b, SIGMA_Q, b0=b)
+    f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q + b, SIGMA_Q, b0=b).factor
     assert np.abs(f.unwhitenedError(v)).max() < 1e-12
 
 
@@ -92,13 +94,13 @@ def test_calibration_recovers_joint_offsets_and_base_offset(arm):
     sigma_touch, sigma_base, sigma_b = mm(0.2), np.r_[np.full(3, deg(2.0)), np.full(3, 0.02)], np.r_[np.full(7, deg(2.0)), 1e-3]
     graph, init = gtsam.NonlinearFactorGraph(), gtsam.Values()
     graph.add(gtsam.PriorFactorPose3(W(0), base_nominal, gtsam.noiseModel.Diagonal.Sigmas(sigma_base)))
-    graph.add(joint_offset_prior(B(0), sigma_b, 8))
+    graph.add(joint_offset_prior(B(0), sigma_b, 8).factor)
     for t in range(40):
         q_true = random_q(arm, rng, 0.7)
         q_true[7] = 0.02
         p_W = (base_true * arm.fk(q_true)).transformFrom(p_G) + rng.normal(0.0, sigma_touch, 3)
         q_meas = q_true + b_true + rng.normal(0.0, SIGMA_Q)
-        graph.add(kinematic_calibration_factor(G(t), W(0), B(0), arm, q_meas, SIGMA_Q))
+        graph.add(kinematic_calibration_factor(G(t), W(0), B(0), arm, q_meas, SIGMA_Q).factor)
         graph.add(touch_factor(G(t), p_G, p_W, sigma_touch))
         init.insert(G(t), base_nominal * arm.fk(q_meas))
     init.insert(W(0), base_nominal)
@@ -130,7 +132,7 @@ def test_bad_inputs_raise_before_gtsam(arm):
         kinematic_calibration_factor(G(0), W(0), B(0), arm, np.zeros(7), SIGMA_Q)
     with pytest.raises(MeasurementError, match="joint 'panda_joint2' .* is nan"):
         kinematic_pose_factor(G(0), arm, np.r_[0, np.nan, np.zeros(6)], SIGMA_Q)
-    with pytest.raises(FactorError, match="three distinct keys"):
+    with pytest.raises(FactorError, match="key_base and key_G are the same key"):
         kinematic_calibration_factor(G(0), G(0), B(0), arm, q, SIGMA_Q)
     with pytest.raises(FactorError, match="b0 must be 8 finite"):
         kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q, b0=np.zeros(3))
@@ -140,7 +142,7 @@ def test_bad_inputs_raise_before_gtsam(arm):
         kinematic_pose_factor(G(0), arm, q, SIGMA_Q, sigma_floor=0.0)
     with pytest.raises(FactorError, match="positive sigmas"):
         joint_offset_prior(B(0), -1.0, 8)
-    f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q)
+    f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q).factor
     v = gtsam.Values()
     v.insert(G(0), arm.fk(q))
     v.insert(W(0), gtsam.Pose3())

@@ -1,0 +1,154 @@
+"""Silhouette factor: SilRef's ray–point formulation (SilRef eq. 1) between camera C and object X.
+
+A detection mask becomes unit rays ``r_j`` through the camera centre
+(:class:`manipgraph.records.SilhouetteRays`, camera frame), one per mask pixel
+— all of them, as ``manipgraph.frontends.silhouette.mask_to_rays`` gives by
+default: boundary pixels alone would leave the interior points unexplained.  The model's
+surface samples ``p_i`` (object frame) are carried into the camera frame,
+``q_i = W_T_C⁻¹ W_T_O p_i``, and only the visible ones ``P*`` (back-face
+culling and self-occlusion, :meth:`ObjectModel.visible`) take part.  The
+distance of a point from a ray is that from its projection on the ray,
+``‖(r·q) r − q‖``.  SilRef eq. 1 sums both directions, each averaged:
+
+    ½ mean_{q ∈ P*} min_r ‖(r·q) r − q‖  +  ½ mean_{r ∈ R} min_{q ∈ P*} ‖(r·q) r − q‖
+
+so every ray is explained by a visible point and every visible point by a
+ray.  SilRef's visible points come from rendering, one per pixel, so a ray that
+meets the object has a visible point exactly on it.  This factor reproduces
+that without a renderer: the rays are cast against the model mesh at the
+current poses, a ray that hits is explained (zero residual, zero Jacobian),
+and a ray that misses is matched to its nearest visible surface sample.
+Likewise a rendered point inside the detected mask lies on its own pixel's
+ray; here a visible sample counts as inside — explained — when its direction
+is within half a pixel diagonal of its nearest ray (the rays' median
+nearest-neighbour angle / √2), and one outside is matched to its nearest ray.
+Without these two rules each direction would keep a floor at the truth (the
+sample spacing, the pixel footprint) that is one-sided at the silhouette's
+edge and biases depth.  Choose ``n_samples`` so that the samples on the
+visible side are about as dense as the rays; they stand in for the rendered
+contour.
+
+In Gauss–Newton form:
+
+* the distance becomes the 2-vector ``Bᵣᵀ q`` of the point's offset across the
+  ray (``Bᵣ`` a fixed orthonormal basis of the plane ⊥ r), smooth at zero
+  where the norm is not;
+* the averages become the weights ``1/√(2|R|)`` and ``1/√(2|P*|)`` on the rows,
+  so the whitened cost is ``(1/σ²)`` times SilRef's loss with squared
+  distances, independent of how many pixels or samples there are — ``σ``
+  (the record's ``sigma``, metres) is the RMS ray–point distance of the
+  silhouette as a whole, not a per-pixel noise.
+
+Correspondences (nearest ray of each visible point outside the mask, nearest
+visible point of each missing ray), the hits and the visible set are
+recomputed at every evaluation — hence at every linearization — and held
+constant in the Jacobian.  "Nearest" is by angle between the ray and the point's direction
+(k-d trees on unit vectors), which ranks as the ray–point distance does while
+the object's depth extent is small against its distance.
+
+Jacobians.  A row ``bᵀ q`` with ``q = W_T_C⁻¹ W_T_O p_O`` has, for right
+perturbations [ω; v], the rows ``[b × q, −b]`` for C and ``[p_O × g, g]`` with
+``g = R_COᵀ b`` for X (the contraction of
+:func:`manipgraph.se3.relative_points`'s point Jacobians with ``b``), computed
+only for the pairs that are not zero.
+
+Residual dimension, fixed at construction: ``2·(|R| + n_samples)`` — two rows
+per ray, then two rows per model sample.  The rows of a ray that hits the
+object and of a sample that is inside the mask or not visible at the current
+poses are zero with zero Jacobian.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from manipgraph import se3
+from manipgraph.errors import ModelError
+from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
+from manipgraph.factors.surface import check_record
+from manipgraph.factors.vision import VisibleSurface, camera_in_object
+from manipgraph.objects.model import raycasting_scene
+from manipgraph.records import SilhouetteRays
+
+SILHOUETTE = "silhouette"
+DEFAULT_SAMPLES = 1000
+
+
+def silhouette(C: int, X: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
+               robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
+    """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``)."""
+    keys = distinct_keys(SILHOUETTE, C=C, X=X)
+    check_record(rays, SilhouetteRays, SILHOUETTE, "rays")
+    surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
+    kernel = SilhouetteResidual(rays.d_C, surface, keys)
+    noise = noise_model(sigmas=[rays.sigma], dim=kernel.dim, robust=robust, robust_k=robust_k,
+                        field=f"{SILHOUETTE}: rays.sigma")
+    return custom_factor(keys, [se3.POSE_DIM, se3.POSE_DIM], noise, kernel.evaluate, SILHOUETTE)
+
+
+class SilhouetteResidual:
+    """The vectorised residual and Jacobians of :func:`silhouette` (one call per evaluation)."""
+
+    def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys):
+        self.d_C = np.ascontiguousarray(d_C, dtype=float)
+        self.B = ray_bases(self.d_C)
+        self.ray_tree = cKDTree(self.d_C)
+        spacing = np.median(self.ray_tree.query(self.d_C, k=2)[0][:, 1]) if len(self.d_C) > 1 else 0.0
+        self.inside = spacing / np.sqrt(2.0)
+        mesh = getattr(surface.model, "mesh", None)
+        if mesh is None or not hasattr(mesh, "faces"):
+            raise ModelError(f"{surface.family}: model has no triangle mesh (model.mesh) to cast the rays against")
+        self.scene = raycasting_scene(mesh)
+        self.surface = surface
+        self.keys = keys
+        self.n_rays, self.n_points = self.d_C.shape[0], len(surface)
+        self.dim = 2 * (self.n_rays + self.n_points)
+
+    def hits(self, O_T_C: gtsam.Pose3) -> np.ndarray:
+        """Boolean (|R|,): which rays meet the object at the relative pose ``O_T_C``."""
+        rays = np.empty((self.n_rays, 6), dtype=np.float32)
+        rays[:, :3] = se3.translation(O_T_C)
+        rays[:, 3:] = self.d_C @ se3.rotation(O_T_C).T
+        return self.scene.test_occlusions(o3d.core.Tensor(rays)).numpy()
+
+    def evaluate(self, values: gtsam.Values, want_H: bool):
+        W_T_C, W_T_O = values.atPose3(self.keys[0]), values.atPose3(self.keys[1])
+        visible = np.flatnonzero(self.surface.checked_mask(camera_in_object(W_T_C, W_T_O), self.keys))
+        missed = np.flatnonzero(~self.hits(W_T_O.between(W_T_C)))
+        p_O = self.surface.points_O[visible]
+        q_C = se3.relative_points(W_T_O, W_T_C, p_O)
+        u_C = q_C / np.maximum(np.linalg.norm(q_C, axis=1, keepdims=True), 1e-12)
+        gap, ray_of_point = self.ray_tree.query(u_C)
+        outside = np.flatnonzero(gap > self.inside)
+        point_of_ray = cKDTree(u_C).query(self.d_C[missed])[1]
+
+        # One (ray basis, visible point) pair per non-zero 2-row block: the missed rays, then the points outside.
+        block = np.concatenate([missed, self.n_rays + visible[outside]])
+        point = np.concatenate([point_of_ray, outside])
+        weight = np.concatenate([np.full(missed.size, 1.0 / np.sqrt(2.0 * self.n_rays)),
+                                 np.full(outside.size, 1.0 / np.sqrt(2.0 * visible.size))])
+        B = weight[:, None, None] * self.B[np.concatenate([missed, ray_of_point[outside]])]
+        q = q_C[point]
+        r = np.zeros((self.dim // 2, 2))
+        r[block] = np.einsum("nkj,nj->nk", B, q)
+        if not want_H:
+            return r.ravel(), None
+        H_C, H_X = np.zeros((2, self.dim // 2, 2, se3.POSE_DIM))
+        H_C[block, :, :3] = np.cross(B, q[:, None, :])
+        H_C[block, :, 3:] = -B
+        g = B @ se3.rotation(W_T_C.between(W_T_O))
+        H_X[block, :, :3] = np.cross(p_O[point][:, None, :], g)
+        H_X[block, :, 3:] = g
+        return r.ravel(), [H_C.reshape(-1, se3.POSE_DIM), H_X.reshape(-1, se3.POSE_DIM)]
+
+
+def ray_bases(d: np.ndarray) -> np.ndarray:
+    """(N, 2, 3): rows ``b1, b2`` an orthonormal basis of the plane perpendicular to each unit ray ``d``."""
+    helper = np.zeros_like(d)
+    helper[np.arange(d.shape[0]), np.argmin(np.abs(d), axis=1)] = 1.0
+    b1 = np.cross(d, helper)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    return np.stack([b1, np.cross(d, b1)], axis=1)

@@ -1,0 +1,176 @@
+"""What the surface factors share: points fixed in a sensor frame, carried into the object frame, against the SDF.
+
+A tactile contact, a tactile patch point and a proximity hit or free-space
+sample are all points ``p_S`` fixed in a sensor frame S.  Through the chain
+
+    p_O = O_T_S · p_S,    O_T_S = W_T_O⁻¹ · W_T_G · G_T_S
+
+they land in the object frame O, where the object model's signed distance
+``d(p_O)`` (positive outside, metres) says how far they are from the surface.
+The gripper pose ``W_T_G`` (key G) and the object pose ``W_T_O`` (key X) are
+variables; the sensor mount ``G_T_S`` is either fixed (a :class:`gtsam.Pose3`)
+or a third Pose3 variable (key S, an uncertain mount).
+
+Jacobians.  Every surface residual depends on the variables only through the
+relative pose ``O_T_S``.  A residual's Jacobian ``J_T`` with respect to a right
+perturbation of ``O_T_S`` (ξ = [ω; v]) gives each key's block by the adjoint
+(right perturbations of each pose in the chain):
+
+* gripper ``W_T_G Exp(ξ)``:  ``O_T_S Exp(Ad(S_T_G) ξ)``   →  ``J_G = J_T Ad(S_T_G)``
+* object  ``W_T_O Exp(ξ)``:  ``O_T_S Exp(−Ad(S_T_O) ξ)``  →  ``J_X = −J_T Ad(S_T_O)``
+* mount   ``G_T_S Exp(ξ)``:  ``O_T_S Exp(ξ)``             →  ``J_S = J_T``
+
+For a signed distance, ``J_T = ∇dᵀ ∂(O_T_S p_S)/∂ξ = ∇dᵀ [−R_OS [p_S]×, R_OS]``
+(the point Jacobian of :func:`manipgraph.se3.transform_points`), which
+:meth:`SensorPoints.rows` evaluates as ``[p_S × g_S, g_S]`` with
+``g_S = R_OSᵀ ∇d`` on coordinate-major (3, N) arrays instead of forming the
+(N, 3, 6) point Jacobians: the same numbers (checked against
+:func:`manipgraph.se3.relative_points` in ``tests/factors/test_tactile_contact.py``)
+at a fraction of the cost for a 1,000-point patch.  Observability is whatever these rows span:
+coplanar contacts or a flat patch constrain exactly the directions they
+observe, with no special casing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from manipgraph import se3
+from manipgraph.errors import FactorError, ModelError
+
+POSE_DIM = se3.POSE_DIM
+
+
+def check_key(key, name: str, family: str) -> int:
+    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
+        raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
+                          f"got {key!r}")
+    return int(key)
+
+
+def check_record(record, cls: type, family: str, name: str):
+    """The record itself if it is a validated ``cls`` (``manipgraph.records``), else a :class:`FactorError`."""
+    if not isinstance(record, cls):
+        raise FactorError(f"{family}: {name} must be a manipgraph.records.{cls.__name__}, got {type(record).__name__}; "
+                          f"build one with manipgraph.records.{cls.__name__}(...) so it is validated first")
+    return record
+
+
+def check_positive(value, name: str, family: str) -> float:
+    """A finite float > 0, or a :class:`FactorError` naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not np.isfinite(v) or v <= 0.0:
+        raise FactorError(f"{family}: {name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+def check_model(model, family: str):
+    """An object model whose ``sdf_and_gradient`` answers (N,) distances and (N, 3) gradients for (N, 3) points."""
+    query = getattr(model, "sdf_and_gradient", None)
+    if not callable(query):
+        raise ModelError(f"{family}: model must be a manipgraph ObjectModel with sdf_and_gradient(p_O), "
+                         f"got {type(model).__name__}; use manipgraph.objects.get(name)")
+    d, grad = query(np.zeros((2, 3)))
+    if np.shape(d) != (2,) or np.shape(grad) != (2, 3):
+        raise ModelError(f"{family}: model.sdf_and_gradient returned shapes {np.shape(d)} and {np.shape(grad)} "
+                         "for 2 points; expected (2,) and (2, 3)")
+    return model
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out[0:3] = a × b`` point by point for coordinate-major (3, N) arrays (contiguous rows: fast at N = 1,000)."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The chain at one set of values: ``O_T_S`` and the adjoints that map ``J_T`` to each key.
+
+    ``adjoints_T`` stacks the transposed maps of all keys, (6·K, 6):
+    ``[J_1ᵀ; …; J_Kᵀ] = adjoints_T J_Tᵀ`` in one product.
+    """
+
+    O_T_S: gtsam.Pose3
+    R_OS: np.ndarray
+    t_OS: np.ndarray
+    adjoints_T: np.ndarray
+
+    def to_keys(self, J_T: np.ndarray) -> list[np.ndarray]:
+        """Each key's Jacobian block (M, 6) from ``J_T`` (M, 6) w.r.t. a right perturbation of ``O_T_S``."""
+        stacked = self.adjoints_T @ J_T.T
+        return [stacked[i:i + POSE_DIM].T for i in range(0, stacked.shape[0], POSE_DIM)]
+
+
+class SensorChain:
+    """Keys and mount of a sensor on a gripper observing an object: ``W_T_G`` (G), ``W_T_O`` (X), ``G_T_S``.
+
+    ``mount`` is the sensor pose on the gripper: a :class:`gtsam.Pose3` held
+    fixed, or the key of a Pose3 variable when the mount itself is uncertain
+    (a hand-eye or finger-offset calibration).  ``keys`` is ``(G, X)`` or
+    ``(G, X, S)``; every key is a pose (6 columns).
+    """
+
+    def __init__(self, family: str, G_key, X_key, mount):
+        keys = [check_key(G_key, "G_key", family), check_key(X_key, "X_key", family)]
+        if isinstance(mount, gtsam.Pose3):
+            if not np.all(np.isfinite(mount.matrix())):
+                raise FactorError(f"{family}: mount contains NaN or inf")
+            self.G_T_S: gtsam.Pose3 | None = mount
+            self._Ad_SG_T = np.ascontiguousarray(se3.adjoint(mount.inverse()).T)
+        elif isinstance(mount, (int, np.integer)) and not isinstance(mount, (bool, np.bool_)):
+            keys.append(check_key(mount, "mount", family))
+            self.G_T_S = None
+        else:
+            raise FactorError(f"{family}: mount must be the sensor pose on the gripper G_T_S as a gtsam.Pose3 "
+                              f"(fixed) or the key of a Pose3 variable (uncertain mount), got {type(mount).__name__}")
+        if len(set(keys)) != len(keys):
+            names = [gtsam.DefaultKeyFormatter(k) for k in keys]
+            raise FactorError(f"{family}: keys {names} (gripper, object{', mount' if len(keys) == 3 else ''}) "
+                              "must be distinct variables")
+        self.keys = tuple(keys)
+        self.dims = (POSE_DIM,) * len(keys)
+
+    def frames(self, values: gtsam.Values) -> Frames:
+        """The chain at ``values``."""
+        W_T_G = values.atPose3(self.keys[0])
+        W_T_O = values.atPose3(self.keys[1])
+        G_T_S = self.G_T_S if self.G_T_S is not None else values.atPose3(self.keys[2])
+        O_T_S = W_T_O.between(W_T_G).compose(G_T_S)
+        blocks = [self._Ad_SG_T if self.G_T_S is not None else se3.adjoint(G_T_S.inverse()).T,
+                  -se3.adjoint(O_T_S.inverse()).T]
+        if self.G_T_S is None:
+            blocks.append(np.eye(POSE_DIM))
+        return Frames(O_T_S=O_T_S, R_OS=O_T_S.rotation().matrix(), t_OS=O_T_S.translation(),
+                      adjoints_T=np.vstack(blocks))
+
+
+class SensorPoints:
+    """(N, 3) points fixed in the sensor frame S of a :class:`SensorChain`.
+
+    They are stored coordinate-major, (3, N); :meth:`in_object` returns the
+    (N, 3) transpose of such an array, so the SDF and the Jacobian rows work on
+    contiguous coordinate columns.
+    """
+
+    def __init__(self, p_S: np.ndarray):
+        self._S = np.ascontiguousarray(np.asarray(p_S, dtype=float).T)
+
+    def in_object(self, frames: Frames) -> np.ndarray:
+        """``p_O = O_T_S p_S`` (N, 3) at the chain's current frames."""
+        return (frames.R_OS @ self._S + frames.t_OS[:, None]).T
+
+    def rows(self, frames: Frames, g_O: np.ndarray) -> list[np.ndarray]:
+        """Jacobian blocks (N, 6) per key of N scalar residuals ``r_i(p_O,i)`` with gradients ``g_O = ∂r/∂p_O`` (N, 3)."""
+        J_T = np.empty((POSE_DIM, self._S.shape[1]))  # transposed: (6, N)
+        J_T[3:] = frames.R_OS.T @ g_O.T
+        cross_rows(self._S, J_T[3:], J_T)
+        return frames.to_keys(J_T.T)

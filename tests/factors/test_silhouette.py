@@ -1,0 +1,148 @@
+"""Silhouette factor (SilRef eq. 1): zero at the true silhouette, convergence, Jacobians, fixed dimension, bad input."""
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import C, X
+
+import manipgraph as mg
+from manipgraph import se3
+from manipgraph.errors import FactorError, MeasurementError
+from manipgraph.factors.silhouette import ray_bases, silhouette
+from manipgraph.factors.vision import VisibleSurface, camera_in_object
+from manipgraph.frontends.sensor_models import Raycaster
+from manipgraph.frontends.silhouette import mask_to_rays, render_silhouette
+from manipgraph.records import SilhouetteRays
+from manipgraph.testing import check_jacobians_random
+
+SIGMA = 1e-3
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def box():
+    """A 60 × 40 × 30 mm box: no rotational symmetry a small perturbation could hide in."""
+    return mg.objects.Box([0.06, 0.04, 0.03])
+
+
+def _values(W_T_C, W_T_O, camera=C(0)):
+    v = gtsam.Values()
+    v.insert(camera, W_T_C)
+    v.insert(X(0), W_T_O)
+    return v
+
+
+def _rendered_rays(model, W_T_C, W_T_O, stride=2):
+    """The front-end chain: the model's true mask in a 640×480 pinhole image, then a ray per ``stride``-th pixel."""
+    mask = render_silhouette(Raycaster(model), W_T_C.between(W_T_O), K, (480, 640))
+    return mask_to_rays(mask, SIGMA, stride=stride)
+
+
+def _rays_to_visible_samples(model, W_T_C, W_T_O, n, seed):
+    surface = VisibleSurface(model, n, seed, "truth")
+    q_C = se3.relative_points(W_T_O, W_T_C, surface.points_O[surface.mask(camera_in_object(W_T_C, W_T_O))])
+    return q_C / np.linalg.norm(q_C, axis=1, keepdims=True)
+
+
+def _view(rng, distance=0.3):
+    W_T_O = se3.random_pose(rng, sigma_rot=1.0, sigma_t=0.1)
+    eye = rng.normal(size=3)
+    return se3.look_at(W_T_O.transformFrom(distance * eye / np.linalg.norm(eye)), W_T_O.translation(), rng.normal(size=3)), W_T_O
+
+
+def test_residual_dimension_is_fixed_and_zero_at_the_truth_for_rays_through_the_visible_samples(rng, box):
+    W_T_C, W_T_O = _view(rng)
+    d_C = _rays_to_visible_samples(box, W_T_C, W_T_O, 400, seed=3)
+    f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=400, seed=3)
+    assert f.family == "silhouette" and f.keys == (C(0), X(0))
+    r = f.factor.unwhitenedError(_values(W_T_C, W_T_O))
+    assert r.shape == (2 * (len(d_C) + 400),)
+    assert np.max(np.abs(r)) < 1e-12
+    moved = f.factor.unwhitenedError(_values(W_T_C, W_T_O.compose(se3.expmap([0.05, 0, 0, 0.002, 0, 0]))))
+    assert moved.shape == r.shape and np.max(np.abs(moved)) > 1e-4
+
+
+def test_rendered_silhouette_is_fitted_best_at_the_truth(rng, box):
+    """Rays of a rendered mask: the loss is ~0 at the true pose and at least doubles at ±3 mm / ±3° on every axis."""
+    W_T_C, W_T_O = _view(rng)
+    rays = _rendered_rays(box, W_T_C, W_T_O)
+    assert 1000 < len(rays.d_C) < 5000
+    f = silhouette(C(0), X(0), rays, box, n_samples=2000)
+    rms = lambda T: np.sqrt(2.0 * f.factor.error(_values(W_T_C, T))) * SIGMA  # SilRef's loss as an RMS distance
+    at_truth = rms(W_T_O)
+    assert at_truth < 1e-4  # every ray hits the object; samples off their pixel by under half a pixel
+    for xi in np.concatenate([np.diag([np.radians(3.0)] * 3 + [0.003] * 3)] * 2) * np.repeat([1, -1], 6)[:, None]:
+        assert rms(W_T_O.compose(se3.expmap(xi))) > 2.0 * at_truth, xi
+
+
+def test_perturbed_pose_converges_back_with_two_cameras(rng, box):
+    """Two views 90° apart (SilRef: one silhouette leaves depth weak): LM from 4 mm / 4° back to the truth."""
+    W_T_O = se3.expmap([0.2, -0.4, 0.9, 0.5, 0.0, 0.1])
+    cameras = [se3.look_at(W_T_O.translation() + 0.3 * np.array(d), W_T_O.translation()) for d in
+               ([1.0, 0.0, 0.5], [0.0, 1.0, 0.5])]
+    graph, init = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for i, W_T_C in enumerate(cameras):
+        graph.add(gtsam.PriorFactorPose3(C(i), W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+        rays = _rendered_rays(box, W_T_C, W_T_O)
+        graph.add(silhouette(C(i), X(0), rays, box, n_samples=2000, seed=i).factor)
+        init.insert(C(i), W_T_C)
+    start = W_T_O.compose(se3.expmap(np.r_[np.radians([4.0, -3.0, 2.0]), [0.004, -0.003, 0.002]]))
+    init.insert(X(0), start)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(50)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, init, params).optimize().atPose3(X(0))
+    err0, err = se3.local(W_T_O, start), se3.local(W_T_O, est)
+    assert np.linalg.norm(err[3:]) < 0.25 * np.linalg.norm(err0[3:]) and np.linalg.norm(err[3:]) < 5e-4
+    assert np.linalg.norm(err[:3]) < 0.25 * np.linalg.norm(err0[:3]) and np.linalg.norm(err[:3]) < np.radians(1.0)
+
+
+def test_silhouette_jacobians(rng, box):
+    """Small sets (so nearest-neighbour ties under the ±1e-7 probe are improbable), rays partly off the object."""
+    cases = iter(["random"] * 14 + ["noise_free"] * 3 + ["on_axis"] * 3 + ["close"] * 4)
+
+    def build(rng):
+        case = next(cases)
+        W_T_C, W_T_O = _view(rng, distance=0.08 if case == "close" else 0.3)
+        if case == "on_axis":  # object centre on the optical axis, camera looking down a face normal
+            W_T_C = se3.look_at(W_T_O.transformFrom([0.0, 0.0, 0.3]), W_T_O.translation(), rng.normal(size=3))
+        truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
+        d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
+        if case != "noise_free":
+            d_C = d_C + rng.normal(0, 0.01, d_C.shape)
+            d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
+        seed = int(rng.integers(1000))
+        return silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80, seed=seed).factor, \
+            _values(W_T_C, truth if case == "noise_free" else W_T_O)
+
+    assert check_jacobians_random(build, n=24, seed=5, step=1e-7) == 24
+
+
+def test_ray_bases_are_orthonormal_and_perpendicular(rng):
+    d = rng.normal(size=(200, 3))
+    d[:3] = np.eye(3)  # axis-aligned rays: the helper axis must not be parallel
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    B = ray_bases(d)
+    assert np.allclose(np.einsum("nkj,nlj->nkl", B, B), np.eye(2))
+    assert np.allclose(np.einsum("nkj,nj->nk", B, d), 0.0)
+
+
+def test_camera_inside_the_object_is_refused(box):
+    f = silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), box, n_samples=50)
+    with pytest.raises(FactorError, match=r"silhouette: no model point is visible .*\['c0', 'x0'\]"):
+        f.factor.error(_values(gtsam.Pose3(), gtsam.Pose3()))
+
+
+@pytest.mark.parametrize("build, err, msg", [
+    (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 1.0], [np.nan, 0.0, 1.0]], sigma=SIGMA), MeasurementError, "d_C: contains NaN"),
+    (lambda m: SilhouetteRays(d_C=[[0.0, 1.0], [1.0, 0.0]], sigma=SIGMA), MeasurementError, r"d_C: expected shape \(N, 3\)"),
+    (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], sigma=SIGMA), MeasurementError, "d_C: zero-length direction at index 1"),
+    (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 2.0]], sigma=SIGMA), MeasurementError, "d_C: directions must be unit vectors"),
+    (lambda m: SilhouetteRays(d_C=np.zeros((0, 3)), sigma=SIGMA), MeasurementError, "d_C: needs at least 1 entries"),
+    (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=0.0), MeasurementError, "sigma: must be a finite number > 0"),
+    (lambda m: silhouette(C(1), C(1), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), m), FactorError, "X and C are the same key c1"),
+    (lambda m: silhouette(C(0), X(0), np.array([[0.0, 0.0, 1.0]]), m), FactorError, "rays must be a manipgraph.records.SilhouetteRays"),
+    (lambda m: silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), m, n_samples=2.5), FactorError, "n_samples must be a positive int"),
+])
+def test_bad_input_is_refused_naming_the_field(build, err, msg, box):
+    with pytest.raises(err, match=msg):
+        build(box)
