@@ -1,1 +1,18 @@
-"""manipgraph.estimators — see DESIGN.md."""
+"""manipgraph.estimators — batch smoother, iSAM2 tracker, fixed-lag tracker, filter baselines,
+marginals, observability, consistency and Cramér–Rao tools (see DESIGN.md "Estimators").
+
+Every estimator takes :class:`manipgraph.graph.Step` objects through ``update(step)`` and
+returns an :class:`~manipgraph.estimators.estimate.Estimate`; the batch smoother also
+``solve(graph)``s a whole :class:`manipgraph.Graph`.
+"""
+
+from manipgraph.estimators.batch import BatchSmoother
+from manipgraph.estimators.estimate import Estimate, FamilyResidual, Rejection, Report
+from manipgraph.estimators.filters import FilterBaseline
+from manipgraph.estimators.fixed_lag import FixedLagTracker
+from manipgraph.estimators.incremental import IncrementalTracker
+from manipgraph.estimators.observability import Unobserved
+from manipgraph.graph import Step
+
+__all__ = ["BatchSmoother", "IncrementalTracker", "FixedLagTracker", "FilterBaseline", "Estimate", "Report",
+           "FamilyResidual", "Rejection", "Unobserved", "Step"]

@@ -1,0 +1,157 @@
+"""What every estimator returns: values, 6×6 covariances (body and world frame), and a report.
+
+One interface for all estimators (batch smoother, iSAM2 tracker, fixed-lag
+tracker, filter baselines): ``update(step) -> Estimate`` feeds one step, and
+``estimate()`` returns the current :class:`Estimate`.  Covariances are in the
+variable's own tangent space in GTSAM's ordering — body frame, [ω; v], right
+perturbation — and the world-frame views go through
+:func:`manipgraph.se3.cov_body_to_world` / :func:`manipgraph.se3.position_covariance_world`.
+
+An estimate of an online estimator is a view of that estimator at the step it
+was returned: values and covariances are computed on demand (so a step costs
+nothing for variables nobody asks about) and refuse to answer once the
+estimator has moved on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Collection, Mapping, Sequence
+
+import gtsam
+import numpy as np
+
+from manipgraph import se3
+from manipgraph.errors import EstimationError
+from manipgraph.graph import key_name, whitened_chi2
+from manipgraph.estimators.observability import Unobserved
+
+
+@dataclass(frozen=True)
+class FamilyResidual:
+    """Whitened χ² contribution of one factor family: its ``factors``, their ``dof`` and ``chi2``."""
+
+    factors: int
+    dof: int
+    chi2: float
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A factor an online estimator refused (and kept running without)."""
+
+    step: int
+    family: str
+    keys: tuple[int, ...]
+    reason: str
+
+    @property
+    def message(self) -> str:
+        return f"step {self.step}: {self.family} factor on {[key_name(k) for k in self.keys]} rejected: {self.reason}"
+
+
+@dataclass(frozen=True)
+class Report:
+    """Residuals per factor family, unobserved directions, rejected factors and solver facts."""
+
+    residuals: dict[str, FamilyResidual]
+    unobserved: tuple[Unobserved, ...] = ()
+    rejected: tuple[Rejection, ...] = ()
+    solver: dict[str, Any] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        lines = [f"{'family':<20}{'factors':>8}{'dof':>8}{'chi2':>12}{'chi2/dof':>10}"]
+        for fam, r in sorted(self.residuals.items()):
+            lines.append(f"{fam:<20}{r.factors:>8}{r.dof:>8}{r.chi2:>12.4g}{r.chi2 / max(r.dof, 1):>10.3g}")
+        lines += [u.message for u in self.unobserved] + [r.message for r in self.rejected]
+        lines += [f"{k}: {v}" for k, v in self.solver.items()]
+        return "\n".join(lines)
+
+
+class Estimate:
+    """Current estimate of every variable with its marginal covariance.
+
+    Built by an estimator from callables: ``value(key)``, ``covariance(key)``
+    (tangent-space marginal), ``joint(keys)`` (joint marginal, blocks in the
+    order of ``keys``), ``report()``; ``fresh()`` is False once the estimator
+    has moved past the state this estimate describes.  ``keys`` is held, not
+    copied (an online estimator passes its own key map: building an estimate
+    costs O(1), whatever the length of the sequence).
+    """
+
+    def __init__(self, keys: Collection[int], kinds: Mapping[int, str], *, value: Callable[[int], Any],
+                 covariance: Callable[[int], np.ndarray], joint: Callable[[list[int]], np.ndarray],
+                 report: Callable[[], Report], fresh: Callable[[], bool] = lambda: True):
+        self._keys = keys
+        self._kinds = kinds
+        self._value, self._covariance, self._joint, self._report, self._fresh = value, covariance, joint, report, fresh
+
+    def keys(self) -> list[int]:
+        return sorted(self._keys)
+
+    def __contains__(self, key: int) -> bool:
+        return key in self._keys
+
+    def value(self, key: int):
+        self._check(key)
+        return self._value(key)
+
+    def pose(self, key: int) -> gtsam.Pose3:
+        self._check(key)
+        if self._kinds[key] != "Pose3":
+            raise EstimationError(f"{key_name(key)} is a {self._kinds[key]}, not a pose; use estimate.value({key_name(key)})")
+        return self._value(key)
+
+    def covariance(self, key: int) -> np.ndarray:
+        """Marginal covariance in the variable's tangent space (6×6 body frame, [ω; v], for a pose)."""
+        self._check(key)
+        return np.asarray(self._covariance(key), dtype=float)
+
+    def covariance_world(self, key: int) -> np.ndarray:
+        """6×6 covariance of a pose in the world (left-perturbation) frame."""
+        return se3.cov_body_to_world(self.pose(key), self.covariance(key))
+
+    def position_covariance_world(self, key: int) -> np.ndarray:
+        """3×3 covariance of a pose's origin in world coordinates."""
+        return se3.position_covariance_world(self.pose(key), self.covariance(key))
+
+    def joint_covariance(self, keys: Sequence[int]) -> np.ndarray:
+        """Joint marginal covariance of ``keys`` (blocks in the order given)."""
+        keys = list(keys)
+        for k in keys:
+            self._check(k)
+        return np.asarray(self._joint(keys), dtype=float)
+
+    def values(self, keys: Sequence[int] | None = None) -> gtsam.Values:
+        """The estimated values (all keys, or ``keys``) as a gtsam.Values."""
+        out = gtsam.Values()
+        for k in self.keys() if keys is None else keys:
+            out.insert(k, self.value(k))
+        return out
+
+    def report(self) -> Report:
+        self._check(None)
+        return self._report()
+
+    def _check(self, key: int | None) -> None:
+        if not self._fresh():
+            raise EstimationError("this estimate is stale: its estimator has been updated since; call estimator.estimate() again")
+        if key is not None and key not in self._keys:
+            raise EstimationError(f"{key_name(key)} is not a variable of this estimate (unknown or marginalised out)")
+
+
+def marginals_joint(marginals: gtsam.Marginals, keys: list[int]) -> np.ndarray:
+    """Joint covariance of ``keys`` from gtsam.Marginals, blocks in the order of ``keys``."""
+    kv = gtsam.KeyVector(keys)
+    return marginals.jointMarginalCovariance(kv).fullMatrix()
+
+
+def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidual]:
+    """Whitened χ² per family of the family-tagged ``factors`` at ``values``."""
+    acc: dict[str, list] = {}
+    for f in factors:
+        a = acc.setdefault(f.family, [0, 0, 0.0])
+        a[0] += 1
+        a[1] += f.factor.dim()
+        a[2] += whitened_chi2(f.factor, values)
+    return {fam: FamilyResidual(*a) for fam, a in acc.items()}

@@ -1,0 +1,170 @@
+"""Batch smoother: Monte Carlo efficiency (CRLB) and consistency (ANEES), methods, outliers, under-constrained problems."""
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import G, X
+
+import manipgraph as mg
+from manipgraph import se3
+from manipgraph.errors import ConfigError, EstimationError
+from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.consistency import anees_bounds, crlb, efficiency_bounds, nees, pose_error, rmse
+from manipgraph.estimators.workload import tracking_problem
+from manipgraph.factors.base import Factor
+from manipgraph.factors.tactile_contact import tactile_contact
+from manipgraph.records import ContactPoints
+
+DESIGN_SEED = 11
+
+
+def monte_carlo(n_trials: int, n_steps: int):
+    """Errors (trials, K, 6), joint NEES per trial, and CRLB per trial of the object poses."""
+    errors, joint_nees, bounds = [], [], []
+    for trial in range(n_trials):
+        pb = tracking_problem(n_steps, DESIGN_SEED, noise_seed=trial, contacts_per_finger=3, tof_beams=0)
+        graph = pb.graph()
+        est = BatchSmoother(check_observability=False).solve(graph)
+        e = np.stack([pose_error(est.pose(k), pb.truth.atPose3(k)) for k in pb.object_keys])
+        errors.append(e)
+        joint_nees.append(nees(e.ravel(), est.joint_covariance(pb.object_keys)))
+        bounds.append(np.stack([c for c in crlb(graph, pb.truth, pb.object_keys).values()]))
+    return np.stack(errors), np.array(joint_nees), np.mean(bounds, axis=0)
+
+
+def assert_efficient_and_consistent(n_trials, n_steps, rel_tol=None):
+    errors, joint, P = monte_carlo(n_trials, n_steps)
+    blocks = [(k, b) for k in range(n_steps) for b in (se3.ROT, se3.TRANS)]
+    confidence = 1.0 - 0.01 / len(blocks)  # Bonferroni: 1 % family-wise false-failure rate
+    for k, b in blocks:
+        ratio = rmse(errors[:, k, b]) / np.sqrt(np.trace(P[k][b, b]))
+        lo, hi = efficiency_bounds(P[k][b, b], n_trials, confidence)
+        assert lo <= ratio <= hi, f"x{k} {b}: RMSE/√tr(CRLB) = {ratio:.3f} outside [{lo:.3f}, {hi:.3f}]"
+        if rel_tol is not None:
+            assert abs(ratio - 1.0) <= rel_tol, f"x{k} {b}: RMSE/√tr(CRLB) = {ratio:.3f}"
+    lo, hi = anees_bounds(6 * n_steps, n_trials, 0.95)
+    assert lo <= joint.mean() <= hi, f"joint ANEES {joint.mean():.2f} outside the 95 % band [{lo:.2f}, {hi:.2f}]"
+
+
+def test_batch_is_efficient_and_consistent_60_trials():
+    assert_efficient_and_consistent(60, 6)
+
+
+@pytest.mark.slow
+def test_batch_is_efficient_and_consistent_300_trials():
+    assert_efficient_and_consistent(300, 50, rel_tol=0.10)
+
+
+def test_overconfident_covariance_fails_the_anees_band():
+    """The ANEES test has teeth: the same errors against a quarter of the covariance leave the band."""
+    errors, _, P = monte_carlo(20, 4)
+    values = [nees(e, 0.25 * P[-1]) for e in errors[:, -1]]
+    lo, hi = anees_bounds(6, 20)
+    assert np.mean(values) > hi
+
+
+@pytest.mark.parametrize("method", ["gauss_newton", "dogleg", "gnc"])
+def test_methods_agree_with_lm_on_a_clean_problem(method):
+    pb = tracking_problem(8, 2, contacts_per_finger=3, tof_beams=0)
+    ref = BatchSmoother(check_observability=False).solve(pb.graph())
+    est = BatchSmoother(method, check_observability=False, known_inliers=("kinematic", "calibration")).solve(pb.graph())
+    for k in pb.object_keys:
+        assert np.linalg.norm(se3.local(ref.pose(k), est.pose(k))) < 1e-5
+    assert est.report().solver["method"] == method
+
+
+def _object_errors(est, pb):
+    """RMSE of the object poses: (rotation rad, translation m)."""
+    e = np.stack([pose_error(est.pose(k), pb.truth.atPose3(k)) for k in pb.object_keys])
+    return np.array([rmse(e[:, se3.ROT]), rmse(e[:, se3.TRANS])])
+
+
+def test_gnc_and_robust_kernels_survive_ten_percent_gross_outliers():
+    """Vision is the only absolute object measurement here, so its outliers (1 rad, 25 cm) hurt the plain solver."""
+    kw = dict(contacts_per_finger=0, tof_beams=0)
+    clean = tracking_problem(30, 4, **kw)
+    dirty = tracking_problem(30, 4, outlier_fraction=0.1, **kw)
+    cauchy = tracking_problem(30, 4, outlier_fraction=0.1, robust="cauchy", **kw)
+    plain = BatchSmoother(check_observability=False)
+    reference = _object_errors(plain.solve(clean.graph()), clean)
+    gnc = BatchSmoother("gnc", check_observability=False, known_inliers=("kinematic", "calibration", "regrasp")).solve(dirty.graph())
+    assert np.all(_object_errors(plain.solve(dirty.graph()), dirty) > 2.0 * reference)
+    assert np.all(_object_errors(gnc, dirty) < 2.0 * reference)
+    assert np.all(_object_errors(plain.solve(cauchy.graph()), cauchy) < 2.0 * reference)
+    assert gnc.report().solver["outliers"] == {"vision_pose": 3}  # exactly the injected ones
+
+
+def _single_face_graph():
+    """Contacts on the +z face only, gripper known: the object's yaw and x/y translation are free."""
+    cube = mg.objects.get("rubiks_cube")
+    half = cube.extent[2] / 2
+    graph = mg.Graph(cube)
+    W_T_G = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, half]))
+    graph.add(Factor("kinematic", gtsam.PriorFactorPose3(G(0), W_T_G, gtsam.noiseModel.Isotropic.Sigma(6, 1e-3))))
+    p_S = np.array([[0.01, 0.01, 0.0], [-0.01, 0.012, 0.0], [0.0, -0.015, 0.0], [0.012, -0.01, 0.0]])
+    graph.add(tactile_contact(G(0), X(0), ContactPoints(p_S, 5e-4), cube, mount=gtsam.Pose3()))
+    graph.insert(G(0), W_T_G)
+    graph.insert(X(0), se3.expmap([0.01, -0.02, 0.03, 0.002, -0.001, 0.001]))
+    return graph
+
+
+@pytest.mark.parametrize("method", ["lm", "gauss_newton", "dogleg"])
+def test_under_constrained_variable_is_named_with_its_directions(method):
+    graph = _single_face_graph()
+    est = BatchSmoother(method).solve(graph)
+    (u,) = est.report().unobserved
+    assert u.key == X(0)
+    assert set(u.labels) == {"rotation about z (yaw)", "translation along x", "translation along y"}
+    assert u.message == "x0: rotation about z (yaw), translation along x and translation along y are not observed; a weak prior was used"
+    # the weak prior holds the free directions at their initial values instead of letting them drift
+    moved = se3.local(graph.initial().atPose3(X(0)), est.pose(X(0)))
+    assert np.abs(moved[[2, 3, 4]]).max() < 1e-4 < np.abs(moved[[0, 1, 5]]).max()
+    assert np.sqrt(est.covariance(X(0))[2, 2]) > 0.5  # honest: the prior's 1 rad, not false certainty
+
+
+def test_under_constrained_can_be_refused():
+    with pytest.raises(EstimationError, match=r"x0: rotation about z \(yaw\), translation along x and translation along y "
+                                              r"are not observed; add a measurement or a prior"):
+        BatchSmoother(on_unobserved="raise").solve(_single_face_graph())
+
+
+def test_gtsam_indeterminate_message_is_translated():
+    with pytest.raises(EstimationError, match=r"under-constrained near x0") as info:
+        BatchSmoother("gauss_newton", check_observability=False).solve(_single_face_graph()).covariance(X(0))
+    assert "Indeterminate" not in str(info.value)
+
+
+def test_gauge_freedom_of_a_chain_is_detected():
+    """Only relative measurements: every pose of the chain has all six directions unobserved."""
+    graph = mg.Graph()
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    for t in range(4):
+        graph.insert(X(t), se3.expmap([0, 0, 0.1 * t, 0.1 * t, 0, 0]))
+        if t:
+            graph.add(gtsam.BetweenFactorPose3(X(t - 1), X(t), se3.expmap([0, 0, 0.1, 0.1, 0, 0]), noise))
+    est = BatchSmoother().solve(graph)
+    assert [u.key for u in est.report().unobserved] == [X(t) for t in range(4)]
+    assert all(len(u.labels) == 6 for u in est.report().unobserved)
+
+
+def test_report_has_residuals_per_family_and_covariance_frames():
+    pb = tracking_problem(5, 1, contacts_per_finger=3, tof_beams=2)
+    est = BatchSmoother().solve(pb.graph())
+    rep = est.report()
+    assert set(rep.residuals) == {"calibration", "kinematic", "regrasp", "vision_pose", "tactile_contact", "proximity_range"}
+    assert rep.residuals["tactile_contact"].dof == 5 * 2 * 3
+    assert rep.unobserved == ()
+    k = X(2)
+    T = est.pose(k)
+    assert np.allclose(est.covariance_world(k), se3.cov_body_to_world(T, est.covariance(k)))
+    R = se3.rotation(T)
+    assert np.allclose(est.position_covariance_world(k), R @ est.covariance(k)[3:, 3:] @ R.T, atol=1e-15)
+    assert "tactile_contact" in str(rep)
+
+
+def test_estimate_refuses_unknown_keys_and_bad_config():
+    est = BatchSmoother().solve(_single_face_graph())
+    with pytest.raises(EstimationError, match="x7 is not a variable"):
+        est.pose(X(7))
+    with pytest.raises(ConfigError, match="method"):
+        BatchSmoother("newton")

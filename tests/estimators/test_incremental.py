@@ -1,0 +1,107 @@
+"""iSAM2 tracker: equals batch, rejects bad factors, survives GTSAM exceptions by rebuilding."""
+
+import itertools
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import G, X
+
+from manipgraph import se3
+from manipgraph.errors import FactorError
+from manipgraph.estimators import BatchSmoother, IncrementalTracker, Step
+from manipgraph.estimators.workload import tracking_problem
+from manipgraph.factors.base import Factor, custom_factor, noise_model
+from manipgraph.factors.tactile_contact import tactile_contact
+from manipgraph.records import ContactPoints
+
+
+def exact_tracker():
+    return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0)
+
+
+def max_pose_gap(a, b, keys):
+    return max(np.linalg.norm(se3.local(a.pose(k), b.pose(k))) for k in keys)
+
+
+def test_final_estimate_equals_batch():
+    pb = tracking_problem(30, 3, contacts_per_finger=3, tof_beams=2)
+    tracker = exact_tracker()
+    for step in pb.steps:
+        tracker.update(step)
+    est = tracker.refine()
+    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    assert max_pose_gap(est, batch, batch.keys()) < 1e-6
+    k = pb.object_keys[-1]
+    assert np.allclose(est.covariance(k), batch.covariance(k), rtol=1e-5, atol=1e-12)
+    assert est.report().residuals["tactile_contact"].factors == 60
+
+
+def test_bad_factors_are_rejected_and_the_next_100_steps_match_batch():
+    pb = tracking_problem(105, 7, contacts_per_finger=0, tof_beams=0)  # built-in factors only: fast
+    tracker = exact_tracker()
+    bad_nan = Factor("vision_pose", gtsam.PriorFactorPose3(X(4), gtsam.Pose3(gtsam.Rot3(), np.array([np.nan, 0, 0])),
+                                                             gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
+    bad_key = gtsam.BetweenFactorPose3(X(4), X(999), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.01))
+    for t, step in enumerate(pb.steps):
+        if t == 4:
+            step = Step(list(step.factors) + [bad_nan, bad_key], step.values, step.stamp)
+        est = tracker.update(step)
+    reasons = {r.family: r.reason for r in tracker.rejected}
+    assert "non-finite error" in reasons["vision_pose"] and "x999 is neither a tracked variable" in reasons["gtsam"]
+    assert [r.step for r in tracker.rejected] == [4, 4]
+    est = tracker.refine()
+    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    assert max_pose_gap(est, batch, pb.object_keys[5:]) < 1e-6
+    assert len(est.report().rejected) == 2
+
+
+def test_gtsam_exception_rebuilds_and_the_tracker_keeps_running():
+    """A factor that passes validation but raises inside ISAM2.update (here: on its third evaluation)."""
+    pb = tracking_problem(12, 5, contacts_per_finger=3, tof_beams=0)
+    calls = itertools.count()
+
+    def flaky(values, want_H):
+        if next(calls) >= 2:
+            raise FactorError("flaky: sensor driver went away")
+        return np.zeros(1), [np.zeros((1, 6))] if want_H else None
+
+    bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
+    tracker = exact_tracker()
+    for t, step in enumerate(pb.steps):
+        if t == 6:
+            step = Step(list(step.factors) + [bad], step.values, step.stamp)
+        tracker.update(step)
+    assert tracker.rebuilds == 1
+    assert [(r.step, r.family) for r in tracker.rejected] == [(6, "flaky")]
+    est = tracker.refine()
+    assert max_pose_gap(est, BatchSmoother(check_observability=False).solve(pb.graph()), pb.object_keys) < 1e-6
+
+
+def test_indeterminate_step_gets_a_weak_prior_and_is_reported():
+    """A new object pose seen only by one flat contact patch: iSAM2 raises, the tracker names the free directions."""
+    pb = tracking_problem(4, 2, contacts_per_finger=3, tof_beams=0)
+    tracker = IncrementalTracker()
+    for step in pb.steps:
+        tracker.update(step)
+    cube = pb.model
+    p_S = np.array([[0.01, 0.01, 0.0], [-0.01, 0.012, 0.0], [0.0, -0.015, 0.0]])
+    W_T_G = pb.truth.atPose3(G(3))
+    lone = tactile_contact(G(3), X(50), ContactPoints(p_S, 5e-4), cube, mount=gtsam.Pose3())
+    W_T_O = W_T_G.compose(gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, -cube.extent[2] / 2])))
+    est = tracker.update(Step([lone], {X(50): W_T_O}))
+    assert tracker.rebuilds == 1
+    (u,) = tracker.unobserved
+    assert u.key == X(50)
+    assert set(u.labels) == {"rotation about z (yaw)", "translation along x", "translation along y"}
+    assert "x50: " in est.report().unobserved[0].message
+    assert X(50) in est and np.isfinite(est.covariance(X(50))).all()
+
+
+def test_stale_estimate_refuses_to_answer():
+    pb = tracking_problem(3, 1, contacts_per_finger=0, tof_beams=0)
+    tracker = IncrementalTracker()
+    first = tracker.update(pb.steps[0])
+    tracker.update(pb.steps[1])
+    with pytest.raises(Exception, match="stale"):
+        first.pose(X(0))
