@@ -43,6 +43,50 @@ def objects() -> None:
     Console().print(table)
 
 
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="scenario name (e.g. rubiks)"),
+    trials: int = typer.Option(None, "--trials", "-n", help="number of trials (default: the scenario's demo count)"),
+    seed: int = typer.Option(0, "--seed", help="sweep seed: trial i uses a seed derived from (seed, i)"),
+    out: str = typer.Option(None, "--out", "-o", help="output folder (default runs/SCENARIO); re-run to resume"),
+    set_: list[str] = typer.Option([], "--set", help="override a config key: --set errors.tof_sigma=0.002"),
+    workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
+    scheduler: str = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)"),
+) -> None:
+    """Run (or resume) a sweep of SCENARIO's trials; writes trials.jsonl, summary.json, figures; prints the table.
+
+    Example: manipgraph run rubiks --trials 200 --workers 2 --out runs/rubiks-200
+    """
+    _sweep(scenario, trials, seed, out, set_, workers, scheduler)
+
+
+@app.command()
+def demo(
+    workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
+) -> None:
+    """The main job on its default: `run rubiks` with the demo config (10 trials) into runs/rubiks-demo.
+
+    Example: manipgraph demo
+    """
+    _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
+
+
+def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,
+           scheduler: str | None) -> None:
+    from rich.console import Console
+
+    from manipgraph.scenarios import registry, report, runner
+
+    sc = registry.get(scenario)
+    result = runner.run_sweep(scenario, trials=sc.demo_trials if trials is None else trials,
+                              out=out or f"runs/{scenario}", seed=seed, overrides=sets, base_config=sc.demo_config,
+                              workers=workers, scheduler=scheduler)
+    console = Console()
+    console.print(report.summary_table(sc, result.summary))
+    console.print(f"{result.computed} trials run, {result.reused} reused from {result.out}; "
+                  f"figures: {', '.join(str(p) for p in result.figures)}")
+
+
 def main() -> None:
     """Console entry point: one-line messages for known errors."""
     try:

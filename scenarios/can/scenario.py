@@ -1,0 +1,168 @@
+"""The ``can`` scenario: one trial, its per-axis summary, its violin figures (Tiago GelSight thesis, §4.3).
+
+A trial draws the thesis's 16 parameters (:func:`.world.draw`), simulates the
+image estimate and the GelSight output, and runs every configured method on
+the same data.  ``seed_icp_height_filter`` is the thesis's re-planned grasp
+(§4.3.5, Fig. 4.8): the same draw with the pad's height mapped from ±50 mm
+into ±20 mm (``h · filter_height / height``), so its trials are uniform over
+the band as in the thesis and share every other parameter with the rest.
+
+Errors are the thesis's six coordinates of ``T_true⁻¹ · T_est`` in the true
+can frame (z along the can axis): x, y, z and gtsam's roll, pitch, yaw
+(:func:`manipgraph.metrics.per_axis_error`, no symmetry reduction).  As in the
+thesis, yaw is reported as it comes: no touch observes the rotation about the
+can's axis, so the image's yaw error is the best any method can keep.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from manipgraph.metrics import AXES, per_axis_error
+from manipgraph.scenarios.can import methods, world
+from manipgraph.scenarios.can.config import METHODS, CanConfig
+from manipgraph.scenarios.registry import Column, Scenario
+
+UNITS = ("m", "m", "m", "rad", "rad", "rad")
+_PLOT_SCALE = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)  # figures: mm and rad, as the thesis plots
+_PLOT_UNITS = ("mm", "mm", "mm", "rad", "rad", "rad")
+_COLORS = {"image": "tab:blue", "seed_icp": "tab:red", "seed_icp_height_filter": "tab:orange",
+           "graph": "tab:green", "graph_two_gelsight": "tab:purple"}
+
+
+def run_trial(config: CanConfig, seed: int) -> dict:
+    """One draw of the 16 parameters, every configured method on it; JSON-safe."""
+    setup = world.draw(config, seed)
+    two = "graph_two_gelsight" in config.methods
+    obs = world.observe(config, setup, seed, h=setup.h, pads=2 if two else 1)
+    runs = {
+        "image": lambda: methods.image(config, obs),
+        "seed_icp": lambda: methods.seed_icp(config, obs),
+        "seed_icp_height_filter": lambda: methods.seed_icp(config, filtered(config, setup, seed)),
+        "graph": lambda: methods.graph(config, obs, pads=1),
+        "graph_two_gelsight": lambda: methods.graph(config, obs, pads=2),
+    }
+    out = {"params": setup.params(), "contact": [t.patch is not None for t in obs.touches], "methods": {}}
+    for name in config.methods:
+        t0 = time.perf_counter()
+        W_T_O = runs[name]()
+        ms = 1e3 * (time.perf_counter() - t0)
+        out["methods"][name] = {"error": [float(v) for v in per_axis_error(setup.W_T_O, W_T_O)],
+                                "ms": round(ms, 3)}
+    return out
+
+
+def filtered(config: CanConfig, setup: world.Setup, seed: int) -> world.Observations:
+    """The height-filtered grasp of §4.3.5: the same draw with h mapped into ±filter_height."""
+    p = config.placement
+    return world.observe(config, setup, seed, h=setup.h * min(p.filter_height, p.height) / p.height, pads=1,
+                         variant=1)
+
+
+def errors(results: Sequence[dict], method: str) -> np.ndarray:
+    """(M, 6) per-axis errors of ``method`` over the trials that ran it."""
+    rows = [r["methods"][method]["error"] for r in results if method in r["methods"]]
+    return np.asarray(rows, dtype=float).reshape(-1, 6)
+
+
+def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
+    """Per method: mean absolute error per axis (``mae_x_m`` … ``mae_yaw_rad``), trial count, median time."""
+    out = {}
+    for m in _methods(results):
+        e = np.abs(errors(results, m))
+        row = {f"mae_{axis}_{unit}": float(v) for axis, unit, v in zip(AXES, UNITS, e.mean(axis=0))}
+        row["trials"] = int(e.shape[0])
+        row["median_ms"] = float(np.median([r["methods"][m]["ms"] for r in results if m in r["methods"]]))
+        out[m] = row
+    return out
+
+
+def figures(results: list[dict], out_dir: Path) -> list[Path]:
+    """Per-axis violins of the signed errors (Figs 4.4 and 4.8), all methods side by side, and the mean
+    absolute error against the pad's height (Fig. 4.6)."""
+    names = _methods(results)
+    return [violins(Path(out_dir) / "errors_per_axis.png", results, names,
+                    title=f"error per axis over {len(results)} trials (can frame)"),
+            error_by_height(Path(out_dir) / "error_by_height.png", results,
+                            [m for m in names if m != "seed_icp_height_filter"])]
+
+
+def violins(path: Path, results: Sequence[dict], names: Sequence[str], *, title: str) -> Path:
+    """One panel per axis, one violin per method, in mm and rad (the thesis's Figs 4.4/4.8 layout)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.0, 7.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 3).ravel()  # translations above, rotations below
+    data = {m: errors(results, m) for m in names}
+    for i, ax in enumerate(axes):
+        shown = [m for m in names if data[m].shape[0] > 1]
+        parts = ax.violinplot([data[m][:, i] * _PLOT_SCALE[i] for m in shown], showmedians=True,
+                              showextrema=True)
+        for body, m in zip(parts["bodies"], shown):
+            body.set_facecolor(_COLORS.get(m, "tab:gray"))
+            body.set_alpha(0.6)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_xticks(range(1, len(shown) + 1), shown, rotation=60, ha="right", fontsize=7)
+        ax.set_title(f"{AXES[i]} ({_PLOT_UNITS[i]})")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    return Path(path)
+
+
+def error_by_height(path: Path, results: Sequence[dict], names: Sequence[str], bins: int = 10) -> Path:
+    """Mean absolute error per axis in bins of the pad's height h (the thesis's Fig. 4.6)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    h = np.array([r["params"]["h_m"] for r in results])
+    edges = np.linspace(h.min(), h.max(), bins + 1)
+    which = np.clip(np.digitize(h, edges) - 1, 0, bins - 1)
+    centres = 0.5 * (edges[1:] + edges[:-1]) * 1e3
+    fig = Figure(figsize=(10.0, 6.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 3).ravel()
+    for m in names:
+        ran = np.array([m in r["methods"] for r in results])
+        e = np.abs(errors(results, m))
+        mean = np.array([e[which[ran] == b].mean(axis=0) if np.any(which[ran] == b) else np.full(6, np.nan)
+                         for b in range(bins)])
+        for i, ax in enumerate(axes):
+            ax.plot(centres, mean[:, i] * _PLOT_SCALE[i], marker="o", ms=3, color=_COLORS.get(m), label=m)
+    for i, ax in enumerate(axes):
+        ax.set_title(f"|{AXES[i]}| ({_PLOT_UNITS[i]})")
+        ax.set_xlabel("pad height h (mm)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("mean absolute error by sensor height")
+    fig.savefig(path, dpi=110)
+    return Path(path)
+
+
+def _methods(results: Sequence[dict]) -> list[str]:
+    return [m for m in METHODS if any(m in r["methods"] for r in results)]
+
+
+SCENARIO = Scenario(
+    name="can",
+    title="Tomato-soup can, image + GelSight (Tiago GelSight thesis, Figs 4.4/4.8)",
+    config_cls=CanConfig,
+    run_trial=run_trial,
+    summarize=summarize,
+    figures=figures,
+    columns=(
+        Column("mae_x_m", "x (mm)", 1e3, "{:.3f}"),
+        Column("mae_y_m", "y (mm)", 1e3, "{:.3f}"),
+        Column("mae_z_m", "z (mm)", 1e3, "{:.3f}"),
+        Column("mae_roll_rad", "roll (mrad)", 1e3, "{:.1f}"),
+        Column("mae_pitch_rad", "pitch (mrad)", 1e3, "{:.1f}"),
+        Column("mae_yaw_rad", "yaw (mrad)", 1e3, "{:.1f}"),
+        Column("median_ms", "median ms", 1.0, "{:.0f}"),
+    ),
+    demo_config={},
+    demo_trials=40,
+)

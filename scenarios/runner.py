@@ -1,0 +1,221 @@
+"""The sweep runner shared by every scenario: many reproducible trials, streamed to disk, resumable.
+
+A trial is ``(scenario, config, seed)``; trial ``i`` of a sweep with seed ``S``
+uses :func:`trial_seed` ``(S, i)``.  Workers receive only plain data (the
+scenario name, the config as a dict and the seed) and rebuild everything —
+GTSAM graphs holding CustomFactors cannot be pickled (ENGINE_NOTES).
+
+Layout of an output folder ``DIR``:
+
+* ``DIR/config.json`` — scenario, the config actually used, the sweep seed and its digest;
+* ``DIR/trials.jsonl`` — one line per finished trial, appended (and fsync'ed) as
+  trials finish, so a killed sweep loses at most the trials still running;
+  re-running with the same ``DIR`` skips every trial already on disk and
+  refuses (ConfigError) if the folder holds trials of another config;
+* ``DIR/summary.json`` and the scenario's PNG figures (see :mod:`manipgraph.scenarios.report`).
+
+Execution: ``workers=1`` runs in-process; otherwise a local process pool
+(``spawn`` start method: scripts need an ``if __name__ == "__main__":`` guard);
+``scheduler=ADDRESS`` sends the same trials to a Dask distributed cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from manipgraph.errors import ConfigError
+from manipgraph.scenarios import registry, report
+from manipgraph.scenarios.config import build_config, config_digest
+
+CONFIG_FILE = "config.json"
+TRIALS_FILE = "trials.jsonl"
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    out: Path
+    summary: dict
+    figures: list[Path]
+    computed: int  # trials run by this call
+    reused: int  # trials found on disk from an earlier (possibly killed) run
+
+
+def trial_seed(sweep_seed: int, index: int) -> int:
+    """The seed of trial ``index`` of a sweep seeded ``sweep_seed`` (independent streams per trial)."""
+    return int(np.random.SeedSequence([int(sweep_seed), int(index)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def run_trial(scenario: str, config_data: dict, seed: int) -> dict:
+    """Worker entry point: rebuild the scenario and its config from plain data, run one trial."""
+    sc = registry.get(scenario)
+    return sc.run_trial(sc.config_cls.model_validate(config_data), int(seed))
+
+
+def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, overrides: Iterable[str] = (),
+              base_config: dict | None = None, workers: int | None = None, scheduler: str | None = None,
+              progress: bool | None = None) -> SweepResult:
+    """Run (or resume) ``trials`` trials of ``scenario`` into ``out``; write the summary and figures."""
+    sc = registry.get(scenario)
+    if int(trials) < 1:
+        raise ConfigError(f"--trials must be ≥ 1, got {trials}")
+    if workers is not None and int(workers) < 1:
+        raise ConfigError(f"--workers must be ≥ 1, got {workers}")
+    config = build_config(sc.config_cls, base_config, overrides)
+    digest = config_digest(scenario, config, seed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _claim_folder(out, scenario, config.model_dump(mode="json"), seed, digest)
+    done = _load_trials(out / TRIALS_FILE, digest)
+    pending = [i for i in range(int(trials)) if i not in done]
+    reused = int(trials) - len(pending)
+    config_data = config.model_dump(mode="json")
+    jobs = [(i, trial_seed(seed, i)) for i in pending]
+    show = sys.stderr.isatty() if progress is None else progress
+    with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
+        for index, s, result, wall in _execute(scenario, config_data, jobs, workers, scheduler):
+            line = json.dumps({"index": index, "seed": s, "digest": digest, "wall_s": round(wall, 4),
+                               "result": result}, separators=(",", ":"))
+            sink.write(line + "\n")
+            sink.flush()
+            os.fsync(sink.fileno())
+            done[index] = json.loads(line)
+            bar.advance()
+    records = [done[i] for i in range(int(trials))]
+    summary, figures = report.write_report(sc, records, out)
+    return SweepResult(out=out, summary=summary, figures=figures, computed=len(jobs), reused=reused)
+
+
+def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], workers: int | None,
+             scheduler: str | None) -> Iterator[tuple[int, int, dict, float]]:
+    """Yield ``(index, seed, result, wall_s)`` as trials finish, in completion order."""
+    if not jobs:
+        return
+    if scheduler is not None:
+        yield from _execute_dask(scenario, config_data, jobs, scheduler)
+        return
+    n = min(int(workers or os.cpu_count() or 1), len(jobs))
+    if n == 1:
+        for index, s in jobs:
+            yield (index, s, *_timed(scenario, config_data, s))
+        return
+    with ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(_timed, scenario, config_data, s): (index, s) for index, s in jobs}
+        try:
+            for fut in as_completed(futures):
+                index, s = futures[fut]
+                yield (index, s, *fut.result())
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]], address: str):
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: cannot connect to a Dask scheduler ({exc}); "
+                          "start one (dask scheduler / LocalCluster) or drop --scheduler") from None
+    with client:
+        futures = {client.submit(_timed, scenario, config_data, s, pure=False): (index, s) for index, s in jobs}
+        try:
+            for fut in dask_completed(list(futures)):
+                index, s = futures[fut]
+                yield (index, s, *fut.result())
+        finally:
+            client.cancel(list(futures))
+
+
+def _timed(scenario: str, config_data: dict, seed: int) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    result = run_trial(scenario, config_data, seed)
+    return result, time.perf_counter() - t0
+
+
+def _claim_folder(out: Path, scenario: str, config_data: dict, seed: int, digest: str) -> None:
+    """Write ``config.json``, or check that the one already there describes the same sweep."""
+    path = out / CONFIG_FILE
+    meta = {"scenario": scenario, "seed": int(seed), "digest": digest, "config": config_data}
+    if path.exists():
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError:
+            raise ConfigError(f"{path}: not valid JSON; delete the folder or choose another --out") from None
+        if old.get("digest") != digest:
+            changed = sorted(k for k in set(config_data) | set(old.get("config", {}))
+                             if config_data.get(k) != old.get("config", {}).get(k))
+            what = ([f"scenario {old.get('scenario')!r}"] if old.get("scenario") != scenario else []) + \
+                   ([f"seed {old.get('seed')}"] if old.get("seed") != int(seed) else []) + changed
+            raise ConfigError(f"--out {out}: holds trials of a different sweep (differs in: {', '.join(what) or '?'}); "
+                              "re-run with the same --set/--seed to resume, or choose another --out")
+        return
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _load_trials(path: Path, digest: str) -> dict[int, dict]:
+    """Finished trials on disk, by index.  A line cut by a kill is dropped (the file is rewritten without it);
+    duplicates keep the first copy; a trial of another config is a ConfigError."""
+    if not path.exists():
+        return {}
+    done: dict[int, dict] = {}
+    lines = path.read_text(encoding="utf-8").splitlines()
+    clean = []
+    for n, line in enumerate(lines):
+        try:
+            rec = json.loads(line)
+            index = int(rec["index"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue
+        if rec.get("digest") != digest:
+            raise ConfigError(f"{path}: line {n + 1} is a trial of another config (digest {rec.get('digest')} ≠ "
+                              f"{digest}); choose another --out")
+        if index not in done:
+            done[index] = rec
+            clean.append(line)
+    if len(clean) != len(lines):
+        tmp = path.with_suffix(".jsonl.tmp")
+        tmp.write_text("".join(line + "\n" for line in clean), encoding="utf-8")
+        os.replace(tmp, path)
+    return done
+
+
+class _Progress:
+    """A rich progress bar on stderr (or nothing when ``show`` is false)."""
+
+    def __init__(self, show: bool, total: int, title: str):
+        self._bar = None
+        if show and total:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+            self._bar = Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+                                 TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True))
+            self._task = self._bar.add_task(title, total=total)
+
+    def __enter__(self):
+        if self._bar is not None:
+            self._bar.start()
+        return self
+
+    def advance(self) -> None:
+        if self._bar is not None:
+            self._bar.advance(self._task)
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.stop()
+        return False
