@@ -20,7 +20,7 @@ from typing import Callable, Literal, Sequence
 import gtsam
 import numpy as np
 
-from manipgraph.errors import FactorError
+from manipgraph.errors import FactorError, ModelError
 
 RobustKind = Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"]
 
@@ -121,12 +121,50 @@ def distinct_keys(family: str, **keys) -> list[int]:
     a GTSAM key or when two arguments name the same variable (a factor between a variable and itself)."""
     out: dict[str, int] = {}
     for name, key in keys.items():
-        if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
-            raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
-                              f"got {key!r}")
+        key = check_key(key, name, family)
         same = [other for other, k in out.items() if k == key]
         if same:
-            raise FactorError(f"{family}: {name} and {same[0]} are the same key {gtsam.DefaultKeyFormatter(int(key))}; "
+            raise FactorError(f"{family}: {name} and {same[0]} are the same key {gtsam.DefaultKeyFormatter(key)}; "
                               "they must be distinct variables")
-        out[name] = int(key)
+        out[name] = key
     return list(out.values())
+
+
+def check_key(key, name: str, family: str) -> int:
+    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
+        raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
+                          f"got {key!r}")
+    return int(key)
+
+
+def check_record(record, cls: type, family: str, name: str):
+    """The record itself if it is a validated ``cls`` (``manipgraph.records``), else a :class:`FactorError`."""
+    if not isinstance(record, cls):
+        raise FactorError(f"{family}: {name} must be a manipgraph.records.{cls.__name__}, got {type(record).__name__}; "
+                          f"build one with manipgraph.records.{cls.__name__}(...) so it is validated first")
+    return record
+
+
+def check_positive(value, name: str, family: str) -> float:
+    """A finite float > 0, or a :class:`FactorError` naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not np.isfinite(v) or v <= 0.0:
+        raise FactorError(f"{family}: {name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+def check_model(model, family: str):
+    """An object model whose ``sdf_and_gradient`` answers (N,) distances and (N, 3) gradients for (N, 3) points."""
+    query = getattr(model, "sdf_and_gradient", None)
+    if not callable(query):
+        raise ModelError(f"{family}: model must be a manipgraph ObjectModel with sdf_and_gradient(p_O), "
+                         f"got {type(model).__name__}; use manipgraph.objects.get(name)")
+    d, grad = query(np.zeros((2, 3)))
+    if np.shape(d) != (2,) or np.shape(grad) != (2, 3):
+        raise ModelError(f"{family}: model.sdf_and_gradient returned shapes {np.shape(d)} and {np.shape(grad)} "
+                         "for 2 points; expected (2,) and (2, 3)")
+    return model

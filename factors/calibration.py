@@ -40,8 +40,7 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from manipgraph import se3
-from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
-from manipgraph.factors.surface import check_record
+from manipgraph.factors.base import Factor, RobustKind, check_record, custom_factor, distinct_keys, noise_model
 from manipgraph.factors.vision import DEFAULT_SAMPLES, VisibleSurface, check_centroid
 from manipgraph.records import CentroidObservation, TouchedCentroid
 

@@ -67,8 +67,7 @@ from scipy.spatial import cKDTree
 
 from manipgraph import se3
 from manipgraph.errors import ModelError
-from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
-from manipgraph.factors.surface import check_record
+from manipgraph.factors.base import Factor, RobustKind, check_record, custom_factor, distinct_keys, noise_model
 from manipgraph.factors.vision import VisibleSurface, camera_in_object
 from manipgraph.objects.model import raycasting_scene
 from manipgraph.records import SilhouetteRays

@@ -30,8 +30,7 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import FactorError, ModelError
-from manipgraph.factors.base import Factor, custom_factor, noise_model
-from manipgraph.factors.surface import check_key, check_positive, check_record
+from manipgraph.factors.base import Factor, check_key, check_positive, check_record, custom_factor, noise_model
 from manipgraph.records import Plane
 
 FAMILY = "supporting_surface"

@@ -39,49 +39,10 @@ import gtsam
 import numpy as np
 
 from manipgraph import se3
-from manipgraph.errors import FactorError, ModelError
+from manipgraph.errors import FactorError
+from manipgraph.factors.base import check_key
 
 POSE_DIM = se3.POSE_DIM
-
-
-def check_key(key, name: str, family: str) -> int:
-    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
-    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
-        raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
-                          f"got {key!r}")
-    return int(key)
-
-
-def check_record(record, cls: type, family: str, name: str):
-    """The record itself if it is a validated ``cls`` (``manipgraph.records``), else a :class:`FactorError`."""
-    if not isinstance(record, cls):
-        raise FactorError(f"{family}: {name} must be a manipgraph.records.{cls.__name__}, got {type(record).__name__}; "
-                          f"build one with manipgraph.records.{cls.__name__}(...) so it is validated first")
-    return record
-
-
-def check_positive(value, name: str, family: str) -> float:
-    """A finite float > 0, or a :class:`FactorError` naming ``name``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = float("nan")
-    if not np.isfinite(v) or v <= 0.0:
-        raise FactorError(f"{family}: {name} must be a finite number > 0, got {value!r}")
-    return v
-
-
-def check_model(model, family: str):
-    """An object model whose ``sdf_and_gradient`` answers (N,) distances and (N, 3) gradients for (N, 3) points."""
-    query = getattr(model, "sdf_and_gradient", None)
-    if not callable(query):
-        raise ModelError(f"{family}: model must be a manipgraph ObjectModel with sdf_and_gradient(p_O), "
-                         f"got {type(model).__name__}; use manipgraph.objects.get(name)")
-    d, grad = query(np.zeros((2, 3)))
-    if np.shape(d) != (2,) or np.shape(grad) != (2, 3):
-        raise ModelError(f"{family}: model.sdf_and_gradient returned shapes {np.shape(d)} and {np.shape(grad)} "
-                         "for 2 points; expected (2,) and (2, 3)")
-    return model
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:

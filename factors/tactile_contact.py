@@ -40,8 +40,8 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, RobustKind, custom_factor, noise_model
-from manipgraph.factors.surface import SensorChain, SensorPoints, check_model, check_positive, check_record
+from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
+from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import ContactPoints
 
 FAMILY = "tactile_contact"

@@ -32,8 +32,8 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, RobustKind, custom_factor, noise_model
-from manipgraph.factors.surface import SensorChain, SensorPoints, check_model, check_positive, check_record
+from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
+from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import TactilePatch
 
 FAMILY = "tactile_patch"

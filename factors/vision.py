@@ -33,8 +33,7 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import FactorError, ModelError
-from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
-from manipgraph.factors.surface import check_record
+from manipgraph.factors.base import Factor, RobustKind, check_record, custom_factor, distinct_keys, noise_model
 from manipgraph.records import CentroidObservation, PoseDetection
 
 VISION_POSE = "vision_pose"

@@ -19,8 +19,11 @@ _SUBMODULES = {"se3", "units", "records", "objects", "metrics", "testing", "fact
                "estimators", "robots", "scenarios", "graph"}
 _ATTRS = {"Graph": "manipgraph.graph"}
 
-__all__ = sorted(_SUBMODULES | set(_ATTRS) | {"ManipgraphError", "MeasurementError", "ModelError", "ConfigError",
-                                              "EstimationError", "FactorError"})
+__all__ = [
+    "ConfigError", "EstimationError", "FactorError", "Graph", "ManipgraphError", "MeasurementError", "ModelError",
+    "estimators", "factors", "frontends", "graph", "metrics", "objects", "records", "robots", "scenarios", "se3",
+    "testing", "units",
+]
 
 
 def __getattr__(name: str):

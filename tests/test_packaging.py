@@ -17,3 +17,10 @@ def test_every_package_directory_is_declared():
             on_disk.add(".".join([name, *rel.parts]))
     assert on_disk - declared == set(), f"add these to [tool.setuptools] packages: {sorted(on_disk - declared)}"
     assert declared - on_disk == set(), f"declared but missing on disk: {sorted(declared - on_disk)}"
+
+
+def test_lazy_subpackages_match_all():
+    import manipgraph as mg
+
+    for name in mg.__all__:
+        assert getattr(mg, name) is not None
