@@ -9,12 +9,15 @@ Rows:
   warm-started batch LM re-solve of the whole graph after each of the same
   steps (``BatchSmoother.update``).  ``ratio`` = baseline / value.
 * sweep throughput (trials per second) with 2 local workers against 1, both
-  in fresh processes that pay their start-up (imports, the cell's inverse
-  kinematics) like a real sweep.  ``ratio`` = throughput(2) / throughput(1).
+  in fresh processes: in steady state (after each worker's first trial, from
+  the ``finished_at`` stamps) and end to end, start-up included (imports and
+  the cell's inverse kinematics, several seconds per process, which a
+  12-trial sweep does not amortise).  ``ratio`` = throughput(2) / throughput(1).
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tempfile
@@ -30,10 +33,11 @@ from manipgraph.scenarios.rubiks.cube import face_sequence
 from manipgraph.scenarios.rubiks.methods import GraphTracker
 from manipgraph.scenarios.rubiks.scenario import _SEQUENCE, simulate
 from manipgraph.scenarios.rubiks.world import event_rng
+from manipgraph.scenarios.runner import TRIALS_FILE
 
 STREAM_SEED = 2
 THROUGHPUT_TRIALS = 12
-THROUGHPUT_SET = ["methods=baseline,pretouch_reset"]
+THROUGHPUT_SET: list[str] = []  # the default config, all four methods
 
 _SWEEP = """
 import sys, time
@@ -66,10 +70,16 @@ def _latencies(estimator, steps) -> np.ndarray:
     return out
 
 
-def _sweep_seconds(workers: int, out: Path) -> float:
+def _sweep(workers: int, out: Path) -> tuple[float, float]:
+    """(end-to-end seconds, steady-state trials/s) of a fresh-process sweep with ``workers`` workers.
+
+    Steady state leaves out each worker's first trial (process start-up): rate over the completions after
+    the first ``workers`` ones, from the ``finished_at`` stamps in ``trials.jsonl``."""
     done = subprocess.run([sys.executable, "-c", _SWEEP, str(out), str(THROUGHPUT_TRIALS), str(workers),
                            *THROUGHPUT_SET], capture_output=True, text=True, check=True)
-    return float(done.stdout.strip().splitlines()[-1])
+    stamps = sorted(json.loads(line)["finished_at"] for line in (out / TRIALS_FILE).read_text().splitlines())
+    steady = (len(stamps) - workers) / (stamps[-1] - stamps[workers - 1])
+    return float(done.stdout.strip().splitlines()[-1]), steady
 
 
 def run() -> list[dict]:
@@ -83,9 +93,13 @@ def run() -> list[dict]:
                      "unit": "ms", "baseline": f"batch LM re-solve per step ({label})", "baseline_value": b,
                      "ratio": b / v})
     with tempfile.TemporaryDirectory() as tmp:
-        t1 = _sweep_seconds(1, Path(tmp) / "one")
-        t2 = _sweep_seconds(2, Path(tmp) / "two")
-    rows.append({"name": f"rubiks sweep throughput, 2 workers ({THROUGHPUT_TRIALS} trials)",
-                 "value": THROUGHPUT_TRIALS / t2, "unit": "trials/s", "baseline": "1 worker",
-                 "baseline_value": THROUGHPUT_TRIALS / t1, "ratio": t1 / t2})
+        t1, steady1 = _sweep(1, Path(tmp) / "one")
+        t2, steady2 = _sweep(2, Path(tmp) / "two")
+    n = THROUGHPUT_TRIALS
+    rows.append({"name": f"rubiks sweep throughput, 2 workers, steady state ({n} trials)", "value": steady2,
+                 "unit": "trials/s", "baseline": "1 worker, steady state", "baseline_value": steady1,
+                 "ratio": steady2 / steady1})
+    rows.append({"name": f"rubiks sweep throughput, 2 workers, end to end with start-up ({n} trials)",
+                 "value": n / t2, "unit": "trials/s", "baseline": "1 worker, end to end", "baseline_value": n / t1,
+                 "ratio": t1 / t2})
     return rows

@@ -84,7 +84,7 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
     with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
         for index, s, result, wall in _execute(scenario, config_data, jobs, workers, scheduler):
             line = json.dumps({"index": index, "seed": s, "digest": digest, "wall_s": round(wall, 4),
-                               "result": result}, separators=(",", ":"))
+                               "finished_at": round(time.time(), 3), "result": result}, separators=(",", ":"))
             sink.write(line + "\n")
             sink.flush()
             os.fsync(sink.fileno())
@@ -124,7 +124,7 @@ def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]],
     from distributed import as_completed as dask_completed
 
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout="5s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f"--scheduler {address!r}: cannot connect to a Dask scheduler ({exc}); "
                           "start one (dask scheduler / LocalCluster) or drop --scheduler") from None
