@@ -20,6 +20,8 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from manipgraph.console import console as make_console
+
 KEYS = ("name", "value", "unit", "baseline", "baseline_value", "ratio")
 
 
@@ -54,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", metavar="SUBSTRING", help="run only modules whose name contains SUBSTRING")
     parser.add_argument("--json", metavar="PATH", type=Path, help="also write the rows to PATH as JSON")
     args = parser.parse_args(argv)
-    console = Console()
+    console = make_console()
     modules = discover(args.only)
     if not modules:
         console.print(f"no benchmark module matches {args.only!r}")

@@ -30,17 +30,17 @@ def objects() -> None:
 
     Example: manipgraph objects
     """
-    from rich.console import Console
     from rich.table import Table
 
     from manipgraph import objects as catalogue_module
+    from manipgraph.console import console
 
     table = Table(title="manipgraph object catalogue")
     for column in ("name", "extent x×y×z (mm)", "symmetry"):
         table.add_column(column)
     for name, extent, symmetry in catalogue_module.catalogue():
         table.add_row(name, " × ".join(f"{1000 * e:.1f}" for e in extent), symmetry)
-    Console().print(table)
+    console().print(table)
 
 
 @app.command()
@@ -73,17 +73,16 @@ def demo(
 
 def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,
            scheduler: str | None) -> None:
-    from rich.console import Console
-
+    from manipgraph.console import console
     from manipgraph.scenarios import registry, report, runner
 
     sc = registry.get(scenario)
     result = runner.run_sweep(scenario, trials=sc.demo_trials if trials is None else trials,
                               out=out or f"runs/{scenario}", seed=seed, overrides=sets, base_config=sc.demo_config,
                               workers=workers, scheduler=scheduler)
-    console = Console()
-    console.print(report.summary_table(sc, result.summary))
-    console.print(f"{result.computed} trials run, {result.reused} reused from {result.out}; "
+    out_console = console()
+    out_console.print(report.summary_table(sc, result.summary))
+    out_console.print(f"{result.computed} trials run, {result.reused} reused from {result.out}; "
                   f"figures: {', '.join(str(p) for p in result.figures)}")
 
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import Any, Iterable, TypeVar
+from typing import Annotated, Any, Iterable, TypeVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError
 
 from manipgraph.errors import ConfigError
 
@@ -26,6 +26,22 @@ class ScenarioConfig(BaseModel):
     """Base of every scenario configuration: strict, frozen, JSON round-trippable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def _split_names(v: Any) -> Any:
+    """``"a,b"`` (as typed after ``--set methods=``) → ``("a", "b")``; anything else unchanged."""
+    return tuple(m.strip() for m in v.split(",")) if isinstance(v, str) else v
+
+
+def _distinct_names(v: tuple[str, ...]) -> tuple[str, ...]:
+    if len(set(v)) != len(v):
+        raise ValueError(f"methods must be distinct, got {list(v)}")
+    return v
+
+
+M = TypeVar("M")
+#: The ``methods`` field of every scenario config: a comma-separated string or a list of distinct names.
+MethodList = Annotated[tuple[M, ...], BeforeValidator(_split_names), AfterValidator(_distinct_names)]
 
 
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field
 
-from manipgraph.scenarios.config import ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ScenarioConfig
 from manipgraph.units import deg, mm
 
 METHODS = ("seed_translation_svd", "graph")
@@ -75,19 +75,7 @@ class GraphConfig(ScenarioConfig):
 class CalibrationConfig(ScenarioConfig):
     """Camera extrinsic corrected by touch (RGB-D/proximity thesis, §4.1, Algorithm 1, Table 4.1)."""
 
-    methods: tuple[Method, ...] = Field(METHODS, min_length=1, description="methods run on every trial")
+    methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
     scene: SceneConfig = SceneConfig()
     errors: ErrorModel = ErrorModel()
     graph: GraphConfig = GraphConfig()
-
-    @field_validator("methods", mode="before")
-    @classmethod
-    def _split_methods(cls, v):
-        return tuple(m.strip() for m in v.split(",")) if isinstance(v, str) else v
-
-    @field_validator("methods")
-    @classmethod
-    def _unique_methods(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"methods must be distinct, got {list(v)}")
-        return v

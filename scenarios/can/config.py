@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
-from manipgraph.scenarios.config import ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ScenarioConfig
 
 METHODS = ("image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight")
 Method = Literal["image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight"]
@@ -91,7 +91,7 @@ class GraphConfig(ScenarioConfig):
 class CanConfig(ScenarioConfig):
     """Tomato-soup can pose from an image estimate and a GelSight patch (Tiago GelSight thesis, §4.3)."""
 
-    methods: tuple[Method, ...] = Field(METHODS, min_length=1, description="methods run on every trial")
+    methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
     workspace_center: tuple[float, float, float] = Field((0.6, 0.0, 0.8), description=(
         "m: centre of the box the true can position is drawn from (robot base frame)"))
     workspace_half_extent: float = Field(0.1, ge=0, le=1.0, description="m: half-size of that box per axis")
@@ -101,15 +101,3 @@ class CanConfig(ScenarioConfig):
     gelsight: GelSightConfig = GelSightConfig()
     seed_icp: SeedIcpConfig = SeedIcpConfig()
     graph: GraphConfig = GraphConfig()
-
-    @field_validator("methods", mode="before")
-    @classmethod
-    def _split_methods(cls, v):
-        return tuple(m.strip() for m in v.split(",")) if isinstance(v, str) else v
-
-    @field_validator("methods")
-    @classmethod
-    def _unique_methods(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"methods must be distinct, got {list(v)}")
-        return v

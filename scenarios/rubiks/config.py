@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
-from manipgraph.scenarios.config import ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ScenarioConfig
 
 METHODS = ("baseline", "pretouch_reset", "graph_online", "graph_batch")
 Method = Literal["baseline", "pretouch_reset", "graph_online", "graph_batch"]
@@ -67,7 +67,7 @@ class GraphConfig(ScenarioConfig):
 class RubiksConfig(ScenarioConfig):
     """Rubik's-cube regrasp tracking (pre-touch Rubik's cube thesis, ch. 3)."""
 
-    methods: tuple[Method, ...] = Field(METHODS, min_length=1, description="methods run on every trial")
+    methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
     solver: Literal["inverse", "kociemba"] = Field("inverse", description=(
         "face sequences: 'inverse' of a random scramble (default) or Kociemba's two-phase solution "
         "(optional GPL extra 'kociemba')"))
@@ -79,16 +79,9 @@ class RubiksConfig(ScenarioConfig):
     scan: ScanConfig = ScanConfig()
     graph: GraphConfig = GraphConfig()
 
-    @field_validator("methods", mode="before")
-    @classmethod
-    def _split_methods(cls, v):
-        return tuple(m.strip() for m in v.split(",")) if isinstance(v, str) else v
-
     @field_validator("methods")
     @classmethod
-    def _unique_methods(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"methods must be distinct, got {list(v)}")
+    def _batch_needs_online(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         if "graph_batch" in v and "graph_online" not in v:
             raise ValueError("graph_batch smooths the run of graph_online: list graph_online too")
         return v

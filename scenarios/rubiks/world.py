@@ -166,7 +166,7 @@ def target_frame(key: tuple, holder: Arm, free: Arm, mount: str, standoff: float
 def nominal_q(free: Arm, holder: Arm, holder_gp: int, key: tuple, mount: str, standoff: float) -> np.ndarray:
     """Joint values of ``free`` for its target when everything is nominal (the start of every command's IK):
     from the home pose first, then from seeded restarts (a face turned from below needs another branch)."""
-    c, ca = cell(), cell_arm(free)
+    ca = cell_arm(free)
     h = cell_arm(holder)
     W_T_O = h.W_T_B.compose(h.arm.fk(holding_q(holder))).compose(G_T_H).compose(O_T_H_hold(holder, holder_gp).inverse())
     B_T_G = ca.W_T_B.between(W_T_O.compose(target_frame(key, holder, free, mount, standoff)))
