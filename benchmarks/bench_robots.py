@@ -25,7 +25,8 @@ def run() -> list[dict]:
     rows = []
     for label, batched in (("Pose3", robot.fk_batch), ("4x4", robot.fk_matrices)):
         for n in BATCH_SIZES:
-            repeats = max(1, 1000 // n)
+            batched(Q[:n])  # warm-up at this batch size: torch's first large allocation is several times slower
+            repeats = max(3, 1000 // n)
             t0 = time.perf_counter()
             for _ in range(repeats):
                 batched(Q[:n])
