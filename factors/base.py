@@ -59,9 +59,11 @@ def noise_model(*, sigmas: Sequence[float] | np.ndarray | None = None, covarianc
         cov = np.asarray(covariance, dtype=float)
         if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or (dim is not None and cov.shape[0] != dim):
             raise FactorError(f"{field}: covariance must be square{'' if dim is None else f' ({dim}×{dim})'}, got shape {cov.shape}")
-        if not np.all(np.isfinite(cov)) or np.linalg.eigvalsh((cov + cov.T) / 2).min() <= 0:
-            raise FactorError(f"{field}: covariance must be finite and positive definite")
-        base = gtsam.noiseModel.Gaussian.Covariance((cov + cov.T) / 2)
+        if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * np.abs(cov).max()):
+            raise FactorError(f"{field}: covariance must be finite and symmetric; it is not made symmetric for you")
+        if np.linalg.eigvalsh(cov).min() <= 0:
+            raise FactorError(f"{field}: covariance must be positive definite (smallest eigenvalue ≤ 0)")
+        base = gtsam.noiseModel.Gaussian.Covariance((cov + cov.T) / 2)  # exact symmetry for the Cholesky factor
     else:
         s = np.atleast_1d(np.asarray(sigmas, dtype=float))
         if s.ndim != 1:

@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
-from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, custom_factor, distinct_keys
+from manipgraph.errors import FactorError, MeasurementError
+from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
 
 if TYPE_CHECKING:  # the model is passed in; importing it here would pull torch into every factor import
     from manipgraph.robots.model import RobotModel
@@ -37,28 +37,43 @@ DEFAULT_SIGMA_FLOOR = 1e-6  # rad and m
 
 
 def kinematic_noise(robot: RobotModel, q: np.ndarray, sigma_q: ArrayLike, link: str | None = None,
-                    sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> tuple[gtsam.Pose3, gtsam.noiseModel.Gaussian]:
-    """``(B_T_G, N(0, J Σq Jᵀ + σ_floor² I))`` at q; ``sigma_q`` (n,) sigmas or (n, n) covariance."""
+                    sigma_floor: float = DEFAULT_SIGMA_FLOOR, *, robust: RobustKind | None = None,
+                    robust_k: float = 1.345) -> tuple[gtsam.Pose3, gtsam.noiseModel.Base]:
+    """``(B_T_G, N(0, J Σq Jᵀ + σ_floor² I))`` at q; ``sigma_q`` (n,) sigmas or (n, n) covariance;
+    ``robust`` wraps the Gaussian in a kernel, as for every factor."""
     if not np.isfinite(sigma_floor) or sigma_floor <= 0:
         raise FactorError(f"sigma_floor must be a positive number of rad / m, got {sigma_floor}")
     B_T_G, cov = robot.pose_covariance(q, sigma_q, link)
-    return B_T_G, gtsam.noiseModel.Gaussian.Covariance(cov + sigma_floor ** 2 * np.eye(6))
+    return B_T_G, noise_model(covariance=cov + sigma_floor ** 2 * np.eye(6), robust=robust, robust_k=robust_k,
+                              field=f"{FAMILY} noise")
+
+
+def one_reading(robot: RobotModel, q_meas: ArrayLike) -> np.ndarray:
+    """One joint reading (n,), validated by the robot model; a batch (B, n) is refused, not truncated."""
+    if np.ndim(q_meas) != 1:
+        raise MeasurementError(f"q_meas: one joint reading of shape ({robot.n_joints},) per factor, got shape "
+                               f"{np.shape(q_meas)}; build one factor per reading")
+    return robot.check_joints(q_meas)[0]
 
 
 def kinematic_pose_factor(key_G: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
                           W_T_Base: gtsam.Pose3 | None = None, link: str | None = None,
-                          sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> Factor:
+                          sigma_floor: float = DEFAULT_SIGMA_FLOOR, robust: RobustKind | None = None,
+                          robust_k: float = 1.345) -> Factor:
     """Prior on G at ``W_T_Base · FK(q_meas)`` with noise J Σq Jᵀ (body frame of G)."""
-    q = robot.check_joints(q_meas)[0]
-    B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor)
+    q = one_reading(robot, q_meas)
+    if W_T_Base is not None and (not isinstance(W_T_Base, gtsam.Pose3) or not np.all(np.isfinite(W_T_Base.matrix()))):
+        raise FactorError(f"{FAMILY}: W_T_Base must be a finite gtsam.Pose3 (the arm base in the world), "
+                          f"got {type(W_T_Base).__name__}")
+    B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor, robust=robust, robust_k=robust_k)
     W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
     return Factor(FAMILY, gtsam.PriorFactorPose3(distinct_keys(FAMILY, key_G=key_G)[0], W_T_G, noise))
 
 
 def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, robot: RobotModel,
                                  q_meas: ArrayLike, sigma_q: ArrayLike, *, link: str | None = None,
-                                 b0: ArrayLike | None = None,
-                                 sigma_floor: float = DEFAULT_SIGMA_FLOOR) -> Factor:
+                                 b0: ArrayLike | None = None, sigma_floor: float = DEFAULT_SIGMA_FLOOR,
+                                 robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """Factor on (G: Pose3, W_T_Base: Pose3, b: Vector(n)) for one joint reading.
 
     Residual ``r = Log((W_T_Base · FK(q_meas − b))⁻¹ · G)`` (6,), Jacobians
@@ -70,14 +85,14 @@ def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, rob
 
     ``b0`` (default zeros) is where the noise model's Jacobian is evaluated.
     """
-    q = robot.check_joints(q_meas)[0]
+    q = one_reading(robot, q_meas)
     keys = distinct_keys(FAMILY, key_G=key_G, key_base=key_base, key_offset=key_offset)
     b0_ = np.zeros(robot.n_joints) if b0 is None else np.asarray(b0, dtype=float)
     if b0_.shape != (robot.n_joints,) or not np.all(np.isfinite(b0_)):
         raise FactorError(f"b0 must be {robot.n_joints} finite joint offsets {list(robot.joint_names)}, "
                           f"got shape {b0_.shape}")
     _, noise = kinematic_noise(robot, robot.check_joints(q - b0_, check_limits=False)[0], sigma_q, link,
-                               sigma_floor)
+                               sigma_floor, robust=robust, robust_k=robust_k)
 
     def evaluate(values: gtsam.Values, want_H: bool):
         return _calibration_error(robot, link, q, keys, values, want_H)
@@ -88,12 +103,11 @@ def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, rob
 def joint_offset_prior(key_offset: int, sigma_b: ArrayLike, n: int, mean: ArrayLike | None = None
                        ) -> Factor:
     """Prior N(mean, diag σ_b²) on the joint-offset vector b (rad / m), mean zeros by default."""
-    sig = np.broadcast_to(np.asarray(sigma_b, dtype=float), (n,)).copy()
     mu = np.zeros(n) if mean is None else np.asarray(mean, dtype=float)
-    if mu.shape != (n,) or not (np.all(np.isfinite(sig)) and np.all(sig > 0) and np.all(np.isfinite(mu))):
-        raise FactorError(f"joint_offset_prior needs {n} positive sigmas and a finite mean of shape ({n},)")
-    return Factor(FAMILY, gtsam.PriorFactorVector(distinct_keys(FAMILY, key_offset=key_offset)[0], mu,
-                                                  gtsam.noiseModel.Diagonal.Sigmas(sig)))
+    if mu.shape != (n,) or not np.all(np.isfinite(mu)):
+        raise FactorError(f"joint_offset_prior needs a finite mean of shape ({n},), got shape {mu.shape}")
+    noise = noise_model(sigmas=sigma_b, dim=n, field="joint_offset_prior sigma_b")
+    return Factor(FAMILY, gtsam.PriorFactorVector(distinct_keys(FAMILY, key_offset=key_offset)[0], mu, noise))
 
 
 def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, keys: list[int],

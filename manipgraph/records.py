@@ -77,8 +77,16 @@ def _covariance(value, name: str, dim: int) -> np.ndarray:
     return cov
 
 
+def _number(value, name: str) -> float:
+    """``float(value)`` or a MeasurementError naming the field (never a bare TypeError/ValueError)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise MeasurementError(f"{name}: expected a number, got {value!r}") from None
+
+
 def _stamp(value: float, name: str = "stamp") -> float:
-    t = float(value)
+    t = _number(value, name)
     if not np.isfinite(t) or t < 0.0:
         raise MeasurementError(f"{name}: timestamp must be a finite number of seconds ≥ 0, got {value!r}")
     return t
@@ -258,6 +266,7 @@ class ProximityBeams:
         d = _array(self.direction_S, "direction_S", (o.shape[0], 3))
         _unit_vectors(d, "direction_S")
         r = _array(self.range, "range", (o.shape[0],))
+        _plausible_metres(r, "range", _MAX_RANGE_M)
         if np.any(r < 0.0):
             raise MeasurementError(f"range: negative range at index {int(np.argmin(r))} ({r.min():.4g} m); ranges are ≥ 0 m")
         max_range = _positive(self.max_range, "max_range", limit=_MAX_RANGE_M)
@@ -308,7 +317,7 @@ class Plane:
     def __post_init__(self):
         n = _array(self.n_W, "n_W", (3,))
         _unit_vectors(n[None], "n_W")
-        off = float(self.offset)
+        off = _number(self.offset, "offset")
         if not np.isfinite(off):
             raise MeasurementError("offset: must be finite")
         _plausible_metres(np.array([off]), "offset", _MAX_SCENE_M)
@@ -373,7 +382,7 @@ class Stream:
 
 
 def _positive(value, name: str, limit: float | None = None) -> float:
-    v = float(value)
+    v = _number(value, name)
     if not np.isfinite(v) or v <= 0.0:
         raise MeasurementError(f"{name}: must be a finite number > 0, got {value!r}")
     if limit is not None and v > limit:

@@ -172,6 +172,9 @@ class RobotModel:
         """
         C = np.asarray(cov_q, dtype=float)
         if C.shape == (self.n_joints,):
+            if not np.all(C > 0):
+                raise MeasurementError(f"joint sigmas must all be > 0 (rad / m) for joints {list(self.joint_names)}, "
+                                       f"got {C.tolist()}")
             C = np.diag(C ** 2)
         if C.shape != (self.n_joints, self.n_joints) or not np.all(np.isfinite(C)):
             raise MeasurementError(f"cov_q must be finite with shape ({self.n_joints},) (sigmas) or "

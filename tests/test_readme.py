@@ -11,3 +11,15 @@ def test_readme_example_runs():
     namespace: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     assert "est" in namespace
+
+
+def test_readme_cli_overrides_name_real_config_keys():
+    from manipgraph.scenarios import registry
+    from manipgraph.scenarios.config import build_config
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    runs = re.findall(r"manipgraph run (\w+)([^\n#]*)", text)
+    assert runs, "the README shows how to run a scenario"
+    for scenario, args in runs:
+        sets = re.findall(r"--set (\S+)", args)
+        build_config(registry.get(scenario).config_cls, {}, sets)  # raises ConfigError on a stale key

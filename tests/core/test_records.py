@@ -54,6 +54,10 @@ def test_valid_records_are_read_only_copies():
     (lambda: R.TactileDepthImage(depth=np.zeros((4, 4)), pixel_pitch=0.1, max_depth=2e-3), "pixel_pitch: .*millimetres"),
     (lambda: R.TouchedCentroid(p_W=[0.1, 0.2], covariance=np.eye(3)), r"p_W: expected shape \(3,\)"),
     (lambda: R.ContactPoints(p_S=[[0, 0, 0.01]], sigma=1e-3, stamp=-1.0), "stamp: timestamp"),
+    (lambda: R.ContactPoints(p_S=[[0, 0, 0.01]], sigma=1e-3, stamp="noon"), "stamp: expected a number, got 'noon'"),
+    (lambda: R.ContactPoints(p_S=[[0, 0, 0.01]], sigma=None), "sigma: expected a number, got None"),
+    (lambda: R.Plane(n_W=[0, 0, 1.0], offset="x"), "offset: expected a number"),
+    (lambda: _beams(range=[30.0, 50.0]), "range: .*millimetres"),
 ])
 def test_bad_input_is_rejected_with_the_field_named(build, field):
     with pytest.raises(MeasurementError, match=field):

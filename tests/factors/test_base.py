@@ -47,6 +47,7 @@ def test_valid_factor_linearizes_to_whitened_blocks():
     (dict(sigmas=[0.1, -1.0]), "sigmas must be finite and > 0"),
     (dict(sigmas=[0.1, 0.1], dim=3), "expected 3 sigmas"),
     (dict(covariance=np.zeros((3, 3))), "positive definite"),
+    (dict(covariance=np.array([[1.0, 0.5], [0.0, 1.0]])), "symmetric; it is not made symmetric"),
     (dict(sigmas=[0.1], dim=3, robust="hubr"), "unknown robust kernel 'hubr'"),
     (dict(), "exactly one of"),
 ])

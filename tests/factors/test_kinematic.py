@@ -126,6 +126,11 @@ def test_calibration_recovers_joint_offsets_and_base_offset(arm):
     assert sigma[13] == pytest.approx(1e-3, rel=1e-3)  # ... and the finger offset keeps its prior
 
 
+def test_robust_kernel_is_an_option(arm):
+    f = kinematic_pose_factor(G(0), arm, np.zeros(8), SIGMA_Q, robust="huber")
+    assert isinstance(f.factor.noiseModel(), gtsam.noiseModel.Robust)
+
+
 def test_bad_inputs_raise_before_gtsam(arm):
     q = np.zeros(8)
     with pytest.raises(MeasurementError, match="n = 8 actuated joints"):
@@ -140,8 +145,16 @@ def test_bad_inputs_raise_before_gtsam(arm):
         kinematic_pose_factor(G(0), arm, q, np.ones(5))
     with pytest.raises(FactorError, match="sigma_floor"):
         kinematic_pose_factor(G(0), arm, q, SIGMA_Q, sigma_floor=0.0)
-    with pytest.raises(FactorError, match="positive sigmas"):
+    with pytest.raises(FactorError, match="sigma_b: sigmas must be finite and > 0"):
         joint_offset_prior(B(0), -1.0, 8)
+    with pytest.raises(FactorError, match="sigma_b: expected 8 sigmas, got 3"):
+        joint_offset_prior(B(0), [1e-3] * 3, 8)
+    with pytest.raises(MeasurementError, match=r"q_meas: one joint reading of shape \(8,\) per factor, got shape \(2, 8\)"):
+        kinematic_pose_factor(G(0), arm, np.zeros((2, 8)), SIGMA_Q)
+    with pytest.raises(MeasurementError, match="joint sigmas must all be > 0"):
+        kinematic_pose_factor(G(0), arm, q, -np.abs(SIGMA_Q))
+    with pytest.raises(FactorError, match="W_T_Base must be a finite gtsam.Pose3"):
+        kinematic_pose_factor(G(0), arm, q, SIGMA_Q, W_T_Base=np.eye(4))
     f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q).factor
     v = gtsam.Values()
     v.insert(G(0), arm.fk(q))
