@@ -7,13 +7,12 @@ model's own ``sdf_and_gradient`` takes for the same points (the factor cannot be
 
 from __future__ import annotations
 
-import time
-
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import G, X
 
 import manipgraph as mg
+from benchmarks._timing import median_time, row
 from manipgraph import se3
 from manipgraph.factors.proximity import proximity_range
 from manipgraph.factors.surface import SensorChain, SensorPoints
@@ -42,18 +41,16 @@ def run() -> list[dict]:
     per_point = gtsam.NonlinearFactorGraph()
     for p in p_S:
         per_point.add(tactile_contact(G(0), X(0), ContactPoints(p_S=p[None], sigma=2e-4), cube, mount=G_T_S).factor)
-    t_patch = _median_time(lambda: patch.linearize(values), REPEATS, inner=50)
-    t_loop = _median_time(lambda: per_point.linearize(values), LOOP_REPEATS)
-    rows.append({"name": f"tactile patch linearize, {N_POINTS} points (Huber IRLS)", "value": t_patch * 1e6,
-                 "unit": "µs", "baseline": f"{N_POINTS} one-point CustomFactors, graph linearize",
-                 "baseline_value": t_loop * 1e6, "ratio": t_loop / t_patch})
+    t_patch = median_time(lambda: patch.linearize(values), REPEATS, inner=50)
+    t_loop = median_time(lambda: per_point.linearize(values), LOOP_REPEATS)
+    rows.append(row(f"tactile patch linearize, {N_POINTS} points (Huber IRLS)", t_patch * 1e6, "µs",
+                    f"{N_POINTS} one-point CustomFactors, graph linearize", t_loop * 1e6, lower_is_better=True))
 
     chain = SensorChain("bench", G(0), X(0), G_T_S)
     q_O = SensorPoints(p_S).in_object(chain.frames(values))
-    t_sdf = _median_time(lambda: cube.sdf_and_gradient(q_O), REPEATS, inner=50)
-    rows.append({"name": f"SDF query (sdf_and_gradient) of the same {N_POINTS} points", "value": t_sdf * 1e6,
-                 "unit": "µs", "baseline": "tactile patch linearize (above)", "baseline_value": t_patch * 1e6,
-                 "ratio": t_patch / t_sdf})
+    t_sdf = median_time(lambda: cube.sdf_and_gradient(q_O), REPEATS, inner=50)
+    rows.append(row(f"SDF query (sdf_and_gradient) of the same {N_POINTS} points", t_sdf * 1e6, "µs",
+                    "tactile patch linearize (above)", t_patch * 1e6, lower_is_better=True))
 
     beams = _beams(cube, S_T_O, rng)
     prox = proximity_range(G(0), X(0), beams, cube, mount=G_T_S, free_samples=FREE_SAMPLES).factor
@@ -63,11 +60,11 @@ def run() -> list[dict]:
                              range=beams.range[i:i + 1], returned=beams.returned[i:i + 1], sigma=beams.sigma,
                              max_range=beams.max_range)
         per_beam.add(proximity_range(G(0), X(0), one, cube, mount=G_T_S, free_samples=FREE_SAMPLES).factor)
-    t_prox = _median_time(lambda: prox.linearize(values), REPEATS, inner=50)
-    t_beams = _median_time(lambda: per_beam.linearize(values), REPEATS, inner=5)
-    rows.append({"name": f"proximity linearize, {N_BEAMS} beams × (hit + {FREE_SAMPLES} free-space samples)",
-                 "value": t_prox * 1e6, "unit": "µs", "baseline": f"{N_BEAMS} one-beam factors, graph linearize",
-                 "baseline_value": t_beams * 1e6, "ratio": t_beams / t_prox})
+    t_prox = median_time(lambda: prox.linearize(values), REPEATS, inner=50)
+    t_beams = median_time(lambda: per_beam.linearize(values), REPEATS, inner=5)
+    rows.append(row(f"proximity linearize, {N_BEAMS} beams × (hit + {FREE_SAMPLES} free-space samples)",
+                    t_prox * 1e6, "µs", f"{N_BEAMS} one-beam factors, graph linearize", t_beams * 1e6,
+                    lower_is_better=True))
     return rows
 
 
@@ -82,20 +79,3 @@ def _beams(model, S_T_O: gtsam.Pose3, rng) -> ProximityBeams:
     d[~returned] /= np.linalg.norm(d[~returned], axis=1, keepdims=True)  # ... and looking sideways
     return ProximityBeams(origin_S=se3.transform_points(S_T_O, origin), direction_S=se3.rotate_vectors(S_T_O, d),
                           range=np.where(returned, r, 0.15), returned=returned, sigma=1e-3, max_range=0.15)
-
-
-def _median_time(fn, repeats: int, inner: int = 1) -> float:
-    """Median wall time of one call, in seconds, over ``repeats`` blocks of ``inner`` calls."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        times.append((time.perf_counter() - t0) / inner)
-    return float(np.median(times))
-
-
-if __name__ == "__main__":
-    for row in run():
-        print(f"{row['name']:70s} {row['value']:10.1f} {row['unit']}  vs {row['baseline_value']:10.1f}  ×{row['ratio']:.2f}")

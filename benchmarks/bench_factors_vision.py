@@ -3,13 +3,12 @@ vision-centroid linearize vs the built-in vision-pose between factor it compleme
 
 from __future__ import annotations
 
-import time
-
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, X
 
 import manipgraph as mg
+from benchmarks._timing import median_time, row
 from manipgraph import se3
 from manipgraph.factors.silhouette import DEFAULT_SAMPLES, SILHOUETTE, SilhouetteResidual, silhouette
 from manipgraph.factors.vision import VisibleSurface, camera_in_object, vision_centroid, vision_pose
@@ -34,22 +33,20 @@ def run() -> list[dict]:
     r_loop, _ = _per_ray_loop(kernel, values)
     if not np.allclose(r_loop, f.factor.unwhitenedError(values), atol=1e-12):
         raise AssertionError("the per-ray loop baseline does not reproduce the factor's residual")
-    t_factor = _median_time(lambda: f.factor.linearize(values), REPEATS)
-    t_loop = _median_time(lambda: _per_ray_loop(kernel, values), LOOP_REPEATS)
-    rows.append({"name": f"silhouette linearize {N_RAYS} rays, {DEFAULT_SAMPLES} samples", "value": t_factor * 1e3, "unit": "ms",
-                 "baseline": "same residual + Jacobians, per-ray Python loop", "baseline_value": t_loop * 1e3,
-                 "ratio": t_loop / t_factor})
+    t_factor = median_time(lambda: f.factor.linearize(values), REPEATS)
+    t_loop = median_time(lambda: _per_ray_loop(kernel, values), LOOP_REPEATS)
+    rows.append(row(f"silhouette linearize {N_RAYS} rays, {DEFAULT_SAMPLES} samples", t_factor * 1e3, "ms",
+                    "same residual + Jacobians, per-ray Python loop", t_loop * 1e3, lower_is_better=True))
 
     obs = CentroidObservation(p_C=W_T_C.transformTo(W_T_O.translation()), covariance=np.eye(3) * 1e-6)
     det = PoseDetection(C_T_O=W_T_C.between(W_T_O), covariance=np.eye(6) * 1e-4)
     between = vision_pose(C(0), X(0), det).factor
-    t_between = _median_time(lambda: between.linearize(values), REPEATS)
+    t_between = median_time(lambda: between.linearize(values), REPEATS)
     for n in (500, 2000):
         centroid = vision_centroid(C(0), X(0), obs, cube, n_samples=n).factor
-        t_centroid = _median_time(lambda: centroid.linearize(values), REPEATS)
-        rows.append({"name": f"vision centroid linearize, {n} samples", "value": t_centroid * 1e3, "unit": "ms",
-                     "baseline": "vision pose (built-in BetweenFactorPose3) linearize",
-                     "baseline_value": t_between * 1e3, "ratio": t_between / t_centroid})
+        t_centroid = median_time(lambda centroid=centroid: centroid.linearize(values), REPEATS)
+        rows.append(row(f"vision centroid linearize, {n} samples", t_centroid * 1e3, "ms",
+                        "vision pose (built-in BetweenFactorPose3) linearize", t_between * 1e3, lower_is_better=True))
     return rows
 
 
@@ -84,18 +81,3 @@ def _per_ray_loop(kernel: SilhouetteResidual, values: gtsam.Values):
             r[row:row + 2] = w_point * kernel.B[j] @ q_C[k]
             H[0][row:row + 2], H[1][row:row + 2] = w_point * kernel.B[j] @ J_C[k], w_point * kernel.B[j] @ J_X[k]
     return r, H
-
-
-def _median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
-if __name__ == "__main__":
-    for row in run():
-        print(f"{row['name']:45s} {row['value']:9.3f} {row['unit']}  vs {row['baseline_value']:9.3f}  ×{row['ratio']:.2f}")

@@ -24,6 +24,7 @@ import gtsam
 import numpy as np
 import open3d as o3d
 
+from benchmarks._timing import row
 import manipgraph.objects as objects
 from manipgraph import se3
 from manipgraph.frontends.icp import IcpRegistration
@@ -51,15 +52,16 @@ def run() -> list[dict]:
         for setting, kwargs in (("single open3d call, no median rejector", {"median_factor": None}),
                                 ("median rejector", {})):
             icp = IcpRegistration(model, **kwargs)
-            value, direct = _median_times(lambda: icp.register(cloud, init, sigma),
-                                          lambda: _open3d_icp(icp, cloud, init, sigma), REPEATS)
-            rows.append(_row(f"frontends.icp {label} ({len(cloud)} pts, {setting})", value,
-                             "open3d registration_icp + get_information_matrix", direct))
+            value, direct = _median_times(
+                lambda icp=icp, cloud=cloud, init=init, sigma=sigma: icp.register(cloud, init, sigma),
+                lambda icp=icp, cloud=cloud, init=init, sigma=sigma: _open3d_icp(icp, cloud, init, sigma), REPEATS)
+            rows.append(row(f"frontends.icp {label} ({len(cloud)} pts, {setting})", value * 1e3, "ms",
+                            "open3d registration_icp + get_information_matrix", direct * 1e3, lower_is_better=True))
     matcher = FeatureMatcher(cube, n_runs=1, ransac_iterations=30000)
     value, direct = _median_times(lambda: matcher.match(cube_cloud, CAMERA_NOISE),
                                   lambda: _open3d_global(matcher, cube_cloud), 3)
-    rows.append(_row(f"frontends.matcher global match ({len(cube_cloud)} pts, FPFH+RANSAC+ICP)", value,
-                     "open3d FPFH + RANSAC + ICP direct", direct))
+    rows.append(row(f"frontends.matcher global match ({len(cube_cloud)} pts, FPFH+RANSAC+ICP)", value * 1e3, "ms",
+                    "open3d FPFH + RANSAC + ICP direct", direct * 1e3, lower_is_better=True))
     return rows
 
 
@@ -114,8 +116,3 @@ def _median_times(front_end, baseline, repeats: int) -> tuple[float, float]:
             fn()
             times[fn].append(time.perf_counter() - start)
     return float(np.median(times[front_end])), float(np.median(times[baseline]))
-
-
-def _row(name: str, value: float, baseline: str, baseline_value: float) -> dict:
-    return {"name": name, "value": value * 1e3, "unit": "ms", "baseline": baseline,
-            "baseline_value": baseline_value * 1e3, "ratio": baseline_value / value}

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from benchmarks._timing import row
 from manipgraph.robots.assets import panda
 
 BATCH_SIZES = (1, 100, 10_000)
@@ -31,12 +32,6 @@ def run() -> list[dict]:
             for _ in range(repeats):
                 batched(Q[:n])
             rate = n * repeats / (time.perf_counter() - t0)
-            rows.append({"name": f"robots.fk batch {n} panda {label}", "value": rate, "unit": "poses/s",
-                         "baseline": "loop of single fk() calls", "baseline_value": loop_rate,
-                         "ratio": rate / loop_rate})
+            rows.append(row(f"robots.fk batch {n} panda {label}", rate, "poses/s", "loop of single fk() calls",
+                            loop_rate, lower_is_better=False))
     return rows
-
-
-if __name__ == "__main__":
-    for row in run():
-        print(f"{row['name']:36s} {row['value']:12.0f} {row['unit']}  vs {row['baseline_value']:8.0f}  ×{row['ratio']:.1f}")

@@ -21,11 +21,11 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks._timing import row, step_latencies
 from manipgraph.estimators.batch import BatchSmoother
 from manipgraph.estimators.incremental import IncrementalTracker
 from manipgraph.scenarios.rubiks.config import RubiksConfig
@@ -61,15 +61,6 @@ def rubiks_stream(seed: int = STREAM_SEED):
     return tracker.steps, config
 
 
-def _latencies(estimator, steps) -> np.ndarray:
-    out = np.empty(len(steps))
-    for i, step in enumerate(steps):
-        t0 = time.perf_counter()
-        estimator.update(step)
-        out[i] = 1e3 * (time.perf_counter() - t0)
-    return out
-
-
 def _sweep(workers: int, out: Path) -> tuple[float, float]:
     """(end-to-end seconds, steady-state trials/s) of a fresh-process sweep with ``workers`` workers.
 
@@ -84,22 +75,19 @@ def _sweep(workers: int, out: Path) -> tuple[float, float]:
 
 def run() -> list[dict]:
     steps, config = rubiks_stream()
-    isam = _latencies(IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold), steps)
-    batch = _latencies(BatchSmoother("lm", check_observability=False), steps)
+    isam = 1e3 * step_latencies(IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold), steps)
+    batch = 1e3 * step_latencies(BatchSmoother("lm", check_observability=False), steps)
     rows = []
     for label, q in (("median", 50), ("p95", 95)):
         v, b = float(np.percentile(isam, q)), float(np.percentile(batch, q))
-        rows.append({"name": f"rubiks graph_online iSAM2 step latency ({label}, {len(steps)} steps)", "value": v,
-                     "unit": "ms", "baseline": f"batch LM re-solve per step ({label})", "baseline_value": b,
-                     "ratio": b / v})
+        rows.append(row(f"rubiks graph_online iSAM2 step latency ({label}, {len(steps)} steps)", v, "ms",
+                        f"batch LM re-solve per step ({label})", b, lower_is_better=True))
     with tempfile.TemporaryDirectory() as tmp:
         t1, steady1 = _sweep(1, Path(tmp) / "one")
         t2, steady2 = _sweep(2, Path(tmp) / "two")
     n = THROUGHPUT_TRIALS
-    rows.append({"name": f"rubiks sweep throughput, 2 workers, steady state ({n} trials)", "value": steady2,
-                 "unit": "trials/s", "baseline": "1 worker, steady state", "baseline_value": steady1,
-                 "ratio": steady2 / steady1})
-    rows.append({"name": f"rubiks sweep throughput, 2 workers, end to end with start-up ({n} trials)",
-                 "value": n / t2, "unit": "trials/s", "baseline": "1 worker, end to end", "baseline_value": n / t1,
-                 "ratio": t1 / t2})
+    rows.append(row(f"rubiks sweep throughput, 2 workers, steady state ({n} trials)", steady2, "trials/s",
+                    "1 worker, steady state", steady1, lower_is_better=False))
+    rows.append(row(f"rubiks sweep throughput, 2 workers, end to end with start-up ({n} trials)", n / t2,
+                    "trials/s", "1 worker, end to end", n / t1, lower_is_better=False))
     return rows

@@ -78,8 +78,8 @@ def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: 
 
     sc = registry.get(scenario)
     result = runner.run_sweep(scenario, trials=sc.demo_trials if trials is None else trials,
-                              out=out or f"runs/{scenario}", seed=seed, overrides=sets, base_config=sc.demo_config,
-                              workers=workers, scheduler=scheduler)
+                              out=out or f"runs/{scenario}", seed=seed, overrides=sets, workers=workers,
+                              scheduler=scheduler)
     out_console = console()
     out_console.print(report.summary_table(sc, result.summary))
     out_console.print(f"{result.computed} trials run, {result.reused} reused from {result.out}; "

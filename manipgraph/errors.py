@@ -31,3 +31,7 @@ class EstimationError(ManipgraphError, RuntimeError):
 
 class FactorError(ManipgraphError, ValueError):
     """A factor was built with inconsistent keys, measurement or noise model."""
+
+
+class TrialError(ManipgraphError, RuntimeError):
+    """Trials of a sweep raised; every other trial is on disk, so re-running the same sweep resumes it."""

@@ -3,7 +3,8 @@
 Every scenario's configuration is a :class:`ScenarioConfig` subclass: unknown
 fields are rejected (``extra="forbid"``), values are validated by their type
 and constraints, and the model is frozen, so a trial is fully described by
-``(scenario, config, seed)``.  Overrides from the command line are dotted keys
+``(scenario, config, seed)``; infinities and NaN are rejected in every float
+field (``allow_inf_nan=False``).  Overrides from the command line are dotted keys
 (``errors.tof_sigma=0.002``) whose values are parsed as JSON where they can be
 (numbers, booleans, lists) and taken as plain strings otherwise.  Every problem
 becomes one :class:`~manipgraph.errors.ConfigError` naming the key.
@@ -15,7 +16,8 @@ import hashlib
 import json
 from typing import Annotated, Any, Iterable, TypeVar
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError, ValidationInfo,
+                      field_validator)
 
 from manipgraph.errors import ConfigError
 
@@ -25,7 +27,7 @@ C = TypeVar("C", bound="ScenarioConfig")
 class ScenarioConfig(BaseModel):
     """Base of every scenario configuration: strict, frozen, JSON round-trippable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 def _split_names(v: Any) -> Any:
@@ -37,6 +39,19 @@ def _distinct_names(v: tuple[str, ...]) -> tuple[str, ...]:
     if len(set(v)) != len(v):
         raise ValueError(f"methods must be distinct, got {list(v)}")
     return v
+
+
+def ordered(lo: str, hi: str) -> Any:
+    """A validator of field ``hi`` requiring ``hi ≥ lo`` (declare ``lo`` first), for a range given by two fields:
+    ``_range = ordered("min_turns", "max_turns")`` in the class body."""
+
+    def check(cls, v: Any, info: ValidationInfo) -> Any:
+        low = info.data.get(lo)  # absent when lo itself failed validation
+        if low is not None and v < low:
+            raise ValueError(f"{hi} ({v}) must be ≥ {lo} ({low})")
+        return v
+
+    return field_validator(hi)(check)
 
 
 M = TypeVar("M")
@@ -68,7 +83,7 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
 
 
 def build_config(config_cls: type[C], base: dict[str, Any] | None = None, overrides: Iterable[str] = ()) -> C:
-    """Validate ``base`` (a plain dict, e.g. a scenario's demo defaults) with ``--set`` overrides applied."""
+    """Validate ``base`` (a plain dict of config values) with the ``--set`` overrides applied on top."""
     data = _merge(dict(base or {}), parse_overrides(overrides))
     try:
         return config_cls.model_validate(data)

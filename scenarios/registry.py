@@ -12,7 +12,7 @@ process (local pool or Dask) rebuilds a trial from ``(name, config, seed)``:
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -46,7 +46,6 @@ class Scenario:
     summarize: Callable[[list[dict]], dict[str, dict[str, float]]]
     figures: Callable[[list[dict], Path], list[Path]]
     columns: tuple[Column, ...]
-    demo_config: dict = field(default_factory=dict)
     demo_trials: int = 10
 
 

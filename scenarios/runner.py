@@ -10,13 +10,19 @@ Layout of an output folder ``DIR``:
 * ``DIR/config.json`` — scenario, the config actually used, the sweep seed and its digest;
 * ``DIR/trials.jsonl`` — one line per finished trial, appended (and fsync'ed) as
   trials finish, so a killed sweep loses at most the trials still running;
-  re-running with the same ``DIR`` skips every trial already on disk and
-  refuses (ConfigError) if the folder holds trials of another config;
+  re-running with the same ``DIR`` drops a last line cut by the kill, skips every
+  trial already on disk and refuses (ConfigError) if the folder holds trials of
+  another config;
 * ``DIR/summary.json`` and the scenario's PNG figures (see :mod:`manipgraph.scenarios.report`).
+
+A trial that raises is not written; the other trials still run and are
+written, then the sweep raises :class:`TrialError` naming the first failed
+trial's index and seed (re-running resumes from everything on disk).
 
 Execution: ``workers=1`` runs in-process; otherwise a local process pool
 (``spawn`` start method: scripts need an ``if __name__ == "__main__":`` guard);
-``scheduler=ADDRESS`` sends the same trials to a Dask distributed cluster.
+``scheduler=ADDRESS`` sends the same trials to a Dask distributed cluster, whose
+own workers set the parallelism (``workers`` and ``scheduler`` together are a ConfigError).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import json
 import os
 import sys
 import time
+import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -33,12 +40,20 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from manipgraph.errors import ConfigError
+from manipgraph.errors import ConfigError, TrialError
 from manipgraph.scenarios import registry, report
 from manipgraph.scenarios.config import build_config, config_digest
 
 CONFIG_FILE = "config.json"
 TRIALS_FILE = "trials.jsonl"
+
+
+@dataclass(frozen=True)
+class _Failure:
+    """What a trial raised, as plain strings (any exception crosses a process boundary this way)."""
+
+    message: str  # "ExceptionType: message", on one line
+    traceback: str
 
 
 @dataclass(frozen=True)
@@ -51,8 +66,11 @@ class SweepResult:
 
 
 def trial_seed(sweep_seed: int, index: int) -> int:
-    """The seed of trial ``index`` of a sweep seeded ``sweep_seed`` (independent streams per trial)."""
-    return int(np.random.SeedSequence([int(sweep_seed), int(index)]).generate_state(1, dtype=np.uint32)[0])
+    """The seed of trial ``index`` of a sweep seeded ``sweep_seed`` (independent streams per trial).
+
+    64 bits, so that two trials of even a very large sweep share a seed with negligible probability
+    (about n² / 2⁶⁵ for n trials; 32 bits would collide at ~1 % by 10,000 trials)."""
+    return int(np.random.SeedSequence([int(sweep_seed), int(index)]).generate_state(1, dtype=np.uint64)[0])
 
 
 def run_trial(scenario: str, config_data: dict, seed: int) -> dict:
@@ -62,15 +80,19 @@ def run_trial(scenario: str, config_data: dict, seed: int) -> dict:
 
 
 def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, overrides: Iterable[str] = (),
-              base_config: dict | None = None, workers: int | None = None, scheduler: str | None = None,
-              progress: bool | None = None) -> SweepResult:
-    """Run (or resume) ``trials`` trials of ``scenario`` into ``out``; write the summary and figures."""
+              workers: int | None = None, scheduler: str | None = None, progress: bool | None = None) -> SweepResult:
+    """Run (or resume) ``trials`` trials of ``scenario`` into ``out``; write the summary and figures.
+
+    Raises :class:`TrialError` after writing every other trial if some trials raised."""
     sc = registry.get(scenario)
     if int(trials) < 1:
         raise ConfigError(f"--trials must be ≥ 1, got {trials}")
     if workers is not None and int(workers) < 1:
         raise ConfigError(f"--workers must be ≥ 1, got {workers}")
-    config = build_config(sc.config_cls, base_config, overrides)
+    if workers is not None and scheduler is not None:
+        raise ConfigError(f"--workers {workers} with --scheduler {scheduler}: the Dask cluster's workers run the "
+                          "trials; drop --workers (or drop --scheduler to run a local pool)")
+    config = build_config(sc.config_cls, overrides=overrides)
     digest = config_digest(scenario, config, seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -81,23 +103,40 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
     config_data = config.model_dump(mode="json")
     jobs = [(i, trial_seed(seed, i)) for i in pending]
     show = sys.stderr.isatty() if progress is None else progress
+    failed: list[tuple[int, int, _Failure]] = []
     with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
-        for index, s, result, wall in _execute(scenario, config_data, jobs, workers, scheduler):
+        for index, s, outcome, wall in _execute(scenario, config_data, jobs, workers, scheduler):
+            bar.advance()
+            if isinstance(outcome, _Failure):
+                failed.append((index, s, outcome))
+                continue
             line = json.dumps({"index": index, "seed": s, "digest": digest, "wall_s": round(wall, 4),
-                               "finished_at": round(time.time(), 3), "result": result}, separators=(",", ":"))
+                               "finished_at": round(time.time(), 3), "result": outcome}, separators=(",", ":"))
             sink.write(line + "\n")
             sink.flush()
             os.fsync(sink.fileno())
             done[index] = json.loads(line)
-            bar.advance()
+    if failed:
+        raise _trial_error(scenario, failed, len(done), out / TRIALS_FILE)
     records = [done[i] for i in range(int(trials))]
     summary, figures = report.write_report(sc, records, out)
     return SweepResult(out=out, summary=summary, figures=figures, computed=len(jobs), reused=reused)
 
 
+def _trial_error(scenario: str, failed: list[tuple[int, int, _Failure]], n_done: int, path: Path) -> TrialError:
+    index, s, first = min(failed, key=lambda f: f[0])
+    others = sorted(i for i, _, _ in failed if i != index)
+    also = f"; trials {others[:10]}{' …' if len(others) > 10 else ''} failed too" if others else ""
+    err = TrialError(f"{scenario} trial {index} (seed {s}) raised {first.message}{also}; the {n_done} finished "
+                     f"trials are saved in {path}: fix the cause and re-run the same command to resume (one trial "
+                     f"alone: manipgraph.scenarios.runner.run_trial({scenario!r}, <config of config.json>, {s}))")
+    err.add_note(f"trial {index} traceback (in its worker):\n{first.traceback}")
+    return err
+
+
 def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], workers: int | None,
-             scheduler: str | None) -> Iterator[tuple[int, int, dict, float]]:
-    """Yield ``(index, seed, result, wall_s)`` as trials finish, in completion order."""
+             scheduler: str | None) -> Iterator[tuple[int, int, dict | _Failure, float]]:
+    """Yield ``(index, seed, result or _Failure, wall_s)`` for every job as it finishes, in completion order."""
     if not jobs:
         return
     if scheduler is not None:
@@ -138,10 +177,15 @@ def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]],
             client.cancel(list(futures))
 
 
-def _timed(scenario: str, config_data: dict, seed: int) -> tuple[dict, float]:
+def _timed(scenario: str, config_data: dict, seed: int) -> tuple[dict | _Failure, float]:
+    """One trial and its wall time; what it raises is returned as a :class:`_Failure`, so one failed trial
+    leaves every other trial of the sweep running."""
     t0 = time.perf_counter()
-    result = run_trial(scenario, config_data, seed)
-    return result, time.perf_counter() - t0
+    try:
+        outcome: dict | _Failure = run_trial(scenario, config_data, seed)
+    except Exception as exc:  # any exception of a trial: reported with its index and seed by run_sweep
+        outcome = _Failure(" ".join(f"{type(exc).__name__}: {exc}".split()), traceback.format_exc())
+    return outcome, time.perf_counter() - t0
 
 
 def _claim_folder(out: Path, scenario: str, config_data: dict, seed: int, digest: str) -> None:
@@ -167,12 +211,15 @@ def _claim_folder(out: Path, scenario: str, config_data: dict, seed: int, digest
 
 
 def _load_trials(path: Path, digest: str) -> dict[int, dict]:
-    """Finished trials on disk, by index.  A line cut by a kill is dropped (the file is rewritten without it);
-    duplicates keep the first copy; a trial of another config is a ConfigError."""
+    """Finished trials on disk, by index; a trial of another config is a ConfigError.
+
+    The last line is dropped if it does not end in a newline (a kill cut it mid-write), and so is any line
+    that is not a trial record; duplicates keep the first copy.  If anything was dropped the file is
+    rewritten (atomically) without it, so that it ends in a newline before the sweep appends to it."""
     if not path.exists():
         return {}
     done: dict[int, dict] = {}
-    lines = path.read_text(encoding="utf-8").splitlines()
+    *lines, cut = path.read_text(encoding="utf-8").split("\n")  # cut: "" unless the last line is unterminated
     clean = []
     for n, line in enumerate(lines):
         try:
@@ -186,7 +233,7 @@ def _load_trials(path: Path, digest: str) -> dict[int, dict]:
         if index not in done:
             done[index] = rec
             clean.append(line)
-    if len(clean) != len(lines):
+    if cut or len(clean) != len(lines):
         tmp = path.with_suffix(".jsonl.tmp")
         tmp.write_text("".join(line + "\n" for line in clean), encoding="utf-8")
         os.replace(tmp, path)

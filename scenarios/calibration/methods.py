@@ -197,7 +197,7 @@ class GraphCalibration:
         self.arm_sigma = float(arm_sigma)
         self.contact_sigma = float(contact_sigma)
         self.n_samples = int(n_samples)
-        self._untouched: gtsam.Pose3 | None = None  # the no-touch solution, LM's base for touched solves
+        self._untouched: gtsam.Pose3 | None = None  # the no-touch solution, the base of touched solves
 
     def solve(self, touches: Mapping[int, Touch]) -> tuple[gtsam.Pose3, np.ndarray]:
         """``(W_T_C, 6×6 body-frame covariance)`` given Algorithm 1's touches of some cubes (index → touch)."""
@@ -225,10 +225,11 @@ class GraphCalibration:
         return est.pose(C(0)), est.covariance(C(0))
 
     def _initial_extrinsic(self, touches: Mapping[int, Touch]) -> gtsam.Pose3:
-        """Where LM starts: the no-touch solution (the cubes' orientations have fixed the camera rotation),
-        shifted by the thesis's translation update from the seen centroids to the contact centres.  From the
-        believed extrinsic itself — 15° off — LM can stall with a touched cube's contacts fighting the
-        cubes' orientations; from here every cube starts within millimetres of its data."""
+        """Where the touched solve (Dogleg, :data:`SOLVER`) starts: the no-touch solution (the cubes'
+        orientations have fixed the camera rotation), shifted by the thesis's translation update from the seen
+        centroids to the contact centres.  From the believed extrinsic itself — 15° off — a touched cube's
+        contacts fight the cubes' orientations (LM stalled there in 3 of 150 trials); from here every cube
+        starts within millimetres of its data."""
         if self._untouched is None:
             self._untouched = self.solve({})[0]
         seen = np.array([self.views[i].centroid.p_C for i in sorted(touches)])

@@ -170,6 +170,5 @@ SCENARIO = Scenario(
     figures=figures,
     columns=tuple(Column(f"offset_cm_{k}", f"{k} cubes (cm)", 1.0, "{:.2f}") for k in range(6))
     + (Column("anees", "ANEES", 1.0, "{:.2f}"),),
-    demo_config={},
     demo_trials=10,
 )

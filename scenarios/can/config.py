@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field
 
-from manipgraph.scenarios.config import MethodList, ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
 
 METHODS = ("image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight")
 Method = Literal["image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight"]
@@ -49,13 +49,7 @@ class PlacementConfig(ScenarioConfig):
         "graph_two_gelsight: the opposite pad's support error is drawn on its own ('independent', eq. 4.5 per "
         "sensor) or is the first pad's ('shared': both fingers off by the same arm error)"))
 
-    @field_validator("depth_max")
-    @classmethod
-    def _depth_range(cls, v: float, info) -> float:
-        lo = info.data.get("depth_min")
-        if lo is not None and v < lo:
-            raise ValueError(f"depth_max ({v}) must be ≥ depth_min ({lo})")
-        return v
+    _depth_range = ordered("depth_min", "depth_max")
 
 
 class GelSightConfig(ScenarioConfig):

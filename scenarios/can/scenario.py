@@ -163,6 +163,5 @@ SCENARIO = Scenario(
         Column("mae_yaw_rad", "yaw (mrad)", 1e3, "{:.1f}"),
         Column("median_ms", "median ms", 1.0, "{:.0f}"),
     ),
-    demo_config={},
     demo_trials=40,
 )

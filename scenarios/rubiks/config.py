@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
-from manipgraph.scenarios.config import MethodList, ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
 
 METHODS = ("baseline", "pretouch_reset", "graph_online", "graph_batch")
 Method = Literal["baseline", "pretouch_reset", "graph_online", "graph_batch"]
@@ -86,10 +86,4 @@ class RubiksConfig(ScenarioConfig):
             raise ValueError("graph_batch smooths the run of graph_online: list graph_online too")
         return v
 
-    @field_validator("max_turns")
-    @classmethod
-    def _turn_range(cls, v: int, info) -> int:
-        lo = info.data.get("min_turns")
-        if lo is not None and v < lo:
-            raise ValueError(f"max_turns ({v}) must be ≥ min_turns ({lo})")
-        return v
+    _turn_range = ordered("min_turns", "max_turns")

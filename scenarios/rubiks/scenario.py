@@ -166,6 +166,5 @@ SCENARIO = Scenario(
         Column("median_step_ms", "median step (ms)", 1.0, "{:.2f}"),
         Column("p95_step_ms", "p95 step (ms)", 1.0, "{:.2f}"),
     ),
-    demo_config={},
     demo_trials=10,
 )

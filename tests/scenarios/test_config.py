@@ -4,6 +4,7 @@ import pytest
 
 from manipgraph.errors import ConfigError
 from manipgraph.scenarios.config import build_config, config_digest, known_keys, parse_overrides
+from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 
 
@@ -32,6 +33,24 @@ def test_bad_value_is_a_config_error_naming_the_key():
         build_config(RubiksConfig, {}, ["scan.readings=many"])
     with pytest.raises(ConfigError, match="max_turns"):
         build_config(RubiksConfig, {}, ["min_turns=10", "max_turns=5"])
+
+
+@pytest.mark.parametrize(("cls", "item", "key"), [
+    (CanConfig, "graph.point_k=Infinity", "graph.point_k"),  # only gt=0: infinity passed before
+    (RubiksConfig, "graph.robust_k=-Infinity", "graph.robust_k"),
+    (RubiksConfig, "graph.relinearize_threshold=NaN", "graph.relinearize_threshold"),
+    (CanConfig, "workspace_center=[0.6, NaN, 0.8]", "workspace_center.1"),  # unconstrained tuple
+])
+def test_infinity_and_nan_are_one_line_config_errors(cls, item, key):
+    with pytest.raises(ConfigError, match=rf"config key '{key}': Input should be a finite number") as info:
+        build_config(cls, {}, [item])
+    assert "\n" not in str(info.value)
+
+
+def test_range_pairs_accept_equal_ends_and_name_both_fields():
+    assert build_config(RubiksConfig, {}, ["min_turns=7", "max_turns=7"]).max_turns == 7
+    with pytest.raises(ConfigError, match=r"'placement.depth_max'.*depth_max \(0.03\) must be ≥ depth_min \(0.031\)"):
+        build_config(CanConfig, {}, ["placement.depth_min=0.031", "placement.depth_max=0.03"])
 
 
 def test_error_message_is_one_line():

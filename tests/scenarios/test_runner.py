@@ -9,9 +9,11 @@ import time
 from pathlib import Path
 
 import pytest
-
-from manipgraph.errors import ConfigError
+from manipgraph.scenarios import registry
+from manipgraph.scenarios.config import ScenarioConfig
 from manipgraph.scenarios.runner import TRIALS_FILE, run_sweep, trial_seed
+
+from manipgraph.errors import ConfigError, ManipgraphError, TrialError
 
 TINY = ["methods=baseline", "min_turns=3", "max_turns=3"]
 
@@ -47,6 +49,77 @@ def test_rerun_reuses_and_extends_and_refuses_another_config(tmp_path):
     assert len(_lines(tmp_path)) == 3
 
 
+def test_trial_seeds_are_64_bit_and_distinct():
+    seeds = [trial_seed(0, i) for i in range(2000)]
+    assert len(set(seeds)) == len(seeds) and all(0 <= s < 2**64 for s in seeds)
+    assert max(seeds) >= 2**40  # not a 32-bit stream: ~2000 draws below 2⁴⁰ would be a 2⁻⁴⁸ fluke
+    assert trial_seed(0, 1) == trial_seed(0, 1) != trial_seed(1, 1)
+
+
+@pytest.mark.parametrize("cut", ["half", "newline"])
+def test_resume_drops_a_cut_last_line_and_appends_after_a_newline(tmp_path, cut):
+    """A kill mid-write leaves an unterminated line — half a record, or all of it but the newline: it is
+    dropped and the file rewritten to end in a newline, so the next trial is not glued onto it."""
+    run_sweep("rubiks", trials=1, out=tmp_path, seed=4, overrides=TINY, workers=1, progress=False)
+    (complete,) = _lines(tmp_path)
+    second = run_sweep("rubiks", trials=2, out=tmp_path / "other", seed=4, overrides=TINY, workers=1,
+                       progress=False)
+    record_1 = next(line for line in _lines(second.out) if json.loads(line)["index"] == 1)
+    (tmp_path / TRIALS_FILE).write_text(complete + "\n" + (record_1[:len(record_1) // 2] if cut == "half" else record_1))
+    res = run_sweep("rubiks", trials=3, out=tmp_path, seed=4, overrides=TINY, workers=1, progress=False)
+    assert (res.reused, res.computed) == (1, 2)
+    text = (tmp_path / TRIALS_FILE).read_text()
+    assert text.endswith("\n") and text.startswith(complete + "\n")
+    lines = _lines(tmp_path)
+    assert sorted(json.loads(line)["index"] for line in lines) == [0, 1, 2]  # every line parses, none twice
+    again = run_sweep("rubiks", trials=3, out=tmp_path, seed=4, overrides=TINY, workers=1, progress=False)
+    assert (again.reused, again.computed) == (3, 0) and _lines(tmp_path) == lines
+
+
+def test_resume_keeps_the_file_when_nothing_was_cut(tmp_path):
+    run_sweep("rubiks", trials=2, out=tmp_path, seed=4, overrides=TINY, workers=1, progress=False)
+    before = (tmp_path / TRIALS_FILE).stat()
+    run_sweep("rubiks", trials=2, out=tmp_path, seed=4, overrides=TINY, workers=1, progress=False)
+    after = (tmp_path / TRIALS_FILE).stat()
+    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)  # not rewritten
+
+
+class _TinyConfig(ScenarioConfig):
+    scale: float = 1.0
+
+
+_FAILING_SEEDS: set[int] = set()
+
+
+def _tiny_trial(config: _TinyConfig, seed: int) -> dict:
+    if seed in _FAILING_SEEDS:
+        raise ValueError("simulated bug\nover two lines")
+    return {"x": config.scale * (seed % 1000)}
+
+
+TINY_SCENARIO = registry.Scenario(
+    name="tiny", title="runner test scenario", config_cls=_TinyConfig, run_trial=_tiny_trial,
+    summarize=lambda results: {"all": {"mean_x": sum(r["x"] for r in results) / len(results)}},
+    figures=lambda results, out_dir: [], columns=(registry.Column("mean_x", "mean x"),))
+
+
+def test_a_failing_trial_keeps_every_other_trial_and_names_its_index_and_seed(tmp_path, monkeypatch):
+    monkeypatch.setitem(registry._SCENARIOS, "tiny", f"{__name__}:TINY_SCENARIO")
+    monkeypatch.setattr(f"{__name__}._FAILING_SEEDS", {trial_seed(7, 3)})
+    with pytest.raises(TrialError, match=rf"tiny trial 3 \(seed {trial_seed(7, 3)}\) raised ValueError: "
+                                         r"simulated bug over two lines;.* 5 finished trials") as info:
+        run_sweep("tiny", trials=6, out=tmp_path, seed=7, workers=1, progress=False)
+    assert isinstance(info.value, ManipgraphError) and "\n" not in str(info.value)
+    assert any("_tiny_trial" in note for note in info.value.__notes__)  # the trial's traceback is kept
+    assert sorted(json.loads(line)["index"] for line in _lines(tmp_path)) == [0, 1, 2, 4, 5]
+    assert not (tmp_path / "summary.json").exists()
+    monkeypatch.setattr(f"{__name__}._FAILING_SEEDS", set())  # the cause fixed: the re-run resumes
+    res = run_sweep("tiny", trials=6, out=tmp_path, seed=7, workers=1, progress=False)
+    assert (res.reused, res.computed) == (5, 1)
+    assert sorted(json.loads(line)["index"] for line in _lines(tmp_path)) == list(range(6))
+    assert res.summary["methods"]["all"]["mean_x"] == pytest.approx(sum(trial_seed(7, i) % 1000 for i in range(6)) / 6)
+
+
 def test_unknown_scenario_and_bad_counts_are_config_errors(tmp_path):
     with pytest.raises(ConfigError, match="unknown scenario 'rubix'.*rubiks"):
         run_sweep("rubix", trials=1, out=tmp_path)
@@ -54,6 +127,8 @@ def test_unknown_scenario_and_bad_counts_are_config_errors(tmp_path):
         run_sweep("rubiks", trials=0, out=tmp_path)
     with pytest.raises(ConfigError, match="unknown config key 'nope'"):
         run_sweep("rubiks", trials=1, out=tmp_path, overrides=["nope=1"])
+    with pytest.raises(ConfigError, match="--workers 2 with --scheduler"):
+        run_sweep("rubiks", trials=1, out=tmp_path, workers=2, scheduler="tcp://127.0.0.1:9")
 
 
 _SCRIPT = """
