@@ -1,60 +1,175 @@
 """Online tracking with iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and mapping using the Bayes tree").
 
 One :meth:`IncrementalTracker.update` per manipulation step or sensor frame.
-Every factor is validated in Python before it reaches ``ISAM2.update`` — its
-keys exist or are being inserted, its error is finite at the linearisation
-point, its whitened Jacobian has one row per residual and one column per
-tangent dimension and is finite — and a factor that fails is rejected and
-reported (:class:`~manipgraph.estimators.estimate.Rejection`) while the step
-goes on without it.
 
-An iSAM2 object is corrupt after an exception inside ``update``
-(ENGINE_NOTES).  The tracker therefore keeps every accepted factor and every
-initial value; if GTSAM raises anyway it rebuilds a fresh iSAM2 from them and
-retries the step: after an "Indeterminate linear system" the step's
-variables are checked for unobserved directions, which get a weak prior and
-are reported, a factor whose
-evaluation now fails is rejected.  The tracker keeps running either way.
+**Validation.**  Every factor is checked in Python before it reaches
+``ISAM2.update``, once: its keys exist or are inserted by the step; a Python
+factor (``gtsam.CustomFactor``) is linearised at the step's linearisation
+point — the wrapper of :func:`manipgraph.factors.base.custom_factor` raises
+on a residual of the wrong shape or with NaN/inf, and the whitened Jacobian
+is checked here for one column per tangent dimension and finiteness (raw
+CustomFactors included) — and a built-in factor's error must be finite
+there.  A factor that fails is rejected and reported
+(:class:`~manipgraph.estimators.estimate.Rejection`) while the step goes on
+without it.
+
+**Python factors are linearised by the tracker** (``linearize_python="tracker"``).
+pybind11 hands a CustomFactor's callback a *copy* of the Values it is
+evaluated at, and iSAM2 evaluates factors at its whole linearisation point:
+every (re)linearisation of a Python factor inside iSAM2 copies every variable
+of the sequence, and the per-step cost grows with its length (rubiks-like
+workload at 1,000 steps: 13 ms per step against 4 ms with the tracker's
+linearisation, ``benchmarks/bench_estimators.py``).  The tracker therefore gives iSAM2 each
+Python factor as a ``gtsam.LinearContainerFactor`` — the factor's whitened
+linearisation, evaluated on a Values that holds only its own keys — which
+iSAM2 moves to first order in C++.  After every update the tracker looks at
+the Python factors on the variables iSAM2 just re-eliminated or relinearised
+(``ISAM2Result.getMarkedKeys``); those whose variables have moved by more
+than ``relinearize_threshold`` from where they were linearised are linearised
+again at the current estimate and swapped in with the next update — when
+native iSAM2 would relinearise them too, because it checks the deltas of one
+update at the start of the next.  :meth:`refine` swaps at once and iterates.
+``linearize_python="isam2"`` leaves the CustomFactors inside iSAM2 (plain
+iSAM2; its per-step cost grows with the sequence).
+
+**Cost.**  The Python side of a step is O(1): the estimate is read only for
+the keys a step touches (``calculateEstimate<Kind>(key)``), nothing of the
+sequence is copied, and a factor is evaluated once at validation plus once
+per relinearisation.  What still grows is inside GTSAM 4.3's
+``ISAM2::update``: the temporary Bayes tree of the re-eliminated top is
+destroyed by a breadth-first walk that also visits every orphaned subtree
+below it (``BayesTree::~BayesTree``), i.e. the whole tree, at every update
+(``perf`` on a 5,000-step pose chain: half the time of ``update``).  For bounded latency over long
+sequences use :class:`~manipgraph.estimators.fixed_lag.FixedLagTracker`.
+
+**Failures.**  An iSAM2 object is corrupt after an exception inside
+``update`` (ENGINE_NOTES).  The tracker therefore keeps every accepted factor
+and every initial value; if GTSAM raises anyway it rebuilds a fresh iSAM2
+from them and retries the step: after an "Indeterminate linear system" the
+step's variables are checked for unobserved directions, which get a weak
+prior and are reported; a factor whose evaluation now fails is rejected.  A
+Python factor whose relinearisation fails is removed and reported.  The
+tracker keeps running either way.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Callable, Literal
+
 import gtsam
 import numpy as np
 
-from manipgraph.errors import ConfigError, EstimationError
+from manipgraph.errors import ConfigError, EstimationError, ManipgraphError
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
-from manipgraph.estimators.observability import (Unobserved, find_unobserved, indeterminate_key, tangent_dim,
-                                                 translate, weak_prior)
+from manipgraph.estimators.observability import (Unobserved, find_unobserved, indeterminate_key, translate,
+                                                 weak_prior)
 from manipgraph.factors.base import Factor
 from manipgraph.graph import Step, key_name, value_at, value_kind
+
+_EVALUATION_ERRORS = (ManipgraphError, RuntimeError, ValueError, ArithmeticError)
+
+
+@dataclass
+class _Held:
+    """An accepted factor: as the user gave it, and what iSAM2 holds for it."""
+
+    factor: Factor
+    inserted: gtsam.NonlinearFactor  # the factor itself, or its linearisation (a LinearContainerFactor)
+    linpoint: tuple | None = None  # values of its keys where ``inserted`` was linearised; None: iSAM2 linearises it
+    slot: int = -1  # index among iSAM2's factors
+
+
+class _Points:
+    """Values of a few keys, each small ``gtsam.Values`` built once per key set (an ``insert`` costs ~10 µs:
+    pybind11 tries its overloads in turn)."""
+
+    def __init__(self, value_of: Callable[[int], object]):
+        self._value_of = value_of
+        self._values: dict[int, object] = {}
+        self._sets: dict[tuple[int, ...], gtsam.Values] = {}
+
+    def value(self, key: int):
+        if key not in self._values:
+            self._values[key] = self._value_of(key)
+        return self._values[key]
+
+    def of(self, keys: tuple[int, ...]) -> gtsam.Values:
+        if keys not in self._sets:
+            values = gtsam.Values()
+            for k in keys:
+                values.insert(k, self.value(k))
+            self._sets[keys] = values
+        return self._sets[keys]
+
+
+def _moved(a, b, threshold: tuple[float, float]) -> bool:
+    """Whether the change from value ``a`` to ``b`` exceeds ``(rotation, translation)`` thresholds in any tangent
+    component (rotation components of a Pose3 / Rot3 against the first, all others against the second)."""
+    if isinstance(a, gtsam.Pose3):
+        xi = np.abs(a.localCoordinates(b))
+        return bool(xi[:3].max() > threshold[0] or xi[3:].max() > threshold[1])
+    if isinstance(a, gtsam.Rot3):
+        return bool(np.abs(a.localCoordinates(b)).max() > threshold[0])
+    return bool(np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)).max() > threshold[1])
+
+
+def _threshold_pair(value) -> np.ndarray:
+    """``relinearize_threshold`` as ``[rotation, translation]``."""
+    try:
+        t = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        t = np.full(3, np.nan)
+    if t.ndim > 1 or t.size not in (1, 2) or not np.all(np.isfinite(t) & (t >= 0)):
+        raise ConfigError(f"relinearize_threshold: must be a value ≥ 0 or a (rotation rad, translation m) pair of them, "
+                          f"got {value!r}")
+    return np.broadcast_to(t.ravel(), (2,))
 
 
 class IncrementalTracker:
     """iSAM2 over a growing graph; ``update(step)`` per step, ``estimate()`` any time."""
 
-    def __init__(self, *, relinearize_threshold: float = 0.01, relinearize_skip: int = 1,
-                 wildfire_threshold: float = 0.001):
-        """``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact Gauss–Newton
-        (then :meth:`refine` converges to the batch solution)."""
-        if not (np.isfinite(relinearize_threshold) and relinearize_threshold >= 0):
-            raise ConfigError(f"relinearize_threshold: must be ≥ 0, got {relinearize_threshold}")
+    def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 1,
+                 wildfire_threshold: float = 0.001, partial_relinearization_check: bool = False,
+                 linearize_python: Literal["tracker", "isam2"] = "tracker"):
+        """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
+        pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
+        1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
+        scalar 0.01 would relinearise for a 0.3 mm displacement of a point 3 cm away: on the rubiks-like
+        workload ×2.7 the Python evaluations per step, for an online estimate within 0.32 instead of 0.07
+        marginal σ of the batch optimum); built-in factors, relinearised in C++, use the smaller of the two.
+        ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact Gauss–Newton
+        (then :meth:`refine` converges to the batch solution).  ``partial_relinearization_check`` looks for
+        variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
+        (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them."""
+        threshold = _threshold_pair(relinearize_threshold)
         if not (isinstance(relinearize_skip, int) and relinearize_skip >= 1):
             raise ConfigError(f"relinearize_skip: must be an int ≥ 1, got {relinearize_skip!r}")
+        if linearize_python not in ("tracker", "isam2"):
+            raise ConfigError(f"linearize_python: must be 'tracker' or 'isam2', got {linearize_python!r}")
         self._params = gtsam.ISAM2Params()
-        self._params.setRelinearizeThreshold(relinearize_threshold)
+        self._params.setRelinearizeThreshold(float(threshold.min()))
         self._params.relinearizeSkip = relinearize_skip
+        self._params.enablePartialRelinearizationCheck = bool(partial_relinearization_check)
         gn = gtsam.ISAM2GaussNewtonParams()
         gn.setWildfireThreshold(wildfire_threshold)
         self._params.setOptimizationParams(gn)
+        self._threshold, self._skip = (float(threshold[0]), float(threshold[1])), relinearize_skip
+        self._proxy = linearize_python == "tracker"
         self._isam = gtsam.ISAM2(self._params)
-        self._factors: list[Factor] = []  # accepted, in iSAM2 order (weak priors included)
+        self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order
+        self._next_id = 0
+        self._by_key: dict[int, set[int]] = {}  # key → ids of the held linearised Python factors on it
+        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple]] = {}  # relinearised, for the next update
+        self._drops: set[int] = set()  # failed to relinearise: removed with the next update
+        self._marked: set[int] = set()  # keys iSAM2 marked since the last relinearisation check
         self._initial = gtsam.Values()  # initial value of every inserted variable
         self._kinds: dict[int, str] = {}
         self.rejected: list[Rejection] = []
         self.unobserved: list[Unobserved] = []
         self.rebuilds = 0
         self._step = 0
+        self._updates = 0
         self._revision = 0
 
     # ------------------------------------------------------------------ interface
@@ -66,10 +181,14 @@ class IncrementalTracker:
                 raise EstimationError(f"{key_name(key)} is already a variable of the tracker; a step inserts only new variables")
             new_values.insert(key, value)
         pending = {k: value_kind(v) for k, v in step.values.items()}
-        theta = self._validation_point(step)
-        accepted = [f for f in step.factors if self._accept(f, theta, pending)]
-        used = {k for f in accepted for k in f.keys}
-        for key in list(step.values):
+        points = _Points(lambda k: step.values[k] if k in step.values else self._estimate_of(k))
+        accepted = []
+        for f in step.factors:
+            held = self._admit(f, points, step.values)
+            if held is not None:
+                accepted.append(held)
+        used = {k for h in accepted for k in h.factor.keys}
+        for key in step.values:
             if key not in used:  # iSAM2 refuses values no factor uses: drop them with the reason
                 new_values.erase(key)
                 self.rejected.append(Rejection(self._step, "value", (key,), "no accepted factor uses this variable"))
@@ -80,10 +199,13 @@ class IncrementalTracker:
     def refine(self, iterations: int = 10, tol: float = 1e-10) -> Estimate:
         """Relinearise everything and iterate until the update changes no variable by more than ``tol``."""
         for _ in range(iterations):
-            self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], None, None, None, True)
+            estimate = self._isam.calculateEstimate()
+            stale = self._relinearize(self._proxies(), (max(self._threshold[0], tol), max(self._threshold[1], tol)), estimate)
+            self._run_update([], gtsam.Values(), force_relinearize=True)
             delta = np.asarray(self._isam.getDelta().vector())
-            if delta.size == 0 or float(np.max(np.abs(delta))) < tol:
+            if not stale and (delta.size == 0 or float(np.max(np.abs(delta))) < tol):
                 break
+        self._marked.clear()  # every linearised Python factor was just checked
         self._revision += 1
         return self.estimate()
 
@@ -93,8 +215,9 @@ class IncrementalTracker:
 
         def report() -> Report:
             values = isam.calculateEstimate()
-            return Report(residuals(self._factors, values), tuple(self.unobserved), tuple(self.rejected),
-                          {"method": "isam2", "steps": self._step, "rebuilds": self.rebuilds})
+            return Report(residuals([h.factor for h in self._held.values()], values), tuple(self.unobserved),
+                          tuple(self.rejected), {"method": "isam2", "steps": self._step, "rebuilds": self.rebuilds,
+                                                 "linearize_python": "tracker" if self._proxy else "isam2"})
 
         return Estimate(kinds, kinds,
                         value=lambda k: getattr(isam, f"calculateEstimate{kinds[k]}")(k),
@@ -102,94 +225,164 @@ class IncrementalTracker:
                         joint=lambda keys: isam.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix(),
                         report=report, fresh=lambda: self._revision == revision)
 
-    # ------------------------------------------------------------------ internals
-    def _validation_point(self, step: Step) -> gtsam.Values:
-        """The step's new values plus the current estimate of the tracked keys its factors use
-        (only those: the cost of a step must not grow with the length of the sequence)."""
-        theta = gtsam.Values()
-        for k, v in step.values.items():
-            theta.insert(k, v)
-        for k in {k for f in step.factors for k in f.keys}:
-            if k in self._kinds and not theta.exists(k):
-                theta.insert(k, getattr(self._isam, f"calculateEstimate{self._kinds[k]}")(k))
-        return theta
+    # ------------------------------------------------------------------ validation
+    def _estimate_of(self, key: int):
+        """The current estimate of one tracked variable (O(1): never the whole estimate)."""
+        return getattr(self._isam, f"calculateEstimate{self._kinds[key]}")(key)
 
-    def _current_point(self, new_values: gtsam.Values) -> gtsam.Values:
-        theta = gtsam.Values(self._isam.getLinearizationPoint()) if self._factors else gtsam.Values()
-        theta.insert(new_values)
-        return theta
-
-    def _accept(self, f: Factor, theta: gtsam.Values, pending: dict[int, str]) -> bool:
-        reason = self._check(f, theta, pending)
-        if reason is not None:
-            self.rejected.append(Rejection(self._step, f.family, f.keys, reason))
-        return reason is None
-
-    def _check(self, f: Factor, theta: gtsam.Values, pending: dict[int, str]) -> str | None:
-        missing = [k for k in f.keys if not theta.exists(k)]
+    def _admit(self, f: Factor, points: _Points, new: dict) -> _Held | None:
+        """The factor ready for iSAM2, or None (rejected, with the reason recorded); ``points`` holds the
+        step's new values and the current estimate of the tracked keys."""
+        missing = [k for k in f.keys if k not in new and k not in self._kinds]
         if missing:
-            return f"{key_name(missing[0])} is neither a tracked variable nor inserted by this step"
-        try:
-            err = f.factor.error(theta)
-            if not np.isfinite(err):
-                return "non-finite error at the linearisation point (a measurement holds NaN or inf)"
-            A, b = f.factor.linearize(theta).jacobian()
-        except (RuntimeError, ValueError, ArithmeticError) as exc:
-            return f"evaluation failed: {exc}"
-        cols = 0
-        for k in f.keys:
-            kind = pending.get(k) or self._kinds[k]
-            cols += tangent_dim(kind, theta.atVector(k) if kind == "Vector" else None)
-        if A.shape != (f.factor.dim(), cols):
-            return f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {cols})"
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-            return "non-finite Jacobian or residual at the linearisation point"
-        return None
-
-    def _add(self, factors: list[Factor], new_values: gtsam.Values, kinds: dict[int, str]) -> None:
-        for attempt in range(3):
-            graph = gtsam.NonlinearFactorGraph()
-            for f in factors:
-                graph.add(f.factor)
+            return self._reject(f, f"{key_name(missing[0])} is neither a tracked variable nor inserted by this step")
+        point = points.of(f.keys)
+        if not isinstance(f.factor, gtsam.CustomFactor):
             try:
-                self._isam.update(graph, new_values)
+                err = f.factor.error(point)
+            except _EVALUATION_ERRORS as exc:
+                return self._reject(f, f"evaluation failed: {exc}")
+            if not np.isfinite(err):
+                return self._reject(f, "non-finite error at the linearisation point (a measurement holds NaN or inf)")
+            return _Held(f, f.factor)
+        linear, reason = self._linearize(f, point)
+        if reason is not None:
+            return self._reject(f, reason)
+        if self._proxy:
+            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys))
+        return _Held(f, f.factor)
+
+    def _linearize(self, f: Factor, point: gtsam.Values) -> tuple[gtsam.GaussianFactor | None, str | None]:
+        """A Python factor's whitened linearisation at ``point`` (its own keys only), checked; else the reason."""
+        try:
+            linear = f.factor.linearize(point)
+        except _EVALUATION_ERRORS as exc:
+            return None, f"evaluation failed: {exc}"
+        A, b = linear.jacobian()
+        cols = point.dim()  # ``point`` holds exactly the factor's keys
+        if A.shape != (f.factor.dim(), cols):
+            return None, f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {cols})"
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+            return None, "non-finite Jacobian or residual at the linearisation point"
+        return linear, None
+
+    def _reject(self, f: Factor, reason: str) -> None:
+        self.rejected.append(Rejection(self._step, f.family, f.keys, reason))
+
+    # ------------------------------------------------------------------ iSAM2
+    def _add(self, accepted: list[_Held], new_values: gtsam.Values, kinds: dict[int, str]) -> None:
+        for attempt in range(3):
+            try:
+                self._run_update(accepted, new_values)
                 break
             except (RuntimeError, ValueError, ArithmeticError) as exc:
                 self._rebuild()
-                factors = self._recover(exc, factors, new_values, kinds, attempt)
+                accepted = self._recover(exc, accepted, new_values, kinds, attempt)
         else:  # three rebuilds did not get the step in: the tracker keeps its pre-step state
-            self.rejected += [Rejection(self._step, f.family, f.keys, "iSAM2 kept failing on this step") for f in factors]
+            self.rejected += [Rejection(self._step, h.factor.family, h.factor.keys, "iSAM2 kept failing on this step")
+                              for h in accepted]
             return
-        self._factors += factors
         self._initial.insert(new_values)
         self._kinds.update(kinds)
         self._revision += 1
+        if self._proxy and self._updates % self._skip == 0:
+            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._threshold)
+            self._marked.clear()
 
-    def _recover(self, exc, factors, new_values, kinds, attempt) -> list[Factor]:
+    def _run_update(self, accepted: list[_Held], new_values: gtsam.Values, *, force_relinearize: bool = False) -> None:
+        """One ``ISAM2.update`` with the step's factors and the pending swaps and removals; the tracker's
+        bookkeeping changes only once it has succeeded."""
+        swaps = list(self._swaps.items())
+        graph = gtsam.NonlinearFactorGraph()
+        for h in accepted:
+            graph.add(h.inserted)
+        for _, (factor, _) in swaps:
+            graph.add(factor)
+        remove = [self._held[i].slot for i, _ in swaps] + [self._held[i].slot for i in self._drops]
+        result = self._isam.update(graph, new_values, remove, None, None, None, force_relinearize)
+        slots = result.getNewFactorsIndices()
+        for h, slot in zip(accepted, slots):
+            h.slot = slot
+            self._hold(h)
+        for (i, (factor, point)), slot in zip(swaps, slots[len(accepted):]):
+            self._held[i].inserted, self._held[i].linpoint, self._held[i].slot = factor, point, slot
+        for i in self._drops:
+            self._release(i)
+        self._swaps.clear()
+        self._drops.clear()
+        self._updates += 1
+        if self._proxy:
+            self._marked.update(result.getMarkedKeys())
+
+    def _hold(self, h: _Held) -> None:
+        i, self._next_id = self._next_id, self._next_id + 1
+        self._held[i] = h
+        if h.linpoint is not None:
+            for k in h.factor.keys:
+                self._by_key.setdefault(k, set()).add(i)
+
+    def _release(self, i: int) -> None:
+        h = self._held.pop(i)
+        for k in h.factor.keys if h.linpoint is not None else ():
+            self._by_key[k].discard(i)
+
+    def _proxies(self) -> set[int]:
+        return {i for i, h in self._held.items() if h.linpoint is not None}
+
+    def _relinearize(self, ids, threshold: tuple[float, float], estimate: gtsam.Values | None = None) -> int:
+        """Queue a fresh linearisation of each linearised Python factor in ``ids`` whose variables have moved by
+        more than ``threshold`` (see :func:`_moved`) since it was linearised; returns how many."""
+        points = _Points(self._estimate_of if estimate is None else lambda k: value_at(estimate, k, self._kinds[k]))
+        queued = 0
+        for i in ids:
+            h = self._held[i]
+            linpoint = self._swaps[i][1] if i in self._swaps else h.linpoint
+            if not any(_moved(a, points.value(k), threshold) for k, a in zip(h.factor.keys, linpoint)):
+                continue
+            point = points.of(h.factor.keys)
+            linear, reason = self._linearize(h.factor, point)
+            if reason is None:
+                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys))
+            else:
+                self._swaps.pop(i, None)
+                self._drops.add(i)
+                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
+                                               f"relinearisation failed, factor removed: {reason}"))
+            queued += 1
+        return queued
+
+    def _current_point(self, new_values: gtsam.Values) -> gtsam.Values:
+        theta = gtsam.Values(self._isam.getLinearizationPoint()) if self._held else gtsam.Values()
+        theta.insert(new_values)
+        return theta
+
+    def _recover(self, exc, accepted: list[_Held], new_values, kinds, attempt) -> list[_Held]:
         """After a rebuild: what to retry the step with."""
         key = indeterminate_key(exc)
         if key is not None and attempt < 2:
             # The key GTSAM names depends on its elimination order; look at the whole step.
             theta = self._current_point(new_values)
             graph = gtsam.NonlinearFactorGraph()
-            for f in self._factors + factors:
-                graph.add(f.factor)
+            for h in list(self._held.values()) + accepted:
+                graph.add(h.inserted)
             all_kinds = {**self._kinds, **kinds}
             found = find_unobserved(graph, theta, all_kinds, keys=sorted(set(kinds) | {key}))
             if not found:
                 raise translate(exc, f"iSAM2 update at step {self._step}") from None
             self.unobserved += found
-            return factors + [Factor("weak_prior", weak_prior(u.key, all_kinds[u.key], value_at(theta, u.key, all_kinds[u.key])))
-                              for u in found]
+            priors = [Factor("weak_prior", weak_prior(u.key, all_kinds[u.key], value_at(theta, u.key, all_kinds[u.key])))
+                      for u in found]
+            return accepted + [_Held(f, f.factor) for f in priors]
         theta = self._current_point(new_values)
         keep = []
-        for f in factors:
+        for h in accepted:
             try:
-                f.factor.linearize(theta)
-                keep.append(f)
-            except (RuntimeError, ValueError, ArithmeticError) as fexc:
-                self.rejected.append(Rejection(self._step, f.family, f.keys, f"GTSAM raised inside update: {fexc}"))
-        if len(keep) == len(factors) and attempt == 2:
+                h.factor.factor.linearize(theta)
+                keep.append(h)
+            except _EVALUATION_ERRORS as fexc:
+                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
+                                               f"GTSAM raised inside update: {fexc}"))
+        if len(keep) == len(accepted) and attempt == 2:
             raise translate(exc, f"iSAM2 update at step {self._step}") from None
         return keep
 
@@ -197,9 +390,17 @@ class IncrementalTracker:
         """A fresh iSAM2 from the kept factors and initial values (the old object is corrupt)."""
         self.rebuilds += 1
         self._isam = gtsam.ISAM2(self._params)
-        if self._factors:
+        for i, (factor, point) in self._swaps.items():
+            self._held[i].inserted, self._held[i].linpoint = factor, point
+        for i in self._drops:
+            self._release(i)
+        self._swaps.clear()
+        self._drops.clear()
+        if self._held:
             graph = gtsam.NonlinearFactorGraph()
-            for f in self._factors:
-                graph.add(f.factor)
-            self._isam.update(graph, self._initial)
+            for h in self._held.values():
+                graph.add(h.inserted)
+            slots = self._isam.update(graph, self._initial).getNewFactorsIndices()
+            for h, slot in zip(self._held.values(), slots):
+                h.slot = slot
             self.refine()

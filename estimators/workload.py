@@ -41,6 +41,13 @@ SIGMA_KINEMATIC = np.array([0.005, 0.005, 0.005, 0.002, 0.002, 0.002])
 SIGMA_VISION = np.array([0.03, 0.03, 0.03, 0.008, 0.008, 0.008])
 SIGMA_CAMERA = np.array([0.001, 0.001, 0.001, 0.001, 0.001, 0.001])
 SIGMA_CONTACT = 0.0005
+# Contacts land within ±10 mm of the pad's face centre, 18.5 mm from the face's edges.  The pads do not observe
+# the object's in-face translation (x, z), which only vision and the regrasp chain do (σ 3.6 mm at the
+# Cramér–Rao bound, up to 15 mm off at the dead-reckoning start): contacts closer to an edge get carried
+# over it by the estimate, where the box SDF creases, and the problem stops being near-Gaussian (at ±15 mm,
+# design seed 11: a second basin of LM, z-translation RMSE 1.5× the bound at steps 19–24, ANEES 315 against
+# a 95 % band of [297, 303] over 300 trials).
+CONTACT_SPREAD = 0.010
 SIGMA_TOF = 0.001
 OUTLIER_ROT, OUTLIER_T = 1.0, 0.25  # gross vision errors: rad, m
 
@@ -129,8 +136,9 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
         for side, S_mount in zip((-1.0, 1.0), G_T_S):
             if contacts_per_finger == 0:
                 break
-            p_O = np.column_stack([rng.uniform(-0.015, 0.015, contacts_per_finger), np.full(contacts_per_finger, side * half),
-                                   rng.uniform(-0.015, 0.015, contacts_per_finger)])
+            p_O = np.column_stack([rng.uniform(-CONTACT_SPREAD, CONTACT_SPREAD, contacts_per_finger),
+                                   np.full(contacts_per_finger, side * half),
+                                   rng.uniform(-CONTACT_SPREAD, CONTACT_SPREAD, contacts_per_finger)])
             p_O[:, 1] += noise.normal(0.0, SIGMA_CONTACT, contacts_per_finger)  # noise along the face normal
             p_S = se3.relative_points(W_T_O, W_T_G.compose(S_mount), p_O)
             factors.append(tactile_contact(G(t), X(t), ContactPoints(p_S, SIGMA_CONTACT, stamp=float(t)), cube, mount=S_mount))
@@ -144,15 +152,21 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
 
 def _tof(rng, noise, cube, t: int, W_T_O, W_T_G, n: int, half: float) -> Factor:
     """ToF beams from the palm: the last one (of two or more) looks along −x_G at the +x face, the others
-    along −z_G at the top face, so that with the finger pads every direction of the grasp is observed."""
+    along −z_G at the top face, so that with the finger pads every direction of the grasp is observed.
+
+    Every hit lies ≥ 13 mm from the edges of its face: the box SDF has a crease along every edge,
+    and a hit near one would switch the factor's Jacobian between faces within the estimation
+    error (the problem would stop being the smooth, near-Gaussian one the tests and the
+    Cramér–Rao bound assume)."""
     side = n >= 2
     n_top = n - 1 if side else n
     origin_S = np.column_stack([np.linspace(-0.012, 0.012, n_top) + rng.uniform(-0.002, 0.002, n_top),
                                 rng.uniform(-0.012, 0.012, n_top), np.zeros(n_top)])
     direction_S = np.tile([0.0, 0.0, -1.0], (n_top, 1))
     normal_O = np.tile([0.0, 0.0, 1.0], (n_top, 1))
-    if side:
-        origin_S = np.vstack([origin_S, [0.05, rng.uniform(-0.01, 0.01), -0.05 + rng.uniform(-0.01, 0.01)]])
+    if side:  # aimed at a point within 8 mm of the +x face's centre, whatever the grasp offset
+        aim_S = se3.relative_points(W_T_O, W_T_G.compose(G_T_TOF), np.array([[half, *rng.uniform(-0.008, 0.008, 2)]]))[0]
+        origin_S = np.vstack([origin_S, [0.05, aim_S[1], aim_S[2]]])
         direction_S = np.vstack([direction_S, [-1.0, 0.0, 0.0]])
         normal_O = np.vstack([normal_O, [1.0, 0.0, 0.0]])
     W_T_S = W_T_G.compose(G_T_TOF)

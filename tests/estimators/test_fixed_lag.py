@@ -1,13 +1,16 @@
-"""Fixed-lag tracker, both GTSAM backends, under the rubiks-like workload."""
+"""Fixed-lag tracker, both GTSAM backends, under the rubiks-like workload; fallback from incremental to batch."""
+
+import itertools
 
 import numpy as np
 import pytest
 from gtsam.symbol_shorthand import C, X
 
 from manipgraph import se3
-from manipgraph.errors import ConfigError, EstimationError, MeasurementError
+from manipgraph.errors import ConfigError, EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
 from manipgraph.estimators.workload import tracking_problem
+from manipgraph.factors.base import custom_factor, noise_model
 
 
 @pytest.fixture(scope="module")
@@ -20,15 +23,17 @@ def batch(problem):
     return BatchSmoother(check_observability=False).solve(problem.graph())
 
 
-@pytest.mark.parametrize("backend,tol", [("batch", 1e-4), ("incremental", 1e-3)])
+@pytest.mark.parametrize("backend,tol", [("batch", 0.02), ("incremental", 0.15)])
 def test_latest_pose_matches_the_full_smoother(problem, batch, backend, tol):
-    """With all information about the newest pose inside the window, the fixed-lag answer equals the full one."""
+    """With all information about the newest pose inside the window, the fixed-lag answer equals the full one
+    (to ``tol`` marginal σ: the incremental smoother's marginal factors stay linearised where iSAM2 was when a
+    variable left the window — 0.1 σ in roll here — the batch one marginalises at its converged solution)."""
     tracker = FixedLagTracker(4.0, backend=backend, persistent=[C(0)])
     for step in problem.steps:
         est = tracker.update(step)
     last = problem.object_keys[-1]
     sigma = np.sqrt(np.diag(batch.covariance(last)))
-    assert np.all(np.abs(se3.local(batch.pose(last), est.pose(last))) < tol + 0.02 * sigma)
+    assert np.all(np.abs(se3.local(batch.pose(last), est.pose(last))) < tol * sigma)
     assert np.allclose(np.sqrt(np.diag(est.covariance(last))), sigma, rtol=0.02)
     assert X(0) not in est and C(0) in est  # marginalised out; calibration persists
     assert est.report().solver["window"] <= 2 * 6 + 1
@@ -53,3 +58,33 @@ def test_configuration_is_validated(problem):
         FixedLagTracker(0.0)
     with pytest.raises(MeasurementError, match="stamp"):
         FixedLagTracker(1.0).update(Step(problem.steps[0].factors, problem.steps[0].values))
+
+
+@pytest.mark.parametrize("raising_calls,rejected", [({1}, []), (set(range(1, 1000)), [(6, "flaky")])])
+def test_incremental_failure_falls_back_to_batch(problem, batch, raising_calls, rejected):
+    """A factor whose callback raises inside the incremental smoother's update (its second evaluation; the
+    first is validation): the tracker rebuilds a batch fixed-lag smoother from the kept window, retries the
+    step — keeping the factor if it evaluates again, rejecting it if it keeps raising — and goes on."""
+    calls = itertools.count()
+
+    def flaky(values, want_H):
+        if next(calls) in raising_calls:
+            raise FactorError("flaky: sensor driver went away")
+        return np.zeros(1), [np.zeros((1, 6))] if want_H else None
+
+    tracker = FixedLagTracker(4.0, persistent=[C(0)])
+    for t, step in enumerate(problem.steps):
+        if t == 6:
+            bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
+            step = Step(list(step.factors) + [bad], step.values, step.stamp)
+        est = tracker.update(step)
+        assert tracker.backend == ("incremental" if t < 6 else "batch")
+    assert tracker.fallback.startswith("the incremental smoother raised at step 6 (flaky: sensor driver went away); "
+                                       "rebuilt as a batch fixed-lag smoother from the ")
+    solver = est.report().solver
+    assert solver["method"] == "fixed_lag_batch" and solver["fallback"] == tracker.fallback
+    assert [(r.step, r.family) for r in tracker.rejected] == rejected
+    last = problem.object_keys[-1]
+    sigma = np.sqrt(np.diag(batch.covariance(last)))
+    assert np.all(np.abs(se3.local(batch.pose(last), est.pose(last))) < 0.05 * sigma)
+    assert np.allclose(np.sqrt(np.diag(est.covariance(last))), sigma, rtol=0.02)

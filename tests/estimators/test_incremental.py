@@ -8,7 +8,7 @@ import pytest
 from gtsam.symbol_shorthand import G, X
 
 from manipgraph import se3
-from manipgraph.errors import FactorError
+from manipgraph.errors import ConfigError, FactorError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker, Step
 from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import Factor, custom_factor, noise_model
@@ -56,25 +56,31 @@ def test_bad_factors_are_rejected_and_the_next_100_steps_match_batch():
     assert len(est.report().rejected) == 2
 
 
-def test_gtsam_exception_rebuilds_and_the_tracker_keeps_running():
-    """A factor that passes validation but raises inside ISAM2.update (here: on its third evaluation)."""
+@pytest.mark.parametrize("mode,rebuilds,reason", [
+    ("isam2", 1, "GTSAM raised inside update: flaky: sensor driver went away"),
+    ("tracker", 0, "relinearisation failed, factor removed: evaluation failed: flaky: sensor driver went away"),
+])
+def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_running(mode, rebuilds, reason):
+    """A factor that passes validation but raises on its second evaluation: inside ISAM2.update when iSAM2
+    linearises it (a rebuild follows), or when the tracker relinearises it (it is removed from iSAM2)."""
     pb = tracking_problem(12, 5, contacts_per_finger=3, tof_beams=0)
     calls = itertools.count()
 
     def flaky(values, want_H):
-        if next(calls) >= 2:
+        if next(calls) >= 1:
             raise FactorError("flaky: sensor driver went away")
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
     bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
-    tracker = exact_tracker()
+    tracker = IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, linearize_python=mode)
     for t, step in enumerate(pb.steps):
         if t == 6:
             step = Step(list(step.factors) + [bad], step.values, step.stamp)
         tracker.update(step)
-    assert tracker.rebuilds == 1
-    assert [(r.step, r.family) for r in tracker.rejected] == [(6, "flaky")]
+    assert tracker.rebuilds == rebuilds
+    assert [(r.step, r.family, r.reason) for r in tracker.rejected] == [(6, "flaky", reason)]
     est = tracker.refine()
+    assert "flaky" not in est.report().residuals
     assert max_pose_gap(est, BatchSmoother(check_observability=False).solve(pb.graph()), pb.object_keys) < 1e-6
 
 
@@ -105,3 +111,39 @@ def test_stale_estimate_refuses_to_answer():
     tracker.update(pb.steps[1])
     with pytest.raises(Exception, match="stale"):
         first.pose(X(0))
+
+
+def test_configuration_is_validated():
+    for bad in (-0.01, (0.05, np.nan), (0.1, 0.2, 0.3), "fast"):
+        with pytest.raises(ConfigError, match="relinearize_threshold"):
+            IncrementalTracker(relinearize_threshold=bad)
+    with pytest.raises(ConfigError, match="linearize_python"):
+        IncrementalTracker(linearize_python="numpy")
+    with pytest.raises(ConfigError, match="relinearize_skip"):
+        IncrementalTracker(relinearize_skip=0)
+
+
+def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_isam2():
+    """linearize_python="tracker" evaluates a Python factor on a Values of its own keys (iSAM2 hands its whole
+    linearisation point to every evaluation, copied), and relinearises it when plain iSAM2 would."""
+    pb = tracking_problem(40, 3, contacts_per_finger=3, tof_beams=2)
+    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    seen = {"tracker": [], "isam2": []}
+    estimates = {}
+    for mode, sizes in seen.items():
+        def probe(values, want_H, sizes=sizes):  # no information: zero residual, zero Jacobians
+            sizes.append(values.size())
+            return np.zeros(1), [np.zeros((1, 6)), np.zeros((1, 6))] if want_H else None
+
+        tracker = IncrementalTracker(relinearize_threshold=0.01, linearize_python=mode)
+        for t, step in enumerate(pb.steps):
+            extra = custom_factor([G(t), X(t)], [6, 6], noise_model(sigmas=[1.0]), probe, "probe")
+            estimates[mode] = tracker.update(Step(list(step.factors) + [extra], step.values, step.stamp))
+    assert set(seen["tracker"]) == {2} and max(seen["isam2"]) > 40
+
+    def gap(a, b):  # largest difference of an object pose, in batch marginal standard deviations
+        return max(np.max(np.abs(se3.local(a.pose(k), b.pose(k))) / np.sqrt(np.diag(batch.covariance(k))))
+                   for k in pb.object_keys)
+
+    assert gap(estimates["tracker"], estimates["isam2"]) < 0.05
+    assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["isam2"], batch) < 0.1
