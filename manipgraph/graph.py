@@ -145,7 +145,12 @@ class Graph:
         self._values.update(key, value)
 
     def add_step(self, step: Step) -> None:
-        """Add a step's factors and insert its new values."""
+        """Add a step's factors and insert its new values — all or nothing: a key that already has a
+        value rejects the whole step before anything of it is stored."""
+        taken = [key_name(k) for k in step.values if self._values.exists(k)]
+        if taken:
+            raise EstimationError(f"step inserts {', '.join(taken)}, which already have initial values; "
+                                  "nothing of this step was added")
         for key, value in step.values.items():
             self.insert(key, value)
         for f in step.factors:

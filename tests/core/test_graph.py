@@ -69,3 +69,12 @@ def test_linearize_gives_the_information_matrix():
     graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), NOISE))
     info, _ = graph.linearize().hessian()
     assert np.allclose(info, np.eye(6) / 0.01 ** 2)
+
+
+def test_add_step_is_all_or_nothing():
+    g = mg.Graph()
+    g.insert(X(1), gtsam.Pose3())
+    prior = gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1))
+    with pytest.raises(EstimationError, match="step inserts x1, which already have initial values"):
+        g.add_step(Step([prior], {X(0): gtsam.Pose3(), X(1): gtsam.Pose3()}))
+    assert g.keys() == [X(1)] and len(g.factors) == 0
