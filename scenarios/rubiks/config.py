@@ -19,7 +19,7 @@ Method = Literal["baseline", "pretouch_reset", "graph_online", "graph_batch"]
 class ErrorModel(ScenarioConfig):
     """The simulated error sources (standard deviations unless named otherwise)."""
 
-    regrasp_sigma: float = Field(1.8e-3, ge=0, le=0.02, description=(
+    regrasp_sigma: float = Field(2.0e-3, ge=0, le=0.02, description=(
         "m: in-hand x and z offset added when a gripper closes on the cube (regrasp execution error), per axis"))
     regrasp_sigma_rot: float = Field(0.0087, ge=0, le=0.2, description=(
         "rad: in-hand rotation about the pinch axis added at each grasp (0.5°)"))
