@@ -119,6 +119,13 @@ class RobotModel:
                     "and the encoder offset")
         return Q
 
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.9) -> np.ndarray:
+        """A joint vector drawn uniformly from the central ``margin`` fraction of every joint's range (seeded)."""
+        if not 0.0 < margin <= 1.0:
+            raise MeasurementError(f"margin must be in (0, 1], got {margin}")
+        mid, half = (self.lower + self.upper) / 2, (self.upper - self.lower) / 2
+        return mid + margin * half * rng.uniform(-1.0, 1.0, self.n_joints)
+
     def all_joint_values(self, q: ArrayLike, *, check_limits: bool = True) -> dict[str, np.ndarray]:
         """Every movable joint (mimic joints included) for ``q``: name → (B,) values."""
         Q = self._all(self.check_joints(q, check_limits=check_limits)).cpu().numpy()

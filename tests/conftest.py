@@ -8,3 +8,11 @@ import pytest
 def rng() -> np.random.Generator:
     """A seeded generator: every test is reproducible."""
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def arm():
+    """The Franka Panda model (loaded once: URDF parsing and pytorch-kinematics set-up take ~1 s)."""
+    from manipgraph.robots.assets import panda
+
+    return panda()

@@ -9,21 +9,15 @@ from scipy.stats import chi2
 from manipgraph import se3
 from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.kinematic import joint_offset_prior, kinematic_calibration_factor, kinematic_pose_factor
-from manipgraph.robots.assets import panda, robotiq_2f_85
+from manipgraph.robots.assets import robotiq_2f_85
 from manipgraph.testing import check_jacobians_random
 from manipgraph.units import deg, mm
 
 SIGMA_Q = np.r_[np.full(7, 1e-4), 1e-5]  # encoder noise: rad for the arm, m for the finger
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return panda()
-
-
 def random_q(robot, rng, margin=0.8):
-    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2
-    return mid + margin * half * rng.uniform(-1, 1, robot.n_joints)
+    return robot.random_configuration(rng, margin)
 
 
 def test_calibration_factor_jacobians_at_20_configurations(arm):

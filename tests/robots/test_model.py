@@ -12,14 +12,8 @@ from manipgraph.robots.assets import PANDA_URDF, panda, pr2_gripper, robotiq_2f_
 from manipgraph.robots.hands import four_finger_hand
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return panda()
-
-
 def random_q(robot, rng, margin=0.9):
-    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2
-    return mid + margin * half * rng.uniform(-1, 1, robot.n_joints)
+    return robot.random_configuration(rng, margin)
 
 
 def fd_jacobian(robot, q, link=None, h=1e-6):
