@@ -102,7 +102,7 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseMo
         r = np.asarray(r, dtype=float)
         if r.shape != (m,):
             raise FactorError(f"{family}: residual has shape {r.shape}, the noise model expects ({m},)")
-        if not np.all(np.isfinite(r)):
+        if not np.isfinite(r.sum()) and not np.all(np.isfinite(r)):  # a finite sum: all finite, in one pass
             raise FactorError(f"{family}: non-finite residual at {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
         if H is not None:
             if Hs is None or len(Hs) != len(keys):

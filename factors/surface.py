@@ -23,8 +23,9 @@ perturbation of ``O_T_S`` (ξ = [ω; v]) gives each key's block by the adjoint
 For a signed distance, ``J_T = ∇dᵀ ∂(O_T_S p_S)/∂ξ = ∇dᵀ [−R_OS [p_S]×, R_OS]``
 (the point Jacobian of :func:`manipgraph.se3.transform_points`), which
 :meth:`SensorPoints.rows` evaluates as ``[p_S × g_S, g_S]`` with
-``g_S = R_OSᵀ ∇d`` on coordinate-major (3, N) arrays instead of forming the
-(N, 3, 6) point Jacobians: the same numbers (checked against
+``g_S = R_OSᵀ ∇d``, mapped to every key, in one compiled pass over the points
+(:func:`manipgraph.kernels.surface_rows`) instead of forming the (N, 3, 6)
+point Jacobians: the same numbers (checked against
 :func:`manipgraph.se3.relative_points` in ``tests/factors/test_tactile_contact.py``)
 at a fraction of the cost for a 1,000-point patch.  Observability is whatever these rows span:
 coplanar contacts or a flat patch constrain exactly the directions they
@@ -33,12 +34,12 @@ observe, with no special casing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
 
-from manipgraph import se3
+from manipgraph import kernels, se3
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import check_key
 
@@ -52,8 +53,7 @@ def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@dataclass(frozen=True)
-class Frames:
+class Frames(NamedTuple):
     """The chain at one set of values: ``O_T_S`` and the adjoints that map ``J_T`` to each key.
 
     ``adjoints_T`` stacks the transposed maps of all keys, (6·K, 6):
@@ -102,36 +102,42 @@ class SensorChain:
 
     def frames(self, values: gtsam.Values) -> Frames:
         """The chain at ``values``."""
-        W_T_G = values.atPose3(self.keys[0])
         W_T_O = values.atPose3(self.keys[1])
         G_T_S = self.G_T_S if self.G_T_S is not None else values.atPose3(self.keys[2])
-        O_T_S = W_T_O.between(W_T_G).compose(G_T_S)
-        blocks = [self._Ad_SG_T if self.G_T_S is not None else se3.adjoint(G_T_S.inverse()).T,
-                  -se3.adjoint(O_T_S.inverse()).T]
+        O_T_S = W_T_O.between(values.atPose3(self.keys[0])).compose(G_T_S)
+        adjoints_T = np.empty((POSE_DIM * len(self.keys), POSE_DIM))
+        adjoints_T[:POSE_DIM] = self._Ad_SG_T if self.G_T_S is not None else se3.adjoint(G_T_S.inverse()).T
+        np.negative(O_T_S.inverse().AdjointMap().T, out=adjoints_T[POSE_DIM:2 * POSE_DIM])
         if self.G_T_S is None:
-            blocks.append(np.eye(POSE_DIM))
-        return Frames(O_T_S=O_T_S, R_OS=O_T_S.rotation().matrix(), t_OS=O_T_S.translation(),
-                      adjoints_T=np.vstack(blocks))
+            adjoints_T[2 * POSE_DIM:] = np.eye(POSE_DIM)
+        M = O_T_S.matrix()
+        return Frames(O_T_S, M[:3, :3], M[:3, 3], adjoints_T)
 
 
 class SensorPoints:
     """(N, 3) points fixed in the sensor frame S of a :class:`SensorChain`.
 
-    They are stored coordinate-major, (3, N); :meth:`in_object` returns the
-    (N, 3) transpose of such an array, so the SDF and the Jacobian rows work on
-    contiguous coordinate columns.
+    They are stored coordinate-major, (3, N), for the compiled loops of
+    :mod:`manipgraph.kernels` that carry them into the object frame and form
+    their Jacobian rows.
     """
 
     def __init__(self, p_S: np.ndarray):
         self._S = np.ascontiguousarray(np.asarray(p_S, dtype=float).T)
+        self._ones = np.ones(self._S.shape[1])
 
     def in_object(self, frames: Frames) -> np.ndarray:
         """``p_O = O_T_S p_S`` (N, 3) at the chain's current frames."""
-        return (frames.R_OS @ self._S + frames.t_OS[:, None]).T
+        p_O = np.empty((self._S.shape[1], 3))
+        kernels.transform_points(frames.R_OS, frames.t_OS, self._S, p_O)
+        return p_O
 
-    def rows(self, frames: Frames, g_O: np.ndarray) -> list[np.ndarray]:
-        """Jacobian blocks (N, 6) per key of N scalar residuals ``r_i(p_O,i)`` with gradients ``g_O = ∂r/∂p_O`` (N, 3)."""
-        J_T = np.empty((POSE_DIM, self._S.shape[1]))  # transposed: (6, N)
-        J_T[3:] = frames.R_OS.T @ g_O.T
-        cross_rows(self._S, J_T[3:], J_T)
-        return frames.to_keys(J_T.T)
+    def rows(self, frames: Frames, g_O: np.ndarray, scale: np.ndarray | None = None) -> list[np.ndarray]:
+        """Jacobian blocks (N, 6) per key of N scalar residuals ``r_i(p_O,i)`` with gradients ``g_O = ∂r/∂p_O`` (N, 3).
+
+        ``scale`` (N,) multiplies each row (the square-root IRLS weights of a robust patch); None is 1.
+        """
+        out = np.empty((frames.adjoints_T.shape[0], self._S.shape[1]))
+        kernels.surface_rows(frames.R_OS, self._S, np.ascontiguousarray(g_O, dtype=float),
+                             self._ones if scale is None else scale, frames.adjoints_T, out)
+        return [out[i:i + POSE_DIM].T for i in range(0, out.shape[0], POSE_DIM)]

@@ -31,6 +31,7 @@ from typing import Literal
 import gtsam
 import numpy as np
 
+from manipgraph import kernels
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
 from manipgraph.factors.surface import SensorChain, SensorPoints
@@ -76,10 +77,10 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
         frames = chain.frames(values)
         p_O = points.in_object(frames)
         d, grad = model.sdf_and_gradient(p_O)
+        s = None
         if point_kernel is not None:
-            s = np.sqrt(point_weights(d / sigma, point_kernel, k))
-            d = s * d
-            grad = s[:, None] * grad
-        return d, (points.rows(frames, grad) if want_H else None)
+            s = np.empty(len(d))
+            kernels.irls_reweight(d, sigma, point_kernel == "cauchy", k, s)
+        return d, (points.rows(frames, grad, s) if want_H else None)
 
     return custom_factor(chain.keys, chain.dims, noise, evaluate, FAMILY)

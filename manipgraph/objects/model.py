@@ -175,7 +175,7 @@ def as_points(p: ArrayLike, name: str) -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MeasurementError(f"{name} must be an (N, 3) array of points in metres, got shape {arr.shape}; "
                                f"pass a single point as p[None] and reshape explicitly")
-    if not np.isfinite(arr).all():  # one pass over the array; the per-row scan only on failure
+    if not np.isfinite(arr.sum()) and not np.isfinite(arr).all():  # a finite sum: all finite; rows scanned on failure
         bad = ~np.all(np.isfinite(arr), axis=1)
         rows = np.flatnonzero(bad)
         raise MeasurementError(f"{name} has {rows.size} row(s) with NaN or inf (first rows {rows[:5].tolist()}); "

@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 from numpy.typing import ArrayLike
 
-from manipgraph import se3
+from manipgraph import kernels, se3
 from manipgraph.errors import ModelError
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.symmetry import Symmetry
@@ -56,9 +56,9 @@ class Box(Primitive):
         return float(2.0 * (a * b + b * c + a * c))
 
     def _sdf(self, p_O, gradient):
-        sgn = _sign(p_O)
-        d, g_q = _box_sdf(np.abs(p_O) - self._half)
-        return d, (g_q * sgn if gradient else None)
+        d, g = np.empty(len(p_O)), np.empty((len(p_O), 3))
+        kernels.box_sdf(p_O, self._half, d, g)
+        return d, (g if gradient else None)
 
     def _sample_surface(self, n, rng):
         face_area = np.array([self.size[1] * self.size[2], self.size[0] * self.size[2], self.size[0] * self.size[1]])
@@ -96,10 +96,9 @@ class Cylinder(Primitive):
         return float(2.0 * np.pi * self.radius * (self.radius + self.height))
 
     def _sdf(self, p_O, gradient):
-        rho, radial = _radial(p_O)
-        q = np.stack([rho - self.radius, np.abs(p_O[:, 2]) - self.height / 2.0], axis=1)
-        d, g_q = _box_sdf(q)
-        return d, (_revolved_gradient(g_q, radial, _sign(p_O[:, 2])) if gradient else None)
+        d, g = np.empty(len(p_O)), np.empty((len(p_O), 3))
+        kernels.cylinder_sdf(p_O, self.radius, self.height / 2.0, d, g)
+        return d, (g if gradient else None)
 
     def _sample_surface(self, n, rng):
         r, hh = self.radius, self.height / 2.0
