@@ -26,9 +26,9 @@ iSAM2 moves to first order in C++.  After every update the tracker looks at
 the Python factors on the variables iSAM2 just re-eliminated or relinearised
 (``ISAM2Result.getMarkedKeys``); those whose variables have moved by more
 than ``relinearize_threshold`` from where they were linearised are linearised
-again at the current estimate and swapped in with the next update — when
-native iSAM2 would relinearise them too, because it checks the deltas of one
-update at the start of the next.  :meth:`refine` swaps at once and iterates.
+again at the current estimate and swapped in with the next update (every
+``python_relinearize_skip`` updates; iSAM2 checks its built-in factors every
+``relinearize_skip``).  :meth:`refine` swaps at once and iterates.
 ``linearize_python="isam2"`` leaves the CustomFactors inside iSAM2 (plain
 iSAM2; its per-step cost grows with the sequence).
 
@@ -38,8 +38,12 @@ sequence is copied, and a factor is evaluated once at validation plus once
 per relinearisation.  What still grows is inside GTSAM 4.3's
 ``ISAM2::update``: the temporary Bayes tree of the re-eliminated top is
 destroyed by a breadth-first walk that also visits every orphaned subtree
-below it (``BayesTree::~BayesTree``), i.e. the whole tree, at every update
-(``perf`` on a 5,000-step pose chain: half the time of ``update``).  For bounded latency over long
+below it (``BayesTree::~BayesTree``, GTSAM PR 1441), i.e. the whole tree, at
+every update (``perf`` at 4,000–5,000 steps of the rubiks-like workload: the
+largest single symbol, 16 % of the process), and a relinearisation of an old
+variable re-eliminates the path from it to the root.  On the rubiks-like
+workload the median step grows from ~1.5 ms at 50 steps to ~1.9 ms at
+5,000 (``benchmarks/bench_estimators.py``).  For bounded latency over long
 sequences use :class:`~manipgraph.estimators.fixed_lag.FixedLagTracker`.
 
 **Failures.**  An iSAM2 object is corrupt after an exception inside
@@ -106,11 +110,11 @@ class _Points:
 def _moved(a, b, threshold: tuple[float, float]) -> bool:
     """Whether the change from value ``a`` to ``b`` exceeds ``(rotation, translation)`` thresholds in any tangent
     component (rotation components of a Pose3 / Rot3 against the first, all others against the second)."""
-    if isinstance(a, gtsam.Pose3):
-        xi = np.abs(a.localCoordinates(b))
-        return bool(xi[:3].max() > threshold[0] or xi[3:].max() > threshold[1])
+    if isinstance(a, gtsam.Pose3):  # plain floats: a dozen numpy calls per check cost more than the update
+        w0, w1, w2, v0, v1, v2 = a.localCoordinates(b).tolist()
+        return max(abs(w0), abs(w1), abs(w2)) > threshold[0] or max(abs(v0), abs(v1), abs(v2)) > threshold[1]
     if isinstance(a, gtsam.Rot3):
-        return bool(np.abs(a.localCoordinates(b)).max() > threshold[0])
+        return max(map(abs, a.localCoordinates(b).tolist())) > threshold[0]
     return bool(np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)).max() > threshold[1])
 
 
@@ -129,22 +133,33 @@ def _threshold_pair(value) -> np.ndarray:
 class IncrementalTracker:
     """iSAM2 over a growing graph; ``update(step)`` per step, ``estimate()`` any time."""
 
-    def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 1,
-                 wildfire_threshold: float = 0.001, partial_relinearization_check: bool = False,
-                 linearize_python: Literal["tracker", "isam2"] = "tracker"):
+    def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
+                 python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
+                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker"):
         """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
         pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
         1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
         scalar 0.01 would relinearise for a 0.3 mm displacement of a point 3 cm away: on the rubiks-like
         workload ×2.7 the Python evaluations per step, for an online estimate within 0.32 instead of 0.07
         marginal σ of the batch optimum); built-in factors, relinearised in C++, use the smaller of the two.
+        ``relinearize_skip`` is the number of updates between iSAM2's own relinearisation checks
+        (``ISAM2Params.relinearizeSkip``; GTSAM's default 10, as in the iSAM2 paper's experiments): a check
+        relinearises every built-in factor on a variable beyond the threshold and re-eliminates the tree from
+        there to the root, so checking at every update tripled iSAM2's share of a step on the rubiks-like
+        workload.  ``python_relinearize_skip`` is the same period for the tracker's check of its linearised
+        Python factors (default every update: it looks only at the variables iSAM2 just touched, and a
+        check that waits 10 updates gathers them into one step that costs ×4 a plain one).
         ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact Gauss–Newton
-        (then :meth:`refine` converges to the batch solution).  ``partial_relinearization_check`` looks for
+        (then :meth:`refine` converges to the batch solution).  ``partial_relinearization_check`` (default on) looks for
         variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
-        (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them."""
+        (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
+        every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
+        one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
+        (threshold 0: every clique) picks up."""
         threshold = _threshold_pair(relinearize_threshold)
-        if not (isinstance(relinearize_skip, int) and relinearize_skip >= 1):
-            raise ConfigError(f"relinearize_skip: must be an int ≥ 1, got {relinearize_skip!r}")
+        for name, skip in (("relinearize_skip", relinearize_skip), ("python_relinearize_skip", python_relinearize_skip)):
+            if isinstance(skip, bool) or not (isinstance(skip, int) and skip >= 1):
+                raise ConfigError(f"{name}: must be an int ≥ 1, got {skip!r}")
         if linearize_python not in ("tracker", "isam2"):
             raise ConfigError(f"linearize_python: must be 'tracker' or 'isam2', got {linearize_python!r}")
         self._params = gtsam.ISAM2Params()
@@ -154,7 +169,7 @@ class IncrementalTracker:
         gn = gtsam.ISAM2GaussNewtonParams()
         gn.setWildfireThreshold(wildfire_threshold)
         self._params.setOptimizationParams(gn)
-        self._threshold, self._skip = (float(threshold[0]), float(threshold[1])), relinearize_skip
+        self._threshold, self._skip = (float(threshold[0]), float(threshold[1])), python_relinearize_skip
         self._proxy = linearize_python == "tracker"
         self._isam = gtsam.ISAM2(self._params)
         self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order

@@ -15,6 +15,7 @@ report residuals per family.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Literal, Sequence
 
 import gtsam
@@ -43,7 +44,7 @@ class Factor:
     family: str
     factor: gtsam.NonlinearFactor
 
-    @property
+    @cached_property
     def keys(self) -> tuple[int, ...]:
         return tuple(self.factor.keys())
 

@@ -46,13 +46,6 @@ from manipgraph.factors.base import check_key
 POSE_DIM = se3.POSE_DIM
 
 
-def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """``out[0:3] = a × b`` point by point for coordinate-major (3, N) arrays (contiguous rows: fast at N = 1,000)."""
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-
-
 class Frames(NamedTuple):
     """The chain at one set of values: ``O_T_S`` and the adjoints that map ``J_T`` to each key.
 

@@ -68,7 +68,7 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike
 
-from manipgraph import se3
+from manipgraph import kernels, se3
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
 from manipgraph.objects.model import ObjectModel, as_points
 from manipgraph.records import PoseDetection
@@ -278,11 +278,19 @@ class IcpRegistration:
     def _residuals(self, M_T_O: gtsam.Pose3, p_M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Point-to-surface residuals d (n,) and their Jacobians (n, 6) for a right perturbation of M_T_O.
 
-        With g = ∇d at p_O = M_T_O⁻¹ p_M: ∂d/∂ξ = gᵀ [[p_O]×, −I] = [(g × p_O)ᵀ, −gᵀ].
+        With g = ∇d at p_O = M_T_O⁻¹ p_M: ∂d/∂ξ = gᵀ [[p_O]×, −I] = [(g × p_O)ᵀ, −gᵀ] — the surface
+        factors' rows for a sensor frame M (:func:`manipgraph.kernels.surface_rows`, with respect to a right
+        perturbation of ``O_T_M``) mapped by ``−Ad(M_T_O)``.
         """
-        p_O = se3.inverse_transform_points(M_T_O, p_M)
+        O_T_M = M_T_O.inverse().matrix()
+        R, t = O_T_M[:3, :3], O_T_M[:3, 3]
+        p_cm = np.ascontiguousarray(p_M.T)
+        p_O = np.empty(p_M.shape)
+        kernels.transform_points(R, t, p_cm, p_O)
         d, grad = self.model.sdf_and_gradient(p_O)
-        return d, np.hstack([np.cross(grad, p_O), -grad])
+        J = np.empty((6, len(d)))
+        kernels.surface_rows(R, p_cm, grad, np.ones(len(d)), -M_T_O.AdjointMap().T, J)
+        return d, J.T
 
     def _refine(self, M_T_O: gtsam.Pose3, M_T_O_init: gtsam.Pose3, p_M: np.ndarray, threshold: float,
                 sigma: float) -> tuple[gtsam.Pose3, np.ndarray, np.ndarray, np.ndarray]:

@@ -121,6 +121,8 @@ def test_configuration_is_validated():
         IncrementalTracker(linearize_python="numpy")
     with pytest.raises(ConfigError, match="relinearize_skip"):
         IncrementalTracker(relinearize_skip=0)
+    with pytest.raises(ConfigError, match="python_relinearize_skip"):
+        IncrementalTracker(python_relinearize_skip=True)
 
 
 def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_isam2():
