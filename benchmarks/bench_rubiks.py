@@ -27,10 +27,9 @@ import numpy as np
 
 from benchmarks._timing import row, step_latencies
 from manipgraph.estimators.batch import BatchSmoother
-from manipgraph.estimators.incremental import IncrementalTracker
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.cube import face_sequence
-from manipgraph.scenarios.rubiks.methods import GraphTracker
+from manipgraph.scenarios.rubiks.methods import GraphTracker, incremental_tracker
 from manipgraph.scenarios.rubiks.scenario import _SEQUENCE, simulate
 from manipgraph.scenarios.rubiks.world import event_rng
 from manipgraph.scenarios.runner import TRIALS_FILE
@@ -75,7 +74,7 @@ def _sweep(workers: int, out: Path) -> tuple[float, float]:
 
 def run() -> list[dict]:
     steps, config = rubiks_stream()
-    isam = 1e3 * step_latencies(IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold), steps)
+    isam = 1e3 * step_latencies(incremental_tracker(config), steps)
     batch = 1e3 * step_latencies(BatchSmoother("lm", check_observability=False), steps)
     rows = []
     for label, q in (("median", 50), ("p95", 95)):

@@ -33,6 +33,7 @@ import sys
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -44,6 +45,7 @@ from manipgraph.errors import ConfigError, TrialError
 from manipgraph.scenarios import registry, report
 from manipgraph.scenarios.config import build_config, config_digest
 
+_THREAD_LIMITS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 CONFIG_FILE = "config.json"
 TRIALS_FILE = "trials.jsonl"
 
@@ -148,7 +150,8 @@ def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], work
             yield (index, s, *_timed(scenario, config_data, s))
         return
     with ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(_timed, scenario, config_data, s): (index, s) for index, s in jobs}
+        with _single_threaded_children():  # the workers spawn on the first submits
+            futures = {pool.submit(_timed, scenario, config_data, s): (index, s) for index, s in jobs}
         try:
             for fut in as_completed(futures):
                 index, s = futures[fut]
@@ -156,6 +159,28 @@ def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], work
         finally:
             for fut in futures:
                 fut.cancel()
+
+
+@contextmanager
+def _single_threaded_children():
+    """Processes started inside get one BLAS / OpenMP / numba thread each, unless the user set a number.
+
+    A pool already runs one trial per core; each worker's own thread pools (OpenBLAS, torch's OpenMP,
+    open3d) would otherwise start a thread per core too and contend.  A spawned child copies the parent's
+    environment when it starts, before it loads those libraries, so the limits are set in the parent for
+    the moment of the spawn and restored after.
+    """
+    saved = {name: os.environ.get(name) for name in _THREAD_LIMITS}
+    for name in _THREAD_LIMITS:
+        os.environ.setdefault(name, "1")
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]], address: str):

@@ -62,6 +62,9 @@ class GraphConfig(ScenarioConfig):
         "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
     relinearize_threshold: float = Field(0.01, ge=0)
+    relinearize_skip: int = Field(1, ge=1, le=100, description=(
+        "updates between iSAM2's relinearisation checks; a trial is ~60 updates, so checking at every one "
+        "(and over every variable) costs little and keeps the online estimate at the relinearised optimum"))
 
 
 class RubiksConfig(ScenarioConfig):

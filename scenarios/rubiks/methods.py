@@ -45,6 +45,14 @@ _CLEARANCE_SAMPLES = 25  # points per beam when checking how close a no-return b
 _LOOSE, _LOOSE_ROT = 0.1, 1.0  # m, rad: directions a factor leaves to the others
 
 
+def incremental_tracker(config: RubiksConfig):
+    """The iSAM2 tracker of ``graph_online``, relinearising as ``config.graph`` says (full check: a trial is short)."""
+    from manipgraph.estimators.incremental import IncrementalTracker
+
+    return IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold,
+                              relinearize_skip=config.graph.relinearize_skip, partial_relinearization_check=False)
+
+
 def base_covariance(arm: Arm, config: RubiksConfig) -> np.ndarray:
     """Prior covariance of an arm's base pose (body frame): the calibration error is drawn about the
     workspace pivot C, ``W_T_B = W_T_B⁰ · B_T_C · Exp(ξ) · C_T_B``, so Σ_B = Ad(B_T_C) Σ_ξ Ad(B_T_C)ᵀ."""
@@ -143,10 +151,8 @@ class GraphTracker:
     scans = True
 
     def __init__(self, config: RubiksConfig):
-        from manipgraph.estimators.incremental import IncrementalTracker
-
         self.config = config
-        self.tracker = IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold)
+        self.tracker = incremental_tracker(config)
         self.steps: list[Step] = []
         self.event_keys: dict[int, tuple[int, int]] = {}  # event → (X key, holder G key)
         self.step_ms: list[float] = []
