@@ -19,13 +19,13 @@ Method = Literal["baseline", "pretouch_reset", "graph_online", "graph_batch"]
 class ErrorModel(ScenarioConfig):
     """The simulated error sources (standard deviations unless named otherwise)."""
 
-    regrasp_sigma: float = Field(2.0e-3, ge=0, le=0.02, description=(
+    regrasp_sigma: float = Field(1.8e-3, ge=0, le=0.02, description=(
         "m: in-hand x and z offset added when a gripper closes on the cube (regrasp execution error), per axis"))
     regrasp_sigma_rot: float = Field(0.0087, ge=0, le=0.2, description=(
         "rad: in-hand rotation about the pinch axis added at each grasp (0.5°)"))
     pinch_sigma: float = Field(2e-4, ge=0, le=0.005, description=(
         "m / rad: what the pinch leaves of the offset along the pinch axis and of the tilt about x, z"))
-    turn_slip_sigma: float = Field(2.2e-3, ge=0, le=0.02, description=(
+    turn_slip_sigma: float = Field(2.8e-3, ge=0, le=0.02, description=(
         "m: in-hand x and z slip of the holding gripper during one face turn, per axis"))
     pickup_sigma: float = Field(2e-3, ge=0, le=0.02, description=(
         "m: in-hand x and z offset after the initial pick-up, per axis"))
@@ -58,7 +58,7 @@ class GraphConfig(ScenarioConfig):
 
     robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = "huber"
     robust_k: float = Field(1.345, gt=0, description="robust kernel width in whitened units")
-    gate: float = Field(0.012, gt=0, le=0.05, description=(
+    gate: float = Field(0.016, gt=0, le=0.05, description=(
         "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
     relinearize_threshold: float = Field(0.01, ge=0)
