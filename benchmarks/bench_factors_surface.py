@@ -21,7 +21,7 @@ from manipgraph.factors.tactile_patch import tactile_patch
 from manipgraph.records import ContactPoints, ProximityBeams, TactilePatch
 
 N_POINTS, N_BEAMS, FREE_SAMPLES = 1000, 50, 4
-REPEATS, LOOP_REPEATS = 15, 5
+REPEATS, LOOP_REPEATS = 31, 5
 
 
 def run() -> list[dict]:

@@ -14,6 +14,7 @@ report residuals per family.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, Literal, Sequence
@@ -103,7 +104,7 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseMo
         r = np.asarray(r, dtype=float)
         if r.shape != (m,):
             raise FactorError(f"{family}: residual has shape {r.shape}, the noise model expects ({m},)")
-        if not np.isfinite(r.sum()) and not np.all(np.isfinite(r)):  # a finite sum: all finite, in one pass
+        if not math.isfinite(r.sum()) and not np.all(np.isfinite(r)):  # a finite sum: all finite, in one pass
             raise FactorError(f"{family}: non-finite residual at {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
         if H is not None:
             if Hs is None or len(Hs) != len(keys):
@@ -161,9 +162,10 @@ def check_positive(value, name: str, family: str) -> float:
 
 
 def check_model(model, family: str):
-    """An object model whose ``sdf_and_gradient`` answers (N,) distances and (N, 3) gradients for (N, 3) points."""
+    """An object model whose ``sdf_and_gradient`` (and its unvalidated twin ``sdf_and_gradient_unchecked``, which
+    the factors call at every linearisation) answers (N,) distances and (N, 3) gradients for (N, 3) points."""
     query = getattr(model, "sdf_and_gradient", None)
-    if not callable(query):
+    if not (callable(query) and callable(getattr(model, "sdf_and_gradient_unchecked", None))):
         raise ModelError(f"{family}: model must be a manipgraph ObjectModel with sdf_and_gradient(p_O), "
                          f"got {type(model).__name__}; use manipgraph.objects.get(name)")
     d, grad = query(np.zeros((2, 3)))

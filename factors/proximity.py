@@ -85,7 +85,7 @@ def proximity_range(G_key: int, X_key: int, beams: ProximityBeams, model, *, mou
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)
         p_O = points.in_object(frames)
-        d, grad = model.sdf_and_gradient(p_O)
+        d, grad = model.sdf_and_gradient_unchecked(p_O)
         hinge = np.maximum(margin - d[n_hit:], 0.0)
         r = np.concatenate([d[:n_hit], hinge])
         if not want_H:

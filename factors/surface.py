@@ -131,6 +131,5 @@ class SensorPoints:
         ``scale`` (N,) multiplies each row (the square-root IRLS weights of a robust patch); None is 1.
         """
         out = np.empty((frames.adjoints_T.shape[0], self._S.shape[1]))
-        kernels.surface_rows(frames.R_OS, self._S, np.ascontiguousarray(g_O, dtype=float),
-                             self._ones if scale is None else scale, frames.adjoints_T, out)
+        kernels.surface_rows(frames.R_OS, self._S, g_O, self._ones if scale is None else scale, frames.adjoints_T, out)
         return [out[i:i + POSE_DIM].T for i in range(0, out.shape[0], POSE_DIM)]

@@ -77,7 +77,7 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)
         p_O = points.in_object(frames)
-        d, grad = model.sdf_and_gradient(p_O)
+        d, grad = model.sdf_and_gradient_unchecked(p_O)
         if n_S is None:
             return d, (points.rows(frames, grad) if want_H else None)
         norm = np.maximum(np.linalg.norm(grad, axis=1), 1e-12)

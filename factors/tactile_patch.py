@@ -76,7 +76,7 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)
         p_O = points.in_object(frames)
-        d, grad = model.sdf_and_gradient(p_O)
+        d, grad = model.sdf_and_gradient_unchecked(p_O)
         s = None
         if point_kernel is not None:
             s = np.empty(len(d))

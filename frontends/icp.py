@@ -287,7 +287,7 @@ class IcpRegistration:
         p_cm = np.ascontiguousarray(p_M.T)
         p_O = np.empty(p_M.shape)
         kernels.transform_points(R, t, p_cm, p_O)
-        d, grad = self.model.sdf_and_gradient(p_O)
+        d, grad = self.model.sdf_and_gradient_unchecked(p_O)
         J = np.empty((6, len(d)))
         kernels.surface_rows(R, p_cm, grad, np.ones(len(d)), -M_T_O.AdjointMap().T, J)
         return d, J.T

@@ -15,6 +15,7 @@ Queries take (N, 3) arrays and refuse anything else (a single point is
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from functools import cached_property
 from pathlib import Path
@@ -80,6 +81,12 @@ class ObjectModel(ABC):
     def sdf_and_gradient(self, p_O: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (N,) and its gradient ∂d/∂p_O (N, 3)."""
         return self._chunked(as_points(p_O, "p_O"), gradient=True)
+
+    def sdf_and_gradient_unchecked(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`sdf_and_gradient` without validating ``p_O``: for callers that computed the (N, 3) float64
+        points themselves from validated data (the surface factors, at every linearisation).  NaN in gives
+        NaN out, which those callers' own residual checks report."""
+        return self._chunked(p_O, gradient=True)
 
     def _chunked(self, p_O: np.ndarray, gradient: bool):
         # chunks keep the temporaries in cache: ~30 % faster than whole-array numpy on 1M points
@@ -175,7 +182,7 @@ def as_points(p: ArrayLike, name: str) -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MeasurementError(f"{name} must be an (N, 3) array of points in metres, got shape {arr.shape}; "
                                f"pass a single point as p[None] and reshape explicitly")
-    if not np.isfinite(arr.sum()) and not np.isfinite(arr).all():  # a finite sum: all finite; rows scanned on failure
+    if not math.isfinite(arr.sum()) and not np.isfinite(arr).all():  # a finite sum: all finite; rows scanned on failure
         bad = ~np.all(np.isfinite(arr), axis=1)
         rows = np.flatnonzero(bad)
         raise MeasurementError(f"{name} has {rows.size} row(s) with NaN or inf (first rows {rows[:5].tolist()}); "

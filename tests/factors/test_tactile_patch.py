@@ -138,3 +138,24 @@ def test_residual_dimension_is_the_point_count_and_vanishes_on_the_surface():
     f = tactile_patch(G(0), X(0), TactilePatch(p_S=p, sigma=1e-4), CUBE, mount=gtsam.Pose3())
     assert f.family == "tactile_patch" and f.factor.dim() == len(p)
     assert np.allclose(f.factor.unwhitenedError(values), 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("model", [CUBE, CAN], ids=["cube", "can"])
+def test_nan_pose_is_a_factor_error_not_a_crash(model, rng):
+    """The factors skip the SDF's input validation (their points come from validated records); a NaN pose
+    must still end as the wrapper's non-finite-residual FactorError before GTSAM sees a number."""
+    values, mount, S_T_O = random_chain(rng)
+    factor = tactile_patch(G(0), X(0), TactilePatch(grid_patch(), 2e-4), model, mount=mount).factor
+    bad = gtsam.Values()
+    bad.insert(G(0), values.atPose3(G(0)))
+    bad.insert(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([np.nan, 0.0, 0.0])))
+    for evaluate in (factor.linearize, factor.error):
+        with pytest.raises(FactorError, match="non-finite residual"):
+            evaluate(bad)
+
+
+def test_unchecked_query_equals_the_validated_one(rng):
+    p = rng.uniform(-0.05, 0.05, (300, 3))
+    for model in (CUBE, CAN):
+        for a, b in zip(model.sdf_and_gradient(p), model.sdf_and_gradient_unchecked(p), strict=True):
+            assert np.array_equal(a, b)
