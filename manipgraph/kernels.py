@@ -131,3 +131,46 @@ def irls_reweight(d: np.ndarray, sigma: float, cauchy: bool, k: float, scale: np
         else:
             scale[i] = 1.0 if a <= k else np.sqrt(k / a)
         d[i] *= scale[i]
+
+
+@_jit
+def _grid_axis(x: float, origin: float, spacing: float, nodes: int) -> tuple[int, float, float]:
+    """Cell index, fraction within the cell, and metres beyond the grid of coordinate ``x`` on one axis."""
+    u = (x - origin) / spacing
+    c = min(max(u, 0.0), nodes - 1.0)
+    i = min(int(c), nodes - 2)
+    return i, c - i, (u - c) * spacing
+
+
+@_jit
+def grid_sdf(p: np.ndarray, origin: np.ndarray, spacing: float, values: np.ndarray, d: np.ndarray,
+             g: np.ndarray) -> None:
+    """Trilinear interpolation of node ``values`` (nx, ny, nz) on the grid ``origin + spacing·(i, j, k)``.
+
+    The gradient is the derivative of the interpolant.  Outside the grid a point is clamped onto it and
+    ``d = |p − clamp(p)| + grid(clamp(p))`` (an upper bound of the distance); the gradient takes the
+    clamped axes from the direction back to the grid, the others from the interpolant.
+    """
+    nx, ny, nz = values.shape
+    for n in range(p.shape[0]):
+        i, fx, bx = _grid_axis(p[n, 0], origin[0], spacing, nx)
+        j, fy, by = _grid_axis(p[n, 1], origin[1], spacing, ny)
+        k, fz, bz = _grid_axis(p[n, 2], origin[2], spacing, nz)
+        a00, a01 = float(values[i, j, k]), float(values[i, j + 1, k])
+        a10, a11 = float(values[i + 1, j, k]), float(values[i + 1, j + 1, k])
+        dz00, dz01 = values[i, j, k + 1] - a00, values[i, j + 1, k + 1] - a01
+        dz10, dz11 = values[i + 1, j, k + 1] - a10, values[i + 1, j + 1, k + 1] - a11
+        c00, c01, c10, c11 = a00 + fz * dz00, a01 + fz * dz01, a10 + fz * dz10, a11 + fz * dz11
+        dy0, dy1 = c01 - c00, c11 - c10
+        c0, c1 = c00 + fy * dy0, c10 + fy * dy1
+        gx = (c1 - c0) / spacing
+        gy = (dy0 + fx * (dy1 - dy0)) / spacing
+        ez0, ez1 = dz00 + fy * (dz01 - dz00), dz10 + fy * (dz11 - dz10)
+        gz = (ez0 + fx * (ez1 - ez0)) / spacing
+        off = np.sqrt(bx * bx + by * by + bz * bz)
+        d[n] = c0 + fx * (c1 - c0) + off
+        if off > 0.0:
+            gx = bx / off if bx != 0.0 else gx
+            gy = by / off if by != 0.0 else gy
+            gz = bz / off if bz != 0.0 else gz
+        g[n, 0], g[n, 1], g[n, 2] = gx, gy, gz

@@ -49,6 +49,7 @@ import trimesh
 from trimesh.graph import connected_components
 from trimesh.grouping import group_rows
 
+from manipgraph import kernels
 from manipgraph.errors import ModelError
 from manipgraph.objects.model import ObjectModel, as_points, raycasting_scene
 from manipgraph.objects.symmetry import Symmetry
@@ -62,12 +63,11 @@ _SIGN_RAYS = 3  # rays in the majority vote of the inside test
 
 
 class SdfGrid:
-    """Signed distances on a regular grid, queried by vectorised trilinear interpolation.
+    """Signed distances on a regular grid, queried by trilinear interpolation.
 
-    Node values are stored float32 (open3d's precision) and, for speed, also as
-    z-neighbour pairs (``v[i], v[i+1]`` packed in 8 bytes) so that the 8 corners of a
-    cell come from 4 gathers.  The interpolation itself runs in float64, so the
-    returned gradient matches finite differences of the returned value.
+    Node values are stored float32 (open3d's precision); the interpolation runs
+    in float64, so the returned gradient matches finite differences of the
+    returned value.
     """
 
     def __init__(self, origin: np.ndarray, spacing: float, values: np.ndarray):
@@ -76,15 +76,7 @@ class SdfGrid:
         self.shape = np.array(np.shape(values))
         if self.shape.size != 3 or np.any(self.shape < 2):
             raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, got shape {self.shape.tolist()}")
-        flat = np.asarray(values, dtype=np.float32).ravel()
-        pairs = np.empty((flat.size, 2), dtype=np.float32)
-        pairs[:, 0] = flat
-        pairs[:-1, 1] = flat[1:]
-        pairs[-1, 1] = flat[-1]
-        self.values = pairs[:, 0].reshape(self.shape)  # node values (a view, no copy)
-        self._pairs = pairs.view(np.complex64).ravel()
-        self._sx, self._sy = int(self.shape[1] * self.shape[2]), int(self.shape[2])
-        self._top = (self.shape - 1).astype(float)
+        self.values = np.ascontiguousarray(values, dtype=np.float32)
 
     @classmethod
     def build(cls, signed_distance: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, spacing: float) -> SdfGrid:
@@ -99,40 +91,10 @@ class SdfGrid:
         return cls(lo, spacing, signed_distance(nodes).reshape(shape))
 
     def evaluate(self, p: np.ndarray, gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Value (N,) and, if asked, gradient (N, 3) at (N, 3) points (callers chunk large inputs)."""
-        u = (p - self.origin) / self.spacing
-        c = np.clip(u, 0.0, self._top)
-        i0 = np.minimum(c.astype(np.intp), self.shape - 2)
-        f = c - i0
-        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
-        base = i0[:, 0] * self._sx + i0[:, 1] * self._sy + i0[:, 2]
-        v00, v01 = self._pairs[base].view(np.float32), self._pairs[base + self._sy].view(np.float32)
-        v10, v11 = self._pairs[base + self._sx].view(np.float32), self._pairs[base + (self._sx + self._sy)].view(np.float32)
-        a00, a01, a10, a11 = v00[0::2].astype(float), v01[0::2].astype(float), v10[0::2].astype(float), v11[0::2].astype(float)
-        dz00, dz01, dz10, dz11 = v00[1::2] - a00, v01[1::2] - a01, v10[1::2] - a10, v11[1::2] - a11
-        c00, c01, c10, c11 = a00 + fz * dz00, a01 + fz * dz01, a10 + fz * dz10, a11 + fz * dz11
-        dy0, dy1 = c01 - c00, c11 - c10
-        c0, c1 = c00 + fy * dy0, c10 + fy * dy1
-        d = c0 + fx * (c1 - c0)
-        outside = bool(np.any(u != c))
-        if outside:
-            # d = |p − clamp(p)| + grid(clamp(p)); a clamped coordinate does not move the interpolant.
-            beyond = (u - c) * self.spacing
-            off = np.sqrt(np.einsum("ij,ij->i", beyond, beyond))
-            d += off
-        if not gradient:
-            return d, None
-        g = np.empty(p.shape)
-        g[:, 0] = c1 - c0
-        g[:, 1] = dy0 + fx * (dy1 - dy0)
-        ez0, ez1 = dz00 + fy * (dz01 - dz00), dz10 + fy * (dz11 - dz10)
-        g[:, 2] = ez0 + fx * (ez1 - ez0)
-        g /= self.spacing
-        if outside:
-            out = off > 0.0
-            b = beyond[out]
-            g[out] = np.where(b != 0.0, 0.0, g[out]) + b / off[out, None]
-        return d, g
+        """Value (N,) and, if asked, gradient (N, 3) at (N, 3) points (:func:`manipgraph.kernels.grid_sdf`)."""
+        d, g = np.empty(len(p)), np.empty((len(p), 3))
+        kernels.grid_sdf(p, self.origin, self.spacing, self.values, d, g)
+        return d, (g if gradient else None)
 
 
 def exact_signed_distance(whole: o3d.t.geometry.RaycastingScene, bodies: list[o3d.t.geometry.RaycastingScene],
