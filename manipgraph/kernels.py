@@ -1,11 +1,12 @@
-"""Compiled inner loops (numba) of the hot paths: primitive SDFs and the surface factors' Jacobian rows.
+"""Compiled inner loops (numba) of the hot paths: SDF queries and the surface factors' Jacobian rows.
 
 A 1,000-point tactile patch is linearized thousands of times in a tracking
 run; in numpy each of its dozen array operations costs a few microseconds of
 call overhead on top of the arithmetic, so the patch spent ~0.4 ms per
 linearize.  These loops do the same arithmetic in one pass per point.  The
-tests hold each to a numpy definition: the SDFs to closed forms and central
-differences (``tests/core/test_objects.py``), the rows to the
+tests hold each to a reference: the primitive SDFs to closed forms, the mesh
+grid to open3d's exact distance, both to central differences
+(``tests/core/test_objects.py``); the rows to the
 :mod:`manipgraph.se3` point-Jacobian chain (``tests/factors/test_tactile_contact.py``),
 the weights to :func:`manipgraph.factors.tactile_patch.point_weights`
 (``tests/core/test_kernels.py``).  Callers validate their inputs first: the
