@@ -11,7 +11,7 @@ grid to open3d's exact distance, both to central differences
 the weights to :func:`manipgraph.factors.tactile_patch.point_weights`
 (``tests/core/test_kernels.py``).  Callers validate their inputs first: the
 kernels assume finite float64 arrays of the documented shapes and write into
-preallocated outputs.  ``cache=True`` keeps the compiled code next to the
+preallocated outputs; a NaN point yields NaN, never an out-of-range index.  ``cache=True`` keeps the compiled code next to the
 module, so only the first process on a machine pays the compile time (~1 s).
 """
 
@@ -150,10 +150,14 @@ def grid_sdf(p: np.ndarray, origin: np.ndarray, spacing: float, values: np.ndarr
 
     The gradient is the derivative of the interpolant.  Outside the grid a point is clamped onto it and
     ``d = |p − clamp(p)| + grid(clamp(p))`` (an upper bound of the distance); the gradient takes the
-    clamped axes from the direction back to the grid, the others from the interpolant.
+    clamped axes from the direction back to the grid, the others from the interpolant.  A non-finite
+    point gives NaN (callers that skip validation detect it in their residuals).
     """
     nx, ny, nz = values.shape
     for n in range(p.shape[0]):
+        if not (np.isfinite(p[n, 0]) and np.isfinite(p[n, 1]) and np.isfinite(p[n, 2])):
+            d[n] = g[n, 0] = g[n, 1] = g[n, 2] = np.nan  # never an index from NaN
+            continue
         i, fx, bx = _grid_axis(p[n, 0], origin[0], spacing, nx)
         j, fy, by = _grid_axis(p[n, 1], origin[1], spacing, ny)
         k, fz, bz = _grid_axis(p[n, 2], origin[2], spacing, nz)

@@ -351,3 +351,11 @@ def test_cylinder_symmetry_representatives_and_group_checks():
         Symmetry(axis_angle([0, 0, 1], 0.3)[None])
     with pytest.raises(ModelError, match="proper rotations"):
         Symmetry(np.stack([np.eye(3), np.diag([1.0, 1.0, -1.0])]))
+
+
+def test_unchecked_grid_query_of_a_nan_point_is_nan_not_a_crash(torus):
+    """The factors query without validation; a NaN point (from a NaN pose) must not become a grid index."""
+    p = np.array([[np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [0.025, 0.0, 0.0]])
+    d, g = torus.sdf_and_gradient_unchecked(p)
+    assert np.isnan(d[:2]).all() and np.isnan(g[:2]).all()
+    assert abs(d[2] + mm(8.0)) < mm(0.5)  # on the torus' core circle: the minor radius inside
