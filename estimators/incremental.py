@@ -42,8 +42,11 @@ below it (``BayesTree::~BayesTree``, GTSAM PR 1441), i.e. the whole tree, at
 every update (``perf`` at 4,000–5,000 steps of the rubiks-like workload: the
 largest single symbol, 16 % of the process), and a relinearisation of an old
 variable re-eliminates the path from it to the root.  On the rubiks-like
-workload the median step grows from ~1.5 ms at 50 steps to ~1.9 ms at
-5,000 (``benchmarks/bench_estimators.py``).  For bounded latency over long
+workload the median step grows from ~1.4 ms at 50 steps to 1.9–2.6 ms at
+5,000, and the relinearising updates (every ``relinearize_skip``-th) from
+~0.5 ms of GTSAM time to ~7 ms with the same ~30 variables re-eliminated
+(``benchmarks/bench_estimators.py``); a pure-GTSAM pose chain shows the same
+growth.  For bounded latency over long
 sequences use :class:`~manipgraph.estimators.fixed_lag.FixedLagTracker`.
 
 **Failures.**  An iSAM2 object is corrupt after an exception inside
