@@ -68,8 +68,9 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike
 
-from manipgraph import kernels, se3
+from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
+from manipgraph.factors.surface import Frames, SensorPoints
 from manipgraph.objects.model import ObjectModel, as_points
 from manipgraph.records import PoseDetection
 
@@ -279,18 +280,16 @@ class IcpRegistration:
         """Point-to-surface residuals d (n,) and their Jacobians (n, 6) for a right perturbation of M_T_O.
 
         With g = ∇d at p_O = M_T_O⁻¹ p_M: ∂d/∂ξ = gᵀ [[p_O]×, −I] = [(g × p_O)ᵀ, −gᵀ] — the surface
-        factors' rows for a sensor frame M (:func:`manipgraph.kernels.surface_rows`, with respect to a right
-        perturbation of ``O_T_M``) mapped by ``−Ad(M_T_O)``.
+        factors' rows (:class:`~manipgraph.factors.surface.SensorPoints`) for a sensor frame M, with respect
+        to a right perturbation of ``O_T_M``, mapped by ``−Ad(M_T_O)``.
         """
-        O_T_M = M_T_O.inverse().matrix()
-        R, t = O_T_M[:3, :3], O_T_M[:3, 3]
-        p_cm = np.ascontiguousarray(p_M.T)
-        p_O = np.empty(p_M.shape)
-        kernels.transform_points(R, t, p_cm, p_O)
-        d, grad = self.model.sdf_and_gradient_unchecked(p_O)
-        J = np.empty((6, len(d)))
-        kernels.surface_rows(R, p_cm, grad, np.ones(len(d)), -M_T_O.AdjointMap().T, J)
-        return d, J.T
+        O_T_M = M_T_O.inverse()
+        T = O_T_M.matrix()
+        frames = Frames(O_T_M, T[:3, :3], T[:3, 3], -M_T_O.AdjointMap().T)
+        points = SensorPoints(p_M)
+        d, grad = self.model.sdf_and_gradient_unchecked(points.in_object(frames))
+        (J,) = points.rows(frames, grad)
+        return d, J
 
     def _refine(self, M_T_O: gtsam.Pose3, M_T_O_init: gtsam.Pose3, p_M: np.ndarray, threshold: float,
                 sigma: float) -> tuple[gtsam.Pose3, np.ndarray, np.ndarray, np.ndarray]:
