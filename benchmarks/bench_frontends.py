@@ -24,8 +24,8 @@ import gtsam
 import numpy as np
 import open3d as o3d
 
-from benchmarks._timing import row
 import manipgraph.objects as objects
+from benchmarks._timing import row
 from manipgraph import se3
 from manipgraph.frontends.icp import IcpRegistration
 from manipgraph.frontends.matcher import FeatureMatcher

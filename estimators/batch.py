@@ -21,7 +21,8 @@ each step re-solves the whole graph warm-started from the previous solution
 
 from __future__ import annotations
 
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import gtsam
 import numpy as np

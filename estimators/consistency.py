@@ -19,7 +19,7 @@ Errors are in the estimate's tangent space, the frame its covariance is in:
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import gtsam
 import numpy as np

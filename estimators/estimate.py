@@ -15,16 +15,17 @@ estimator has moved on.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Collection, Mapping, Sequence
+from typing import Any
 
 import gtsam
 import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError
-from manipgraph.graph import key_name, whitened_chi2
 from manipgraph.estimators.observability import Unobserved
+from manipgraph.graph import key_name, whitened_chi2
 
 
 @dataclass(frozen=True)

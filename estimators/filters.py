@@ -33,7 +33,8 @@ process model.  States and measurement functions are 1-D (ENGINE_NOTES).
 from __future__ import annotations
 
 from collections import ChainMap
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import gtsam
 import numpy as np

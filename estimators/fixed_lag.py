@@ -24,7 +24,8 @@ report's ``solver["fallback"]`` say when and why.
 
 from __future__ import annotations
 
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import gtsam
 import numpy as np

@@ -61,16 +61,16 @@ tracker keeps running either way.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import gtsam
 import numpy as np
 
 from manipgraph.errors import ConfigError, EstimationError, ManipgraphError
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
-from manipgraph.estimators.observability import (Unobserved, find_unobserved, indeterminate_key, translate,
-                                                 weak_prior)
+from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
 from manipgraph.factors.base import Factor
 from manipgraph.graph import Step, key_name, value_at, value_kind
 

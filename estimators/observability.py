@@ -21,8 +21,8 @@ the yaw common to a whole chain grows by 100 in every pose of the chain.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import gtsam
 import numpy as np

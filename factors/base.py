@@ -15,9 +15,10 @@ report residuals per family.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Literal, Sequence
+from typing import Literal
 
 import gtsam
 import numpy as np

@@ -29,7 +29,7 @@ with ``Ad(G_T_O⁻¹)``.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import gtsam
 import numpy as np

@@ -34,7 +34,15 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
+from manipgraph.factors.base import (
+    Factor,
+    RobustKind,
+    check_model,
+    check_positive,
+    check_record,
+    custom_factor,
+    noise_model,
+)
 from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import ProximityBeams
 

@@ -40,7 +40,15 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
+from manipgraph.factors.base import (
+    Factor,
+    RobustKind,
+    check_model,
+    check_positive,
+    check_record,
+    custom_factor,
+    noise_model,
+)
 from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import ContactPoints
 

@@ -33,7 +33,15 @@ import numpy as np
 
 from manipgraph import kernels
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import Factor, RobustKind, check_model, check_positive, check_record, custom_factor, noise_model
+from manipgraph.factors.base import (
+    Factor,
+    RobustKind,
+    check_model,
+    check_positive,
+    check_record,
+    custom_factor,
+    noise_model,
+)
 from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import TactilePatch
 

@@ -17,8 +17,9 @@ GTSAM factor is otherwise silently optimised).  Errors name the key with
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import gtsam
 import numpy as np

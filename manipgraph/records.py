@@ -16,8 +16,8 @@ validated.  Frames are in the field names (``p_S``: points in the sensor frame).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator, Sequence
 
 import gtsam
 import numpy as np

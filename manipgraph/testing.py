@@ -10,7 +10,7 @@ sign, a left/right perturbation mix-up or a wrong ordering [ω; v] fails.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import gtsam
 import numpy as np

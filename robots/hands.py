@@ -15,8 +15,16 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from manipgraph.robots.model import RobotModel
-from manipgraph.robots.sensors import (ELP_PALM_CAMERA, FINGER_IR, GELSIGHT, PALM_CONTACT, PHALANX_CONTACT,
-                                       VL6180X_TOF, Mount, frame_looking_along)
+from manipgraph.robots.sensors import (
+    ELP_PALM_CAMERA,
+    FINGER_IR,
+    GELSIGHT,
+    PALM_CONTACT,
+    PHALANX_CONTACT,
+    VL6180X_TOF,
+    Mount,
+    frame_looking_along,
+)
 from manipgraph.units import mm
 
 

@@ -12,9 +12,10 @@ process (local pool or Dask) rebuilds a trial from ``(name, config, seed)``:
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from manipgraph.errors import ConfigError
 from manipgraph.scenarios.config import ScenarioConfig

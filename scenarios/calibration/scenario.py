@@ -28,11 +28,16 @@ import numpy as np
 from manipgraph import se3
 from manipgraph.estimators.consistency import anees_bounds, nees, pose_error
 from manipgraph.frontends.matcher import FeatureMatcher
+from manipgraph.records import CentroidObservation
 from manipgraph.scenarios.calibration import world
 from manipgraph.scenarios.calibration.config import CalibrationConfig
-from manipgraph.records import CentroidObservation
-from manipgraph.scenarios.calibration.methods import (CubeView, GraphCalibration, orientation_detection,
-                                                      seed_translation_svd, visible_area_centroid)
+from manipgraph.scenarios.calibration.methods import (
+    CubeView,
+    GraphCalibration,
+    orientation_detection,
+    seed_translation_svd,
+    visible_area_centroid,
+)
 from manipgraph.scenarios.registry import Column, Scenario
 
 # RGB-D/proximity thesis, Table 4.1: average centroid offset (cm) after verifying 0–5 cube centroids.

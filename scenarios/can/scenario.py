@@ -17,8 +17,8 @@ can's axis, so the image's yaw error is the best any method can keep.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -26,9 +26,24 @@ from manipgraph.scenarios.rubiks import fsm
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.cube import face_sequence
 from manipgraph.scenarios.rubiks.methods import Baseline, GraphTracker, PretouchReset, smooth
-from manipgraph.scenarios.rubiks.world import (G_T_H, GRASP_EXEC, GRASP_READING, HOLDER_READING, PICKUP, SCAN_TOF,
-                                               TURN_SLIP, World, command, event_rng, grasp_frame, holding_q,
-                                               nominal_q, spec_key, target_frame, O_T_H_hold)
+from manipgraph.scenarios.rubiks.world import (
+    G_T_H,
+    GRASP_EXEC,
+    GRASP_READING,
+    HOLDER_READING,
+    PICKUP,
+    SCAN_TOF,
+    TURN_SLIP,
+    O_T_H_hold,
+    World,
+    command,
+    event_rng,
+    grasp_frame,
+    holding_q,
+    nominal_q,
+    spec_key,
+    target_frame,
+)
 
 _SEQUENCE = 99  # purpose id of the face-sequence stream
 _TRACKERS = {"baseline": Baseline, "pretouch_reset": PretouchReset, "graph_online": GraphTracker}

@@ -9,8 +9,21 @@ import trimesh
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError, ModelError
-from manipgraph.objects import (Box, Capsule, Cylinder, MeshModel, ObjectModel, Sphere, Symmetry, Tube, Union,
-                                axis_angle, catalogue, get, names)
+from manipgraph.objects import (
+    Box,
+    Capsule,
+    Cylinder,
+    MeshModel,
+    ObjectModel,
+    Sphere,
+    Symmetry,
+    Tube,
+    Union,
+    axis_angle,
+    catalogue,
+    get,
+    names,
+)
 from manipgraph.units import mm
 
 

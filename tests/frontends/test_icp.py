@@ -10,7 +10,6 @@ from manipgraph.errors import ConfigError, EstimationError, MeasurementError
 from manipgraph.frontends.icp import IcpRegistration
 from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
 from manipgraph.units import mm
-
 from tests.frontends.pads import PAD_MAX_DEPTH, PAD_PITCH, PAD_SHAPE, can_pad_pose, pad_pose_on_surface
 
 SIGMA = 3e-5  # GelSight depth noise, metres

@@ -13,7 +13,6 @@ from manipgraph.frontends.silhouette import boundary, corrupt_mask, mask_to_rays
 from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
 from manipgraph.records import SilhouetteMask, TactileDepthImage
 from manipgraph.units import cm
-
 from tests.frontends.pads import PAD_MAX_DEPTH, PAD_PITCH, PAD_SHAPE, can_pad_pose
 
 K = np.array([[500.0, 0.0, 80.0], [0.0, 500.0, 60.0], [0.0, 0.0, 1.0]])

@@ -8,8 +8,14 @@ from manipgraph import se3
 from manipgraph.errors import ModelError
 from manipgraph.robots.assets import pr2_gripper, robotiq_2f_85
 from manipgraph.robots.cell import HOME_STANDOFF, rubiks_cell
-from manipgraph.robots.hands import (baxter_gripper, baxter_ir_array, four_finger_contacts, four_finger_hand,
-                                     pr2_fingertip_tof, robotiq_inhand_sensors)
+from manipgraph.robots.hands import (
+    baxter_gripper,
+    baxter_ir_array,
+    four_finger_contacts,
+    four_finger_hand,
+    pr2_fingertip_tof,
+    robotiq_inhand_sensors,
+)
 from manipgraph.robots.sensors import GELSIGHT, KINECT_V1, VL6180X_TOF, Mount, RangeSensor
 
 

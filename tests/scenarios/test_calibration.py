@@ -11,9 +11,15 @@ from manipgraph.factors.vision import VisibleSurface
 from manipgraph.scenarios import registry
 from manipgraph.scenarios.calibration import world
 from manipgraph.scenarios.calibration.config import CalibrationConfig
-from manipgraph.scenarios.calibration.methods import (contact_center, orientation_detection, rigid_fit,
-                                                      seed_correction, seed_translation_svd, translation_update,
-                                                      visible_area_centroid)
+from manipgraph.scenarios.calibration.methods import (
+    contact_center,
+    orientation_detection,
+    rigid_fit,
+    seed_correction,
+    seed_translation_svd,
+    translation_update,
+    visible_area_centroid,
+)
 from manipgraph.scenarios.calibration.scenario import SCENARIO, matcher, run_trial
 from manipgraph.scenarios.config import build_config
 

@@ -3,8 +3,8 @@
 import pytest
 
 from manipgraph.errors import ConfigError
-from manipgraph.scenarios.config import build_config, config_digest, known_keys, parse_overrides
 from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.scenarios.config import build_config, config_digest, known_keys, parse_overrides
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 
 

@@ -9,11 +9,11 @@ import time
 from pathlib import Path
 
 import pytest
+
+from manipgraph.errors import ConfigError, ManipgraphError, TrialError
 from manipgraph.scenarios import registry
 from manipgraph.scenarios.config import ScenarioConfig
 from manipgraph.scenarios.runner import TRIALS_FILE, run_sweep, trial_seed
-
-from manipgraph.errors import ConfigError, ManipgraphError, TrialError
 
 TINY = ["methods=baseline", "min_turns=3", "max_turns=3"]
 
