@@ -1,19 +1,33 @@
 """Batch smoothing of a whole sequence: Levenberg–Marquardt, Gauss–Newton, Dogleg, or GNC.
 
-The offline estimator of DESIGN.md "Estimators": every factor of the graph is
+The offline estimator of docs/architecture.md "Estimators": every factor of the graph is
 optimised jointly, which is the smoothing baseline the online trackers and
 the filters are compared against.  ``method="gnc"`` is graduated
 non-convexity (Yang et al., "Graduated Non-Convexity for Robust Spatial
-Perception", the schedule of ``gtsam.GncLMOptimizer``) with a truncated-least-squares
-loss, for outlier-robust solves; families named in ``known_inliers`` (e.g.
-kinematics) are never down-weighted.
+Perception", RA-L 2020) with a truncated-least-squares loss and the schedule of
+``gtsam.GncLMOptimizer``: the first surrogate's convexity ``μ₀`` comes from the
+residuals at the *initial values* (a start that does not trust the outliers:
+the non-robust optimum has already bent the trajectory towards them), weights
+from the current solution, ``μ ← 1.4 μ`` until the weights are binary or the
+cost stops changing.  Factors named in ``known_inliers`` — by family (e.g.
+``"kinematic"``) or by their index in the graph (``graph.add`` returns it) —
+are never down-weighted.  A built-in factor is reweighted in C++
+(``cloneWithNewNoiseModel``, as GTSAM's GNC does); a Python factor, which GTSAM
+cannot clone, through a whitened wrapper.
+
+Default tolerances are GTSAM's own (``LevenbergMarquardtParams``: relative and
+absolute error change 1e-5): tighter ones cost three times the iterations on
+the public pose graphs for a change in the fifth digit (docs/estimators.md).
 
 Before optimising, the problem's observability is checked
-(:mod:`manipgraph.estimators.observability`): an under-constrained variable
-is either reported and held by a weak prior (``on_unobserved="prior"``) or
+(:mod:`manipgraph.estimators.observability`, relative to the problem's own
+information): an under-constrained variable is either reported and held by a
+weak prior in its unobserved directions only (``on_unobserved="prior"``) or
 refused (``"raise"``) — never left to drift (LM) or to fail with a bare GTSAM
-message (the others).
+message (the others).  ``report().solver["final_error"]`` is the graph's own
+error (:meth:`manipgraph.graph.Graph.error`), without the added priors.
 
+Bad factors follow the estimators' one policy (:mod:`manipgraph.estimators.contract`).
 :meth:`BatchSmoother.update` gives the batch smoother the online interface:
 each step re-solves the whole graph warm-started from the previous solution
 (the baseline of the iSAM2 latency benchmark).
@@ -29,29 +43,40 @@ import numpy as np
 import scipy.stats
 
 from manipgraph.errors import ConfigError, EstimationError
-from manipgraph.estimators.estimate import Estimate, Report, marginals_joint, residuals
-from manipgraph.estimators.observability import Unobserved, find_unobserved, tangent_dim, translate, weak_prior
+from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
+from manipgraph.estimators.estimate import Estimate, Rejection, Report, marginals_joint, residuals
+from manipgraph.estimators.observability import Unobserved, directional_prior, find_unobserved, tangent_dim, translate
+from manipgraph.factors.base import Factor
 from manipgraph.graph import Graph, Step, value_at, whitened_chi2
 
 Method = Literal["lm", "gauss_newton", "dogleg", "gnc"]
 _METHODS = ("lm", "gauss_newton", "dogleg", "gnc")
+GNC_MU_STEP = 1.4  # gtsam.GncParams' default μ factor per outer iteration
+GNC_COST_TOL = 1e-5  # relative change of the weighted cost that ends GNC (GncParams.relativeCostTol)
+GNC_WEIGHTS_TOL = 1e-4  # weights within this of 0 or 1 count as binary (GncParams.weightsTol)
 
 
 class BatchSmoother:
     """Optimise a whole :class:`~manipgraph.graph.Graph` at once."""
 
-    def __init__(self, method: Method = "lm", *, max_iterations: int = 100, relative_tol: float = 1e-10,
-                 absolute_tol: float = 1e-12, on_unobserved: Literal["prior", "raise"] = "prior",
-                 check_observability: bool = True, known_inliers: Sequence[str] = (),
-                 gnc_inlier_probability: float = 0.99):
+    def __init__(self, method: Method = "lm", *, max_iterations: int = 100, relative_tol: float = 1e-5,
+                 absolute_tol: float = 1e-5, on_unobserved: Literal["prior", "raise"] = "prior",
+                 check_observability: bool = True, known_inliers: Sequence[str | int] = (),
+                 gnc_inlier_probability: float = 0.99, on_bad_factor: BadFactorPolicy = "reject"):
         if method not in _METHODS:
             raise ConfigError(f"method: unknown {method!r}; choose one of {_METHODS}")
         if on_unobserved not in ("prior", "raise"):
             raise ConfigError(f"on_unobserved: must be 'prior' or 'raise', got {on_unobserved!r}")
-        if not (isinstance(max_iterations, int) and max_iterations > 0):
+        if isinstance(max_iterations, bool) or not (isinstance(max_iterations, int) and max_iterations > 0):
             raise ConfigError(f"max_iterations: must be a positive int, got {max_iterations!r}")
+        for name, tol in (("relative_tol", relative_tol), ("absolute_tol", absolute_tol)):
+            if not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol >= 0):
+                raise ConfigError(f"{name}: must be a finite number ≥ 0, got {tol!r}")
         if not 0.0 < gnc_inlier_probability < 1.0:
             raise ConfigError(f"gnc_inlier_probability: must lie in (0, 1), got {gnc_inlier_probability}")
+        if isinstance(known_inliers, (str, int)) or any(isinstance(k, bool) or not isinstance(k, (str, int))
+                                                        for k in known_inliers):
+            raise ConfigError(f"known_inliers: a list of family names and/or factor indices, got {known_inliers!r}")
         self.method = method
         self.max_iterations = max_iterations
         self.relative_tol, self.absolute_tol = float(relative_tol), float(absolute_tol)
@@ -59,30 +84,46 @@ class BatchSmoother:
         self.check_observability = check_observability
         self.known_inliers = frozenset(known_inliers)
         self.gnc_inlier_probability = float(gnc_inlier_probability)
+        self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
+        self.rejected: list[Rejection] = self._admission.rejected
         self._graph: Graph | None = None
         self._last: Estimate | None = None
         self._solution: gtsam.Values | None = None
         self._revision = 0
+        self._step = 0
 
     # ------------------------------------------------------------------ offline
     def solve(self, graph: Graph, initial: gtsam.Values | None = None) -> Estimate:
         """Optimise ``graph`` from its initial values (or ``initial``); returns the estimate."""
+        if not isinstance(graph, Graph):
+            raise EstimationError(f"BatchSmoother.solve: expected a manipgraph.Graph, got {type(graph).__name__}")
+        if initial is not None and not isinstance(initial, gtsam.Values):
+            raise EstimationError(f"BatchSmoother.solve: initial must be a gtsam.Values or None, got {type(initial).__name__}")
         self._revision += 1
         revision = self._revision
         values = graph.initial() if initial is None else initial
-        graph.validate(values)
         kinds = graph.kinds()
-        nl = graph.factor_graph()
+        bad = dict(graph.problems(values))
+        del self.rejected[:]  # a solve judges the whole graph afresh
+        indices = [i for i, f in enumerate(graph.factors)
+                   if self._admission.verdict(self._step, f, bad.get(i))]
+        factors = [graph.factors[i] for i in indices]
+        nl = gtsam.NonlinearFactorGraph()
+        for f in factors:
+            nl.add(f.factor)
+        used = {k for f in factors for k in f.keys}
+        kinds = {k: kind for k, kind in kinds.items() if k in used}
         unobserved: tuple[Unobserved, ...] = ()
-        if self.check_observability:
+        if self.check_observability and kinds:
             unobserved = tuple(find_unobserved(nl, values, kinds))
             if unobserved and self.on_unobserved == "raise":
-                raise EstimationError("; ".join(Unobserved(u.key, u.directions, u.labels, "add a measurement or a prior").message
-                                                for u in unobserved))
+                raise EstimationError("; ".join(u.with_action("add a measurement or a prior").message for u in unobserved))
         solve_graph = gtsam.NonlinearFactorGraph(nl)
         for u in unobserved:
-            solve_graph.add(weak_prior(u.key, kinds[u.key], value_at(values, u.key, kinds[u.key])))
-        result, solver = self._optimize(solve_graph, values, graph)
+            solve_graph.add(directional_prior(u, kinds[u.key], value_at(values, u.key, kinds[u.key])))
+        result, solver = self._optimize(solve_graph, values, nl, factors, indices)
+        if unobserved:
+            solver["prior_error"] = float(solve_graph.error(result) - solver["final_error"])
         self._graph, self._solution = graph, result
         cache: dict[str, gtsam.Marginals] = {}
 
@@ -94,13 +135,13 @@ class BatchSmoother:
                     raise translate(exc, "marginal covariances") from None
             return cache["m"]
 
-        factors = graph.factors
+        rejected = tuple(self.rejected)
         estimate = Estimate(
             kinds, kinds,
             value=lambda k: value_at(result, k, kinds[k]),
             covariance=lambda k: marginals().marginalCovariance(k),
             joint=lambda keys: marginals_joint(marginals(), keys),
-            report=lambda: Report(residuals(factors, result), unobserved, (), solver),
+            report=lambda: Report(residuals(factors, result), unobserved, rejected, solver),
             fresh=lambda: self._revision == revision,
         )
         self._last = estimate
@@ -110,6 +151,7 @@ class BatchSmoother:
     def update(self, step: Step) -> Estimate:
         """Add one step to the graph last solved (or a new one) and re-solve it all, warm-started
         from the previous solution."""
+        step = check_step(step, "BatchSmoother.update")
         if self._graph is None:
             self._graph = Graph()
         self._graph.add_step(step)
@@ -118,6 +160,7 @@ class BatchSmoother:
             kinds = self._graph.kinds()
             for k in self._solution.keys():
                 initial.update(k, value_at(self._solution, k, kinds[k]))
+        self._step += 1
         return self.solve(self._graph, initial)
 
     def estimate(self) -> Estimate:
@@ -126,52 +169,48 @@ class BatchSmoother:
         return self._last
 
     # ------------------------------------------------------------------ internals
-    def _optimize(self, nl: gtsam.NonlinearFactorGraph, values: gtsam.Values, graph: Graph):
+    def _optimize(self, solve_graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, nl: gtsam.NonlinearFactorGraph,
+                  factors: list[Factor], indices: list[int]):
+        """Optimise ``solve_graph`` (the graph's factors ``nl`` plus any weak priors); errors reported are ``nl``'s."""
         initial_error = nl.error(values)
         try:
             if self.method == "gnc":
-                return self._gnc(nl, values, graph, initial_error)
-            if self.method == "lm":
-                params = gtsam.LevenbergMarquardtParams()
-                make = gtsam.LevenbergMarquardtOptimizer
-            elif self.method == "gauss_newton":
-                params = gtsam.GaussNewtonParams()
-                make = gtsam.GaussNewtonOptimizer
+                result, solver = self._gnc(solve_graph, values, factors, indices)
             else:
-                params = gtsam.DoglegParams()
-                make = gtsam.DoglegOptimizer
-            self._configure(params)
-            opt = make(nl, values, params)
-            result = opt.optimize()
+                params, make = {"lm": (gtsam.LevenbergMarquardtParams, gtsam.LevenbergMarquardtOptimizer),
+                                "gauss_newton": (gtsam.GaussNewtonParams, gtsam.GaussNewtonOptimizer),
+                                "dogleg": (gtsam.DoglegParams, gtsam.DoglegOptimizer)}[self.method]
+                params = params()
+                self._configure(params)
+                opt = make(solve_graph, values, params)
+                result = opt.optimize()
+                solver = {"method": self.method, "iterations": int(opt.iterations())}
         except RuntimeError as exc:
             raise translate(exc, f"batch {self.method} solve") from None
         final = nl.error(result)
         if not np.isfinite(final):
             raise EstimationError(f"batch {self.method} solve diverged (non-finite error); check the initial values and measurements")
-        return result, {"method": self.method, "iterations": int(opt.iterations()),
-                        "initial_error": float(initial_error), "final_error": float(final)}
+        return result, {**solver, "initial_error": float(initial_error), "final_error": float(final)}
 
-    def _gnc(self, nl, values, graph: Graph, initial_error: float):
-        """Graduated non-convexity with a truncated-least-squares loss (Yang et al. 2020, Alg. 1).
-
-        ``gtsam.GncLMOptimizer`` clones every factor to reweight it, which a
-        CustomFactor refuses; the same schedule is run here instead, with each
-        candidate factor's whitened system scaled by √wᵢ (:func:`_weighted`).
-        """
-        kinds = graph.kinds()
-        dims = {k: tangent_dim(kinds[k], value_at(values, k, kinds[k])) for k in kinds}
-        n_user = len(graph)
-        candidates = [i for i, f in enumerate(graph.factors) if f.family not in self.known_inliers]
+    def _gnc(self, nl: gtsam.NonlinearFactorGraph, values: gtsam.Values, factors: list[Factor], indices: list[int]):
+        """Graduated non-convexity with a truncated-least-squares loss (Yang et al. 2020, Alg. 1; the schedule
+        of ``gtsam.GncLMOptimizer``).  ``nl`` holds ``factors`` first (graph indices ``indices``), then any
+        weak priors, which are never candidates."""
+        dims = {k: tangent_dim(kind, value_at(values, k, kind)) for k, kind in
+                ((k, _kind(values, k)) for k in values.keys())}
+        candidates = [j for j, f in enumerate(factors)
+                      if f.family not in self.known_inliers and indices[j] not in self.known_inliers]
         base = [nl.at(i) for i in range(nl.size())]
         cbar2 = {i: float(scipy.stats.chi2.ppf(self.gnc_inlier_probability, base[i].dim())) for i in candidates}
-        weights = {i: 1.0 for i in candidates}
-        current = self._lm(nl, values)
-        r2 = {i: whitened_chi2(base[i], current) for i in candidates}
-        worst = max((r2[i] / cbar2[i] for i in candidates), default=0.0)
+        # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu), weights from the current solution
+        worst = max((whitened_chi2(base[i], values) / cbar2[i] for i in candidates), default=0.0)
         mu = 1.0 / (2.0 * worst - 1.0) if worst > 1.0 else np.inf
-        iterations = 0
+        current = self._lm(nl, values)
+        weights = {i: 1.0 for i in candidates}
+        iterations, previous = 0, np.inf
         while np.isfinite(mu) and iterations < self.max_iterations:
             iterations += 1
+            r2 = {i: whitened_chi2(base[i], current) for i in candidates}
             for i in candidates:
                 lo, hi = mu / (mu + 1.0) * cbar2[i], (mu + 1.0) / mu * cbar2[i]
                 weights[i] = 1.0 if r2[i] <= lo else 0.0 if r2[i] >= hi else \
@@ -184,17 +223,18 @@ class BatchSmoother:
                 elif w > 0.0:
                     weighted.add(_weighted(f, w, dims))
             current = self._lm(weighted, current)
-            r2 = {i: whitened_chi2(base[i], current) for i in candidates}
-            if all(w in (0.0, 1.0) for w in weights.values()) and mu > 1e4:
+            cost = weighted.error(current)
+            binary = all(min(w, 1.0 - w) < GNC_WEIGHTS_TOL for w in weights.values())
+            if binary or abs(previous - cost) <= GNC_COST_TOL * max(cost, np.finfo(float).tiny):
                 break
-            mu *= 1.4
+            previous = cost
+            mu *= GNC_MU_STEP
+        flagged = sorted(indices[i] for i, w in weights.items() if w < 0.5)
         outliers: dict[str, int] = {}
         for i, w in weights.items():
-            if i < n_user and w < 0.5:
-                fam = graph.factors[i].family
-                outliers[fam] = outliers.get(fam, 0) + 1
-        return current, {"method": "gnc", "iterations": iterations, "initial_error": float(initial_error),
-                         "final_error": float(nl.error(current)), "outliers": outliers}
+            if w < 0.5:
+                outliers[factors[i].family] = outliers.get(factors[i].family, 0) + 1
+        return current, {"method": "gnc", "iterations": iterations, "outliers": outliers, "outlier_factors": flagged}
 
     def _lm(self, nl, values):
         params = gtsam.LevenbergMarquardtParams()
@@ -207,8 +247,24 @@ class BatchSmoother:
         params.setAbsoluteErrorTol(self.absolute_tol)
 
 
-def _weighted(factor: gtsam.NonlinearFactor, w: float, dims: dict[int, int]) -> gtsam.CustomFactor:
-    """``factor`` with its whitened residual and Jacobian scaled by √w (unit noise)."""
+def _kind(values: gtsam.Values, key: int) -> str:
+    """The value kind of ``key`` in ``values`` (only the dimension matters here)."""
+    for kind in ("Pose3", "Pose2", "Rot3", "Double"):
+        try:
+            getattr(values, f"at{kind}")(key)
+            return kind
+        except RuntimeError:
+            continue
+    return "Vector"
+
+
+def _weighted(factor: gtsam.NonlinearFactor, w: float, dims: dict[int, int]) -> gtsam.NonlinearFactor:
+    """``factor`` with its information scaled by ``w``: a C++ clone with the scaled Gaussian noise model where
+    GTSAM can clone it (``GncOptimizer::makeWeightedGraph``), else its whitened residual and Jacobian scaled by
+    √w in a wrapper (unit noise)."""
+    model = factor.noiseModel() if isinstance(factor, gtsam.NoiseModelFactor) else None
+    if isinstance(model, gtsam.noiseModel.Gaussian) and not isinstance(factor, gtsam.CustomFactor):
+        return factor.cloneWithNewNoiseModel(gtsam.noiseModel.Gaussian.Information(w * model.information()))
     keys = list(factor.keys())
     sw = float(np.sqrt(w))
     splits = np.cumsum([dims[k] for k in keys])[:-1]

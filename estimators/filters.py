@@ -41,7 +41,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from manipgraph.errors import ConfigError, EstimationError
-from manipgraph.estimators.estimate import Estimate, Report, residuals
+from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
+from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import tangent_dim, weak_sigmas
 from manipgraph.factors.base import Factor
 from manipgraph.graph import Step, key_name, value_at, value_kind
@@ -52,7 +53,8 @@ UKF_ALPHA, UKF_BETA, UKF_KAPPA = 1e-2, 2.0, 0.0
 class FilterBaseline:
     """Error-state EKF (``kind="ekf"``) or UKF (``"ukf"``) over the current step's variables."""
 
-    def __init__(self, kind: Literal["ekf", "ukf"] = "ekf", *, persistent: Sequence[int] = (), new_sigma_scale: float = 1.0):
+    def __init__(self, kind: Literal["ekf", "ukf"] = "ekf", *, persistent: Sequence[int] = (), new_sigma_scale: float = 1.0,
+                 on_bad_factor: BadFactorPolicy = "reject"):
         if kind not in ("ekf", "ukf"):
             raise ConfigError(f"kind: must be 'ekf' or 'ukf', got {kind!r}")
         if not (np.isfinite(new_sigma_scale) and new_sigma_scale > 0):
@@ -67,26 +69,30 @@ class FilterBaseline:
         self._P = np.zeros((0, 0))
         self._history: dict[int, tuple] = {}  # marginalised key → (value, covariance)
         self._factors: list[Factor] = []
+        self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
+        self.rejected: list[Rejection] = self._admission.rejected
+        self._step = 0
 
     def update(self, step: Step) -> Estimate:
         """Augment with the step's new variables, update with all its factors, marginalise the past."""
-        held = set(self._keys)
-        for f in step.factors:
-            for k in f.keys:
-                if k not in held and k not in step.values:
-                    raise EstimationError(f"{f.family} factor uses {key_name(k)}, which the filter does not hold "
-                                          f"({'marginalised at an earlier step' if k in self._history else 'never inserted'}); "
-                                          "a filter processes measurements of current variables only")
+        step = check_step(step, "FilterBaseline.update")
+        Admission.new_values(step, lambda k: k in self._kinds or k in self._history)
+        point = gtsam.Values(self._nominal)
         for key, value in step.values.items():
-            if key in self._kinds or key in self._history:
-                raise EstimationError(f"{key_name(key)} was inserted before; a step inserts only new variables")
+            point.insert(key, value)
+        kinds = {**self._kinds, **{k: value_kind(v) for k, v in step.values.items()}}
+        factors = [f for f in step.factors if self._admission.verdict(self._step, f, Admission.unknown_key(
+            f, point.exists, lambda k: k in self._history, " (a filter holds the current step's variables only)")
+            or Admission.evaluate(f, point, kinds))]
+        for key, value in step.values.items():
             self._augment(key, value)
-        if step.factors:
-            delta, self._P = self._measurement_update(list(step.factors))
+        if factors:
+            delta, self._P = self._measurement_update(factors)
             self._nominal = self._nominal.retract(self._vector_values(delta))
             self._P = (self._P + self._P.T) / 2
-        self._factors += step.factors
+        self._factors += factors
         self._marginalise(keep=set(step.values) | self.persistent)
+        self._step += 1
         return self.estimate()
 
     def estimate(self) -> Estimate:
@@ -108,7 +114,8 @@ class FilterBaseline:
             values = gtsam.Values()
             for k in snapshot:
                 values.insert(k, snapshot[k][0])
-            return Report(residuals(self._factors[:n_factors], values), solver={"method": self.kind, "state": [key_name(k) for k in order]})
+            return Report(residuals(self._factors[:n_factors], values), rejected=tuple(self.rejected),
+                          solver={"method": self.kind, "state": [key_name(k) for k in order]})
 
         return Estimate(snapshot, kinds, value=lambda k: snapshot[k][0], covariance=lambda k: snapshot[k][1],
                         joint=joint, report=report)

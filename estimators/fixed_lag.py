@@ -7,9 +7,12 @@ the same however long the sequence runs.  ``backend="incremental"`` is
 (calibration variables) are re-stamped at every step and therefore never
 leave the window.
 
-Factors are validated as in :class:`~manipgraph.estimators.incremental.IncrementalTracker`
-(keys in the window or inserted now, finite error); a factor on a variable
-that was already marginalised cannot be added and is rejected and reported.
+Factors are admitted by the estimators' one bad-factor policy
+(:mod:`manipgraph.estimators.contract`): keys in the window or inserted now,
+values of the type the factor expects, an evaluation that neither raises nor
+is non-finite; a factor on a variable that was already marginalised cannot be
+added.  Stamps must not go backwards: a step older than the last one would
+marginalise variables the window still needs, and is refused.
 
 **Fallback.**  Upstream reports crashes of the incremental smoother in some
 uses (ENGINE_NOTES), and an iSAM2 object is corrupt once ``update`` has
@@ -30,20 +33,20 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from manipgraph.errors import ConfigError, EstimationError, ManipgraphError, MeasurementError
+from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import translate
 from manipgraph.factors.base import Factor
-from manipgraph.graph import Step, key_name, value_kind
-
-_GTSAM_ERRORS = (ManipgraphError, RuntimeError, ValueError, ArithmeticError)  # what an update can raise
+from manipgraph.graph import Step, value_kind
 
 
 class FixedLagTracker:
     """A fixed-lag smoother with the estimators' ``update(step)`` / ``estimate()`` interface."""
 
     def __init__(self, lag: float, *, backend: Literal["incremental", "batch"] = "incremental",
-                 persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3):
+                 persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3,
+                 on_bad_factor: BadFactorPolicy = "reject"):
         if not (np.isfinite(lag) and lag > 0):
             raise ConfigError(f"lag: must be a positive number of seconds, got {lag!r}")
         if backend == "incremental":
@@ -62,31 +65,36 @@ class FixedLagTracker:
         self._window: dict[int, float] = {}  # key → stamp, keys still inside the smoother
         self._initial: dict[int, object] = {}  # key → initial value, keys of the window (for a fallback rebuild)
         self._recent: list[Factor] = []  # factors of the window, for the report and a fallback rebuild
-        self.rejected: list[Rejection] = []
+        self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
+        self.rejected: list[Rejection] = self._admission.rejected
+        self._last_stamp: float | None = None
         self._step = 0
         self._revision = 0
 
     def update(self, step: Step) -> Estimate:
+        step = check_step(step, "FixedLagTracker.update")
         if step.stamp is None:
             raise MeasurementError("stamp: a fixed-lag tracker needs Step(stamp=seconds) for every step")
+        if self._last_stamp is not None and float(step.stamp) < self._last_stamp:
+            raise MeasurementError(f"stamp: {float(step.stamp)} s is older than the previous step's {self._last_stamp} s; "
+                                   "a fixed-lag tracker takes steps in time order (nothing of this step was added)")
+        Admission.new_values(step, lambda k: k in self._kinds)
         theta = gtsam.Values()
         for k, v in step.values.items():
-            if k in self._kinds:
-                raise EstimationError(f"{key_name(k)} was inserted before; a step inserts only new variables")
             theta.insert(k, v)
         for k in {k for f in step.factors for k in f.keys}:
             if k in self._window and not theta.exists(k):
-                theta.insert(k, getattr(self._smoother, f"calculateEstimate{self._kinds[k]}")(k))
+                theta.insert(k, calculate_estimate(self._smoother, k, self._kinds[k]))
+        kinds = {**self._kinds, **{k: value_kind(v) for k, v in step.values.items()}}
         accepted = []
         for f in step.factors:
-            reason = self._check(f, theta)
-            if reason is None:
+            reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds,
+                                           f" (it left the {self.lag} s window)") or Admission.evaluate(f, theta, kinds)
+            if self._admission.verdict(self._step, f, reason):
                 accepted.append(f)
-            else:
-                self.rejected.append(Rejection(self._step, f.family, f.keys, reason))
         try:
             self._smoother.update(*self._update_args(step, accepted))
-        except _GTSAM_ERRORS as exc:
+        except UPDATE_ERRORS as exc:
             if self.backend != "incremental":
                 raise translate(exc, f"fixed-lag (batch) update at step {self._step}") from None
             accepted = self._fall_back(exc, step, accepted, theta)
@@ -100,6 +108,7 @@ class FixedLagTracker:
         self._recent = [f for f in self._recent + accepted if all(k in self._window for k in f.keys)]
         self._step += 1
         self._revision += 1
+        self._last_stamp = float(step.stamp)
         return self.estimate()
 
     def estimate(self) -> Estimate:
@@ -132,7 +141,7 @@ class FixedLagTracker:
                 solver["fallback"] = fallback
             return Report(residuals(factors, values), (), tuple(self.rejected), solver)
 
-        return Estimate(list(kinds), kinds, value=lambda k: getattr(smoother, f"calculateEstimate{kinds[k]}")(k),
+        return Estimate(list(kinds), kinds, value=lambda k: calculate_estimate(smoother, k, kinds[k]),
                         covariance=covariance, joint=joint, report=report, fresh=lambda: self._revision == revision)
 
     # ------------------------------------------------------------------ internals
@@ -175,32 +184,14 @@ class FixedLagTracker:
             try:
                 self._smoother.update(graph, new, stamps)
                 return accepted
-            except _GTSAM_ERRORS as again:
-                failing = [f for f in accepted if _fails(f, theta)]
+            except UPDATE_ERRORS as again:
+                failing = [f for f in accepted if Admission.evaluate(f, theta, self._kinds) is not None]
                 if not failing:
                     raise translate(again, f"fixed-lag (batch fallback) update at step {self._step}") from None
                 for f in failing:
-                    self.rejected.append(Rejection(self._step, f.family, f.keys, "evaluation failed inside the smoother "
-                                                   "update and again after the fallback to the batch smoother"))
+                    self._admission.verdict(self._step, f, "evaluation failed inside the smoother update and again "
+                                                           "after the fallback to the batch smoother")
                 accepted = [f for f in accepted if f not in failing]
-
-    def _check(self, f, theta: gtsam.Values) -> str | None:
-        for k in f.keys:
-            if not theta.exists(k):
-                if k in self._kinds:
-                    return f"{key_name(k)} has left the {self.lag} s window (marginalised); the factor arrived too late"
-                return f"{key_name(k)} is neither in the window nor inserted by this step"
-        if not np.isfinite(f.factor.error(theta)):
-            return "non-finite error at the linearisation point (a measurement holds NaN or inf)"
-        return None
-
-
-def _fails(f: Factor, theta: gtsam.Values) -> bool:
-    try:
-        f.factor.linearize(theta)
-    except _GTSAM_ERRORS:
-        return True
-    return False
 
 
 def _first_line(exc: BaseException) -> str:

@@ -68,13 +68,12 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from manipgraph.errors import ConfigError, EstimationError, ManipgraphError
+from manipgraph.errors import ConfigError
+from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
 from manipgraph.factors.base import Factor
-from manipgraph.graph import Step, key_name, value_at, value_kind
-
-_EVALUATION_ERRORS = (ManipgraphError, RuntimeError, ValueError, ArithmeticError)
+from manipgraph.graph import Step, value_at, value_kind
 
 
 @dataclass
@@ -138,7 +137,8 @@ class IncrementalTracker:
 
     def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
-                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker"):
+                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
+                 on_bad_factor: BadFactorPolicy = "reject"):
         """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
         pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
         1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
@@ -183,7 +183,8 @@ class IncrementalTracker:
         self._marked: set[int] = set()  # keys iSAM2 marked since the last relinearisation check
         self._initial = gtsam.Values()  # initial value of every inserted variable
         self._kinds: dict[int, str] = {}
-        self.rejected: list[Rejection] = []
+        self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
+        self.rejected: list[Rejection] = self._admission.rejected
         self.unobserved: list[Unobserved] = []
         self.rebuilds = 0
         self._step = 0
@@ -193,10 +194,10 @@ class IncrementalTracker:
     # ------------------------------------------------------------------ interface
     def update(self, step: Step) -> Estimate:
         """Validate and add one step's factors and new variables; returns the current estimate."""
+        step = check_step(step, "IncrementalTracker.update")
+        Admission.new_values(step, self._initial.exists)
         new_values = gtsam.Values()
         for key, value in step.values.items():
-            if self._initial.exists(key):
-                raise EstimationError(f"{key_name(key)} is already a variable of the tracker; a step inserts only new variables")
             new_values.insert(key, value)
         pending = {k: value_kind(v) for k, v in step.values.items()}
         points = _Points(lambda k: step.values[k] if k in step.values else self._estimate_of(k))
@@ -238,7 +239,7 @@ class IncrementalTracker:
                                                  "linearize_python": "tracker" if self._proxy else "isam2"})
 
         return Estimate(kinds, kinds,
-                        value=lambda k: getattr(isam, f"calculateEstimate{kinds[k]}")(k),
+                        value=lambda k: calculate_estimate(isam, k, kinds[k]),
                         covariance=lambda k: isam.marginalCovariance(k),
                         joint=lambda keys: isam.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix(),
                         report=report, fresh=lambda: self._revision == revision)
@@ -246,46 +247,28 @@ class IncrementalTracker:
     # ------------------------------------------------------------------ validation
     def _estimate_of(self, key: int):
         """The current estimate of one tracked variable (O(1): never the whole estimate)."""
-        return getattr(self._isam, f"calculateEstimate{self._kinds[key]}")(key)
+        return calculate_estimate(self._isam, key, self._kinds[key])
 
     def _admit(self, f: Factor, points: _Points, new: dict) -> _Held | None:
         """The factor ready for iSAM2, or None (rejected, with the reason recorded); ``points`` holds the
         step's new values and the current estimate of the tracked keys."""
-        missing = [k for k in f.keys if k not in new and k not in self._kinds]
-        if missing:
-            return self._reject(f, f"{key_name(missing[0])} is neither a tracked variable nor inserted by this step")
+        reason = Admission.unknown_key(f, lambda k: k in new or k in self._kinds)
+        if reason is not None:
+            return self._reject(f, reason)
         point = points.of(f.keys)
+        kinds = {k: value_kind(new[k]) if k in new else self._kinds[k] for k in f.keys}
         if not isinstance(f.factor, gtsam.CustomFactor):
-            try:
-                err = f.factor.error(point)
-            except _EVALUATION_ERRORS as exc:
-                return self._reject(f, f"evaluation failed: {exc}")
-            if not np.isfinite(err):
-                return self._reject(f, "non-finite error at the linearisation point (a measurement holds NaN or inf)")
-            return _Held(f, f.factor)
-        linear, reason = self._linearize(f, point)
+            reason = Admission.evaluate(f, point, kinds)
+            return self._reject(f, reason) if reason is not None else _Held(f, f.factor)
+        linear, reason = Admission.linearize(f, point)  # evaluated once: its residual and Jacobian are checked
         if reason is not None:
             return self._reject(f, reason)
         if self._proxy:
             return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys))
         return _Held(f, f.factor)
 
-    def _linearize(self, f: Factor, point: gtsam.Values) -> tuple[gtsam.GaussianFactor | None, str | None]:
-        """A Python factor's whitened linearisation at ``point`` (its own keys only), checked; else the reason."""
-        try:
-            linear = f.factor.linearize(point)
-        except _EVALUATION_ERRORS as exc:
-            return None, f"evaluation failed: {exc}"
-        A, b = linear.jacobian()
-        cols = point.dim()  # ``point`` holds exactly the factor's keys
-        if A.shape != (f.factor.dim(), cols):
-            return None, f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {cols})"
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-            return None, "non-finite Jacobian or residual at the linearisation point"
-        return linear, None
-
     def _reject(self, f: Factor, reason: str) -> None:
-        self.rejected.append(Rejection(self._step, f.family, f.keys, reason))
+        self._admission.verdict(self._step, f, reason)
 
     # ------------------------------------------------------------------ iSAM2
     def _add(self, accepted: list[_Held], new_values: gtsam.Values, kinds: dict[int, str]) -> None:
@@ -293,12 +276,12 @@ class IncrementalTracker:
             try:
                 self._run_update(accepted, new_values)
                 break
-            except (RuntimeError, ValueError, ArithmeticError) as exc:
+            except UPDATE_ERRORS as exc:
                 self._rebuild()
                 accepted = self._recover(exc, accepted, new_values, kinds, attempt)
         else:  # three rebuilds did not get the step in: the tracker keeps its pre-step state
-            self.rejected += [Rejection(self._step, h.factor.family, h.factor.keys, "iSAM2 kept failing on this step")
-                              for h in accepted]
+            for h in accepted:
+                self._reject(h.factor, "iSAM2 kept failing on this step")
             return
         self._initial.insert(new_values)
         self._kinds.update(kinds)
@@ -358,14 +341,13 @@ class IncrementalTracker:
             if not any(_moved(a, points.value(k), threshold) for k, a in zip(h.factor.keys, linpoint)):
                 continue
             point = points.of(h.factor.keys)
-            linear, reason = self._linearize(h.factor, point)
+            linear, reason = Admission.linearize(h.factor, point)
             if reason is None:
                 self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys))
             else:
                 self._swaps.pop(i, None)
                 self._drops.add(i)
-                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
-                                               f"relinearisation failed, factor removed: {reason}"))
+                self._reject(h.factor, f"relinearisation failed, factor removed: {reason}")
             queued += 1
         return queued
 
@@ -397,9 +379,8 @@ class IncrementalTracker:
             try:
                 h.factor.factor.linearize(theta)
                 keep.append(h)
-            except _EVALUATION_ERRORS as fexc:
-                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
-                                               f"GTSAM raised inside update: {fexc}"))
+            except UPDATE_ERRORS as fexc:
+                self._reject(h.factor, f"GTSAM raised inside update: {fexc}")
         if len(keep) == len(accepted) and attempt == 2:
             raise translate(exc, f"iSAM2 update at step {self._step}") from None
         return keep

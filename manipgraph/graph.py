@@ -17,6 +17,7 @@ GTSAM factor is otherwise silently optimised).  Errors name the key with
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,10 +25,15 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from manipgraph.errors import EstimationError, FactorError, MeasurementError
+from manipgraph.errors import EstimationError, FactorError, ManipgraphError, MeasurementError
 from manipgraph.factors.base import Factor
 
-Value = gtsam.Pose3 | gtsam.Rot3 | np.ndarray | float
+Value = gtsam.Pose3 | gtsam.Pose2 | gtsam.Rot3 | np.ndarray | float
+_POSES = (gtsam.Pose3, gtsam.Pose2, gtsam.Rot3)
+# The value kind a built-in GTSAM factor expects for all its keys, from its class name (``BetweenFactorPose2``).
+_EXPECTS = re.compile(r"^(?:Prior|Between)Factor(Pose3|Pose2|Rot3|Double)$")
+_TYPE_MISMATCH = re.compile(r'Attempting to retrieve value with key "([^"]*)", type stored in Values is (\S+) '
+                            r"but requested type was (\S+)")
 
 # What the keys of DESIGN.md "Keys" stand for, by symbol character.
 _MEANINGS = {
@@ -53,9 +59,19 @@ def as_factor(factor: Factor | gtsam.NonlinearFactor) -> Factor:
     raise FactorError(f"expected a manipgraph.factors.base.Factor or a gtsam.NonlinearFactor, got {type(factor).__name__}")
 
 
+def check_key(key: Any, field: str = "key") -> int:
+    """A GTSAM key: an integer in [0, 2⁶⁴) (``X(3)``, ``gtsam.symbol("b", 0)``); anything else is refused here
+    rather than by pybind's overload resolution."""
+    if isinstance(key, bool) or not isinstance(key, (int, np.integer)):
+        raise EstimationError(f"{field}: a key must be an int such as X(3), got {type(key).__name__} {key!r}")
+    if not 0 <= int(key) < 2 ** 64:
+        raise EstimationError(f"{field}: key {int(key)} is outside [0, 2**64); build keys with gtsam.symbol / X(i)")
+    return int(key)
+
+
 def check_value(key: int, value: Any) -> Value:
-    """A validated copy-free value for ``key``: Pose3 / Rot3 / 1-D float vector / float, all finite."""
-    if isinstance(value, (gtsam.Pose3, gtsam.Rot3)):
+    """A validated copy-free value for ``key``: Pose3 / Pose2 / Rot3 / 1-D float vector / float, all finite."""
+    if isinstance(value, _POSES):
         if not np.all(np.isfinite(value.matrix())):
             raise MeasurementError(f"{key_name(key)}: initial {type(value).__name__} contains NaN or inf")
         return value
@@ -76,13 +92,53 @@ def check_value(key: int, value: Any) -> Value:
 
 
 def value_kind(value: Value) -> str:
-    """The GTSAM type name of a checked value: ``Pose3``, ``Rot3``, ``Vector`` or ``Double``
+    """The GTSAM type name of a checked value: ``Pose3``, ``Pose2``, ``Rot3``, ``Vector`` or ``Double``
     (``values.at<kind>``, ``isam.calculateEstimate<kind>``)."""
-    if isinstance(value, gtsam.Pose3):
-        return "Pose3"
-    if isinstance(value, gtsam.Rot3):
-        return "Rot3"
+    for cls in _POSES:
+        if isinstance(value, cls):
+            return cls.__name__
     return "Double" if isinstance(value, float) else "Vector"
+
+
+def type_disagreement(factor: Factor, kinds: Mapping[int, str]) -> str | None:
+    """Why ``factor`` cannot be evaluated on values of ``kinds`` (a ``BetweenFactorPose2`` on a Pose3), else
+    None.  Built-in prior/between factors are checked from their class; any other factor's disagreement shows
+    as GTSAM's "Attempting to retrieve value" when it is evaluated, which :func:`evaluation_failure` words."""
+    m = _EXPECTS.match(type(factor.factor).__name__)
+    if m is None:
+        return None
+    for k in factor.keys:
+        if k in kinds and kinds[k] != m.group(1):
+            return (f"{key_name(k)} holds a {kinds[k]} but this {type(factor.factor).__name__} expects a {m.group(1)}; "
+                    f"use the factor of the value's type")
+    return None
+
+
+def evaluation_failure(factor: Factor, values: gtsam.Values) -> str | None:
+    """Why ``factor`` cannot be evaluated at ``values`` — it raises (a user factor's callback, a value of another
+    type than the factor reads) or its error is non-finite — else None.  Any exception of the factor is caught:
+    a user factor may raise anything, and it must become a reason, not escape an estimator."""
+    try:
+        err = factor.factor.error(values)
+    except Exception as exc:  # noqa: BLE001 — a user factor's exception of any type is a verdict on the factor
+        return describe_failure(exc)
+    if not np.isfinite(err):
+        return "non-finite error at the linearisation point (a measurement holds NaN or inf)"
+    return None
+
+
+def describe_failure(exc: BaseException) -> str:
+    """A factor's exception as a reason; GTSAM's type-mismatch message is reworded with the key's name."""
+    text = str(exc).strip()
+    m = _TYPE_MISMATCH.search(text)
+    if m is not None:
+        key = m.group(1)
+        stored = re.sub(r".*<gtsam::(\w+)>.*", r"\1", m.group(2))
+        wanted = m.group(3).replace("gtsam::", "")
+        return f"{key} holds a {stored} but the factor reads it as a {wanted}; use the factor of the value's type"
+    first = text.splitlines()[0] if text else type(exc).__name__
+    return f"evaluation failed: {first}" if isinstance(exc, ManipgraphError) else \
+        f"evaluation failed: {type(exc).__name__}: {first}"
 
 
 def value_at(values: gtsam.Values, key: int, kind: str) -> Value:
@@ -101,7 +157,10 @@ class Step:
 
     def __post_init__(self):
         object.__setattr__(self, "factors", tuple(as_factor(f) for f in self.factors))
-        object.__setattr__(self, "values", {int(k): check_value(int(k), v) for k, v in dict(self.values).items()})
+        if not isinstance(self.values, Mapping):
+            raise EstimationError(f"Step.values: expected a mapping key → initial value, got {type(self.values).__name__}")
+        object.__setattr__(self, "values", {check_key(k, "Step.values"): check_value(int(k), v)
+                                            for k, v in dict(self.values).items()})
         if self.stamp is not None and not (np.isfinite(self.stamp) and self.stamp >= 0):
             raise MeasurementError(f"stamp: must be a finite number of seconds ≥ 0, got {self.stamp!r}")
 
@@ -128,6 +187,7 @@ class Graph:
 
     def insert(self, key: int, value: Any, meaning: str | None = None) -> None:
         """Initial value of a new variable (a key is inserted once; use :meth:`update` to change it)."""
+        key = check_key(key)
         if self._values.exists(key):
             raise EstimationError(f"{key_name(key)} already has an initial value; use graph.update({key_name(key)}, …) to change it")
         value = check_value(key, value)
@@ -138,6 +198,7 @@ class Graph:
 
     def update(self, key: int, value: Any) -> None:
         """Replace the initial value of an inserted variable (same type)."""
+        key = check_key(key)
         if not self._values.exists(key):
             raise EstimationError(f"{key_name(key)} has no initial value to update; insert it first")
         value = check_value(key, value)
@@ -187,18 +248,32 @@ class Graph:
     def __len__(self) -> int:
         return len(self._factors)
 
-    def validate(self, values: gtsam.Values | None = None) -> None:
-        """Every factor's keys have a value and its error there is finite (else EstimationError)."""
+    def problems(self, values: gtsam.Values | None = None) -> list[tuple[int, str]]:
+        """``(factor index, reason)`` of every factor that cannot be evaluated at ``values`` (default: the
+        initial values): a key without a value, a value of another type than the factor expects, an exception,
+        a non-finite error (:func:`type_disagreement`, :func:`evaluation_failure`)."""
         values = self._values if values is None else values
+        out = []
         for i, f in enumerate(self._factors):
             missing = [k for k in f.keys if not values.exists(k)]
-            if missing:
-                raise EstimationError(f"factor {i} ({f.family}) uses {key_name(missing[0])}, which has no initial value; "
-                                      f"insert one with graph.insert(...) before solving")
-            err = f.factor.error(values)
-            if not np.isfinite(err):
-                raise EstimationError(f"factor {i} ({f.family}) on {[key_name(k) for k in f.keys]} has a non-finite error "
-                                      "at the initial values; a measurement holds NaN or inf — drop it")
+            reason = (f"uses {key_name(missing[0])}, which has no initial value; insert one with graph.insert(...)"
+                      if missing else type_disagreement(f, self._kinds) or evaluation_failure(f, values))
+            if reason is not None:
+                out.append((i, reason))
+        return out
+
+    def validate(self, values: gtsam.Values | None = None) -> None:
+        """Every factor can be evaluated at ``values`` (see :meth:`problems`), else EstimationError."""
+        for i, reason in self.problems(values)[:1]:
+            f = self._factors[i]
+            raise EstimationError(f"factor {i} ({f.family}) on {[key_name(k) for k in f.keys]}: {reason}")
+
+    def error(self, values: gtsam.Values | None = None) -> float:
+        """The graph's own objective ``½ Σ ‖whitened error‖²`` (robust losses applied) at ``values`` (default: the
+        initial values) — what GTSAM's optimisers minimise, without anything an estimator adds."""
+        values = self._values if values is None else values
+        self.validate(values)
+        return float(self._nonlinear().error(values))
 
     def factor_graph(self) -> gtsam.NonlinearFactorGraph:
         """The validated GTSAM graph (a fresh container sharing the factor objects)."""

@@ -26,7 +26,7 @@ def test_unknown_key_is_named():
     graph = mg.Graph()
     graph.insert(X(0), gtsam.Pose3())
     graph.add(gtsam.BetweenFactorPose3(X(0), X(3), gtsam.Pose3(), NOISE))
-    with pytest.raises(EstimationError, match=r"factor 0 \(gtsam\) uses x3, which has no initial value"):
+    with pytest.raises(EstimationError, match=r"factor 0 \(gtsam\) on \['x0', 'x3'\]: uses x3, which has no initial value"):
         graph.factor_graph()
 
 
@@ -48,7 +48,7 @@ def test_nan_measurement_in_a_builtin_factor_is_caught():
     graph = mg.Graph()
     graph.insert(X(0), gtsam.Pose3())
     graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([0.0, np.nan, 0.0])), NOISE))
-    with pytest.raises(EstimationError, match=r"factor 0 \(gtsam\) on \['x0'\] has a non-finite error"):
+    with pytest.raises(EstimationError, match=r"factor 0 \(gtsam\) on \['x0'\]: non-finite error"):
         graph.validate()
 
 

@@ -134,17 +134,42 @@ def test_gtsam_indeterminate_message_is_translated():
     assert "Indeterminate" not in str(info.value)
 
 
-def test_gauge_freedom_of_a_chain_is_detected():
-    """Only relative measurements: every pose of the chain has all six directions unobserved."""
+def _chain(n: int, step: np.ndarray, sigma_t: float, prior: bool) -> mg.Graph:
     graph = mg.Graph()
-    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
-    for t in range(4):
-        graph.insert(X(t), se3.expmap([0, 0, 0.1 * t, 0.1 * t, 0, 0]))
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.01), np.full(3, sigma_t)])
+    for t in range(n):
+        graph.insert(X(t), se3.expmap(t * step + 0.01 * np.sin(t + np.arange(6)) * np.abs(step).max()))
         if t:
-            graph.add(gtsam.BetweenFactorPose3(X(t - 1), X(t), se3.expmap([0, 0, 0.1, 0.1, 0, 0]), noise))
+            graph.add(gtsam.BetweenFactorPose3(X(t - 1), X(t), se3.expmap(step), noise))
+    if prior:
+        graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), noise))
+    return graph
+
+
+def test_gauge_freedom_of_a_chain_is_detected_once_and_fixed_without_bending_the_chain():
+    """Only relative measurements: the six-dimensional gauge is named once, at the variable where it is fixed,
+    and the relative poses are exactly the measured ones."""
+    step = np.array([0, 0, 0.1, 0.1, 0, 0])
+    graph = _chain(4, step, 0.01, prior=False)
     est = BatchSmoother().solve(graph)
-    assert [u.key for u in est.report().unobserved] == [X(t) for t in range(4)]
-    assert all(len(u.labels) == 6 for u in est.report().unobserved)
+    (u,) = est.report().unobserved
+    assert u.joint and len(u.labels) == 6 and "gauge freedom" in u.message
+    for t in range(1, 4):
+        assert np.allclose(se3.local(est.pose(X(t - 1)).compose(se3.expmap(step)), est.pose(X(t))), 0, atol=1e-9)
+    assert est.report().solver["final_error"] == pytest.approx(graph.error(est.values()), abs=1e-12)
+    assert est.report().solver["final_error"] < 1e-12
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_observability_verdict_does_not_depend_on_the_problem_scale(scale):
+    """A well-posed chain is well posed at millimetre, metre and kilometre scale (σ scaled alike), and the
+    check leaves its solution exactly as GTSAM's."""
+    graph = _chain(30, scale * np.array([0.0, 0.0, 0.0, 0.1, 0.05, 0.0]) + np.array([0.02, 0.01, 0.1, 0, 0, 0]),
+                   0.01 * scale, prior=True)
+    checked, plain = (BatchSmoother(check_observability=c).solve(graph) for c in (True, False))
+    assert checked.report().unobserved == ()
+    assert checked.report().solver["final_error"] == plain.report().solver["final_error"]
+    assert all(np.array_equal(checked.pose(k).matrix(), plain.pose(k).matrix()) for k in graph.keys())
 
 
 def test_report_has_residuals_per_family_and_covariance_frames():

@@ -12,6 +12,9 @@ from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
 from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import custom_factor, noise_model
 
+# Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
+CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)
+
 
 @pytest.fixture(scope="module")
 def problem():
@@ -20,7 +23,7 @@ def problem():
 
 @pytest.fixture(scope="module")
 def batch(problem):
-    return BatchSmoother(check_observability=False).solve(problem.graph())
+    return BatchSmoother(**CONVERGED).solve(problem.graph())
 
 
 @pytest.mark.parametrize("backend,tol", [("batch", 0.02), ("incremental", 0.15)])
@@ -48,7 +51,7 @@ def test_late_factor_is_rejected(problem):
     late = problem.steps[1].factors[0]  # regrasp x0 → x1, long marginalised
     tracker.update(Step([late] + list(problem.steps[8].factors), problem.steps[8].values, problem.steps[8].stamp))
     (r,) = tracker.rejected
-    assert r.family == "regrasp" and "left the 2.0 s window" in r.reason
+    assert r.family == "regrasp" and "x0 has been marginalised (it left the 2.0 s window)" in r.reason
 
 
 def test_configuration_is_validated(problem):

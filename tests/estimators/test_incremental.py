@@ -15,6 +15,9 @@ from manipgraph.factors.base import Factor, custom_factor, noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints
 
+# Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
+CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)
+
 
 def exact_tracker():
     return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0)
@@ -30,7 +33,7 @@ def test_final_estimate_equals_batch():
     for step in pb.steps:
         tracker.update(step)
     est = tracker.refine()
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     assert max_pose_gap(est, batch, batch.keys()) < 1e-6
     k = pb.object_keys[-1]
     assert np.allclose(est.covariance(k), batch.covariance(k), rtol=1e-5, atol=1e-12)
@@ -48,10 +51,10 @@ def test_bad_factors_are_rejected_and_the_next_100_steps_match_batch():
             step = Step(list(step.factors) + [bad_nan, bad_key], step.values, step.stamp)
         est = tracker.update(step)
     reasons = {r.family: r.reason for r in tracker.rejected}
-    assert "non-finite error" in reasons["vision_pose"] and "x999 is neither a tracked variable" in reasons["gtsam"]
+    assert "non-finite error" in reasons["vision_pose"] and "x999 is neither a variable of this estimator" in reasons["gtsam"]
     assert [r.step for r in tracker.rejected] == [4, 4]
     est = tracker.refine()
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     assert max_pose_gap(est, batch, pb.object_keys[5:]) < 1e-6
     assert len(est.report().rejected) == 2
 
@@ -81,7 +84,7 @@ def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_ru
     assert [(r.step, r.family, r.reason) for r in tracker.rejected] == [(6, "flaky", reason)]
     est = tracker.refine()
     assert "flaky" not in est.report().residuals
-    assert max_pose_gap(est, BatchSmoother(check_observability=False).solve(pb.graph()), pb.object_keys) < 1e-6
+    assert max_pose_gap(est, BatchSmoother(**CONVERGED).solve(pb.graph()), pb.object_keys) < 1e-6
 
 
 def test_indeterminate_step_gets_a_weak_prior_and_is_reported():
@@ -129,7 +132,7 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
     """linearize_python="tracker" evaluates a Python factor on a Values of its own keys (iSAM2 hands its whole
     linearisation point to every evaluation, copied), and relinearises it when plain iSAM2 would."""
     pb = tracking_problem(40, 3, contacts_per_finger=3, tof_beams=2)
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     seen = {"tracker": [], "isam2": []}
     estimates = {}
     for mode, sizes in seen.items():
