@@ -90,23 +90,27 @@ class BatchSmoother:
         self._last: Estimate | None = None
         self._solution: gtsam.Values | None = None
         self._revision = 0
-        self._step = 0
+        self._step = 0  # steps taken through update()
+        self._arrived: dict[int, int] = {}  # factor index → the step it arrived with (0: a graph solved at once)
 
     # ------------------------------------------------------------------ offline
     def solve(self, graph: Graph, initial: gtsam.Values | None = None) -> Estimate:
-        """Optimise ``graph`` from its initial values (or ``initial``); returns the estimate."""
+        """Optimise ``graph`` from its initial values (or ``initial``); returns the estimate.  Factors that
+        cannot be evaluated there are rejected and reported, or raise (``on_bad_factor``)."""
         if not isinstance(graph, Graph):
             raise EstimationError(f"BatchSmoother.solve: expected a manipgraph.Graph, got {type(graph).__name__}")
         if initial is not None and not isinstance(initial, gtsam.Values):
             raise EstimationError(f"BatchSmoother.solve: initial must be a gtsam.Values or None, got {type(initial).__name__}")
+        if graph is not self._graph:
+            self._arrived.clear()
         self._revision += 1
         revision = self._revision
         values = graph.initial() if initial is None else initial
         kinds = graph.kinds()
-        bad = dict(graph.problems(values))
         del self.rejected[:]  # a solve judges the whole graph afresh
-        indices = [i for i, f in enumerate(graph.factors)
-                   if self._admission.verdict(self._step, f, bad.get(i))]
+        indices = [i for i, f in enumerate(graph.factors) if self._admission.verdict(
+            self._arrived.setdefault(i, self._step), f,
+            Admission.unknown_key(f, values.exists) or Admission.evaluate(f, values, kinds))]
         factors = [graph.factors[i] for i in indices]
         nl = gtsam.NonlinearFactorGraph()
         for f in factors:
@@ -154,14 +158,18 @@ class BatchSmoother:
         step = check_step(step, "BatchSmoother.update")
         if self._graph is None:
             self._graph = Graph()
+        known = self._graph.kinds()
+        Admission.new_values(step, known.__contains__)
         self._graph.add_step(step)
         initial = self._graph.initial()
         if self._solution is not None:
             kinds = self._graph.kinds()
             for k in self._solution.keys():
                 initial.update(k, value_at(self._solution, k, kinds[k]))
-        self._step += 1
-        return self.solve(self._graph, initial)
+        try:
+            return self.solve(self._graph, initial)
+        finally:
+            self._step += 1
 
     def estimate(self) -> Estimate:
         if self._last is None:
