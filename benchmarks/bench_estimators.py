@@ -1,4 +1,4 @@
-"""Estimator latency on the rubiks-like workload (manipgraph.estimators.workload).
+"""Estimator latency on the rubiks-like workload (manipgraph.sim.workload).
 
 Per step: 1 regrasp between + 1 prior-like kinematic factor + 3 Python
 factors (two tactile-contact pads of 3 points, one 3-beam ToF reading); one
@@ -30,8 +30,8 @@ from gtsam.symbol_shorthand import C
 
 from benchmarks._timing import row, step_latencies
 from manipgraph.estimators import BatchSmoother, FilterBaseline, FixedLagTracker, IncrementalTracker
-from manipgraph.estimators.workload import tracking_problem
 from manipgraph.graph import Graph
+from manipgraph.sim.workload import tracking_problem
 
 SIZES = (50, 200, 1000, 5000)
 BATCH_SIZES = (50, 200)

@@ -14,8 +14,8 @@ from gtsam.symbol_shorthand import G, X
 import manipgraph as mg
 from benchmarks._timing import median_time, row
 from manipgraph import se3
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.factors.proximity import proximity_range
-from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.factors.tactile_patch import tactile_patch
 from manipgraph.records import ContactPoints, ProximityBeams, TactilePatch

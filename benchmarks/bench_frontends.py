@@ -27,10 +27,13 @@ import open3d as o3d
 import manipgraph.objects as objects
 from benchmarks._timing import row
 from manipgraph import se3
+from manipgraph.frontends.camera import depth_to_points
 from manipgraph.frontends.icp import IcpRegistration
 from manipgraph.frontends.matcher import FeatureMatcher
-from manipgraph.frontends.sensor_models import Raycaster, depth_to_points, render_depth
-from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
+from manipgraph.frontends.tactile import depth_image_to_patch
+from manipgraph.sim.camera import render_depth
+from manipgraph.sim.raycast import Raycaster
+from manipgraph.sim.tactile import render_tactile_depth
 
 N_POINTS = 5000
 REPEATS = 15

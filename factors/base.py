@@ -8,22 +8,21 @@ GTSAM sees anything, that the residual has the noise model's dimension and is
 finite, and that every Jacobian is ``(len(r), dim(key))`` — a wrong row count
 corrupts GTSAM's memory, a wrong column count is silently accepted.
 
-:class:`Factor` pairs the GTSAM factor with its family name, so estimators can
-report residuals per family.
+:class:`~manipgraph.factor.Factor` (in the core, so that every layer can hold one) pairs the GTSAM
+factor with its family name, so estimators can report residuals per family.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from functools import cached_property
 from typing import Literal
 
 import gtsam
 import numpy as np
 
 from manipgraph.errors import FactorError, ModelError
+from manipgraph.factor import Factor, check_key
 
 RobustKind = Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"]
 
@@ -37,18 +36,6 @@ _KERNELS = {
 }
 
 Evaluate = Callable[[gtsam.Values, bool], tuple[np.ndarray, Sequence[np.ndarray] | None]]
-
-
-@dataclass(frozen=True)
-class Factor:
-    """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …)."""
-
-    family: str
-    factor: gtsam.NonlinearFactor
-
-    @cached_property
-    def keys(self) -> tuple[int, ...]:
-        return tuple(self.factor.keys())
 
 
 def noise_model(*, sigmas: Sequence[float] | np.ndarray | None = None, covariance: np.ndarray | None = None,
@@ -133,14 +120,6 @@ def distinct_keys(family: str, **keys) -> list[int]:
                               "they must be distinct variables")
         out[name] = key
     return list(out.values())
-
-
-def check_key(key, name: str, family: str) -> int:
-    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
-    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
-        raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
-                          f"got {key!r}")
-    return int(key)
 
 
 def check_record(record, cls: type, family: str, name: str):

@@ -24,7 +24,7 @@ Residual rows, all in metres:
   the residual dimension is fixed at construction whatever the state.
   σ = ``sigma_free`` (default ``beams.sigma``).
 
-Jacobians are analytic through :class:`~manipgraph.factors.surface.SensorPoints`:
+Jacobians are analytic through :class:`~manipgraph.chain.SensorPoints`:
 every hit and sample is a fixed point of the sensor frame.
 """
 
@@ -33,6 +33,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import (
     Factor,
@@ -43,7 +44,6 @@ from manipgraph.factors.base import (
     custom_factor,
     noise_model,
 )
-from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import ProximityBeams
 
 FAMILY = "proximity_range"

@@ -23,11 +23,11 @@ observe, the others stay at their prior (see ``tests/factors/test_observability.
 The Tiago GelSight thesis fuses such contacts with the vision pose of the same
 object; here they meet in one graph.
 
-Jacobians are analytic: the distance rows come from :class:`~manipgraph.factors.surface.SensorPoints`;
+Jacobians are analytic: the distance rows come from :class:`~manipgraph.chain.SensorPoints`;
 the normal rows chain the rotation of ``n_S`` (:func:`manipgraph.se3.rotate_vectors`) and
 ``∂(∇d/|∇d|)/∂p_O = (I − n̂n̂ᵀ) ∇²d / |∇d|`` times the point Jacobians of
 :func:`manipgraph.se3.transform_points`, all through ``O_T_S`` and the adjoints of
-:class:`~manipgraph.factors.surface.Frames`.
+:class:`~manipgraph.chain.Frames`.
 The model exposes no Hessian, so ``∇²d`` is the central difference of the
 model's own gradient (analytic for primitives; step ``HESSIAN_STEP``), one
 batched query of 6N points.
@@ -39,6 +39,7 @@ import gtsam
 import numpy as np
 
 from manipgraph import se3
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import (
     Factor,
@@ -49,7 +50,6 @@ from manipgraph.factors.base import (
     custom_factor,
     noise_model,
 )
-from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import ContactPoints
 
 FAMILY = "tactile_contact"

@@ -32,6 +32,7 @@ import gtsam
 import numpy as np
 
 from manipgraph import kernels
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import (
     Factor,
@@ -42,7 +43,6 @@ from manipgraph.factors.base import (
     custom_factor,
     noise_model,
 )
-from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.records import TactilePatch
 
 FAMILY = "tactile_patch"

@@ -4,23 +4,23 @@
   point-to-surface covariance (:class:`IcpRegistration` → :class:`PoseMeasurement`);
 * :mod:`~manipgraph.frontends.matcher` — global FPFH + RANSAC + ICP matching with
   symmetry-aware hypothesis classes (:class:`FeatureMatcher` → :class:`PoseHypothesis`);
-* :mod:`~manipgraph.frontends.sensor_models` — ray casting against a model and the
-  pinhole depth camera; :mod:`~manipgraph.frontends.proximity_model` (IR calibration
-  curve, ToF beams), :mod:`~manipgraph.frontends.tactile` (GelSight depth ↔ points),
-  :mod:`~manipgraph.frontends.silhouette` (mask → rays, rendering, mask noise).
+* :mod:`~manipgraph.frontends.camera` — pinhole pixel rays and depth image → points;
+  :mod:`~manipgraph.frontends.proximity_model` (IR calibration curve and its inverse, ToF hits),
+  :mod:`~manipgraph.frontends.tactile` (GelSight depth → points),
+  :mod:`~manipgraph.frontends.silhouette` (mask → rays).
+
+Front-ends never simulate: rendering and sensor noise live in :mod:`manipgraph.sim`.
 """
 
+from manipgraph.frontends.camera import depth_to_points, pixel_rays
 from manipgraph.frontends.icp import IcpRegistration, PoseMeasurement
 from manipgraph.frontends.matcher import FeatureMatcher, PoseHypothesis
-from manipgraph.frontends.proximity_model import ProximityCalibration, TofSensor, beam_points
-from manipgraph.frontends.sensor_models import Raycaster, depth_to_points, pixel_rays, render_depth
-from manipgraph.frontends.silhouette import boundary, corrupt_mask, mask_to_rays, render_silhouette
-from manipgraph.frontends.tactile import depth_image_to_patch, pad_grid, render_tactile_depth
+from manipgraph.frontends.proximity_model import ProximityCalibration, beam_points
+from manipgraph.frontends.silhouette import boundary, mask_to_rays
+from manipgraph.frontends.tactile import depth_image_to_patch, pad_grid
 
 __all__ = [
     "IcpRegistration", "PoseMeasurement", "FeatureMatcher", "PoseHypothesis",
-    "ProximityCalibration", "TofSensor", "beam_points",
-    "Raycaster", "depth_to_points", "pixel_rays", "render_depth",
-    "boundary", "corrupt_mask", "mask_to_rays", "render_silhouette",
-    "depth_image_to_patch", "pad_grid", "render_tactile_depth",
+    "ProximityCalibration", "beam_points", "depth_to_points", "pixel_rays",
+    "boundary", "mask_to_rays", "depth_image_to_patch", "pad_grid",
 ]

@@ -69,8 +69,8 @@ import open3d as o3d
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
+from manipgraph.chain import Frames, SensorPoints
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
-from manipgraph.factors.surface import Frames, SensorPoints
 from manipgraph.objects.model import ObjectModel, as_points
 from manipgraph.records import PoseDetection
 
@@ -280,7 +280,7 @@ class IcpRegistration:
         """Point-to-surface residuals d (n,) and their Jacobians (n, 6) for a right perturbation of M_T_O.
 
         With g = ∇d at p_O = M_T_O⁻¹ p_M: ∂d/∂ξ = gᵀ [[p_O]×, −I] = [(g × p_O)ᵀ, −gᵀ] — the surface
-        factors' rows (:class:`~manipgraph.factors.surface.SensorPoints`) for a sensor frame M, with respect
+        factors' rows (:class:`~manipgraph.chain.SensorPoints`) for a sensor frame M, with respect
         to a right perturbation of ``O_T_M``, mapped by ``−Ad(M_T_O)``.
         """
         O_T_M = M_T_O.inverse()

@@ -1,4 +1,6 @@
-"""Proximity sensor models: the IR calibration curve and the ToF range model.
+"""Proximity front-end: the IR calibration curve and its inverse, and ToF hits as points.
+
+The ToF beam simulation is :class:`manipgraph.sim.tof.TofSensor`.
 
 * :class:`ProximityCalibration` — the RGB-D/proximity thesis's calibration of
   its reflective IR sensors, ``y = a·bˣ + c`` (reading ``y``, distance ``x``,
@@ -8,36 +10,23 @@
   per metre: a thesis value ``b_cm`` (x in centimetres) is ``b = b_cm**100``.
   A reading within ``noise_floor`` of ``c`` is "no object" (the thesis adds a
   point only "when a sensor measurement is received above the noise floor").
-* :class:`TofSensor` — the VL6180x time-of-flight module of the pre-touch
-  Rubik's cube thesis: millimetre accuracy from 1 to 10 cm; light targets are
-  detected out to 25.5 cm, dark ones not beyond the 10 cm specification
-  (colour-dependent return, thesis Fig. 2.2).  Simulated beams are cast
-  against ``model.mesh`` (open3d ``RaycastingScene``) and come back as
-  :class:`~manipgraph.records.ProximityBeams`; a beam with no return marks
-  free space up to the target colour's detection range.
 * :func:`beam_points` — the returned hits as a point cloud in the sensor frame
   (what the pre-touch thesis registers to a reference model with ICP).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
-import gtsam
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import curve_fit
 
 from manipgraph.errors import MeasurementError
-from manipgraph.frontends.sensor_models import Raycaster
 from manipgraph.records import ProximityBeams
 
 # IR reflective proximity works at centimetre range; a larger distance is a unit error.
 _MAX_IR_DISTANCE_M = 1.0
-
-Colour = Literal["white", "grey", "black"]
-
 
 @dataclass(frozen=True)
 class ProximityCalibration:
@@ -129,44 +118,6 @@ class ProximityCalibration:
         rng_m[~returned] = max_range
         return ProximityBeams(origin_S=origin_S, direction_S=direction_S, range=rng_m, sigma=sigma,
                               max_range=max_range, returned=returned, sensor=sensor, stamp=stamp)
-
-
-@dataclass(frozen=True)
-class TofSensor:
-    """VL6180x ToF range model (pre-touch Rubik's cube thesis §2).
-
-    ``sigma`` (1 mm) holds inside the specified ``spec_range`` (1–10 cm);
-    outside it the noise is ``sigma_outside`` (an assumption: the thesis's
-    Fig. 2.2 boxplots widen there).  ``detection_range`` is the farthest return
-    per target colour: 25.5 cm for light targets (thesis), 10 cm for black
-    (no return beyond the specification), grey in between (assumption).
-    """
-
-    sigma: float = 1e-3
-    sigma_outside: float = 3e-3
-    spec_range: tuple[float, float] = (0.01, 0.10)
-    detection_range: dict = field(default_factory=lambda: {"white": 0.255, "grey": 0.18, "black": 0.10})
-
-    def simulate(self, raycaster: Raycaster, S_T_O: gtsam.Pose3, origin_S: ArrayLike, direction_S: ArrayLike,
-                 rng: np.random.Generator, *, colour: Colour = "white", stamp: float = 0.0) -> ProximityBeams:
-        """Readings of beams from ``origin_S`` along unit ``direction_S`` with the model at ``S_T_O``.
-
-        The record's ``sigma`` is the largest noise used by a returned beam
-        (``sigma`` when all hits lie inside the specified range).
-        """
-        if colour not in self.detection_range:
-            raise MeasurementError(f"colour must be one of {sorted(self.detection_range)}, got {colour!r}")
-        max_range = float(self.detection_range[colour])
-        t, hit, _ = raycaster.cast(S_T_O, origin_S, direction_S)
-        returned = hit & (t <= max_range)
-        lo, hi = self.spec_range
-        sig = np.where((t >= lo) & (t <= hi), self.sigma, self.sigma_outside)
-        reading = np.full(t.shape, max_range)
-        reading[returned] = np.clip(t[returned] + rng.normal(0.0, 1.0, int(returned.sum())) * sig[returned],
-                                    0.0, max_range)
-        record_sigma = float(sig[returned].max()) if returned.any() else self.sigma
-        return ProximityBeams(origin_S=origin_S, direction_S=direction_S, range=reading, sigma=record_sigma,
-                              max_range=max_range, returned=returned, sensor="tof", stamp=stamp)
 
 
 def beam_points(beams: ProximityBeams) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""GelSight depth image ↔ contact points in the sensor frame.
+"""GelSight depth image → contact points in the sensor frame.
 
 Pad frame S (one convention for both directions): origin at the centre of the
 undeformed gel surface, +z out of the pad towards the object, +x along image
@@ -10,25 +10,17 @@ at ``x = (u − (W−1)/2)·pitch``, ``y = (v − (H−1)/2)·pitch``; an indent
   dense depth image to points: every ``stride``-th pixel is kept (the paper's
   "extra sampling process to reduce its density"), non-contact (≤ ``min_depth``)
   and saturated (≥ ``max_depth``, true depth unknown) pixels are dropped.
-* :func:`render_tactile_depth` — the reverse, as the Tiago GelSight thesis
-  simulates its sensor: a grid of rays from behind the pad along +z against
-  the model mesh ("the meshes surface of the can and a group of rays"), hits
-  refined on the SDF by :class:`~manipgraph.frontends.sensor_models.Raycaster`.
-  As in both sources the gel's elastic deformation is not modelled.
+The reverse, simulating a depth image from a model, is
+:func:`manipgraph.sim.tactile.render_tactile_depth`.
 """
 
 from __future__ import annotations
 
-import gtsam
 import numpy as np
 
-from manipgraph import se3
 from manipgraph.errors import MeasurementError
-from manipgraph.frontends.sensor_models import Raycaster, add_noise, image_shape
+from manipgraph.frontends.camera import image_shape
 from manipgraph.records import TactileDepthImage, TactilePatch
-
-# Rays start this far behind the deepest sensed indentation.
-RAY_CLEARANCE = 0.01
 
 
 def pad_grid(shape: tuple[int, int], pixel_pitch: float) -> tuple[np.ndarray, np.ndarray]:
@@ -58,27 +50,3 @@ def depth_image_to_patch(image: TactileDepthImage, sigma: float, *, stride: int 
     return TactilePatch(p_S=p_S, sigma=sigma, sensor=image.sensor, stamp=image.stamp)
 
 
-def render_tactile_depth(raycaster: Raycaster, S_T_O: gtsam.Pose3, shape: tuple[int, int], pixel_pitch: float,
-                         max_depth: float, *, sigma: float = 0.0, rng: np.random.Generator | None = None,
-                         sensor: str = "gelsight", stamp: float = 0.0) -> TactileDepthImage:
-    """Simulated GelSight depth image of the model at ``S_T_O`` (pad frame S, see module docstring).
-
-    Indentation saturates at ``max_depth``.  ``sigma`` > 0 adds Gaussian depth
-    noise (metres) to the pixels in contact (needs ``rng``).  Raises
-    :class:`MeasurementError` when the object reaches behind the ray origins
-    (deeper than ``max_depth`` + 1 cm into the pad: a physically impossible pose).
-    """
-    x, y = pad_grid(shape, pixel_pitch)
-    z0 = -(max_depth + RAY_CLEARANCE)
-    origins_S = np.stack([x.ravel(), y.ravel(), np.full(x.size, z0)], axis=1)
-    inside = raycaster.model.sdf(se3.inverse_transform_points(S_T_O, origins_S)) < 0.0
-    if inside.any():
-        raise MeasurementError(f"S_T_O: the object penetrates the pad deeper than max_depth + {RAY_CLEARANCE} m "
-                               f"at {int(inside.sum())} pixel(s); move the object out along +z of the pad")
-    directions_S = np.tile([0.0, 0.0, 1.0], (x.size, 1))
-    t, hit, _ = raycaster.cast(S_T_O, origins_S, directions_S)
-    indentation = np.where(hit, -(z0 + np.where(hit, t, 0.0)), 0.0)
-    contact = indentation > 0.0
-    indentation = np.clip(add_noise(indentation, contact, sigma, rng), 0.0, max_depth)
-    return TactileDepthImage(depth=indentation.reshape(x.shape), pixel_pitch=pixel_pitch, max_depth=max_depth,
-                             sensor=sensor, stamp=stamp)

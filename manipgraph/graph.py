@@ -7,7 +7,7 @@ and initial values of the new variables) and is what the online estimators
 consume (``tracker.update(step)``).
 
 Everything is validated here, before GTSAM sees it: a factor must be a
-:class:`manipgraph.factors.base.Factor` (family-tagged) or a raw
+:class:`manipgraph.factor.Factor` (family-tagged) or a raw
 :class:`gtsam.NonlinearFactor` (family ``"gtsam"``); a value must be finite; a
 key is inserted once; every key a factor uses must have an initial value, and
 every factor's error must be finite there (a NaN measurement in a built-in
@@ -25,7 +25,7 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 
 Value = gtsam.Pose3 | gtsam.Rot3 | np.ndarray | float
 
@@ -50,7 +50,7 @@ def as_factor(factor: Factor | gtsam.NonlinearFactor) -> Factor:
         return factor
     if isinstance(factor, gtsam.NonlinearFactor):
         return Factor("gtsam", factor)
-    raise FactorError(f"expected a manipgraph.factors.base.Factor or a gtsam.NonlinearFactor, got {type(factor).__name__}")
+    raise FactorError(f"expected a manipgraph.factor.Factor or a gtsam.NonlinearFactor, got {type(factor).__name__}")
 
 
 def check_value(key: int, value: Any) -> Value:

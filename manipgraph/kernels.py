@@ -95,7 +95,7 @@ def surface_rows(R: np.ndarray, p_S: np.ndarray, g_O: np.ndarray, scale: np.ndar
 
     Per point: ``g_S = Rᵀ g_O``, ``j = scale·[p_S × g_S; g_S]`` (the row w.r.t. a
     right perturbation of ``O_T_S = (R, t)``), then ``out[:, i] = adjoints_T j``
-    for the stacked transposed adjoints (6K, 6) of :class:`~manipgraph.factors.surface.Frames`;
+    for the stacked transposed adjoints (6K, 6) of :class:`~manipgraph.chain.Frames`;
     ``out`` is (6K, N).
     """
     n = p_S.shape[1]

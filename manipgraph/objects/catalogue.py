@@ -35,6 +35,7 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import ModelError
+from manipgraph.objects.mesh import from_mesh
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.primitives import Box, Cylinder, Sphere, Tube, Union
 from manipgraph.objects.symmetry import Symmetry, axis_angle
@@ -72,7 +73,7 @@ def _two_cubes_handle() -> ObjectModel:
 def _pybullet_mesh(relative: str, name: str, scale: float, repair: bool) -> ObjectModel:
     import pybullet_data
 
-    return ObjectModel.from_mesh(Path(pybullet_data.getDataPath()) / relative, units="m", scale=scale,
+    return from_mesh(Path(pybullet_data.getDataPath()) / relative, units="m", scale=scale,
                                  name=name, repair=repair)
 
 

@@ -131,7 +131,7 @@ class MeshModel(ObjectModel):
     def __init__(self, name: str, mesh: trimesh.Trimesh, symmetry: Symmetry | None = None,
                  resolution: float | None = None):
         if not mesh.is_watertight:
-            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with ObjectModel.from_mesh(..., repair=True)")
+            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with manipgraph.objects.from_mesh(..., repair=True)")
         spacing = DEFAULT_RESOLUTION if resolution is None else float(resolution)
         if not (np.isfinite(spacing) and 0.0 < spacing <= BAND):
             raise ModelError(f"resolution must be a grid spacing in metres in (0, {BAND}], got {resolution!r}")
@@ -259,3 +259,16 @@ def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) ->
     raise ModelError(f"mesh {name!r}: largest extent {largest:.4g} m after converting from units={units!r} "
                      f"(scale {scale:g}) is implausible for a manipulated object (expected {lo * 1e3:g} mm to {hi:g} m); "
                      f"{hint}")
+
+
+def from_mesh(mesh: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None, repair: bool = False,
+              symmetry: Symmetry | None = None, scale: float = 1.0, resolution: float | None = None) -> MeshModel:
+    """An object model from a triangle mesh file or ``trimesh.Trimesh`` (:meth:`MeshModel.load`).
+
+    ``units`` ('m', 'cm' or 'mm') is required: the coordinates are converted to
+    metres and multiplied by ``scale``.  A mesh that is not watertight is refused
+    unless ``repair=True``.  ``resolution`` is the SDF grid spacing in metres
+    (default meets 0.5 mm error in the 2 cm band).
+    """
+    return MeshModel.load(mesh, units=units, name=name, repair=repair, symmetry=symmetry, scale=scale,
+                          resolution=resolution)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -146,23 +145,6 @@ class ObjectModel(ABC):
     @cached_property
     def _raycasting_scene(self) -> o3d.t.geometry.RaycastingScene:
         return raycasting_scene(self.mesh)
-
-    # ------------------------------------------------------------ constructors
-    @classmethod
-    def from_mesh(cls, mesh: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None,
-                  repair: bool = False, symmetry: Symmetry | None = None, scale: float = 1.0,
-                  resolution: float | None = None) -> ObjectModel:
-        """A model from a triangle mesh file or ``trimesh.Trimesh``; see :mod:`manipgraph.objects.mesh`.
-
-        ``units`` ('m', 'cm' or 'mm') is required: the coordinates are converted to
-        metres and multiplied by ``scale``.  A mesh that is not watertight is refused
-        unless ``repair=True``.  ``resolution`` is the SDF grid spacing in metres
-        (default meets 0.5 mm error in the 2 cm band).
-        """
-        from manipgraph.objects.mesh import MeshModel
-
-        return MeshModel.load(mesh, units=units, name=name, repair=repair, symmetry=symmetry,
-                              scale=scale, resolution=resolution)
 
     # ------------------------------------------------------------------- misc
     _UNPICKLABLE: tuple[str, ...] = ("_raycasting_scene",)

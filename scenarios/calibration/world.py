@@ -7,7 +7,7 @@
   up to ``extrinsic_rotation_max`` about a random axis through the AR tag
   (held near the cube area, where the thesis's wrist-mounted tag is seen),
   then a translation of ``extrinsic_translation`` in a random direction.
-* **Camera** — each cube is rendered by ray casting (:func:`manipgraph.frontends.sensor_models.render_depth`)
+* **Camera** — each cube is rendered by ray casting (:func:`manipgraph.frontends.camera.render_depth`)
   in a small window of the 640 × 480 image, so its cloud holds only the faces the
   camera sees (at most three); depth noise grows as z², and the depth scale is
   off by a per-trial factor.  The published centroid is the centre of mass of
@@ -38,10 +38,12 @@ import numpy as np
 
 from manipgraph import objects, se3
 from manipgraph.errors import ConfigError
-from manipgraph.frontends.sensor_models import Raycaster, depth_to_points, render_depth
+from manipgraph.frontends.camera import depth_to_points
 from manipgraph.records import CentroidObservation, TouchedCentroid
 from manipgraph.robots.hands import BAXTER_CLOSED_GAP, baxter_gripper, baxter_ir_array
 from manipgraph.scenarios.calibration.config import CalibrationConfig
+from manipgraph.sim.camera import render_depth
+from manipgraph.sim.raycast import Raycaster
 
 CUBE = "calibration_cube"
 IMAGE_W, IMAGE_H = 640, 480  # Asus Xtion depth image

@@ -21,7 +21,7 @@ The proprioceptive sensor pose is ``W_T_S = W_T_SS · SS_T_S`` and the
 GelSight output is the support can's surface seen from it ("the Gelsight point
 cloud will be on the yellow can surface"): a grid of rays from behind the pad
 against the can mesh, hits refined on the SDF
-(:func:`manipgraph.frontends.tactile.render_tactile_depth`, the thesis's Open3D
+(:func:`manipgraph.sim.tactile.render_tactile_depth`, the thesis's Open3D
 ray casting), with Gaussian depth noise; pixels at or beyond the pad's maximal
 depth are saturated and dropped.  Physically this is the pad on the true can at
 ``W_T_O · SS_T_S`` with its proprioception off by the support error.
@@ -66,7 +66,7 @@ def can_model():
 
 @lru_cache(maxsize=1)
 def raycaster():
-    from manipgraph.frontends.sensor_models import Raycaster
+    from manipgraph.sim.raycast import Raycaster
 
     return Raycaster(can_model())
 
@@ -175,7 +175,8 @@ def observe(config: CanConfig, setup: Setup, seed: int, *, h: float, pads: int, 
 
 def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generator) -> TactilePatch | None:
     """The GelSight output of the can at ``S_T_O``: depth image on every ``stride``-th pixel → points ``p_S``."""
-    from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
+    from manipgraph.frontends.tactile import depth_image_to_patch
+    from manipgraph.sim.tactile import render_tactile_depth
 
     g = config.gelsight
     rows, cols = PAD.image_shape

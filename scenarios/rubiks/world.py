@@ -107,7 +107,7 @@ def cube_model():
 
 @lru_cache(maxsize=1)
 def raycaster():
-    from manipgraph.frontends.sensor_models import Raycaster
+    from manipgraph.sim.raycast import Raycaster
 
     return Raycaster(cube_model())
 
@@ -260,7 +260,7 @@ class World:
 
     def sweep(self, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -> Sweep:
         """The closing sweep of ``arm``'s fingertip ToF module at arm joints ``q_arm`` (thesis ch. 3.4)."""
-        from manipgraph.frontends.proximity_model import TofSensor
+        from manipgraph.sim.tof import TofSensor
 
         cfg, err = self.config.scan, self.err
         tof_rng, fault_rng, read_rng = rng.spawn(3)  # separate streams: every method sees the same faults

@@ -12,7 +12,7 @@ import pytest
 from gtsam.symbol_shorthand import G, X
 
 from manipgraph import kernels, se3
-from manipgraph.factors.surface import SensorChain, SensorPoints
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.factors.tactile_patch import point_weights
 
 

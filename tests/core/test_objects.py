@@ -7,14 +7,13 @@ import open3d as o3d
 import pytest
 import trimesh
 
-from manipgraph import se3
+from manipgraph import objects, se3
 from manipgraph.errors import MeasurementError, ModelError
 from manipgraph.objects import (
     Box,
     Capsule,
     Cylinder,
     MeshModel,
-    ObjectModel,
     Sphere,
     Symmetry,
     Tube,
@@ -200,7 +199,7 @@ def band_points(model, rng, n):
 @pytest.fixture(scope="module")
 def torus():
     mesh = trimesh.creation.torus(major_radius=25.0, minor_radius=8.0, major_sections=96, minor_sections=48)
-    return ObjectModel.from_mesh(mesh, units="mm", name="torus")
+    return objects.from_mesh(mesh, units="mm", name="torus")
 
 
 def test_mesh_grid_sdf_error_in_band_against_raycasting_scene(torus, rng):
@@ -245,12 +244,12 @@ def test_mesh_samples_lie_on_mesh_with_outward_normals(torus):
 def test_mesh_in_millimetres_passed_as_metres_is_refused():
     mesh = trimesh.creation.box(extents=[57.0, 57.0, 57.0])
     with pytest.raises(ModelError, match="units='mm'"):
-        ObjectModel.from_mesh(mesh, units="m")
-    np.testing.assert_allclose(ObjectModel.from_mesh(mesh, units="mm").extent, mm([57.0] * 3))
+        objects.from_mesh(mesh, units="m")
+    np.testing.assert_allclose(objects.from_mesh(mesh, units="mm").extent, mm([57.0] * 3))
     with pytest.raises(ModelError, match="units="):
-        ObjectModel.from_mesh(trimesh.creation.box(extents=[0.057] * 3), units="mm")
+        objects.from_mesh(trimesh.creation.box(extents=[0.057] * 3), units="mm")
     with pytest.raises(ModelError, match="units must be one of"):
-        ObjectModel.from_mesh(mesh, units="inch")
+        objects.from_mesh(mesh, units="inch")
 
 
 def test_non_watertight_mesh_refused_without_repair_and_closed_with_repair():
@@ -258,8 +257,8 @@ def test_non_watertight_mesh_refused_without_repair_and_closed_with_repair():
     holed = trimesh.Trimesh(box.vertices, box.faces[1:], process=False)
     assert not holed.is_watertight
     with pytest.raises(ModelError, match="not watertight.*repair=True"):
-        ObjectModel.from_mesh(holed, units="mm")
-    model = ObjectModel.from_mesh(holed, units="mm", repair=True)
+        objects.from_mesh(holed, units="mm")
+    model = objects.from_mesh(holed, units="mm", repair=True)
     assert model.mesh.is_watertight
     assert model.exact_sdf(np.zeros((1, 3)))[0] == pytest.approx(-mm(10.0), abs=1e-7)
 
@@ -276,7 +275,7 @@ def test_mug_handle_is_capped_and_treated_as_union_of_bodies():
 
 def test_missing_mesh_file_is_a_model_error(tmp_path):
     with pytest.raises(ModelError, match="does not exist"):
-        ObjectModel.from_mesh(tmp_path / "nope.obj", units="m")
+        objects.from_mesh(tmp_path / "nope.obj", units="m")
 
 
 # --------------------------------------------------------- input validation

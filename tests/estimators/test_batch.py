@@ -10,10 +10,10 @@ from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.estimators.consistency import anees_bounds, crlb, efficiency_bounds, nees, pose_error, rmse
-from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import Factor
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints
+from manipgraph.sim.workload import tracking_problem
 
 DESIGN_SEED = 11
 

@@ -8,7 +8,7 @@ from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators import BatchSmoother, FilterBaseline
 from manipgraph.estimators.consistency import pose_error, rmse
-from manipgraph.estimators.workload import tracking_problem
+from manipgraph.sim.workload import tracking_problem
 
 GAUSSIAN = dict(contacts_per_finger=0, tof_beams=0)  # priors, between and pose detections only
 

@@ -9,8 +9,8 @@ from gtsam.symbol_shorthand import C, X
 from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
-from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import custom_factor, noise_model
+from manipgraph.sim.workload import tracking_problem
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ from gtsam.symbol_shorthand import G, X
 from manipgraph import se3
 from manipgraph.errors import ConfigError, FactorError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker, Step
-from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import Factor, custom_factor, noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints
+from manipgraph.sim.workload import tracking_problem
 
 
 def exact_tracker():

@@ -10,9 +10,10 @@ from manipgraph import se3
 from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.silhouette import ray_bases, silhouette
 from manipgraph.factors.vision import VisibleSurface, camera_in_object
-from manipgraph.frontends.sensor_models import Raycaster
-from manipgraph.frontends.silhouette import mask_to_rays, render_silhouette
+from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.records import SilhouetteRays
+from manipgraph.sim.camera import render_silhouette
+from manipgraph.sim.raycast import Raycaster
 from manipgraph.testing import check_jacobians_random
 
 SIGMA = 1e-3

@@ -7,8 +7,8 @@ from gtsam.symbol_shorthand import G, S, X
 
 import manipgraph as mg
 from manipgraph import se3
+from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.errors import FactorError, MeasurementError, ModelError
-from manipgraph.factors.surface import SensorChain, SensorPoints
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints, TactilePatch
 from manipgraph.testing import analytic_jacobians, check_jacobians_random, numerical_jacobians

@@ -3,7 +3,7 @@
 import pytest
 
 import manipgraph.objects as objects
-from manipgraph.frontends.sensor_models import Raycaster
+from manipgraph.sim.raycast import Raycaster
 
 
 @pytest.fixture(scope="session")

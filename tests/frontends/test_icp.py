@@ -8,7 +8,8 @@ from scipy.stats import chi2
 from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
 from manipgraph.frontends.icp import IcpRegistration
-from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
+from manipgraph.frontends.tactile import depth_image_to_patch
+from manipgraph.sim.tactile import render_tactile_depth
 from manipgraph.units import mm
 from tests.frontends.pads import PAD_MAX_DEPTH, PAD_PITCH, PAD_SHAPE, can_pad_pose, pad_pose_on_surface
 
@@ -161,7 +162,8 @@ def test_bad_clouds_are_refused(can_icp, points, message):
 
 
 def test_cloud_in_millimetres_is_refused(cube, cube_raycaster):
-    from manipgraph.frontends.sensor_models import depth_to_points, render_depth
+    from manipgraph.frontends.camera import depth_to_points
+    from manipgraph.sim.camera import render_depth
 
     K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
     C_T_O = se3.pose(gtsam.Rot3.Ypr(0.3, 0.4, 0.5).matrix(), [0.0, 0.0, 0.4])
@@ -204,7 +206,8 @@ def test_point_to_surface_jacobian_matches_central_differences(can, rng):
 
 def test_tof_edge_scan_registers_with_its_own_noise(cube, cube_raycaster, rng):
     """The pre-touch thesis's flow: ToF beams swept over two faces → hit points → ICP to the model."""
-    from manipgraph.frontends.proximity_model import TofSensor, beam_points
+    from manipgraph.frontends.proximity_model import beam_points
+    from manipgraph.sim.tof import TofSensor
 
     G_T_O = se3.pose(gtsam.Rot3.Rz(0.2).matrix(), [0.0, 0.0, 0.0])
     u = np.linspace(-0.02, 0.02, 21)  # three passes over each of two faces, inside the faces' x extent

@@ -7,8 +7,10 @@ import pytest
 import manipgraph.objects as objects
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
+from manipgraph.frontends.camera import depth_to_points
 from manipgraph.frontends.matcher import FeatureMatcher
-from manipgraph.frontends.sensor_models import Raycaster, depth_to_points, render_depth
+from manipgraph.sim.camera import render_depth
+from manipgraph.sim.raycast import Raycaster
 
 K = np.array([[600.0, 0.0, 160.0], [0.0, 600.0, 120.0], [0.0, 0.0, 1.0]])
 SHAPE = (240, 320)  # a crop around the object: the cube spans ~50 px, the cup ~170 px

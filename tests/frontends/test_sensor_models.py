@@ -7,11 +7,16 @@ import pytest
 import manipgraph.objects as objects
 from manipgraph import se3
 from manipgraph.errors import MeasurementError
-from manipgraph.frontends.proximity_model import ProximityCalibration, TofSensor, beam_points
-from manipgraph.frontends.sensor_models import Raycaster, depth_to_points, pixel_rays, render_depth
-from manipgraph.frontends.silhouette import boundary, corrupt_mask, mask_to_rays, render_silhouette
-from manipgraph.frontends.tactile import depth_image_to_patch, render_tactile_depth
+from manipgraph.frontends.camera import depth_to_points, pixel_rays
+from manipgraph.frontends.proximity_model import ProximityCalibration, beam_points
+from manipgraph.frontends.silhouette import boundary, mask_to_rays
+from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.records import SilhouetteMask, TactileDepthImage
+from manipgraph.sim.camera import render_depth, render_silhouette
+from manipgraph.sim.masks import corrupt_mask
+from manipgraph.sim.raycast import Raycaster
+from manipgraph.sim.tactile import render_tactile_depth
+from manipgraph.sim.tof import TofSensor
 from manipgraph.units import cm
 from tests.frontends.pads import PAD_MAX_DEPTH, PAD_PITCH, PAD_SHAPE, can_pad_pose
 

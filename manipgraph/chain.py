@@ -1,4 +1,4 @@
-"""What the surface factors share: points fixed in a sensor frame, carried into the object frame, against the SDF.
+"""The sensor chain: points fixed in a sensor frame, carried into the object frame, against the SDF.
 
 A tactile contact, a tactile patch point and a proximity hit or free-space
 sample are all points ``p_S`` fixed in a sensor frame S.  Through the chain
@@ -41,7 +41,7 @@ import numpy as np
 
 from manipgraph import kernels, se3
 from manipgraph.errors import FactorError
-from manipgraph.factors.base import check_key
+from manipgraph.factor import check_key
 
 POSE_DIM = se3.POSE_DIM
 

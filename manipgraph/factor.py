@@ -1,0 +1,36 @@
+"""The factor type every layer shares: a GTSAM factor tagged with its catalogue family, and key checks.
+
+It sits in the core (not in :mod:`manipgraph.factors`) because the graph
+container, the front-ends and the estimators all hold factors without
+depending on any one factor family.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import gtsam
+import numpy as np
+
+from manipgraph.errors import FactorError
+
+
+@dataclass(frozen=True)
+class Factor:
+    """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …)."""
+
+    family: str
+    factor: gtsam.NonlinearFactor
+
+    @cached_property
+    def keys(self) -> tuple[int, ...]:
+        return tuple(self.factor.keys())
+
+
+def check_key(key, name: str, family: str) -> int:
+    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
+        raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
+                          f"got {key!r}")
+    return int(key)

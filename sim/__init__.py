@@ -1,0 +1,20 @@
+"""manipgraph.sim — everything that produces synthetic sensor data and ground truth.
+
+* :mod:`~manipgraph.sim.raycast` — :class:`Raycaster`, rays against a model refined on its SDF;
+* :mod:`~manipgraph.sim.camera` — depth images and silhouettes (:func:`render_depth`, :func:`render_silhouette`);
+* :mod:`~manipgraph.sim.masks` — binarisation noise (:func:`corrupt_mask`);
+* :mod:`~manipgraph.sim.tactile` — GelSight depth images (:func:`render_tactile_depth`);
+* :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
+* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
+
+Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;
+``tests/test_layers.py`` enforces that.
+"""
+
+from manipgraph.sim.camera import render_depth, render_silhouette
+from manipgraph.sim.masks import corrupt_mask
+from manipgraph.sim.raycast import Raycaster
+from manipgraph.sim.tactile import render_tactile_depth
+from manipgraph.sim.tof import TofSensor
+
+__all__ = ["Raycaster", "render_depth", "render_silhouette", "corrupt_mask", "render_tactile_depth", "TofSensor"]
