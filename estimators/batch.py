@@ -46,7 +46,7 @@ from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, marginals_joint, residuals
 from manipgraph.estimators.observability import Unobserved, directional_prior, find_unobserved, tangent_dim, translate
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 from manipgraph.graph import Graph, Step, value_at, whitened_chi2
 
 Method = Literal["lm", "gauss_newton", "dogleg", "gnc"]

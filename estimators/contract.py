@@ -33,7 +33,7 @@ import numpy as np
 
 from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators.estimate import Estimate, Rejection
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 from manipgraph.graph import Step, describe_failure, evaluation_failure, key_name, type_disagreement
 
 BadFactorPolicy = Literal["reject", "raise"]

@@ -44,7 +44,7 @@ from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import tangent_dim, weak_sigmas
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 from manipgraph.graph import Step, key_name, value_at, value_kind
 
 UKF_ALPHA, UKF_BETA, UKF_KAPPA = 1e-2, 2.0, 0.0

@@ -37,7 +37,7 @@ from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import translate
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 from manipgraph.graph import Step, value_kind
 
 

@@ -72,7 +72,7 @@ from manipgraph.errors import ConfigError
 from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
-from manipgraph.factors.base import Factor
+from manipgraph.factor import Factor
 from manipgraph.graph import Step, value_at, value_kind
 
 

@@ -8,7 +8,7 @@ from manipgraph import se3
 from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators import BatchSmoother, FilterBaseline, Step
 from manipgraph.estimators.consistency import pose_error, rmse
-from manipgraph.estimators.workload import tracking_problem
+from manipgraph.sim.workload import tracking_problem
 
 # Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
 CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)

@@ -10,10 +10,10 @@ from gtsam.symbol_shorthand import G, X
 from manipgraph import se3
 from manipgraph.errors import ConfigError, FactorError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker, Step
-from manipgraph.estimators.workload import tracking_problem
 from manipgraph.factors.base import Factor, custom_factor, noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints
+from manipgraph.sim.workload import tracking_problem
 
 # Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
 CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)
