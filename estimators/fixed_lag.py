@@ -1,7 +1,11 @@
 """Bounded-latency tracking over a sliding time window (GTSAM fixed-lag smoothers).
 
 Variables older than ``lag`` seconds are marginalised out, so a step costs
-the same however long the sequence runs.  ``backend="incremental"`` is
+the same however long the sequence runs (docs/estimators.md: flat to 10,000
+steps of the rubiks-like workload, where a full iSAM2 grows).  The whole
+history stays smoothable: :meth:`FixedLagTracker.smooth` solves every accepted
+factor of the sequence as one batch problem on demand, started from the
+tracker's own estimates.  ``backend="incremental"`` is
 ``gtsam.IncrementalFixedLagSmoother`` (iSAM2 inside); ``backend="batch"`` is
 ``gtsam.BatchFixedLagSmoother`` (LM over the window).  ``persistent`` keys
 (calibration variables) are re-stamped at every step and therefore never
@@ -34,11 +38,12 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.estimators.batch import BatchSmoother
 from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import translate
 from manipgraph.factor import Factor
-from manipgraph.graph import Step, value_kind
+from manipgraph.graph import Graph, Step, value_kind
 
 
 class FixedLagTracker:
@@ -68,6 +73,9 @@ class FixedLagTracker:
         self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
         self.rejected: list[Rejection] = self._admission.rejected
         self._last_stamp: float | None = None
+        self._history: list[Factor] = []  # every accepted factor, for smooth()
+        self._history_initial: dict[int, object] = {}  # every variable's initial value
+        self._left: dict[int, object] = {}  # marginalised key → its estimate when it left the window
         self._step = 0
         self._revision = 0
 
@@ -92,6 +100,10 @@ class FixedLagTracker:
                                            f" (it left the {self.lag} s window)") or Admission.evaluate(f, theta, kinds)
             if self._admission.verdict(self._step, f, reason):
                 accepted.append(f)
+        horizon = float(step.stamp) - self.lag
+        for k, stamp in self._window.items():  # leaving the window with this update: keep their last estimate
+            if stamp < horizon and k not in self.persistent:
+                self._left[k] = calculate_estimate(self._smoother, k, self._kinds[k])
         try:
             self._smoother.update(*self._update_args(step, accepted))
         except UPDATE_ERRORS as exc:
@@ -102,7 +114,8 @@ class FixedLagTracker:
         self._kinds.update({k: value_kind(v) for k, v in step.values.items() if k in used})
         self._initial.update({k: v for k, v in step.values.items() if k in used})
         self._window.update(self._stamps(step, used))
-        horizon = float(step.stamp) - self.lag
+        self._history += accepted
+        self._history_initial.update({k: v for k, v in step.values.items() if k in used})
         self._window = {k: s for k, s in self._window.items() if s >= horizon or k in self.persistent}
         self._initial = {k: v for k, v in self._initial.items() if k in self._window}
         self._recent = [f for f in self._recent + accepted if all(k in self._window for k in f.keys)]
@@ -110,6 +123,21 @@ class FixedLagTracker:
         self._revision += 1
         self._last_stamp = float(step.stamp)
         return self.estimate()
+
+    def smooth(self, smoother: BatchSmoother | None = None) -> Estimate:
+        """The full smoother on demand: every accepted factor of the sequence solved as one batch problem
+        (``smoother``, default :class:`BatchSmoother()`), started from the tracker's estimates — the window's
+        current ones and, for a marginalised variable, its estimate when it left the window.  The tracker
+        itself is unchanged; this costs one batch solve of the whole history."""
+        graph = Graph()
+        for k, v in self._history_initial.items():
+            graph.insert(k, v)
+        for f in self._history:
+            graph.add(f)
+        start = graph.initial()
+        for k in self._history_initial:
+            start.update(k, calculate_estimate(self._smoother, k, self._kinds[k]) if k in self._window else self._left[k])
+        return (BatchSmoother() if smoother is None else smoother).solve(graph, start)
 
     def estimate(self) -> Estimate:
         revision, kinds = self._revision, {k: self._kinds[k] for k in self._window}

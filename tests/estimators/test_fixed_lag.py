@@ -91,3 +91,14 @@ def test_incremental_failure_falls_back_to_batch(problem, batch, raising_calls, 
     sigma = np.sqrt(np.diag(batch.covariance(last)))
     assert np.all(np.abs(se3.local(batch.pose(last), est.pose(last))) < 0.05 * sigma)
     assert np.allclose(np.sqrt(np.diag(est.covariance(last))), sigma, rtol=0.02)
+
+
+def test_whole_history_stays_smoothable(problem, batch):
+    """smooth() solves every accepted factor of the sequence, marginalised ones included: the batch optimum."""
+    tracker = FixedLagTracker(2.0, persistent=[C(0)])
+    for step in problem.steps:
+        tracker.update(step)
+    assert X(0) not in tracker.estimate()
+    full = tracker.smooth(BatchSmoother(**CONVERGED))
+    assert max(np.abs(se3.local(batch.pose(k), full.pose(k))).max() for k in problem.object_keys) < 1e-6
+    assert full.report().residuals["tactile_contact"].factors == 2 * len(problem.steps)
