@@ -1,46 +1,64 @@
-"""Estimator latency on the rubiks-like workload (manipgraph.sim.workload).
+"""Estimator latency on the rubiks-like workload (manipgraph.sim.workload) and the public pose graphs.
 
-Per step: 1 regrasp between + 1 prior-like kinematic factor + 3 Python
-factors (two tactile-contact pads of 3 points, one 3-beam ToF reading); one
-camera detection anchors the first step (``vision_every=None``: a
-calibration variable observed at every step would make every iSAM2 update
-re-eliminate the whole tree).  Latencies are the median and 95th percentile
-of ``update(step)`` over the 50 steps before each size.  Rows:
+Rubiks-like workload, per step: 1 regrasp between + 1 prior-like kinematic factor + 3 Python factors (two
+tactile-contact pads of 3 points, one 3-beam ToF reading); one camera detection anchors the first step
+(``vision_every=None``: a calibration variable observed at every step would make every iSAM2 update
+re-eliminate the whole tree).  Latencies are the median and 95th percentile of ``update(step)`` over the 50
+steps before each size.  Rows:
 
-* iSAM2 tracker (defaults) at 50, 200, 1,000 and 5,000 steps; baseline: a
-  warm-started batch LM re-solve of the whole graph at 50 and 200 steps
-  (re-solves timed for the last 3 steps only), and iSAM2 itself at 50 steps
-  for the longer runs (flatness: ratio ≈ 1 means the per-step cost does not
-  grow);
-* the same tracker against ``linearize_python="isam2"`` (the Python factors
-  relinearised inside iSAM2, where each evaluation copies every variable) at
-  1,000 steps;
-* fixed-lag (lag 5 s, both backends) at 1,000 and 5,000 steps, against iSAM2
-  at the same size;
-* EKF / UKF per step over 200 steps, against iSAM2 at 200 steps.
+* ``isam2`` — :class:`IncrementalTracker` (defaults) at 100, 1,000, 5,000 and 10,000 steps, against itself at
+  1,000 steps (growth; ratio < 1: slower than at 1,000); at 100 steps against a warm-started batch LM
+  re-solve of the whole graph (re-solves timed for the last 3 steps only);
+* ``raw gtsam.ISAM2`` — GTSAM's ISAM2 (default parameters) fed the same steps' built-in factors only (the
+  Python factors need the tracker: inside ISAM2 each evaluation copies every variable), the pure-GTSAM share;
+* ``online tracker`` — :class:`FixedLagTracker` (incremental backend, lag 5 s, C(0) persistent: the
+  bounded-latency tracker with the whole history smoothable on demand) at the same sizes, against the iSAM2
+  tracker at the same size; ``online tracker smooth()`` — the full-history batch solve on demand at 1,000 steps;
+* the same iSAM2 tracker against ``linearize_python="isam2"`` at 1,000 steps; fixed-lag batch backend at
+  1,000 and 5,000 steps; EKF / UKF per step over 200 steps, against iSAM2 at 200 steps.
 
-``ratio`` = baseline / value (> 1: faster than the baseline).  The machine is
-shared: compare ratios, which are measured in the same run.
+Public pose graphs (GTSAM's ``gtsam/Data``, loaded by :mod:`manipgraph.io.g2o`):
+
+* ``sphere2500 batch solve`` — ``BatchSmoother()`` defaults (observability check on) against GTSAM's LM with
+  its default parameters from the same odometry start; the final errors and their relative difference are in
+  the row (``final_error``, ``gtsam_final_error``);
+* ``sphere2500 gnc, 5 % outliers`` — ``BatchSmoother("gnc", known_inliers=("odometry", "anchor"))`` with
+  random loop closures added (5 % of the loop closures, :mod:`manipgraph.sim.pose_graph`) against
+  ``gtsam.GncLMOptimizer`` with the same known inliers; the row holds the outliers flagged, the true loop
+  closures rejected and the clean graph's error at each solution.
+
+``ratio`` = baseline / value (> 1: faster than the baseline).  The machine is shared: compare ratios, which
+are measured in the same run.
 """
 
 from __future__ import annotations
 
+import os
+import time
+
+import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C
 
 from benchmarks._timing import row, step_latencies
 from manipgraph.estimators import BatchSmoother, FilterBaseline, FixedLagTracker, IncrementalTracker
 from manipgraph.graph import Graph
+from manipgraph.io import g2o
+from manipgraph.sim.pose_graph import with_random_loop_closures
 from manipgraph.sim.workload import tracking_problem
 
-SIZES = (50, 200, 1000, 5000)
-BATCH_SIZES = (50, 200)
-LAG_SIZES = (1000, 5000)
+SIZES = (100, 1000, 5000, 10000)
+REFERENCE = 1000  # growth is measured against this size
+LAG_S = 5.0
+BATCH_SIZE = 100
+LAG_BATCH_SIZES = (1000, 5000)
 NATIVE_SIZE = 1000
 FILTER_STEPS = 200
 WINDOW = 50
 BATCH_SAMPLES = 3
+OUTLIER_FRACTION = 0.05
 MS = 1e3
+DATA = os.path.join(os.path.dirname(gtsam.__file__), "Data")
 
 
 def _at(latencies: np.ndarray, n: int) -> tuple[float, float]:
@@ -59,40 +77,141 @@ def _batch_resolve(steps, n: int) -> float:
     return MS * float(np.median(step_latencies(smoother, steps[n - BATCH_SAMPLES:n])))
 
 
-def run(sizes=SIZES) -> list[dict]:
+def raw_isam2_latencies(steps) -> np.ndarray:
+    """Seconds per ``gtsam.ISAM2.update`` (default parameters) with each step's built-in factors."""
+    isam, out = gtsam.ISAM2(gtsam.ISAM2Params()), []
+    for s in steps:
+        graph = gtsam.NonlinearFactorGraph()
+        for f in s.factors:
+            if not isinstance(f.factor, gtsam.CustomFactor):
+                graph.add(f.factor)
+        used = {k for i in range(graph.size()) for k in graph.at(i).keys()}
+        values = gtsam.Values()
+        for k, v in s.values.items():
+            if k in used:
+                values.insert(k, v)
+        t0 = time.perf_counter()
+        isam.update(graph, values)
+        out.append(time.perf_counter() - t0)
+    return np.array(out)
+
+
+def tracking_rows(sizes=SIZES) -> list[dict]:
     problem = tracking_problem(max(sizes), seed=0, contacts_per_finger=3, tof_beams=3, vision_every=None)
     steps = problem.steps
+    ref = min(REFERENCE, max(sizes))
     isam = step_latencies(IncrementalTracker(), steps)
+    online = FixedLagTracker(LAG_S, persistent=[C(0)])
+    lag = step_latencies(online, steps)
+    raw = raw_isam2_latencies(steps)
     rows = []
-    first = _at(isam, sizes[0])[0]
     for n in sizes:
-        med, p95 = _at(isam, n)
-        if n in BATCH_SIZES:
+        (med, p95), (omed, op95), (rmed, rp95) = _at(isam, n), _at(lag, n), _at(raw, n)
+        if n == BATCH_SIZE:
             baseline, value = "batch LM re-solve (warm start)", _batch_resolve(steps, n)
         else:
-            baseline, value = f"isam2 median @ {sizes[0]} steps", first
+            baseline, value = f"isam2 median @ {ref} steps", _at(isam, ref)[0]
         rows.append(row(f"isam2 per-step median @ {n} steps", med, "ms", baseline, value, lower_is_better=True))
         rows.append(row(f"isam2 per-step p95 @ {n} steps", p95, "ms", baseline, value, lower_is_better=True))
+        rows.append(row(f"raw gtsam.ISAM2 per-step median @ {n} steps, built-in factors", rmed, "ms",
+                        f"raw gtsam.ISAM2 median @ {ref} steps", _at(raw, ref)[0], lower_is_better=True))
+        rows.append(row(f"raw gtsam.ISAM2 per-step p95 @ {n} steps, built-in factors", rp95, "ms",
+                        f"raw gtsam.ISAM2 median @ {ref} steps", _at(raw, ref)[0], lower_is_better=True))
+        rows.append(row(f"online tracker per-step median @ {n} steps", omed, "ms", f"isam2 median @ {n} steps", med,
+                        lower_is_better=True))
+        rows.append(row(f"online tracker per-step p95 @ {n} steps", op95, "ms", f"isam2 p95 @ {n} steps", p95,
+                        lower_is_better=True))
+        if n != ref:
+            rows.append(row(f"online tracker growth, median @ {n} / @ {ref} steps", omed / _at(lag, ref)[0], "×",
+                            "flat (1.0)", 1.0, lower_is_better=True))
+    smooth_steps = steps[:ref]
+    partial = FixedLagTracker(LAG_S, persistent=[C(0)])
+    for s in smooth_steps:
+        partial.update(s)
+    t0 = time.perf_counter()
+    partial.smooth()
+    smooth = time.perf_counter() - t0
+    graph = Graph()
+    for s in smooth_steps:
+        graph.add_step(s)
+    t0 = time.perf_counter()
+    BatchSmoother().solve(graph)
+    rows.append(row(f"online tracker smooth() @ {ref} steps", smooth, "s", "BatchSmoother() from the raw start",
+                    time.perf_counter() - t0, lower_is_better=True))
     if NATIVE_SIZE <= max(sizes):
         native = _at(step_latencies(IncrementalTracker(linearize_python="isam2"), steps[:NATIVE_SIZE]), NATIVE_SIZE)
         for label, mine, theirs in zip(("median", "p95"), _at(isam, NATIVE_SIZE), native):
             rows.append(row(f"isam2 per-step {label} @ {NATIVE_SIZE} steps, Python factors by the tracker", mine,
                             "ms", f"Python factors inside iSAM2, {label}", theirs, lower_is_better=True))
-    lag_sizes = [n for n in LAG_SIZES if n <= max(sizes)]
+    lag_sizes = [n for n in LAG_BATCH_SIZES if n <= max(sizes)]
     if lag_sizes:
-        for label, backend in (("incremental", "incremental"), ("batch", "batch")):
-            lat = step_latencies(FixedLagTracker(5.0, backend=backend, persistent=[C(0)]), steps[:max(lag_sizes)])
-            for n in lag_sizes:
-                med, p95 = _at(lat, n)
-                ref = _at(isam, n)[0]
-                rows.append(row(f"fixed-lag {label} (5 s) per-step median @ {n} steps", med, "ms",
-                                f"isam2 median @ {n} steps", ref, lower_is_better=True))
-                rows.append(row(f"fixed-lag {label} (5 s) per-step p95 @ {n} steps", p95, "ms",
-                                f"isam2 median @ {n} steps", ref, lower_is_better=True))
+        lat = step_latencies(FixedLagTracker(LAG_S, backend="batch", persistent=[C(0)]), steps[:max(lag_sizes)])
+        for n in lag_sizes:
+            med, p95 = _at(lat, n)
+            ref_n = _at(isam, n)[0]
+            rows.append(row(f"fixed-lag batch (5 s) per-step median @ {n} steps", med, "ms",
+                            f"isam2 median @ {n} steps", ref_n, lower_is_better=True))
+            rows.append(row(f"fixed-lag batch (5 s) per-step p95 @ {n} steps", p95, "ms",
+                            f"isam2 median @ {n} steps", ref_n, lower_is_better=True))
     short = steps[:FILTER_STEPS]
-    ref = MS * float(np.median(isam[:FILTER_STEPS]))
+    ref200 = MS * float(np.median(isam[:FILTER_STEPS]))
     for label, est in (("EKF", FilterBaseline("ekf", persistent=[C(0)])), ("UKF", FilterBaseline("ukf", persistent=[C(0)]))):
         rows.append(row(f"{label} per-step median @ {FILTER_STEPS} steps",
                         MS * float(np.median(step_latencies(est, short))), "ms", f"isam2 median @ {FILTER_STEPS} steps",
-                        ref, lower_is_better=True))
+                        ref200, lower_is_better=True))
+    return rows
+
+
+def _nonlinear(graph: Graph) -> gtsam.NonlinearFactorGraph:
+    nl = gtsam.NonlinearFactorGraph()
+    for f in graph.factors:
+        nl.add(f.factor)
+    return nl
+
+
+def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict]:
+    clean = g2o.load(os.path.join(DATA, name))
+    label = name.split(".")[0]
+    nl = _nonlinear(clean)
+    t0 = time.perf_counter()
+    theirs = gtsam.LevenbergMarquardtOptimizer(nl, clean.initial(), gtsam.LevenbergMarquardtParams()).optimize()
+    gtsam_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    est = BatchSmoother().solve(clean)
+    ours_s = time.perf_counter() - t0
+    ours, ref = est.report().solver["final_error"], nl.error(theirs)
+    rows = [{**row(f"{label} batch solve", ours_s, "s", "gtsam LevenbergMarquardtOptimizer (defaults)", gtsam_s,
+                   lower_is_better=True),
+             "final_error": ours, "gtsam_final_error": ref, "relative_difference": abs(ours - ref) / ref,
+             "unobserved": len(est.report().unobserved)}]
+    if not gnc:
+        return rows
+    dirty, injected = with_random_loop_closures(clean, OUTLIER_FRACTION, seed=0)
+    trusted = ("odometry", "anchor")
+    t0 = time.perf_counter()
+    robust = BatchSmoother("gnc", known_inliers=trusted).solve(dirty)
+    ours_s = time.perf_counter() - t0
+    params = gtsam.GncLMParams()
+    params.setKnownInliers([i for i, f in enumerate(dirty.factors) if f.family in trusted])
+    t0 = time.perf_counter()
+    optimizer = gtsam.GncLMOptimizer(_nonlinear(dirty), dirty.initial(), params)
+    theirs = optimizer.optimize()
+    gtsam_s = time.perf_counter() - t0
+    flagged = set(robust.report().solver["outlier_factors"])
+    gtsam_flagged = set(np.flatnonzero(np.asarray(optimizer.getWeights()) < 0.5).tolist())
+    injected_set = set(injected)
+    rows.append({**row(f"{label} gnc, {round(100 * OUTLIER_FRACTION)} % outliers", ours_s, "s",
+                       "gtsam GncLMOptimizer (same known inliers)", gtsam_s, lower_is_better=True),
+                 "injected": len(injected), "flagged_injected": len(flagged & injected_set),
+                 "true_rejected": len(flagged - injected_set), "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
+                 "gtsam_true_rejected": len(gtsam_flagged - injected_set),
+                 "clean_error_at_solution": clean.error(robust.values()),
+                 "gtsam_clean_error_at_solution": float(nl.error(theirs)), "clean_final_error": ours})
+    return rows
+
+
+def run(sizes=SIZES, pose_graphs: bool = True) -> list[dict]:
+    rows = tracking_rows(sizes)
+    if pose_graphs:
+        rows += pose_graph_rows()
     return rows

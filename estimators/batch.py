@@ -51,6 +51,7 @@ from manipgraph.graph import Graph, Step, value_at, whitened_chi2
 
 Method = Literal["lm", "gauss_newton", "dogleg", "gnc"]
 _METHODS = ("lm", "gauss_newton", "dogleg", "gnc")
+GNC_MU_MIN = 1e-6  # floor of the first μ (GncOptimizer::initializeMu)
 GNC_MU_STEP = 1.4  # gtsam.GncParams' default μ factor per outer iteration
 GNC_COST_TOL = 1e-5  # relative change of the weighted cost that ends GNC (GncParams.relativeCostTol)
 GNC_WEIGHTS_TOL = 1e-4  # weights within this of 0 or 1 count as binary (GncParams.weightsTol)
@@ -210,9 +211,11 @@ class BatchSmoother:
                       if f.family not in self.known_inliers and indices[j] not in self.known_inliers]
         base = [nl.at(i) for i in range(nl.size())]
         cbar2 = {i: float(scipy.stats.chi2.ppf(self.gnc_inlier_probability, base[i].dim())) for i in candidates}
-        # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu), weights from the current solution
+        # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu, floored at 1e-6), weights from
+        # the current solution, and every inner solve from the initial values again (GncOptimizer::optimize): a
+        # warm start from the non-robust optimum, already bent towards the outliers, rejects true loop closures
         worst = max((whitened_chi2(base[i], values) / cbar2[i] for i in candidates), default=0.0)
-        mu = 1.0 / (2.0 * worst - 1.0) if worst > 1.0 else np.inf
+        mu = max(1.0 / (2.0 * worst - 1.0), GNC_MU_MIN) if worst > 1.0 else np.inf
         current = self._lm(nl, values)
         weights = {i: 1.0 for i in candidates}
         iterations, previous = 0, np.inf
@@ -230,7 +233,7 @@ class BatchSmoother:
                     weighted.add(f)
                 elif w > 0.0:
                     weighted.add(_weighted(f, w, dims))
-            current = self._lm(weighted, current)
+            current = self._lm(weighted, values)
             cost = weighted.error(current)
             binary = all(min(w, 1.0 - w) < GNC_WEIGHTS_TOL for w in weights.values())
             if binary or abs(previous - cost) <= GNC_COST_TOL * max(cost, np.finfo(float).tiny):

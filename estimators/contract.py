@@ -128,3 +128,23 @@ class Admission:
             raise EstimationError(rejection.message + " (on_bad_factor='raise')")
         self.rejected.append(rejection)
         return False
+
+
+# How far a Python factor's variables may move, in its own whitened units, before the tracker linearises it
+# again: one σ of what this factor resolves, per direction it observes (see whitened_shift).
+RELINEARIZE_SIGMA = 1.0
+
+
+def tangent_delta(a, b) -> np.ndarray:
+    """``b ⊖ a`` in the tangent space of ``a`` (``localCoordinates`` for a manifold value, ``b − a`` otherwise)."""
+    if hasattr(a, "localCoordinates"):
+        return np.asarray(a.localCoordinates(b), dtype=float)
+    return np.atleast_1d(np.asarray(b, dtype=float) - np.asarray(a, dtype=float))
+
+
+def whitened_shift(A: np.ndarray, linpoint: tuple, current: tuple) -> float:
+    """``‖A δ‖``: how much a factor's whitened residual predicts the move ``δ`` of its variables from the
+    linearisation point to ``current`` changes it — the move measured in σ of what the factor itself observes,
+    per direction (a direction the factor does not see costs nothing; a tightly measured one costs a lot)."""
+    delta = np.concatenate([tangent_delta(a, b) for a, b in zip(linpoint, current)])
+    return float(np.linalg.norm(A @ delta))

@@ -32,6 +32,7 @@ report's ``solver["fallback"]`` say when and why.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import gtsam
@@ -39,11 +40,19 @@ import numpy as np
 
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.estimators.batch import BatchSmoother
-from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
+from manipgraph.estimators.contract import (
+    RELINEARIZE_SIGMA,
+    UPDATE_ERRORS,
+    Admission,
+    BadFactorPolicy,
+    calculate_estimate,
+    check_step,
+    whitened_shift,
+)
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import translate
 from manipgraph.factor import Factor
-from manipgraph.graph import Graph, Step, value_kind
+from manipgraph.graph import Graph, Step, value_at, value_kind
 
 
 class FixedLagTracker:
@@ -51,7 +60,18 @@ class FixedLagTracker:
 
     def __init__(self, lag: float, *, backend: Literal["incremental", "batch"] = "incremental",
                  persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3,
+                 relinearize_sigma: float = RELINEARIZE_SIGMA, linearize_python: Literal["tracker", "smoother"] = "tracker",
                  on_bad_factor: BadFactorPolicy = "reject"):
+        """``relinearize_threshold`` is GTSAM's for the built-in factors.  With the incremental backend a Python
+        factor enters as its linearisation (``gtsam.LinearContainerFactor``, moved to first order in C++) and is
+        linearised again by the tracker once its variables have moved by more than ``relinearize_sigma`` σ of
+        what it observes (:func:`~manipgraph.estimators.contract.whitened_shift`): inside the smoother every
+        update would re-evaluate every Python factor of the window (×8 the cost of a step on the rubiks-like
+        workload, docs/estimators.md); ``linearize_python="smoother"`` leaves them inside it."""
+        if linearize_python not in ("tracker", "smoother"):
+            raise ConfigError(f"linearize_python: must be 'tracker' or 'smoother', got {linearize_python!r}")
+        if not (np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):
+            raise ConfigError(f"relinearize_sigma: must be a number ≥ 0, got {relinearize_sigma!r}")
         if not (np.isfinite(lag) and lag > 0):
             raise ConfigError(f"lag: must be a positive number of seconds, got {lag!r}")
         if backend == "incremental":
@@ -76,6 +96,9 @@ class FixedLagTracker:
         self._history: list[Factor] = []  # every accepted factor, for smooth()
         self._history_initial: dict[int, object] = {}  # every variable's initial value
         self._left: dict[int, object] = {}  # marginalised key → its estimate when it left the window
+        self._sigma = float(relinearize_sigma)
+        self._proxy = linearize_python == "tracker"
+        self._linearised: dict[int, _Proxy] = {}  # slot in the smoother → a Python factor held as its linearisation
         self._step = 0
         self._revision = 0
 
@@ -96,19 +119,32 @@ class FixedLagTracker:
         kinds = {**self._kinds, **{k: value_kind(v) for k, v in step.values.items()}}
         accepted = []
         for f in step.factors:
-            reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds,
-                                           f" (it left the {self.lag} s window)") or Admission.evaluate(f, theta, kinds)
+            reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds, f" (it left the {self.lag} s window)")
+            if reason is None and not (self._proxied() and isinstance(f.factor, gtsam.CustomFactor)):
+                reason = Admission.evaluate(f, theta, kinds)  # a Python factor is checked once, by its linearisation
             if self._admission.verdict(self._step, f, reason):
                 accepted.append(f)
         horizon = float(step.stamp) - self.lag
         for k, stamp in self._window.items():  # leaving the window with this update: keep their last estimate
             if stamp < horizon and k not in self.persistent:
                 self._left[k] = calculate_estimate(self._smoother, k, self._kinds[k])
+        proxied = self._proxied()
+        entries = [self._insertion(f, theta, kinds) if proxied else f.factor for f in accepted]
+        keep = [(f, e) for f, e in zip(accepted, entries)
+                if not isinstance(e, str) or self._admission.verdict(self._step, f, e)]
+        accepted = [f for f, _ in keep]
+        swaps = self._moved(kinds) if proxied else []
+        items = [e for _, e in keep] + [p for _, p in swaps]
         try:
-            self._smoother.update(*self._update_args(step, accepted))
+            graph, new, stamps = self._update_args(step, accepted, [e.inserted if isinstance(e, _Proxy) else e
+                                                                    for e in items])
+            self._smoother.update(graph, new, stamps, [slot for slot, _ in swaps])
+            if proxied:
+                self._hold(items, [slot for slot, _ in swaps])
         except UPDATE_ERRORS as exc:
             if self.backend != "incremental":
                 raise translate(exc, f"fixed-lag (batch) update at step {self._step}") from None
+            self._linearised.clear()
             accepted = self._fall_back(exc, step, accepted, theta)
         used = {k for f in accepted for k in f.keys}
         self._kinds.update({k: value_kind(v) for k, v in step.values.items() if k in used})
@@ -119,6 +155,7 @@ class FixedLagTracker:
         self._window = {k: s for k, s in self._window.items() if s >= horizon or k in self.persistent}
         self._initial = {k: v for k, v in self._initial.items() if k in self._window}
         self._recent = [f for f in self._recent + accepted if all(k in self._window for k in f.keys)]
+        self._linearised = {i: p for i, p in self._linearised.items() if all(k in self._window for k in p.factor.keys)}
         self._step += 1
         self._revision += 1
         self._last_stamp = float(step.stamp)
@@ -178,11 +215,54 @@ class FixedLagTracker:
         stamps.update({k: float(step.stamp) for k in self.persistent if k in self._window or k in stamps})
         return stamps
 
-    def _update_args(self, step: Step, accepted: list[Factor]):
-        """``(factors, new values, stamps)`` of one smoother update with the step's accepted factors."""
+    def _proxied(self) -> bool:
+        """Whether the tracker linearises the Python factors (incremental backend, ``linearize_python="tracker"``)."""
+        return self._proxy and self.backend == "incremental"
+
+    def _insertion(self, f: Factor, theta: gtsam.Values, kinds: dict[int, str]):
+        """What the incremental smoother gets for ``f``: a built-in factor itself, a Python factor as its checked
+        linearisation at ``theta`` (:class:`_Proxy`), or the reason that linearisation failed."""
+        if not isinstance(f.factor, gtsam.CustomFactor):
+            return f.factor
+        point = gtsam.Values()
+        for k in f.keys:
+            point.insert(k, value_at(theta, k, kinds[k]))
+        linear, reason = Admission.linearize(f, point)
+        return reason if reason is not None else _Proxy.at(f, linear, point, kinds)
+
+    def _moved(self, kinds: dict[int, str]) -> list[tuple[int, _Proxy]]:
+        """``(slot, fresh linearisation)`` of each held Python factor whose variables have moved by more than
+        ``relinearize_sigma`` of its own σ since it was linearised."""
+        out = []
+        for slot, p in self._linearised.items():
+            current = tuple(calculate_estimate(self._smoother, k, kinds[k]) for k in p.factor.keys)
+            if whitened_shift(p.A, p.linpoint, current) <= self._sigma:
+                continue
+            point = gtsam.Values()
+            for k, v in zip(p.factor.keys, current):
+                point.insert(k, v)
+            linear, reason = Admission.linearize(p.factor, point)
+            if reason is None:
+                out.append((slot, _Proxy.at(p.factor, linear, point, kinds)))
+            else:  # keeps its last linearisation; reported (or raised) by the policy
+                self._admission.verdict(self._step, p.factor, f"relinearisation failed, kept its last "
+                                                              f"linearisation: {reason}")
+        return out
+
+    def _hold(self, items: list, removed: list[int]) -> None:
+        """Record the smoother slots of the Python factors' linearisations just inserted."""
+        for slot in removed:
+            self._linearised.pop(slot)
+        for e, slot in zip(items, self._smoother.getISAM2Result().getNewFactorsIndices()):
+            if isinstance(e, _Proxy):
+                self._linearised[slot] = e
+
+    def _update_args(self, step: Step, accepted: list[Factor], inserted: list | None = None):
+        """``(factors, new values, stamps)`` of one smoother update with the step's accepted factors (or what is
+        ``inserted`` for them)."""
         graph = gtsam.NonlinearFactorGraph()
-        for f in accepted:
-            graph.add(f.factor)
+        for g in ([f.factor for f in accepted] if inserted is None else inserted):
+            graph.add(g)
         used = {k for f in accepted for k in f.keys}
         new = gtsam.Values()
         for k, v in step.values.items():
@@ -220,6 +300,21 @@ class FixedLagTracker:
                     self._admission.verdict(self._step, f, "evaluation failed inside the smoother update and again "
                                                            "after the fallback to the batch smoother")
                 accepted = [f for f in accepted if f not in failing]
+
+
+@dataclass(frozen=True)
+class _Proxy:
+    """A Python factor held by the smoother as its linearisation at ``linpoint`` (whitened Jacobian ``A``)."""
+
+    factor: Factor
+    inserted: gtsam.LinearContainerFactor
+    linpoint: tuple
+    A: np.ndarray
+
+    @staticmethod
+    def at(f: Factor, linear: gtsam.GaussianFactor, point: gtsam.Values, kinds: dict[int, str]) -> _Proxy:
+        return _Proxy(f, gtsam.LinearContainerFactor(linear, point), tuple(value_at(point, k, kinds[k]) for k in f.keys),
+                      linear.jacobian()[0])
 
 
 def _first_line(exc: BaseException) -> str:
