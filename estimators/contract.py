@@ -130,9 +130,14 @@ class Admission:
         return False
 
 
-# How far a Python factor's variables may move, in its own whitened units, before the tracker linearises it
-# again: one σ of what this factor resolves, per direction it observes (see whitened_shift).
-RELINEARIZE_SIGMA = 1.0
+# How far a Python factor's variables may move, in its own whitened units, before a tracker linearises it
+# again (see whitened_shift): 0.1 σ of what the factor resolves, per direction it observes — on the
+# rubiks-like workload the iSAM2 tracker's online estimate then stays within 0.06 σ of the batch optimum
+# at every pose (0.15 σ with 1 σ), docs/estimators.md.
+RELINEARIZE_SIGMA = 0.1
+# The fixed-lag tracker's default: 1 σ, half the Python evaluations per step; within the window its estimate
+# of the newest pose matches the full smoother to 0.15 σ (tests/estimators/test_fixed_lag.py).
+FIXED_LAG_RELINEARIZE_SIGMA = 1.0
 
 
 def tangent_delta(a, b) -> np.ndarray:

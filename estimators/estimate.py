@@ -123,6 +123,20 @@ class Estimate:
             self._check(k)
         return np.asarray(self._joint(keys), dtype=float)
 
+    def in_hand(self, gripper: int, obj: int) -> tuple[gtsam.Pose3, np.ndarray]:
+        """The object pose in the holding gripper, ``G_T_O = W_T_G⁻¹ W_T_O`` (``H(t) = G(t)⁻¹ X(t)`` of the keys
+        table), with its 6×6 covariance in the body frame of ``G_T_O`` ([ω; v]).  The covariance is propagated
+        from the *joint* marginal of ``gripper`` and ``obj`` — the two are correlated through the kinematic and
+        contact factors, and their separate marginals would overstate the in-hand uncertainty — with the
+        first-order map of right perturbations ``ξ_H = −Ad(G_T_O⁻¹) ξ_G + ξ_X`` (Solà et al., "A micro Lie theory
+        for state estimation in robotics", eqs. 59–60)."""
+        W_T_G, W_T_O = self.pose(gripper), self.pose(obj)
+        G_T_O = W_T_G.between(W_T_O)
+        J = np.hstack([-G_T_O.inverse().AdjointMap(), np.eye(6)])
+        P = self.joint_covariance([gripper, obj])
+        cov = J @ P @ J.T
+        return G_T_O, (cov + cov.T) / 2
+
     def values(self, keys: Sequence[int] | None = None) -> gtsam.Values:
         """The estimated values (all keys, or ``keys``) as a gtsam.Values."""
         out = gtsam.Values()

@@ -41,7 +41,7 @@ import numpy as np
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.estimators.batch import BatchSmoother
 from manipgraph.estimators.contract import (
-    RELINEARIZE_SIGMA,
+    FIXED_LAG_RELINEARIZE_SIGMA,
     UPDATE_ERRORS,
     Admission,
     BadFactorPolicy,
@@ -60,7 +60,7 @@ class FixedLagTracker:
 
     def __init__(self, lag: float, *, backend: Literal["incremental", "batch"] = "incremental",
                  persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3,
-                 relinearize_sigma: float = RELINEARIZE_SIGMA, linearize_python: Literal["tracker", "smoother"] = "tracker",
+                 relinearize_sigma: float = FIXED_LAG_RELINEARIZE_SIGMA, linearize_python: Literal["tracker", "smoother"] = "tracker",
                  on_bad_factor: BadFactorPolicy = "reject"):
         """``relinearize_threshold`` is GTSAM's for the built-in factors.  With the incremental backend a Python
         factor enters as its linearisation (``gtsam.LinearContainerFactor``, moved to first order in C++) and is

@@ -69,7 +69,15 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import ConfigError
-from manipgraph.estimators.contract import UPDATE_ERRORS, Admission, BadFactorPolicy, calculate_estimate, check_step
+from manipgraph.estimators.contract import (
+    RELINEARIZE_SIGMA,
+    UPDATE_ERRORS,
+    Admission,
+    BadFactorPolicy,
+    calculate_estimate,
+    check_step,
+    whitened_shift,
+)
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
 from manipgraph.factor import Factor
@@ -83,6 +91,7 @@ class _Held:
     factor: Factor
     inserted: gtsam.NonlinearFactor  # the factor itself, or its linearisation (a LinearContainerFactor)
     linpoint: tuple | None = None  # values of its keys where ``inserted`` was linearised; None: iSAM2 linearises it
+    A: np.ndarray | None = None  # whitened Jacobian of that linearisation
     slot: int = -1  # index among iSAM2's factors
 
 
@@ -109,17 +118,6 @@ class _Points:
         return self._sets[keys]
 
 
-def _moved(a, b, threshold: tuple[float, float]) -> bool:
-    """Whether the change from value ``a`` to ``b`` exceeds ``(rotation, translation)`` thresholds in any tangent
-    component (rotation components of a Pose3 / Rot3 against the first, all others against the second)."""
-    if isinstance(a, gtsam.Pose3):  # plain floats: a dozen numpy calls per check cost more than the update
-        w0, w1, w2, v0, v1, v2 = a.localCoordinates(b).tolist()
-        return max(abs(w0), abs(w1), abs(w2)) > threshold[0] or max(abs(v0), abs(v1), abs(v2)) > threshold[1]
-    if isinstance(a, gtsam.Rot3):
-        return max(map(abs, a.localCoordinates(b).tolist())) > threshold[0]
-    return bool(np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)).max() > threshold[1])
-
-
 def _threshold_pair(value) -> np.ndarray:
     """``relinearize_threshold`` as ``[rotation, translation]``."""
     try:
@@ -138,7 +136,7 @@ class IncrementalTracker:
     def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
                  partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
-                 on_bad_factor: BadFactorPolicy = "reject"):
+                 relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject"):
         """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
         pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
         1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
@@ -160,6 +158,8 @@ class IncrementalTracker:
         one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
         (threshold 0: every clique) picks up."""
         threshold = _threshold_pair(relinearize_threshold)
+        if not (isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):
+            raise ConfigError(f"relinearize_sigma: must be a number ≥ 0, got {relinearize_sigma!r}")
         for name, skip in (("relinearize_skip", relinearize_skip), ("python_relinearize_skip", python_relinearize_skip)):
             if isinstance(skip, bool) or not (isinstance(skip, int) and skip >= 1):
                 raise ConfigError(f"{name}: must be an int ≥ 1, got {skip!r}")
@@ -172,13 +172,13 @@ class IncrementalTracker:
         gn = gtsam.ISAM2GaussNewtonParams()
         gn.setWildfireThreshold(wildfire_threshold)
         self._params.setOptimizationParams(gn)
-        self._threshold, self._skip = (float(threshold[0]), float(threshold[1])), python_relinearize_skip
+        self._sigma, self._skip = float(relinearize_sigma), python_relinearize_skip
         self._proxy = linearize_python == "tracker"
         self._isam = gtsam.ISAM2(self._params)
         self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order
         self._next_id = 0
         self._by_key: dict[int, set[int]] = {}  # key → ids of the held linearised Python factors on it
-        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple]] = {}  # relinearised, for the next update
+        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple, np.ndarray]] = {}  # relinearised, for the next update
         self._drops: set[int] = set()  # failed to relinearise: removed with the next update
         self._marked: set[int] = set()  # keys iSAM2 marked since the last relinearisation check
         self._initial = gtsam.Values()  # initial value of every inserted variable
@@ -219,7 +219,7 @@ class IncrementalTracker:
         """Relinearise everything and iterate until the update changes no variable by more than ``tol``."""
         for _ in range(iterations):
             estimate = self._isam.calculateEstimate()
-            stale = self._relinearize(self._proxies(), (max(self._threshold[0], tol), max(self._threshold[1], tol)), estimate)
+            stale = self._relinearize(self._proxies(), tol, estimate)
             self._run_update([], gtsam.Values(), force_relinearize=True)
             delta = np.asarray(self._isam.getDelta().vector())
             if not stale and (delta.size == 0 or float(np.max(np.abs(delta))) < tol):
@@ -264,7 +264,8 @@ class IncrementalTracker:
         if reason is not None:
             return self._reject(f, reason)
         if self._proxy:
-            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys))
+            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys),
+                         linear.jacobian()[0])
         return _Held(f, f.factor)
 
     def _reject(self, f: Factor, reason: str) -> None:
@@ -287,7 +288,7 @@ class IncrementalTracker:
         self._kinds.update(kinds)
         self._revision += 1
         if self._proxy and self._updates % self._skip == 0:
-            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._threshold)
+            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._sigma)
             self._marked.clear()
 
     def _run_update(self, accepted: list[_Held], new_values: gtsam.Values, *, force_relinearize: bool = False) -> None:
@@ -297,7 +298,7 @@ class IncrementalTracker:
         graph = gtsam.NonlinearFactorGraph()
         for h in accepted:
             graph.add(h.inserted)
-        for _, (factor, _) in swaps:
+        for _, (factor, _, _) in swaps:
             graph.add(factor)
         remove = [self._held[i].slot for i, _ in swaps] + [self._held[i].slot for i in self._drops]
         result = self._isam.update(graph, new_values, remove, None, None, None, force_relinearize)
@@ -305,8 +306,8 @@ class IncrementalTracker:
         for h, slot in zip(accepted, slots):
             h.slot = slot
             self._hold(h)
-        for (i, (factor, point)), slot in zip(swaps, slots[len(accepted):]):
-            self._held[i].inserted, self._held[i].linpoint, self._held[i].slot = factor, point, slot
+        for (i, (factor, point, A)), slot in zip(swaps, slots[len(accepted):]):
+            self._held[i].inserted, self._held[i].linpoint, self._held[i].A, self._held[i].slot = factor, point, A, slot
         for i in self._drops:
             self._release(i)
         self._swaps.clear()
@@ -330,20 +331,21 @@ class IncrementalTracker:
     def _proxies(self) -> set[int]:
         return {i for i, h in self._held.items() if h.linpoint is not None}
 
-    def _relinearize(self, ids, threshold: tuple[float, float], estimate: gtsam.Values | None = None) -> int:
+    def _relinearize(self, ids, sigma: float, estimate: gtsam.Values | None = None) -> int:
         """Queue a fresh linearisation of each linearised Python factor in ``ids`` whose variables have moved by
-        more than ``threshold`` (see :func:`_moved`) since it was linearised; returns how many."""
+        more than ``sigma`` of its own σ since it was linearised (:func:`whitened_shift`); returns how many."""
         points = _Points(self._estimate_of if estimate is None else lambda k: value_at(estimate, k, self._kinds[k]))
         queued = 0
         for i in ids:
             h = self._held[i]
-            linpoint = self._swaps[i][1] if i in self._swaps else h.linpoint
-            if not any(_moved(a, points.value(k), threshold) for k, a in zip(h.factor.keys, linpoint)):
-                continue
+            linpoint, A = self._swaps[i][1:] if i in self._swaps else (h.linpoint, h.A)
+            if sigma > 0 and whitened_shift(A, linpoint, tuple(points.value(k) for k in h.factor.keys)) <= sigma:
+                continue  # (sigma 0: every factor iSAM2 marked is linearised again — exact Gauss–Newton)
             point = points.of(h.factor.keys)
             linear, reason = Admission.linearize(h.factor, point)
             if reason is None:
-                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys))
+                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys),
+                                  linear.jacobian()[0])
             else:
                 self._swaps.pop(i, None)
                 self._drops.add(i)
@@ -389,8 +391,8 @@ class IncrementalTracker:
         """A fresh iSAM2 from the kept factors and initial values (the old object is corrupt)."""
         self.rebuilds += 1
         self._isam = gtsam.ISAM2(self._params)
-        for i, (factor, point) in self._swaps.items():
-            self._held[i].inserted, self._held[i].linpoint = factor, point
+        for i, (factor, point, A) in self._swaps.items():
+            self._held[i].inserted, self._held[i].linpoint, self._held[i].A = factor, point, A
         for i in self._drops:
             self._release(i)
         self._swaps.clear()

@@ -20,7 +20,7 @@ CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-
 
 
 def exact_tracker():
-    return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0)
+    return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, relinearize_sigma=0.0)
 
 
 def max_pose_gap(a, b, keys):
@@ -75,7 +75,8 @@ def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_ru
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
     bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
-    tracker = IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, linearize_python=mode)
+    tracker = IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, relinearize_sigma=0.0,
+                                 linearize_python=mode)
     for t, step in enumerate(pb.steps):
         if t == 6:
             step = Step(list(step.factors) + [bad], step.values, step.stamp)
@@ -130,7 +131,8 @@ def test_configuration_is_validated():
 
 def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_isam2():
     """linearize_python="tracker" evaluates a Python factor on a Values of its own keys (iSAM2 hands its whole
-    linearisation point to every evaluation, copied), and relinearises it when plain iSAM2 would."""
+    linearisation point to every evaluation, copied), and its estimate is as close to the batch optimum as
+    plain iSAM2's."""
     pb = tracking_problem(40, 3, contacts_per_finger=3, tof_beams=2)
     batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     seen = {"tracker": [], "isam2": []}
@@ -150,5 +152,5 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
         return max(np.max(np.abs(se3.local(a.pose(k), b.pose(k))) / np.sqrt(np.diag(batch.covariance(k))))
                    for k in pb.object_keys)
 
-    assert gap(estimates["tracker"], estimates["isam2"]) < 0.05
+    # relinearised by its own σ (relinearize_sigma), not iSAM2's threshold: as close to the batch optimum
     assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["isam2"], batch) < 0.1
