@@ -3,15 +3,14 @@
 One :meth:`IncrementalTracker.update` per manipulation step or sensor frame.
 
 **Validation.**  Every factor is checked in Python before it reaches
-``ISAM2.update``, once: its keys exist or are inserted by the step; a Python
-factor (``gtsam.CustomFactor``) is linearised at the step's linearisation
-point — the wrapper of :func:`manipgraph.factors.base.custom_factor` raises
-on a residual of the wrong shape or with NaN/inf, and the whitened Jacobian
-is checked here for one column per tangent dimension and finiteness (raw
-CustomFactors included) — and a built-in factor's error must be finite
-there.  A factor that fails is rejected and reported
-(:class:`~manipgraph.estimators.estimate.Rejection`) while the step goes on
-without it.
+``ISAM2.update``, once, by the estimators' one bad-factor policy
+(:mod:`manipgraph.estimators.contract`): its keys exist or are inserted by
+the step, its values have the type it expects, a Python factor
+(``gtsam.CustomFactor``) linearises at the step's linearisation point to a
+finite whitened system with one Jacobian column per tangent dimension, a
+built-in factor's error is finite there.  A factor that fails is rejected
+and reported (:class:`~manipgraph.estimators.estimate.Rejection`) while the
+step goes on without it, or raises with ``on_bad_factor="raise"``.
 
 **Python factors are linearised by the tracker** (``linearize_python="tracker"``).
 pybind11 hands a CustomFactor's callback a *copy* of the Values it is
@@ -25,8 +24,11 @@ linearisation, evaluated on a Values that holds only its own keys — which
 iSAM2 moves to first order in C++.  After every update the tracker looks at
 the Python factors on the variables iSAM2 just re-eliminated or relinearised
 (``ISAM2Result.getMarkedKeys``); those whose variables have moved by more
-than ``relinearize_threshold`` from where they were linearised are linearised
-again at the current estimate and swapped in with the next update (every
+than ``relinearize_sigma`` of the factor's own σ from where they were
+linearised (:func:`~manipgraph.estimators.contract.whitened_shift`: the move
+weighed by the information the factor carries, per variable and direction —
+a tactile patch that resolves 20 µm is relinearised after a few µm, a loose
+factor after millimetres) are linearised again at the current estimate and swapped in with the next update (every
 ``python_relinearize_skip`` updates; iSAM2 checks its built-in factors every
 ``relinearize_skip``).  :meth:`refine` swaps at once and iterates.
 ``linearize_python="isam2"`` leaves the CustomFactors inside iSAM2 (plain
@@ -137,12 +139,10 @@ class IncrementalTracker:
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
                  partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
                  relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject"):
-        """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
-        pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
-        1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
-        scalar 0.01 would relinearise for a 0.3 mm displacement of a point 3 cm away: on the rubiks-like
-        workload ×2.7 the Python evaluations per step, for an online estimate within 0.32 instead of 0.07
-        marginal σ of the batch optimum); built-in factors, relinearised in C++, use the smaller of the two.
+        """``relinearize_sigma`` (default 0.1) is how far, in σ of what a Python factor observes, its variables
+        may move before the tracker linearises it again (module docstring); 0 relinearises every factor iSAM2
+        marked.  ``relinearize_threshold`` is iSAM2's own for the built-in factors (one value for every tangent
+        component or a ``(rotation rad, translation m)`` pair, of which iSAM2 takes the smaller).
         ``relinearize_skip`` is the number of updates between iSAM2's own relinearisation checks
         (``ISAM2Params.relinearizeSkip``; GTSAM's default 10, as in the iSAM2 paper's experiments): a check
         relinearises every built-in factor on a variable beyond the threshold and re-eliminates the tree from
@@ -150,8 +150,9 @@ class IncrementalTracker:
         workload.  ``python_relinearize_skip`` is the same period for the tracker's check of its linearised
         Python factors (default every update: it looks only at the variables iSAM2 just touched, and a
         check that waits 10 updates gathers them into one step that costs ×4 a plain one).
-        ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact Gauss–Newton
-        (then :meth:`refine` converges to the batch solution).  ``partial_relinearization_check`` (default on) looks for
+        ``relinearize_sigma`` / ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact
+        Gauss–Newton (then :meth:`refine` converges to the batch solution; with the defaults it ends within
+        ~0.01 σ of it, the wildfire threshold's partial back-substitution).  ``partial_relinearization_check`` (default on) looks for
         variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
         (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
         every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
@@ -216,7 +217,8 @@ class IncrementalTracker:
         return self.estimate()
 
     def refine(self, iterations: int = 10, tol: float = 1e-10) -> Estimate:
-        """Relinearise everything and iterate until the update changes no variable by more than ``tol``."""
+        """Relinearise every Python factor that moved by more than ``tol`` σ (whitened) and every built-in one,
+        and iterate until the update changes no variable by more than ``tol``."""
         for _ in range(iterations):
             estimate = self._isam.calculateEstimate()
             stale = self._relinearize(self._proxies(), tol, estimate)
