@@ -9,7 +9,7 @@ DEBS    := libusb-1.0-0 libgl1 libegl1
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT     ?= bench.json
 
-.PHONY: setup demo test test-all bench bench-json clean
+.PHONY: setup demo test test-all lint bench bench-quick bench-json clean
 
 setup: $(STAMP)
 
@@ -31,6 +31,12 @@ test: setup
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m ''
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench-quick: setup
+	$(BIN)/python -m benchmarks --quick
 
 bench: setup
 	$(BIN)/python -m benchmarks

@@ -1,10 +1,11 @@
-"""Run the benchmarks: ``python -m benchmarks [--only SUBSTRING] [--json PATH]``.
+"""Run the benchmarks: ``python -m benchmarks [--quick] [--only SUBSTRING] [--json PATH]``.
 
 Every ``benchmarks/bench_*.py`` module exposes ``run() -> list[dict]``; each row
 holds ``name, value, unit, baseline, baseline_value, ratio`` — a figure and the
 baseline it was measured against in the same run (``ratio`` > 1: better than the
 baseline).  A module that raises is reported and the others still run; the exit
-status is then 1.
+status is then 1.  ``--quick`` calls ``run(quick=True)``: every module once with tiny sizes, a smoke
+test that every benchmark can start (``.ci/run`` runs it; its numbers mean nothing).
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ def discover(only: str | None = None) -> list[str]:
     return [f"benchmarks.{n}" for n in names if only is None or only in n]
 
 
-def run_module(module_name: str) -> list[dict]:
-    rows = importlib.import_module(module_name).run()
+def run_module(module_name: str, quick: bool = False) -> list[dict]:
+    rows = importlib.import_module(module_name).run(quick=quick)
     for i, row in enumerate(rows):
         missing = [k for k in KEYS if k not in row]
         if missing:
@@ -55,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     parser.add_argument("--only", metavar="SUBSTRING", help="run only modules whose name contains SUBSTRING")
     parser.add_argument("--json", metavar="PATH", type=Path, help="also write the rows to PATH as JSON")
+    parser.add_argument("--quick", action="store_true", help="every module once with tiny sizes (a smoke test)")
     args = parser.parse_args(argv)
     console = make_console()
     modules = discover(args.only)
@@ -65,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in modules:
         start = time.perf_counter()
         try:
-            rows.extend(run_module(name))
+            rows.extend(run_module(name, args.quick))
         except Exception:  # report and keep going: one broken module must not hide the others
             failed.append(name)
             console.print(f"[red]{name} failed[/red]\n{traceback.format_exc()}")

@@ -59,7 +59,8 @@ def _batch_resolve(steps, n: int) -> float:
     return MS * float(np.median(step_latencies(smoother, steps[n - BATCH_SAMPLES:n])))
 
 
-def run(sizes=SIZES) -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    sizes = (20, 50) if quick else SIZES
     problem = tracking_problem(max(sizes), seed=0, contacts_per_finger=3, tof_beams=3, vision_every=None)
     steps = problem.steps
     isam = step_latencies(IncrementalTracker(), steps)
@@ -90,7 +91,7 @@ def run(sizes=SIZES) -> list[dict]:
                 rows.append(row(f"fixed-lag {label} (5 s) per-step p95 @ {n} steps", p95, "ms",
                                 f"isam2 median @ {n} steps", ref, lower_is_better=True))
     short = steps[:FILTER_STEPS]
-    ref = MS * float(np.median(isam[:FILTER_STEPS]))
+    ref = MS * float(np.median(isam[:FILTER_STEPS]))  # (fewer steps when quick: the problem is shorter)
     for label, est in (("EKF", FilterBaseline("ekf", persistent=[C(0)])), ("UKF", FilterBaseline("ukf", persistent=[C(0)]))):
         rows.append(row(f"{label} per-step median @ {FILTER_STEPS} steps",
                         MS * float(np.median(step_latencies(est, short))), "ms", f"isam2 median @ {FILTER_STEPS} steps",

@@ -24,7 +24,8 @@ N_POINTS, N_BEAMS, FREE_SAMPLES = 1000, 50, 4
 REPEATS, LOOP_REPEATS = 31, 5
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    repeats, loop_repeats = (2, 1) if quick else (REPEATS, LOOP_REPEATS)
     cube = mg.objects.get("rubiks_cube")
     rng = np.random.default_rng(0)
     W_T_G, W_T_O = se3.expmap([0.2, -0.1, 0.4, 0.3, 0.1, 0.5]), se3.expmap([0.1, 0.3, -0.2, 0.32, 0.12, 0.45])
@@ -41,14 +42,14 @@ def run() -> list[dict]:
     per_point = gtsam.NonlinearFactorGraph()
     for p in p_S:
         per_point.add(tactile_contact(G(0), X(0), ContactPoints(p_S=p[None], sigma=2e-4), cube, mount=G_T_S).factor)
-    t_patch = median_time(lambda: patch.linearize(values), REPEATS, inner=50)
-    t_loop = median_time(lambda: per_point.linearize(values), LOOP_REPEATS)
+    t_patch = median_time(lambda: patch.linearize(values), repeats, inner=50)
+    t_loop = median_time(lambda: per_point.linearize(values), loop_repeats)
     rows.append(row(f"tactile patch linearize, {N_POINTS} points (Huber IRLS)", t_patch * 1e6, "µs",
                     f"{N_POINTS} one-point CustomFactors, graph linearize", t_loop * 1e6, lower_is_better=True))
 
     chain = SensorChain("bench", G(0), X(0), G_T_S)
     q_O = SensorPoints(p_S).in_object(chain.frames(values))
-    t_sdf = median_time(lambda: cube.sdf_and_gradient(q_O), REPEATS, inner=50)
+    t_sdf = median_time(lambda: cube.sdf_and_gradient(q_O), repeats, inner=50)
     rows.append(row(f"SDF query (sdf_and_gradient) of the same {N_POINTS} points", t_sdf * 1e6, "µs",
                     "tactile patch linearize (above)", t_patch * 1e6, lower_is_better=True))
 
@@ -60,8 +61,8 @@ def run() -> list[dict]:
                              range=beams.range[i:i + 1], returned=beams.returned[i:i + 1], sigma=beams.sigma,
                              max_range=beams.max_range)
         per_beam.add(proximity_range(G(0), X(0), one, cube, mount=G_T_S, free_samples=FREE_SAMPLES).factor)
-    t_prox = median_time(lambda: prox.linearize(values), REPEATS, inner=50)
-    t_beams = median_time(lambda: per_beam.linearize(values), REPEATS, inner=5)
+    t_prox = median_time(lambda: prox.linearize(values), repeats, inner=50)
+    t_beams = median_time(lambda: per_beam.linearize(values), repeats, inner=5)
     rows.append(row(f"proximity linearize, {N_BEAMS} beams × (hit + {FREE_SAMPLES} free-space samples)",
                     t_prox * 1e6, "µs", f"{N_BEAMS} one-beam factors, graph linearize", t_beams * 1e6,
                     lower_is_better=True))

@@ -18,7 +18,8 @@ N_RAYS = 2000
 REPEATS, LOOP_REPEATS = 30, 5
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    repeats, loop_repeats = (2, 1) if quick else (REPEATS, LOOP_REPEATS)
     cube = mg.objects.get("rubiks_cube")
     W_T_O = se3.expmap([0.3, -0.5, 0.8, 0.5, 0.0, 0.03])
     W_T_C = se3.look_at(W_T_O.translation() + np.array([0.25, 0.15, 0.2]), W_T_O.translation())
@@ -33,18 +34,18 @@ def run() -> list[dict]:
     r_loop, _ = _per_ray_loop(kernel, values)
     if not np.allclose(r_loop, f.factor.unwhitenedError(values), atol=1e-12):
         raise AssertionError("the per-ray loop baseline does not reproduce the factor's residual")
-    t_factor = median_time(lambda: f.factor.linearize(values), REPEATS)
-    t_loop = median_time(lambda: _per_ray_loop(kernel, values), LOOP_REPEATS)
+    t_factor = median_time(lambda: f.factor.linearize(values), repeats)
+    t_loop = median_time(lambda: _per_ray_loop(kernel, values), loop_repeats)
     rows.append(row(f"silhouette linearize {N_RAYS} rays, {DEFAULT_SAMPLES} samples", t_factor * 1e3, "ms",
                     "same residual + Jacobians, per-ray Python loop", t_loop * 1e3, lower_is_better=True))
 
     obs = CentroidObservation(p_C=W_T_C.transformTo(W_T_O.translation()), covariance=np.eye(3) * 1e-6)
     det = PoseDetection(C_T_O=W_T_C.between(W_T_O), covariance=np.eye(6) * 1e-4)
     between = vision_pose(C(0), X(0), det).factor
-    t_between = median_time(lambda: between.linearize(values), REPEATS)
+    t_between = median_time(lambda: between.linearize(values), repeats)
     for n in (500, 2000):
         centroid = vision_centroid(C(0), X(0), obs, cube, n_samples=n).factor
-        t_centroid = median_time(lambda centroid=centroid: centroid.linearize(values), REPEATS)
+        t_centroid = median_time(lambda centroid=centroid: centroid.linearize(values), repeats)
         rows.append(row(f"vision centroid linearize, {n} samples", t_centroid * 1e3, "ms",
                         "vision pose (built-in BetweenFactorPose3) linearize", t_between * 1e3, lower_is_better=True))
     return rows

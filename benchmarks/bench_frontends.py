@@ -42,7 +42,8 @@ TACTILE_NOISE = 3e-5
 reg = o3d.pipelines.registration
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    repeats = 1 if quick else REPEATS
     cube = objects.get("rubiks_cube")
     can = objects.get("tomato_soup_can")
     rng = np.random.default_rng(0)
@@ -57,12 +58,12 @@ def run() -> list[dict]:
             icp = IcpRegistration(model, **kwargs)
             value, direct = _median_times(
                 lambda icp=icp, cloud=cloud, init=init, sigma=sigma: icp.register(cloud, init, sigma),
-                lambda icp=icp, cloud=cloud, init=init, sigma=sigma: _open3d_icp(icp, cloud, init, sigma), REPEATS)
+                lambda icp=icp, cloud=cloud, init=init, sigma=sigma: _open3d_icp(icp, cloud, init, sigma), repeats)
             rows.append(row(f"frontends.icp {label} ({len(cloud)} pts, {setting})", value * 1e3, "ms",
                             "open3d registration_icp + get_information_matrix", direct * 1e3, lower_is_better=True))
-    matcher = FeatureMatcher(cube, n_runs=1, ransac_iterations=30000)
+    matcher = FeatureMatcher(cube, n_runs=1, ransac_iterations=3000 if quick else 30000)
     value, direct = _median_times(lambda: matcher.match(cube_cloud, CAMERA_NOISE),
-                                  lambda: _open3d_global(matcher, cube_cloud), 3)
+                                  lambda: _open3d_global(matcher, cube_cloud), 1 if quick else 3)
     rows.append(row(f"frontends.matcher global match ({len(cube_cloud)} pts, FPFH+RANSAC+ICP)", value * 1e3, "ms",
                     "open3d FPFH + RANSAC + ICP direct", direct * 1e3, lower_is_better=True))
     return rows

@@ -14,18 +14,19 @@ BATCH_SIZES = (1, 100, 10_000)
 LOOP_CALLS = 200  # single calls timed for the baseline rate
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    sizes, loop_calls = ((1, 100), 20) if quick else (BATCH_SIZES, LOOP_CALLS)
     robot = panda()
     rng = np.random.default_rng(0)
-    Q = rng.uniform(0.9 * robot.lower, 0.9 * robot.upper, (max(BATCH_SIZES), robot.n_joints))
+    Q = rng.uniform(0.9 * robot.lower, 0.9 * robot.upper, (max(sizes), robot.n_joints))
     robot.fk_batch(Q[:10])  # warm-up (torch kernels, lazy caches)
     t0 = time.perf_counter()
-    for q in Q[:LOOP_CALLS]:
+    for q in Q[:loop_calls]:
         robot.fk(q)
-    loop_rate = LOOP_CALLS / (time.perf_counter() - t0)
+    loop_rate = loop_calls / (time.perf_counter() - t0)
     rows = []
     for label, batched in (("Pose3", robot.fk_batch), ("4x4", robot.fk_matrices)):
-        for n in BATCH_SIZES:
+        for n in sizes:
             batched(Q[:n])  # warm-up at this batch size: torch's first large allocation is several times slower
             repeats = max(3, 1000 // n)
             t0 = time.perf_counter()

@@ -25,8 +25,9 @@ N_TRIMESH = 2_000
 REPEATS = 3
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
     rows = []
+    n_fast, n_open3d, n_trimesh = (10_000, 1_000, 100) if quick else (N_FAST, N_OPEN3D, N_TRIMESH)
     for name in ("mug", "tomato_soup_can"):
         model = get(name)
         kind = "grid" if isinstance(model, MeshModel) else "analytic"
@@ -34,18 +35,18 @@ def run() -> list[dict]:
         # build it here, so that the timed queries below measure lookups only.
         grid = model.grid if kind == "grid" else None
         lo, hi = model.bounds
-        p = np.random.default_rng(0).uniform(lo - 0.02, hi + 0.02, (N_FAST, 3))
-        rate = N_FAST / _best_time(lambda model=model, p=p: model.sdf_and_gradient(p))
+        p = np.random.default_rng(0).uniform(lo - 0.02, hi + 0.02, (n_fast, 3))
+        rate = n_fast / _best_time(lambda model=model, p=p: model.sdf_and_gradient(p))
         scene = raycasting_scene(model.mesh)
-        q = o3d.core.Tensor(p[:N_OPEN3D].astype(np.float32))
-        o3d_rate = N_OPEN3D / _best_time(lambda scene=scene, q=q: scene.compute_signed_distance(q))
+        q = o3d.core.Tensor(p[:n_open3d].astype(np.float32))
+        o3d_rate = n_open3d / _best_time(lambda scene=scene, q=q: scene.compute_signed_distance(q))
         start = time.perf_counter()
-        trimesh.proximity.signed_distance(model.mesh, p[:N_TRIMESH])
-        trimesh_rate = N_TRIMESH / (time.perf_counter() - start)
+        trimesh.proximity.signed_distance(model.mesh, p[:n_trimesh])
+        trimesh_rate = n_trimesh / (time.perf_counter() - start)
         label = f"sdf.{name} {kind} sdf+gradient"
         rows.append(row(label, rate, "points/s", "open3d RaycastingScene.compute_signed_distance", o3d_rate,
                         lower_is_better=False))
-        rows.append(row(label, rate, "points/s", f"trimesh.proximity.signed_distance ({N_TRIMESH} pts)",
+        rows.append(row(label, rate, "points/s", f"trimesh.proximity.signed_distance ({n_trimesh} pts)",
                         trimesh_rate, lower_is_better=False))
         if grid is not None:
             nodes = int(np.prod(grid.shape))

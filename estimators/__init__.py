@@ -1,5 +1,5 @@
 """manipgraph.estimators — batch smoother, iSAM2 tracker, fixed-lag tracker, filter baselines,
-marginals, observability, consistency and Cramér–Rao tools (see DESIGN.md "Estimators").
+marginals, observability, consistency and Cramér–Rao tools (see docs/architecture.md "Estimators").
 
 Every estimator takes :class:`manipgraph.graph.Step` objects through ``update(step)`` and
 returns an :class:`~manipgraph.estimators.estimate.Estimate`; the batch smoother also

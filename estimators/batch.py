@@ -1,6 +1,6 @@
 """Batch smoothing of a whole sequence: Levenberg–Marquardt, Gauss–Newton, Dogleg, or GNC.
 
-The offline estimator of DESIGN.md "Estimators": every factor of the graph is
+The offline estimator of docs/architecture.md "Estimators": every factor of the graph is
 optimised jointly, which is the smoothing baseline the online trackers and
 the filters are compared against.  ``method="gnc"`` is graduated
 non-convexity (Yang et al., "Graduated Non-Convexity for Robust Spatial

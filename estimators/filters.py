@@ -1,6 +1,6 @@
 """Filter baselines on the same measurement stream: an error-state EKF and UKF (filterpy).
 
-For filter-vs-smoother studies (DESIGN.md "Estimators").  The filter state is
+For filter-vs-smoother studies (docs/architecture.md "Estimators").  The filter state is
 the set of variables of the current step (object pose, gripper pose, …) plus
 the ``persistent`` ones (calibration variables such as C(0)); at the end of a
 step every other variable is marginalised out — its filtered estimate is kept
@@ -27,7 +27,7 @@ A new variable enters with its initial value and a prior around it of the
 observability test's weak standard deviations (1 rad / 1 m) × ``new_sigma_scale``
 — broad against the measurements, so the factors, not the prior, place it;
 the UKF's small α keeps its sigma points within a few centimetres.  Between / regrasp factors then act as the
-process model.  States and measurement functions are 1-D (ENGINE_NOTES).
+process model.  States and measurement functions are 1-D (docs/engine-notes.md).
 """
 
 from __future__ import annotations

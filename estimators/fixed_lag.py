@@ -12,7 +12,7 @@ Factors are validated as in :class:`~manipgraph.estimators.incremental.Increment
 that was already marginalised cannot be added and is rejected and reported.
 
 **Fallback.**  Upstream reports crashes of the incremental smoother in some
-uses (ENGINE_NOTES), and an iSAM2 object is corrupt once ``update`` has
+uses (docs/engine-notes.md), and an iSAM2 object is corrupt once ``update`` has
 raised.  When the incremental smoother raises, the tracker therefore falls
 back to the batch one for the rest of the sequence: a
 ``BatchFixedLagSmoother`` is rebuilt from the factors and initial values of

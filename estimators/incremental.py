@@ -50,7 +50,7 @@ growth.  For bounded latency over long
 sequences use :class:`~manipgraph.estimators.fixed_lag.FixedLagTracker`.
 
 **Failures.**  An iSAM2 object is corrupt after an exception inside
-``update`` (ENGINE_NOTES).  The tracker therefore keeps every accepted factor
+``update`` (docs/engine-notes.md).  The tracker therefore keeps every accepted factor
 and every initial value; if GTSAM raises anyway it rebuilds a fresh iSAM2
 from them and retries the step: after an "Indeterminate linear system" the
 step's variables are checked for unobserved directions, which get a weak

@@ -3,7 +3,7 @@
 GTSAM either raises a bare ``RuntimeError`` ("Indeterminate linear system
 detected while working near variable …": Gauss–Newton elimination, Marginals,
 iSAM2) or, with Levenberg–Marquardt, lets the unobserved directions drift
-silently (ENGINE_NOTES "Under-constrained problems").  Neither tells the user
+silently (docs/engine-notes.md "Under-constrained problems").  Neither tells the user
 *what* is missing.
 
 The test used here is a two-scale weak-prior comparison.  Every variable gets

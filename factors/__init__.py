@@ -1,4 +1,4 @@
-"""manipgraph.factors — one factor family per module (the catalogue of DESIGN.md).
+"""manipgraph.factors — one factor family per module (the catalogue of docs/architecture.md).
 
 Each constructor takes the keys, a validated record from :mod:`manipgraph.records`
 and a noise spec (:func:`noise_model`, optionally with a robust kernel), and
@@ -9,6 +9,7 @@ from manipgraph.factors.base import Factor, custom_factor, distinct_keys, noise_
 from manipgraph.factors.calibration import calibration_touch
 from manipgraph.factors.kinematic import (
                                           joint_offset_prior,
+                                          kinematic_base_factor,
                                           kinematic_calibration_factor,
                                           kinematic_noise,
                                           kinematic_pose_factor,
@@ -25,5 +26,5 @@ __all__ = [
     "Factor", "custom_factor", "distinct_keys", "noise_model",
     "vision_pose", "vision_centroid", "VisibleSurface", "silhouette", "calibration_touch", "grasp_slip", "regrasp",
     "tactile_contact", "tactile_patch", "proximity_range", "supporting_surface",
-    "kinematic_pose_factor", "kinematic_calibration_factor", "joint_offset_prior", "kinematic_noise",
+    "kinematic_pose_factor", "kinematic_base_factor", "kinematic_calibration_factor", "joint_offset_prior", "kinematic_noise",
 ]

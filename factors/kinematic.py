@@ -10,6 +10,10 @@ than six joints, or at a singular configuration, ``J Σq Jᵀ`` is rank-deficien
 
 * :func:`kinematic_pose_factor` — base and offsets known: exactly a
   ``PriorFactorPose3`` on G at ``W_T_Base · FK(q_meas)``.
+* :func:`kinematic_base_factor` — joint offsets known, base pose a variable:
+  exactly a ``BetweenFactorPose3`` from the base to G with ``FK(q_meas)`` and
+  the covariance of :func:`kinematic_noise` (an arm whose mounting is calibrated
+  online, as in the two-arm Rubik's cube cell).
 * :func:`kinematic_calibration_factor` — base pose (Pose3) and joint offsets
   (Vector of n) are variables: a ``CustomFactor`` with residual
   ``r = Local(W_T_Base · FK(q_meas − b), G)`` and analytic Jacobians.  Its noise
@@ -68,6 +72,19 @@ def kinematic_pose_factor(key_G: int, robot: RobotModel, q_meas: ArrayLike, sigm
     B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor, robust=robust, robust_k=robust_k)
     W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
     return Factor(FAMILY, gtsam.PriorFactorPose3(distinct_keys(FAMILY, key_G=key_G)[0], W_T_G, noise))
+
+
+def kinematic_base_factor(key_G: int, key_base: int, B_T_G: gtsam.Pose3, noise: gtsam.noiseModel.Base) -> Factor:
+    """Factor between the arm base (Pose3 variable) and the tool pose G: ``G = Base · B_T_G`` up to ``noise``.
+
+    ``(B_T_G, noise)`` is what :func:`kinematic_noise` returns for one joint reading."""
+    keys = distinct_keys(FAMILY, key_base=key_base, key_G=key_G)
+    if not isinstance(B_T_G, gtsam.Pose3) or not isinstance(noise, gtsam.noiseModel.Base):
+        raise FactorError(f"{FAMILY}: B_T_G must be a gtsam.Pose3 and noise a gtsam noise model "
+                          "(both as kinematic_noise returns them)")
+    if noise.dim() != 6:
+        raise FactorError(f"{FAMILY}: noise must be 6-dimensional ([ω; v] of the tool pose), got {noise.dim()}")
+    return Factor(FAMILY, gtsam.BetweenFactorPose3(keys[0], keys[1], B_T_G, noise))
 
 
 def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, robot: RobotModel,

@@ -10,7 +10,7 @@ The ToF beam simulation is :class:`manipgraph.sim.tof.TofSensor`.
   per metre: a thesis value ``b_cm`` (x in centimetres) is ``b = b_cm**100``.
   A reading within ``noise_floor`` of ``c`` is "no object" (the thesis adds a
   point only "when a sensor measurement is received above the noise floor").
-* :func:`beam_points` — the returned hits as a point cloud in the sensor frame
+* :func:`beam_ends` — every beam's end point; :func:`beam_points` — the returned hits as a point cloud in the sensor frame
   (what the pre-touch thesis registers to a reference model with ICP).
 """
 
@@ -120,10 +120,15 @@ class ProximityCalibration:
                               max_range=max_range, returned=returned, sensor=sensor, stamp=stamp)
 
 
+def beam_ends(beams: ProximityBeams) -> np.ndarray:
+    """End points ``p_S`` (N, 3) of every beam, ``origin + range·direction`` (a beam with no return ends at
+    ``max_range``)."""
+    return beams.origin_S + beams.range[:, None] * beams.direction_S
+
+
 def beam_points(beams: ProximityBeams) -> np.ndarray:
-    """Hit points ``p_S`` (M, 3) of the returned beams: ``origin + range·direction``."""
-    r = beams.returned
-    return beams.origin_S[r] + beams.range[r, None] * beams.direction_S[r]
+    """Hit points ``p_S`` (M, 3) of the returned beams."""
+    return beam_ends(beams)[beams.returned]
 
 
 def _finite(value: ArrayLike, name: str) -> np.ndarray:

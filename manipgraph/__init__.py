@@ -11,17 +11,26 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from manipgraph.errors import ConfigError, EstimationError, FactorError, ManipgraphError, MeasurementError, ModelError
+from manipgraph.errors import (
+    ConfigError,
+    EstimationError,
+    FactorError,
+    ManipgraphError,
+    MeasurementError,
+    ModelError,
+    TrialError,
+)
 
 __version__ = "0.1.0"
 
-_SUBMODULES = {"se3", "units", "records", "objects", "metrics", "testing", "factors", "frontends",
+_SUBMODULES = {"se3", "units", "records", "objects", "metrics", "testing", "factors", "frontends", "sim",
                "estimators", "robots", "scenarios", "graph"}
 _ATTRS = {"Graph": "manipgraph.graph"}
 
 __all__ = [
     "ConfigError", "EstimationError", "FactorError", "Graph", "ManipgraphError", "MeasurementError", "ModelError",
-    "estimators", "factors", "frontends", "graph", "metrics", "objects", "records", "robots", "scenarios", "se3",
+    "TrialError",
+    "estimators", "factors", "frontends", "graph", "metrics", "objects", "records", "robots", "scenarios", "se3", "sim",
     "testing", "units",
 ]
 

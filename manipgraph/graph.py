@@ -29,7 +29,7 @@ from manipgraph.factor import Factor
 
 Value = gtsam.Pose3 | gtsam.Rot3 | np.ndarray | float
 
-# What the keys of DESIGN.md "Keys" stand for, by symbol character.
+# What the keys of docs/architecture.md "Keys" stand for, by symbol character.
 _MEANINGS = {
     "x": "object pose in the world at step {i} (W_T_O)",
     "g": "holding-gripper pose at step {i} (W_T_G)",

@@ -3,12 +3,12 @@
 All poses are ``gtsam.Pose3`` ``W_T_O`` (object in some common frame), metres and radians.
 
 * ``position_error`` / ``rotation_error``: Δp = |p̂ − p| and the geodesic angle
-  Δω = arccos((tr(R̂ R⁻¹) − 1) / 2), eq. (1) of seed 000.
+  Δω = arccos((tr(R̂ R⁻¹) − 1) / 2), eq. (1) of the in-hand RGB+GelSight paper.
 * ``add`` (ADD, mean distance of corresponding model points), ``add_s`` (ADD-S,
-  mean distance to the nearest model point, eq. (5) of seed 002), ``add_symmetric``
+  mean distance to the nearest model point, eq. (5) of SilRef), ``add_symmetric``
   (ADD minimised over the symmetry group).
-* ``per_axis_error``: (x, y, z, roll, pitch, yaw) of ``T_true⁻¹ · T_est`` (seed 003's
-  per-axis errors, in the true object frame); ``rmsd`` over chosen axes (seed 004:
+* ``per_axis_error``: (x, y, z, roll, pitch, yaw) of ``T_true⁻¹ · T_est`` (the Tiago GelSight thesis's
+  per-axis errors, in the true object frame); ``rmsd`` over chosen axes (the pre-touch Rubik's cube thesis:
   RMSD over x and z).
 
 With a :class:`~manipgraph.objects.Symmetry`, ``T_true`` is first replaced by its

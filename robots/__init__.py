@@ -1,5 +1,5 @@
 """manipgraph.robots — kinematic models from URDF (pytorch-kinematics), grippers, sensor mounts,
-joint-noise propagation and the two-arm Rubik's cell.  See DESIGN.md."""
+joint-noise propagation and the two-arm Rubik's cell.  See docs/architecture.md."""
 
 from manipgraph.robots.assets import panda, pr2_gripper, robotiq_2f_85
 from manipgraph.robots.model import RobotModel

@@ -1,4 +1,4 @@
-"""The two-arm cell of the Rubik's-cube scenario (seed 004, ch. 3), as a parametric model.
+"""The two-arm cell of the Rubik's-cube scenario (the pre-touch Rubik's cube thesis, ch. 3), as a parametric model.
 
 Seed 004 solves the cube with a PR2: one gripper holds the cube, the other
 turns a face, the cube is handed over between them, and both arms return to a

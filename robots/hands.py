@@ -29,7 +29,7 @@ from manipgraph.units import mm
 
 
 def pr2_fingertip_tof(gripper: RobotModel) -> list[Mount]:
-    """Six VL6180x modules of the optical pre-touch fingertip (seed 004, ch. 2, Fig. 2.3) on ``left_tip``.
+    """Six VL6180x modules of the optical pre-touch fingertip (the pre-touch Rubik's cube thesis, ch. 2, Fig. 2.3) on ``left_tip``.
 
     The casing replaces the PR2 fingertip (pybullet's ``left_tip`` box: 30 × 10 × 20 mm
     centred at (105, −5, 0) mm; x along the finger, −y towards the other finger,
@@ -49,7 +49,7 @@ def pr2_fingertip_tof(gripper: RobotModel) -> list[Mount]:
 
 
 def robotiq_inhand_sensors(robotiq: RobotModel) -> list[Mount]:
-    """Two palm cameras and two GelSight pads on the Robotiq 2F-85 (seed 000, Fig. 1).
+    """Two palm cameras and two GelSight pads on the Robotiq 2F-85 (the in-hand RGB+GelSight paper, Fig. 1).
 
     Cameras on the palm's upper and lower flat areas, (0, ±40, 75) mm in
     ``base_link`` (the fingers close along x, the palm spans ±37.5 mm in y),
@@ -69,7 +69,7 @@ def robotiq_inhand_sensors(robotiq: RobotModel) -> list[Mount]:
     return mounts
 
 
-# Baxter electric parallel gripper with the sensorised fingers of seed 001 (nominal dimensions).
+# Baxter electric parallel gripper with the sensorised fingers of the RGB-D/proximity thesis (nominal dimensions).
 BAXTER_FINGER_LENGTH = 0.100  # m, along +z (out of the gripper)
 BAXTER_FINGER_TRAVEL = 0.040  # m per finger
 BAXTER_CLOSED_GAP = 0.010  # m between the inner faces when closed
@@ -107,7 +107,7 @@ def baxter_ir_array(gripper: RobotModel) -> list[Mount]:
     return mounts
 
 
-# Four-finger hand of seed 002 (13 tactile sensors), nominal dimensions.
+# Four-finger hand of SilRef (13 tactile sensors), nominal dimensions.
 HAND_PALM_HALF = 0.030  # m: finger roots at (±30, ±30) mm on the palm, palm face at z = 0
 HAND_PHALANX_LENGTHS = (0.045, 0.035, 0.025)  # m, proximal → distal
 HAND_FINGER_HALF_THICKNESS = 0.008  # m

@@ -135,22 +135,22 @@ def frame_looking_along(origin: ArrayLike, z_axis: ArrayLike, x_hint: ArrayLike)
 # Seed 004 (pre-touch thesis), ch. 2: VL6180x time-of-flight modules, millimetre accuracy at
 # 1–10 cm (light targets out to 25.5 cm, not used as the valid range).
 VL6180X_TOF = RangeSensor("tof", min_range=mm(10.0), max_range=mm(100.0), sigma_range=mm(1.0),
-                          source="seed 004 ch. 2: VL6180x, mm accuracy at 1-10 cm")
+                          source="the pre-touch Rubik's cube thesis, ch. 2: VL6180x, mm accuracy at 1-10 cm")
 # Seed 001 (RGB-D/proximity thesis): IR reflectance sensors in the Baxter fingers, calibrated as
 # y = a·bˣ + c over a few cm (Fig. 3.4); range 0.5–5 cm and σ = 2 mm are nominal values.
 FINGER_IR = RangeSensor("ir", min_range=mm(5.0), max_range=mm(50.0), sigma_range=mm(2.0),
-                        source="seed 001 sec. 3: IR proximity (y = a*b^x + c); range and sigma nominal")
+                        source="the RGB-D/proximity thesis, sec. 3: IR proximity (y = a*b^x + c); range and sigma nominal")
 # Seed 004: the PR2 head Kinect; standard Kinect v1 depth/RGB intrinsics (640 × 480, f = 525 px).
-KINECT_V1 = PinholeCamera(525.0, 525.0, 319.5, 239.5, 640, 480, source="seed 004 head Kinect; nominal Kinect v1")
+KINECT_V1 = PinholeCamera(525.0, 525.0, 319.5, 239.5, 640, 480, source="the pre-touch Rubik's cube thesis, head Kinect; nominal Kinect v1")
 # Seed 000: ELP-SUSB1080P01-LC1100 palm cameras (1920 × 1080).  The paper gives no intrinsics:
 # a nominal 90° horizontal field of view (f = 960 px) is assumed.
 ELP_PALM_CAMERA = PinholeCamera(960.0, 960.0, 959.5, 539.5, 1920, 1080,
-                                source="seed 000 ELP-SUSB1080P01-LC1100; 90 deg HFOV nominal")
+                                source="the in-hand RGB+GelSight paper, ELP-SUSB1080P01-LC1100; 90 deg HFOV nominal")
 # Seed 000: GelSight (Yuan et al.) fingertip pads.  A 320 × 240 depth image at 0.058 mm pitch
 # (18.6 × 13.9 mm) and 1.5 mm maximal depth are nominal (the paper normalises depth by the maximum).
 GELSIGHT_PITCH = mm(0.058)
 GELSIGHT = GelSightPad(width=320 * GELSIGHT_PITCH, height=240 * GELSIGHT_PITCH, pixel_pitch=GELSIGHT_PITCH,
-                       max_depth=mm(1.5), source="seed 000 GelSight; area, pitch, depth nominal")
+                       max_depth=mm(1.5), source="the in-hand RGB+GelSight paper, GelSight; area, pitch, depth nominal")
 # Seed 002 (SilRef): one tactile sensor per phalanx and one on the palm, one contact point each.
-PHALANX_CONTACT = ContactSensor(width=mm(15.0), length=mm(20.0), source="seed 002: 13-sensor hand; pad size nominal")
-PALM_CONTACT = ContactSensor(width=mm(30.0), length=mm(30.0), source="seed 002: palm sensor; pad size nominal")
+PHALANX_CONTACT = ContactSensor(width=mm(15.0), length=mm(20.0), source="SilRef: 13-sensor hand; pad size nominal")
+PALM_CONTACT = ContactSensor(width=mm(30.0), length=mm(30.0), source="SilRef: palm sensor; pad size nominal")

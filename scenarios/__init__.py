@@ -1,1 +1,1 @@
-"""manipgraph.scenarios — see DESIGN.md."""
+"""manipgraph.scenarios — the seed experiments on one harness (docs/architecture.md)."""

@@ -3,7 +3,7 @@
 A trial is ``(scenario, config, seed)``; trial ``i`` of a sweep with seed ``S``
 uses :func:`trial_seed` ``(S, i)``.  Workers receive only plain data (the
 scenario name, the config as a dict and the seed) and rebuild everything —
-GTSAM graphs holding CustomFactors cannot be pickled (ENGINE_NOTES).
+GTSAM graphs holding CustomFactors cannot be pickled (docs/engine-notes.md).
 
 Layout of an output folder ``DIR``:
 

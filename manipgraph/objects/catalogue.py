@@ -3,12 +3,12 @@
 =====================  ===========================================================
 name                   geometry (frame O)
 =====================  ===========================================================
-``rubiks_cube``        57 mm cube, centred (seed 004)
-``calibration_cube``   25 mm cube, centred (seed 001)
-``tomato_soup_can``    cylinder r 30 mm, h 100 mm, axis z, centred (seed 003)
+``rubiks_cube``        57 mm cube, centred (the pre-touch Rubik's cube thesis)
+``calibration_cube``   25 mm cube, centred (the RGB-D/proximity thesis)
+``tomato_soup_can``    cylinder r 30 mm, h 100 mm, axis z, centred (the Tiago GelSight thesis)
 ``cup``                wall r 36–40 mm, h 100 mm, 6 mm floor, open top, C handle of three bars on +x
-``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z (seed 000/002)
-``two_cubes_handle``   two 40 mm cubes at x = ±60 mm joined by a 15 × 15 mm square bar (seed 000)
+``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z (in-hand RGB+GelSight paper, SilRef)
+``two_cubes_handle``   two 40 mm cubes at x = ±60 mm joined by a 15 × 15 mm square bar (the in-hand RGB+GelSight paper)
 ``mug``                pybullet_data ``objects/mug.obj`` (metres), handle capped by repair
 ``duck``               pybullet_data ``duck.obj`` × 0.05 (≈ 83 × 77 × 58 mm)
 ``bunny``              pybullet_data ``bunny.obj`` × 0.1 (file ≈ 2 units tall → ≈ 0.20 m)

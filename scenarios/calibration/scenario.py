@@ -29,8 +29,9 @@ from manipgraph import se3
 from manipgraph.estimators.consistency import anees_bounds, nees, pose_error
 from manipgraph.frontends.matcher import FeatureMatcher
 from manipgraph.records import CentroidObservation
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.calibration import world
-from manipgraph.scenarios.calibration.config import CalibrationConfig
+from manipgraph.scenarios.calibration.config import METHODS, CalibrationConfig
 from manipgraph.scenarios.calibration.methods import (
     CubeView,
     GraphCalibration,
@@ -58,24 +59,28 @@ def mean_offset(W_T_C: gtsam.Pose3, p_C: np.ndarray, centers_W: np.ndarray) -> f
 
 def run_trial(config: CalibrationConfig, seed: int) -> dict:
     """One trial: the scene, every cube seen and touched, both methods at every number of touched cubes."""
-    scene = world.sample_scene(config, seed)
+    trial = harness.Trial(config, seed)
+    scene = world.sample_scene(config, trial)
     n = config.scene.n_cubes
-    views = [world.see(config, scene, i, seed) for i in range(n)]
-    touches = [world.touch(config, scene, i, seed) for i in range(n)]
-    order = [int(i) for i in world.stream(seed, world.ORDER).permutation(n)]
+    views = [world.see(config, scene, i, trial) for i in range(n)]
+    touches = [world.touch(config, scene, i, trial) for i in range(n)]
+    order = [int(i) for i in trial.rng(world.ORDER, 0).permutation(n)]
     centers = scene.centers_W
     seen = np.array([v.centroid.p_C for v in views])
     delta = scene.W_T_C_believed.compose(scene.W_T_C.inverse())  # the calibration error, world frame
     out = {"order": order, "extrinsic_rotation_error_rad": float(np.linalg.norm(se3.logmap(delta)[:3])),
            "extrinsic_shift_at_cubes_m": float(np.mean(np.linalg.norm(se3.transform_points(delta, centers) - centers,
                                                                        axis=1))),
-           "methods": {}}
-    if "seed_translation_svd" in config.methods:
+           }
+
+    def thesis() -> dict:
         touched = np.array([t.centroid.p_W for t in touches])
         W_T_Cs = [seed_translation_svd(scene.W_T_C_believed, seen[order[:k]], touched[order[:k]]) for k in range(n + 1)]
-        out["methods"]["seed_translation_svd"] = {"offset_m": [mean_offset(T, seen, centers) for T in W_T_Cs]}
-    if "graph" in config.methods:
-        out["methods"]["graph"] = run_graph(config, scene, views, touches, order)
+        return {"offset_m": [mean_offset(T, seen, centers) for T in W_T_Cs]}
+
+    out["methods"] = harness.run_methods(config.methods, {
+        "seed_translation_svd": thesis,
+        "graph": lambda: run_graph(config, scene, views, touches, order)})
     return out
 
 
@@ -111,10 +116,8 @@ def summarize(results: list[dict]) -> dict[str, dict]:
     ``graph`` also the ANEES of the extrinsic by count with its 95 % bounds.  The thesis's Table 4.1 rides along."""
     out: dict[str, dict] = {"thesis_table_4_1": {"offset_cm_by_cubes": list(THESIS_TABLE_4_1_CM),
                                                  **{f"offset_cm_{k}": v for k, v in enumerate(THESIS_TABLE_4_1_CM)}}}
-    for m in ("seed_translation_svd", "graph"):
-        recs = [r["methods"][m] for r in results if m in r["methods"]]
-        if not recs:
-            continue
+    for m in harness.methods_present(results, METHODS):
+        recs = harness.method_records(results, m)
         by_cubes = 100.0 * np.mean([r["offset_m"] for r in recs], axis=0)
         row = {"offset_cm_by_cubes": by_cubes.tolist(), **{f"offset_cm_{k}": float(v) for k, v in enumerate(by_cubes)}}
         if m == "graph":
@@ -130,13 +133,15 @@ def summarize(results: list[dict]) -> dict[str, dict]:
 
 def figures(results: list[dict], out_dir: Path) -> list[Path]:
     """Offset vs touched cubes for both methods beside Table 4.1, and the graph's ANEES by count."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    path = Path(out_dir) / "offset_vs_cubes.png"
+    with harness.figure(path, 1, 2, figsize=(9.5, 3.8)) as (_, axes):
+        _offset_panel(axes[0, 0], results)
+        _nees_panel(axes[0, 1], summarize(results))
+    return [path]
 
+
+def _offset_panel(ax, results: list[dict]) -> None:
     summary = summarize(results)
-    fig = Figure(figsize=(9.5, 3.8), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax, ax_nees = fig.subplots(1, 2)
     styles = {"thesis_table_4_1": ("k", "s", "--"), "seed_translation_svd": ("tab:orange", "o", "-"),
               "graph": ("tab:blue", "o", "-")}
     for m, row in summary.items():
@@ -144,7 +149,7 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
         ax.plot(range(len(row["offset_cm_by_cubes"])), row["offset_cm_by_cubes"], color=color, marker=marker, ls=ls,
                 label=m)
         if m != "thesis_table_4_1":
-            per_trial = 100.0 * np.array([r["methods"][m]["offset_m"] for r in results if m in r["methods"]])
+            per_trial = 100.0 * harness.values(results, m, "offset_m")
             ks = np.arange(per_trial.shape[1])
             ax.fill_between(ks, np.percentile(per_trial, 25, axis=0), np.percentile(per_trial, 75, axis=0),
                             color=color, alpha=0.15, lw=0)
@@ -152,6 +157,9 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
     ax.set_ylabel("mean centroid offset (cm)")
     ax.set_title("offset after correction (band: 25–75 %)")
     ax.legend(fontsize=8)
+
+
+def _nees_panel(ax_nees, summary: dict) -> None:
     if "graph" in summary:
         row = summary["graph"]
         ax_nees.plot(range(len(row["nees_by_cubes"])), row["nees_by_cubes"], color="tab:blue", marker="o")
@@ -161,9 +169,6 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
     ax_nees.set_xlabel("touched cubes")
     ax_nees.set_ylabel("ANEES of the extrinsic")
     ax_nees.set_title("graph: consistency")
-    path = Path(out_dir) / "offset_vs_cubes.png"
-    fig.savefig(path, dpi=110)
-    return [path]
 
 
 SCENARIO = Scenario(

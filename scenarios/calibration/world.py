@@ -36,37 +36,26 @@ from functools import lru_cache
 import gtsam
 import numpy as np
 
-from manipgraph import objects, se3
+from manipgraph import se3
 from manipgraph.errors import ConfigError
 from manipgraph.frontends.camera import depth_to_points
 from manipgraph.records import CentroidObservation, TouchedCentroid
 from manipgraph.robots.hands import BAXTER_CLOSED_GAP, baxter_gripper, baxter_ir_array
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.calibration.config import CalibrationConfig
 from manipgraph.sim.camera import render_depth
-from manipgraph.sim.raycast import Raycaster
 
 CUBE = "calibration_cube"
 IMAGE_W, IMAGE_H = 640, 480  # Asus Xtion depth image
 TIP_STANDOFF = 0.0045  # m: ε_table of Algorithm 1: sensors 6/14 then sit at the cube centre's height
 S6, S7, S14, S15 = 6, 7, 14, 15  # Algorithm 1's sensor indices into baxter_ir_array
 
-# purposes of the random streams of one trial (see :func:`stream`)
+# purposes of the random streams of one trial: ``trial.rng(PURPOSE, cube index)``, the same for every method
 SCENE, CLOUD, TOUCH, ORDER = 1, 2, 3, 4
 
 
-def stream(seed: int, purpose: int, index: int = 0) -> np.random.Generator:
-    """The random stream of ``purpose`` (and cube ``index``) in trial ``seed``: the same for every method."""
-    return np.random.default_rng([int(seed), int(purpose), int(index)])
-
-
-@lru_cache(maxsize=1)
 def cube_model():
-    return objects.get(CUBE)
-
-
-@lru_cache(maxsize=1)
-def raycaster() -> Raycaster:
-    return Raycaster(cube_model())
+    return harness.model(CUBE)
 
 
 @lru_cache(maxsize=1)
@@ -117,10 +106,10 @@ class Touch:
     closings: tuple[Closing, Closing]
 
 
-def sample_scene(config: CalibrationConfig, seed: int) -> Scene:
-    """Cube layout, the true camera and its mis-calibrated belief for trial ``seed``."""
+def sample_scene(config: CalibrationConfig, trial: harness.Trial) -> Scene:
+    """Cube layout, the true camera and its mis-calibrated belief for ``trial``."""
     sc, er = config.scene, config.errors
-    rng = stream(seed, SCENE)
+    rng = trial.rng(SCENE, 0)
     h = half_edge()
     center = np.asarray(sc.area_center, dtype=float)
     xy: list[np.ndarray] = []
@@ -179,14 +168,15 @@ def intrinsics_window(config: CalibrationConfig, p_C: np.ndarray) -> tuple[np.nd
     return np.array([[f, 0.0, cx - u0], [0.0, f, cy - v0], [0.0, 0.0, 1.0]]), n
 
 
-def see(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> View:
+def see(config: CalibrationConfig, scene: Scene, i: int, trial: harness.Trial) -> View:
     """Cube ``i``'s depth cloud (frame C, only what the camera sees) and its centre of mass."""
     C_T_O = scene.W_T_C.between(scene.W_T_O[i])
     center_C = se3.translation(C_T_O)
     K, n = intrinsics_window(config, center_C)
     z = float(center_C[2])
     sigma = config.errors.depth_sigma_1m * z ** 2
-    depth = render_depth(raycaster(), C_T_O, K, (n, n), sigma=sigma, rng=stream(seed, CLOUD, i))
+    depth = render_depth(harness.raycaster(cube_model()), C_T_O, K, (n, n), sigma=sigma,
+                         rng=trial.rng(CLOUD, i))
     p_C = depth_to_points(depth, K)
     com = p_C.mean(axis=0)
     ray = com / np.linalg.norm(com)
@@ -194,7 +184,7 @@ def see(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> View:
     return View(p_C=p_C, centroid=CentroidObservation(p_C=com, covariance=cov))
 
 
-def touch(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> Touch:
+def touch(config: CalibrationConfig, scene: Scene, i: int, trial: harness.Trial) -> Touch:
     """Algorithm 1 ``find_object_centroid`` on cube ``i``: a centred closing across x, then one across y.
 
     Each closing happens where the search found the cube: centred across the
@@ -203,7 +193,7 @@ def touch(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> Touch:
     cube onto the hand's centre.
     """
     er = config.errors
-    rng = stream(seed, TOUCH, i)
+    rng = trial.rng(TOUCH, i)
     _, mounts = gripper()
     h = half_edge()
     cube = se3.translation(scene.W_T_O[i]).copy()  # moves when a closing pushes it

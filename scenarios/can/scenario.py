@@ -16,13 +16,13 @@ can's axis, so the image's yaw error is the best any method can keep.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from manipgraph.metrics import AXES, per_axis_error
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.can import methods, world
 from manipgraph.scenarios.can.config import METHODS, CanConfig
 from manipgraph.scenarios.registry import Column, Scenario
@@ -36,47 +36,45 @@ _COLORS = {"image": "tab:blue", "seed_icp": "tab:red", "seed_icp_height_filter":
 
 def run_trial(config: CanConfig, seed: int) -> dict:
     """One draw of the 16 parameters, every configured method on it; JSON-safe."""
-    setup = world.draw(config, seed)
+    trial = harness.Trial(config, seed)
+    setup = world.draw(config, trial)
     two = "graph_two_gelsight" in config.methods
-    obs = world.observe(config, setup, seed, h=setup.h, pads=2 if two else 1)
+    obs = world.observe(config, setup, trial, h=setup.h, pads=2 if two else 1)
+
+    def scored(estimate):
+        return lambda: {"error": [float(v) for v in per_axis_error(setup.W_T_O, estimate())]}
+
     runs = {
-        "image": lambda: methods.image(config, obs),
-        "seed_icp": lambda: methods.seed_icp(config, obs),
-        "seed_icp_height_filter": lambda: methods.seed_icp(config, filtered(config, setup, seed)),
-        "graph": lambda: methods.graph(config, obs, pads=1),
-        "graph_two_gelsight": lambda: methods.graph(config, obs, pads=2),
+        "image": scored(lambda: methods.image(config, obs)),
+        "seed_icp": scored(lambda: methods.seed_icp(config, obs)),
+        "seed_icp_height_filter": scored(lambda: methods.seed_icp(config, filtered(config, setup, trial))),
+        "graph": scored(lambda: methods.graph(config, obs, pads=1)),
+        "graph_two_gelsight": scored(lambda: methods.graph(config, obs, pads=2)),
     }
-    out = {"params": setup.params(), "contact": [t.patch is not None for t in obs.touches], "methods": {}}
-    for name in config.methods:
-        t0 = time.perf_counter()
-        W_T_O = runs[name]()
-        ms = 1e3 * (time.perf_counter() - t0)
-        out["methods"][name] = {"error": [float(v) for v in per_axis_error(setup.W_T_O, W_T_O)],
-                                "ms": round(ms, 3)}
-    return out
+    return {"params": setup.params(), "contact": [t.patch is not None for t in obs.touches],
+            "methods": harness.run_methods(config.methods, runs)}
 
 
-def filtered(config: CanConfig, setup: world.Setup, seed: int) -> world.Observations:
+def filtered(config: CanConfig, setup: world.Setup, trial: harness.Trial) -> world.Observations:
     """The height-filtered grasp of §4.3.5: the same draw with h mapped into ±filter_height."""
     p = config.placement
-    return world.observe(config, setup, seed, h=setup.h * min(p.filter_height, p.height) / p.height, pads=1,
+    return world.observe(config, setup, trial, h=setup.h * min(p.filter_height, p.height) / p.height, pads=1,
                          variant=1)
 
 
 def errors(results: Sequence[dict], method: str) -> np.ndarray:
     """(M, 6) per-axis errors of ``method`` over the trials that ran it."""
-    rows = [r["methods"][method]["error"] for r in results if method in r["methods"]]
-    return np.asarray(rows, dtype=float).reshape(-1, 6)
+    return harness.values(results, method, "error").reshape(-1, 6)
 
 
 def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
     """Per method: mean absolute error per axis (``mae_x_m`` … ``mae_yaw_rad``), trial count, median time."""
     out = {}
-    for m in _methods(results):
+    for m in harness.methods_present(results, METHODS):
         e = np.abs(errors(results, m))
         row = {f"mae_{axis}_{unit}": float(v) for axis, unit, v in zip(AXES, UNITS, e.mean(axis=0))}
         row["trials"] = int(e.shape[0])
-        row["median_ms"] = float(np.median([r["methods"][m]["ms"] for r in results if m in r["methods"]]))
+        row["median_ms"] = harness.median_ms(results, m)
         out[m] = row
     return out
 
@@ -84,7 +82,7 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
 def figures(results: list[dict], out_dir: Path) -> list[Path]:
     """Per-axis violins of the signed errors (Figs 4.4 and 4.8), all methods side by side, and the mean
     absolute error against the pad's height (Fig. 4.6)."""
-    names = _methods(results)
+    names = harness.methods_present(results, METHODS)
     return [violins(Path(out_dir) / "errors_per_axis.png", results, names,
                     title=f"error per axis over {len(results)} trials (can frame)"),
             error_by_height(Path(out_dir) / "error_by_height.png", results,
@@ -93,12 +91,13 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
 
 def violins(path: Path, results: Sequence[dict], names: Sequence[str], *, title: str) -> Path:
     """One panel per axis, one violin per method, in mm and rad (the thesis's Figs 4.4/4.8 layout)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    with harness.figure(path, 2, 3, figsize=(10.0, 7.5)) as (fig, grid):
+        _violin_panels(grid.ravel(), results, names)  # translations above, rotations below
+        fig.suptitle(title)
+    return Path(path)
 
-    fig = Figure(figsize=(10.0, 7.5), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 3).ravel()  # translations above, rotations below
+
+def _violin_panels(axes, results: Sequence[dict], names: Sequence[str]) -> None:
     data = {m: errors(results, m) for m in names}
     for i, ax in enumerate(axes):
         shown = [m for m in names if data[m].shape[0] > 1]
@@ -110,23 +109,21 @@ def violins(path: Path, results: Sequence[dict], names: Sequence[str], *, title:
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_xticks(range(1, len(shown) + 1), shown, rotation=60, ha="right", fontsize=7)
         ax.set_title(f"{AXES[i]} ({_PLOT_UNITS[i]})")
-    fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    return Path(path)
 
 
 def error_by_height(path: Path, results: Sequence[dict], names: Sequence[str], bins: int = 10) -> Path:
     """Mean absolute error per axis in bins of the pad's height h (the thesis's Fig. 4.6)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     h = np.array([r["params"]["h_m"] for r in results])
     edges = np.linspace(h.min(), h.max(), bins + 1)
     which = np.clip(np.digitize(h, edges) - 1, 0, bins - 1)
     centres = 0.5 * (edges[1:] + edges[:-1]) * 1e3
-    fig = Figure(figsize=(10.0, 6.5), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 3).ravel()
+    with harness.figure(path, 2, 3, figsize=(10.0, 6.5)) as (fig, grid):
+        _height_panels(grid.ravel(), results, names, which, centres, bins)
+        fig.suptitle("mean absolute error by sensor height")
+    return Path(path)
+
+
+def _height_panels(axes, results, names, which, centres, bins) -> None:
     for m in names:
         ran = np.array([m in r["methods"] for r in results])
         e = np.abs(errors(results, m))
@@ -138,13 +135,6 @@ def error_by_height(path: Path, results: Sequence[dict], names: Sequence[str], b
         ax.set_title(f"|{AXES[i]}| ({_PLOT_UNITS[i]})")
         ax.set_xlabel("pad height h (mm)")
     axes[0].legend(fontsize=7)
-    fig.suptitle("mean absolute error by sensor height")
-    fig.savefig(path, dpi=110)
-    return Path(path)
-
-
-def _methods(results: Sequence[dict]) -> list[str]:
-    return [m for m in METHODS if any(m in r["methods"] for r in results)]
 
 
 SCENARIO = Scenario(

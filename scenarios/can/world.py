@@ -36,7 +36,6 @@ can, with its own support error (or the first one's, ``second_sensor_error``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import gtsam
 import numpy as np
@@ -45,6 +44,7 @@ from manipgraph import se3
 from manipgraph.errors import MeasurementError
 from manipgraph.records import TactilePatch
 from manipgraph.robots.sensors import GELSIGHT
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.can.config import CanConfig
 
 CAN = "tomato_soup_can"
@@ -53,28 +53,18 @@ PAD = GELSIGHT
 # pose only names the frame the detection is expressed in; the thesis neglects its own error.
 W_T_C = se3.look_at((0.0, 0.0, 1.4), (0.6, 0.0, 0.8), up=(0.0, 0.0, 1.0))
 
-# Purposes of the random streams of a trial (seed, purpose[, pad, variant]).
+# Purposes of the random streams of a trial (purpose[, pad, variant]).
 _SETUP, _SECOND_SUPPORT, _DEPTH_NOISE = 0, 1, 2
 
 
-@lru_cache(maxsize=1)
 def can_model():
-    from manipgraph import objects
-
-    return objects.get(CAN)
-
-
-@lru_cache(maxsize=1)
-def raycaster():
-    from manipgraph.sim.raycast import Raycaster
-
-    return Raycaster(can_model())
+    return harness.model(CAN)
 
 
 def thesis_transform(X: np.ndarray, Theta: np.ndarray) -> gtsam.Pose3:
     """Eq. 4.1: ``T(X, Θ)`` with ``R = Rx(l) · Ry(m) · Rz(n)`` and translation X (metres, radians)."""
-    l, m, n = (float(a) for a in Theta)
-    R = gtsam.Rot3.Rx(l).compose(gtsam.Rot3.Ry(m)).compose(gtsam.Rot3.Rz(n))
+    l_, m, n = (float(a) for a in Theta)  # the thesis's l, m, n
+    R = gtsam.Rot3.Rx(l_).compose(gtsam.Rot3.Ry(m)).compose(gtsam.Rot3.Rz(n))
     return gtsam.Pose3(R, np.asarray(X, dtype=float))
 
 
@@ -118,9 +108,9 @@ def _uniform_error(rng: np.random.Generator, translation: float, rotation: float
     return np.concatenate([rng.uniform(-translation, translation, 3), rng.uniform(-rotation, rotation, 3)])
 
 
-def draw(config: CanConfig, seed: int) -> Setup:
-    """The trial's parameters, from the stream (seed, purpose) so that every method sees the same draw."""
-    rng = np.random.default_rng([int(seed), _SETUP])
+def draw(config: CanConfig, trial: harness.Trial) -> Setup:
+    """The trial's parameters, from the trial's stream ``_SETUP`` so that every method sees the same draw."""
+    rng = trial.rng(_SETUP)
     c, a = np.asarray(config.workspace_center), config.workspace_half_extent
     W_T_O = thesis_transform(c + rng.uniform(-a, a, 3), rng.uniform(0.0, 2.0 * np.pi, 3))
     image_error = _uniform_error(rng, config.image.translation, config.image.rotation)
@@ -132,7 +122,7 @@ def draw(config: CanConfig, seed: int) -> Setup:
     if p.second_sensor_error == "shared":
         second = support_error
     else:
-        second = _uniform_error(np.random.default_rng([int(seed), _SECOND_SUPPORT]), config.support.translation,
+        second = _uniform_error(trial.rng(_SECOND_SUPPORT), config.support.translation,
                                 config.support.rotation)
     return Setup(W_T_O, image_error, support_error, second, float(alpha), float(delta), float(h), float(d))
 
@@ -154,7 +144,8 @@ class Observations:
     touches: tuple[Touch, ...]
 
 
-def observe(config: CanConfig, setup: Setup, seed: int, *, h: float, pads: int, variant: int = 0) -> Observations:
+def observe(config: CanConfig, setup: Setup, trial: harness.Trial, *, h: float, pads: int, variant: int = 0
+            ) -> Observations:
     """The image estimate and ``pads`` (1 or 2) GelSight readings with the first pad at height ``h``.
 
     ``variant`` names the depth-noise streams, so a re-planned grasp (the height filter) gets its own.
@@ -168,7 +159,7 @@ def observe(config: CanConfig, setup: Setup, seed: int, *, h: float, pads: int, 
     touches = []
     for i, (SS_T_Si, error) in enumerate(placements):
         W_T_SS = setup.W_T_O.compose(thesis_transform(error[:3], error[3:]))
-        rng = np.random.default_rng([int(seed), _DEPTH_NOISE, i, int(variant)])
+        rng = trial.rng(_DEPTH_NOISE, i, variant)
         touches.append(Touch(W_T_SS.compose(SS_T_Si), gelsight_patch(SS_T_Si.inverse(), config, rng)))
     return Observations(W_T_I, tuple(touches))
 
@@ -180,7 +171,7 @@ def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generat
 
     g = config.gelsight
     rows, cols = PAD.image_shape
-    image = render_tactile_depth(raycaster(), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
+    image = render_tactile_depth(harness.raycaster(can_model()), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
                                  PAD.max_depth, sigma=g.depth_sigma, rng=rng)
     try:
         return depth_image_to_patch(image, g.depth_sigma)

@@ -100,7 +100,7 @@ class CubeState:
     def facelets(self) -> str:
         """The 54-character facelet string in Kociemba's order (``UUUUUUUUURRR…BBB`` when solved)."""
         out = []
-        for face, (n, c_ax, r_ax) in _FACE_FRAMES.items():
+        for n, c_ax, r_ax in _FACE_FRAMES.values():
             n, c_ax, r_ax = (np.array(v) for v in (n, c_ax, r_ax))
             grid = np.empty((3, 3), dtype="<U1")
             on_face = np.all(self._nrm == n, axis=1)

@@ -23,21 +23,25 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, X
 
 from manipgraph import se3
-from manipgraph.factors.base import Factor
-from manipgraph.factors.kinematic import kinematic_noise
+from manipgraph.factors.base import Factor, noise_model
+from manipgraph.factors.kinematic import kinematic_base_factor, kinematic_noise
 from manipgraph.factors.motion import grasp_slip, regrasp
 from manipgraph.factors.proximity import free_space_samples, proximity_range
+from manipgraph.frontends.proximity_model import beam_ends
 from manipgraph.graph import Graph, Step
 from manipgraph.records import ProximityBeams
 from manipgraph.scenarios.rubiks.config import RubiksConfig
+from manipgraph.scenarios.rubiks.control import calibration_pivot, cell_arm, holding_q
+from manipgraph.scenarios.rubiks.frames import G_T_H, HALF, cube_model
 from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn
-from manipgraph.scenarios.rubiks.world import G_T_H, HALF, Sweep, calibration_pivot, cell_arm, cube_model, holding_q
+from manipgraph.scenarios.rubiks.sensing import Sweep
 
 ARM_INDEX = {"left": 0, "right": 1}
 _TIGHT = 1e-4  # m / rad: what stays put while a gripper carries the cube home
@@ -58,21 +62,42 @@ def base_covariance(arm: Arm, config: RubiksConfig) -> np.ndarray:
     workspace pivot C, ``W_T_B = W_T_B⁰ · B_T_C · Exp(ξ) · C_T_B``, so Σ_B = Ad(B_T_C) Σ_ξ Ad(B_T_C)ᵀ."""
     e = config.errors
     sig = np.maximum(np.array([e.calibration_sigma_rot] * 3 + [e.calibration_sigma] * 3), 1e-6)
-    Ad = se3.adjoint(calibration_pivot(arm))
-    return Ad @ np.diag(sig ** 2) @ Ad.T
+    return se3.cov_body_to_world(calibration_pivot(arm), np.diag(sig ** 2))
 
 
 def in_hand_covariance(G_T_O: gtsam.Pose3, sigmas_H: np.ndarray) -> np.ndarray:
     """6×6 covariance in the object frame O of an in-hand disturbance given per axis of the thesis frame H."""
-    Ad = se3.adjoint(G_T_O.inverse().compose(G_T_H))
-    return Ad @ np.diag(np.asarray(sigmas_H, dtype=float) ** 2) @ Ad.T
+    return se3.cov_body_to_world(G_T_O.inverse().compose(G_T_H), np.diag(np.asarray(sigmas_H, dtype=float) ** 2))
+
+
+class Tracker(Protocol):
+    """What the closed-loop simulation asks of every method, at every grasp event ``event``.
+
+    Answers: ``W_T_B(arm)`` (believed arm base), ``W_T_O()`` (cube in the world), ``H_T_O()`` (cube in the
+    holding gripper's thesis frame) and ``wants_scan(event)`` (whether to sweep the ToF sensor before this
+    regrasp).  Events: ``start`` (picked up), ``at_home`` (holder's joint reading at its home pose), ``scan``
+    (the sweep, only when asked for), ``grasped`` (a turn or a transfer completed), ``finish`` (end of run).
+    ``step_ms`` holds the method's own update times.
+    """
+
+    name: str
+    step_ms: list[float]
+
+    def W_T_B(self, arm: Arm) -> gtsam.Pose3: ...
+    def W_T_O(self) -> gtsam.Pose3: ...
+    def H_T_O(self) -> gtsam.Pose3: ...
+    def wants_scan(self, event: int) -> bool: ...
+    def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None: ...
+    def at_home(self, event: int, q_holder: np.ndarray) -> None: ...
+    def scan(self, event: int, sweep: Sweep) -> None: ...
+    def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None: ...
+    def finish(self) -> None: ...
 
 
 class Baseline:
     """Dead reckoning: the cube is where the last grasp was meant to put it (thesis baseline)."""
 
     name = "baseline"
-    scans = False
 
     def __init__(self, config: RubiksConfig):
         self.config = config
@@ -90,8 +115,11 @@ class Baseline:
     def at_home(self, event: int, q_holder: np.ndarray) -> None:
         self.W_T_G_holder = self.W_T_B(self.holder).compose(cell_arm(self.holder).arm.fk(q_holder))
 
-    def scan(self, event: int, sweep: Sweep) -> None:  # the baseline does not scan
-        raise NotImplementedError
+    def wants_scan(self, event: int) -> bool:
+        return False  # the thesis's baseline never scans
+
+    def scan(self, event: int, sweep: Sweep) -> None:
+        """Never asked for (:meth:`wants_scan` is False); dead reckoning would ignore a sweep."""
 
     def W_T_O(self) -> gtsam.Pose3:
         return self.W_T_G_holder.compose(G_T_H).compose(self.H_T_O_hat)
@@ -102,6 +130,9 @@ class Baseline:
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
         if isinstance(step, Transfer):
             self.holder, self.H_T_O_hat = step.taker, O_T_H_nominal.inverse()
+
+    def finish(self) -> None:
+        """Nothing is pending: every event was applied when it happened."""
 
 
 @dataclass(frozen=True)
@@ -115,7 +146,7 @@ class EdgeScan:
 def detect_edge(beams: ProximityBeams, H_T_S: gtsam.Pose3, threshold: float) -> EdgeScan:
     """Thesis ch. 3.4, steps 3–4: the first reading that differs from the first one by more than
     ``threshold`` marks the cube edge (its hit point's z in H); the final reading gives the face's x."""
-    hits_H = se3.transform_points(H_T_S, beams.origin_S + beams.range[:, None] * beams.direction_S)
+    hits_H = se3.transform_points(H_T_S, beam_ends(beams))
     changed = np.flatnonzero(np.abs(beams.range - beams.range[0]) > threshold)
     z_edge = float(hits_H[changed[0], 2]) if changed.size and beams.returned[changed[0]] else None
     x_face = float(hits_H[-1, 0]) if beams.returned[-1] else None
@@ -130,7 +161,9 @@ class PretouchReset(Baseline):
     """
 
     name = "pretouch_reset"
-    scans = True
+
+    def wants_scan(self, event: int) -> bool:
+        return True  # the thesis scans before every regrasp
 
     def scan(self, event: int, sweep: Sweep) -> None:
         W_T_S = self.W_T_B(sweep.arm).compose(cell_arm(sweep.arm).arm.fk(sweep.q_arm_read))
@@ -148,7 +181,6 @@ class GraphTracker:
     """iSAM2 over the whole regrasp sequence (``graph_online``); :func:`smooth` gives ``graph_batch``."""
 
     name = "graph_online"
-    scans = True
 
     def __init__(self, config: RubiksConfig):
         self.config = config
@@ -167,8 +199,8 @@ class GraphTracker:
                             for arm in ARM_INDEX}
         for arm, i in ARM_INDEX.items():
             self._values[B(i)] = self._base[arm]
-            self._factors.append(gtsam.PriorFactorPose3(B(i), self._base[arm], gtsam.noiseModel.Gaussian.Covariance(
-                base_covariance(arm, config))))
+            self._factors.append(gtsam.PriorFactorPose3(B(i), self._base[arm],
+                                                        noise_model(covariance=base_covariance(arm, config))))
         self.holder: Arm = "left"
         self._G_T_O_pred = gtsam.Pose3()
         self._x = self._g_holder = 0
@@ -182,6 +214,9 @@ class GraphTracker:
 
     def H_T_O(self) -> gtsam.Pose3:
         return self._value(self._g_holder).compose(G_T_H).between(self._value(self._x))
+
+    def wants_scan(self, event: int) -> bool:
+        return True
 
     # ---------------------------------------------------------------- events
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None:
@@ -199,8 +234,7 @@ class GraphTracker:
         x = self._new_x(self._base[self.holder].compose(B_T_G).compose(self._G_T_O_pred))
         kind, *rest = self._link
         if kind == "pickup":
-            self._factors.append(gtsam.BetweenFactorPose3(g, x, self._G_T_O_pred,
-                                                          gtsam.noiseModel.Gaussian.Covariance(rest[0])))
+            self._factors.append(gtsam.BetweenFactorPose3(g, x, self._G_T_O_pred, noise_model(covariance=rest[0])))
         elif kind == "slip":
             x_prev, g_prev, cov = rest
             self._factors.append(grasp_slip(x_prev, x, g_prev, g, covariance=cov))
@@ -247,8 +281,8 @@ class GraphTracker:
         # The pinch: centred between the fingers and square to the pads; x, z and the roll about y are free.
         pinch = [max(e.pinch_sigma, _TIGHT), _LOOSE_ROT, max(e.pinch_sigma, _TIGHT), _LOOSE, max(e.pinch_sigma, _TIGHT),
                  _LOOSE]
-        self._factors.append(Factor("pinch", gtsam.BetweenFactorPose3(g, x_new, G_T_O_nominal, gtsam.noiseModel.Gaussian
-                                                                      .Covariance(in_hand_covariance(G_T_O_nominal, pinch)))))
+        pinch_noise = noise_model(covariance=in_hand_covariance(G_T_O_nominal, pinch))
+        self._factors.append(Factor("pinch", gtsam.BetweenFactorPose3(g, x_new, G_T_O_nominal, pinch_noise)))
         self.holder = step.taker
         self._link = ("carry", x_new, g)
         self._G_T_O_pred = W_T_G.between(self._values[x_new])
@@ -261,7 +295,7 @@ class GraphTracker:
     # ---------------------------------------------------------------- internals
     def _kinematic(self, arm: Arm, g: int, B_T_G: gtsam.Pose3, noise) -> None:
         self._values[g] = self._base[arm].compose(B_T_G)
-        self._factors.append(Factor("kinematic", gtsam.BetweenFactorPose3(B(ARM_INDEX[arm]), g, B_T_G, noise)))
+        self._factors.append(kinematic_base_factor(g, B(ARM_INDEX[arm]), B_T_G, noise))
 
     def _new_x(self, value: gtsam.Pose3) -> int:
         self._n_x += 1
@@ -287,8 +321,7 @@ class GraphTracker:
 
 def _in_gripper(sigmas_H) -> np.ndarray:
     """Diagonal in-hand disturbance given per H axis, as a covariance in the gripper frame G ([ω; v])."""
-    Ad = se3.adjoint(G_T_H)
-    return Ad @ np.diag(np.asarray(sigmas_H, dtype=float) ** 2) @ Ad.T
+    return se3.cov_body_to_world(G_T_H, np.diag(np.asarray(sigmas_H, dtype=float) ** 2))
 
 
 def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> ProximityBeams | None:
@@ -299,7 +332,7 @@ def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) 
     model = cube_model()
     O_T_S = S_T_O.inverse()
     n = len(beams.range)
-    hit_S = beams.origin_S + beams.range[:, None] * beams.direction_S
+    hit_S = beam_ends(beams)
     residual = np.where(beams.returned, np.abs(model.sdf(se3.transform_points(O_T_S, hit_S))), 0.0)
     if gc.free_samples:
         free_S = free_space_samples(beams, gc.free_samples, 3.0 * beams.sigma)

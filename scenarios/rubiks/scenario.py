@@ -21,28 +21,22 @@ from pathlib import Path
 
 import numpy as np
 
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
-from manipgraph.scenarios.rubiks import fsm
-from manipgraph.scenarios.rubiks.config import RubiksConfig
+from manipgraph.scenarios.rubiks import fsm, sensing
+from manipgraph.scenarios.rubiks.config import METHODS, RubiksConfig
+from manipgraph.scenarios.rubiks.control import command, holding_q, nominal_q, target_frame
 from manipgraph.scenarios.rubiks.cube import face_sequence
-from manipgraph.scenarios.rubiks.methods import Baseline, GraphTracker, PretouchReset, smooth
+from manipgraph.scenarios.rubiks.frames import G_T_H, O_T_H_hold, grasp_frame, spec_key
+from manipgraph.scenarios.rubiks.methods import Baseline, GraphTracker, PretouchReset, Tracker, smooth
 from manipgraph.scenarios.rubiks.world import (
-    G_T_H,
     GRASP_EXEC,
     GRASP_READING,
     HOLDER_READING,
     PICKUP,
     SCAN_TOF,
     TURN_SLIP,
-    O_T_H_hold,
     World,
-    command,
-    event_rng,
-    grasp_frame,
-    holding_q,
-    nominal_q,
-    spec_key,
-    target_frame,
 )
 
 _SEQUENCE = 99  # purpose id of the face-sequence stream
@@ -56,27 +50,36 @@ def rmsd_xz(H_T_O_est, H_T_O_true) -> float:
 
 
 def run_trial(config: RubiksConfig, seed: int) -> dict:
-    """One trial: the face sequence, then every configured method on it."""
-    scramble, moves = face_sequence(event_rng(seed, 0, _SEQUENCE), solver=config.solver,
+    """One trial: the face sequence, then every configured method on it.
+
+    ``graph_batch`` smooths ``graph_online``'s own run (run here first when it is not configured)."""
+    scramble, moves = face_sequence(harness.Trial(config, seed).rng(0, _SEQUENCE), solver=config.solver,
                                     min_turns=config.min_turns, max_turns=config.max_turns)
-    out = {"moves": moves, "n_turns": len(moves), "tolerance_m": config.tolerance, "methods": {}}
-    for name in config.methods:
-        if name == "graph_batch":
-            continue
-        tracker = _TRACKERS[name](config)
+    online: dict = {}
+
+    def closed_loop(tracker: Tracker) -> dict:
         record, truths = simulate(config, seed, moves, tracker)
-        out["methods"][name] = record
-        if name == "graph_online" and "graph_batch" in config.methods:
-            out["methods"]["graph_batch"] = batch_record(tracker, truths, record)
-    return out
+        online[tracker.name] = (tracker, truths, record)
+        return record
+
+    def graph_batch() -> dict:
+        if "graph_online" not in online:
+            closed_loop(GraphTracker(config))
+        return batch_record(*online["graph_online"])
+
+    runs = {name: (lambda cls=cls: closed_loop(cls(config))) for name, cls in _TRACKERS.items()}
+    runs["graph_batch"] = graph_batch
+    return {"moves": moves, "n_turns": len(moves), "tolerance_m": config.tolerance,
+            "methods": harness.run_methods(config.methods, runs)}
 
 
-def simulate(config: RubiksConfig, seed: int, moves: list[str], tracker) -> tuple[dict, dict]:
+def simulate(config: RubiksConfig, seed: int, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
     """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
     mount, standoff = config.scan.mount, config.scan.standoff
-    world = World(config, seed)
+    trial = harness.Trial(config, seed)
+    world = World(config, trial)
     start, steps = fsm.plan(moves)
-    world.pickup(start.holder, start.grasp_point, event_rng(seed, 0, PICKUP))
+    world.pickup(start.holder, start.grasp_point, trial.rng(0, PICKUP))
     tracker.start(start.holder, O_T_H_hold(start.holder, start.grasp_point))
     holder_gp = start.grasp_point
     kinds, rmsd, truths = [], [], {}
@@ -84,31 +87,30 @@ def simulate(config: RubiksConfig, seed: int, moves: list[str], tracker) -> tupl
     for k, step in enumerate(steps, start=1):
         holder = world.holder
         free = fsm.other(holder)
-        tracker.at_home(k, world.read(holding_q(holder), event_rng(seed, k, HOLDER_READING)))
-        if tracker.scans:
+        tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
+        if tracker.wants_scan(k):
             key = spec_key(None)
             q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                         tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
-            tracker.scan(k, world.sweep(free, q, event_rng(seed, k, SCAN_TOF)))
+            tracker.scan(k, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
         truths[k] = world.H_T_O
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
         key = spec_key(step)
         q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                     tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
-        outcome = world.close(free, q, grasp_frame(step, holder), event_rng(seed, k, GRASP_EXEC))
+        outcome = world.close(free, q, grasp_frame(step, holder), trial.rng(k, GRASP_EXEC))
         if not outcome.ok:
             failure = {"event": k, "kind": kinds[-1], "offset_m": [float(v) for v in outcome.offset]}
             break
-        tracker.grasped(k, step, world.read(q, event_rng(seed, k, GRASP_READING)), grasp_frame(step, holder))
+        tracker.grasped(k, step, sensing.read(world, q, trial.rng(k, GRASP_READING)), grasp_frame(step, holder))
         if isinstance(step, fsm.Turn):
-            world.turn_slip(event_rng(seed, k, TURN_SLIP))
+            world.turn_slip(trial.rng(k, TURN_SLIP))
             turns += 1
         else:
             world.take(step.taker, outcome)
             holder_gp = step.grasp_point
-    if isinstance(tracker, GraphTracker):
-        tracker.finish()
+    tracker.finish()
     record = {"solved": failure is None, "turns_completed": turns, "events": len(rmsd), "kinds": kinds,
               "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms]}
     return record, truths
@@ -127,11 +129,9 @@ def batch_record(online: GraphTracker, truths: dict, online_record: dict) -> dic
 
 def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
     """Per method: solved rate, mean turns completed, pooled per-regrasp RMSD (median, p95), step latency."""
-    methods = [m for m in ("baseline", "pretouch_reset", "graph_online", "graph_batch")
-               if any(m in r["methods"] for r in results)]
     out = {}
-    for m in methods:
-        recs = [r["methods"][m] for r in results if m in r["methods"]]
+    for m in harness.methods_present(results, METHODS):
+        recs = harness.method_records(results, m)
         rmsd = np.concatenate([np.asarray(r["rmsd_m"], dtype=float) for r in recs])
         row = {
             "solved_rate": float(np.mean([r["solved"] for r in recs])),

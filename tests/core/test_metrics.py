@@ -1,4 +1,4 @@
-"""Pose-error metrics: ADD, ADD-S, Δp/Δω (seed 000 eq. 1), symmetry-aware and per-axis errors."""
+"""Pose-error metrics: ADD, ADD-S, Δp/Δω (the in-hand RGB+GelSight paper, eq. 1), symmetry-aware and per-axis errors."""
 
 import gtsam
 import numpy as np

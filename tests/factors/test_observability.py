@@ -15,8 +15,7 @@ from manipgraph import se3
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.factors.tactile_patch import tactile_patch
 from manipgraph.records import ContactPoints, TactilePatch
-from tests.factors.test_tactile_contact import random_chain
-from tests.factors.test_tactile_patch import grid_patch
+from manipgraph.testing import grid_patch, random_chain
 
 CUBE = mg.objects.get("rubiks_cube")
 CAN = mg.objects.get("tomato_soup_can")

@@ -10,8 +10,8 @@ from manipgraph import se3
 from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.proximity import free_space_samples, proximity_range
 from manipgraph.records import ContactPoints, ProximityBeams
-from manipgraph.testing import check_jacobians_random
-from tests.factors.test_tactile_contact import STEP, near_box_edges, random_chain
+from manipgraph.testing import SURFACE_STEP as STEP
+from manipgraph.testing import check_jacobians_random, near_box_edges, random_chain
 
 CUBE = mg.objects.get("rubiks_cube")
 CAN = mg.objects.get("tomato_soup_can")

@@ -26,7 +26,8 @@ def box():
     return mg.objects.Box([0.06, 0.04, 0.03])
 
 
-def _values(W_T_C, W_T_O, camera=C(0)):
+def _values(W_T_C, W_T_O, camera=None):
+    camera = C(0) if camera is None else camera
     v = gtsam.Values()
     v.insert(camera, W_T_C)
     v.insert(X(0), W_T_O)

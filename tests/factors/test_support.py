@@ -9,8 +9,8 @@ import manipgraph as mg
 from manipgraph.errors import FactorError, MeasurementError, ModelError
 from manipgraph.factors.support import asymmetric_huber, supporting_surface
 from manipgraph.records import Plane
+from manipgraph.testing import SURFACE_STEP as STEP
 from manipgraph.testing import check_jacobians_random
-from tests.factors.test_tactile_contact import STEP
 
 CUBE = mg.objects.get("rubiks_cube")
 CAN = mg.objects.get("tomato_soup_can")

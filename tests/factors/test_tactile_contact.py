@@ -11,48 +11,17 @@ from manipgraph.chain import SensorChain, SensorPoints
 from manipgraph.errors import FactorError, MeasurementError, ModelError
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints, TactilePatch
-from manipgraph.testing import analytic_jacobians, check_jacobians_random, numerical_jacobians
+from manipgraph.testing import SURFACE_STEP as STEP
+from manipgraph.testing import (
+    analytic_jacobians,
+    check_jacobians_random,
+    near_box_edges,
+    numerical_jacobians,
+    random_chain,
+)
 
 CUBE = mg.objects.get("rubiks_cube")
 CAN = mg.objects.get("tomato_soup_can")
-# The SDF of a box is rounded within 0.1 mm of its edges (curvature 1/distance): a central difference
-# of step 1e-6 is off by ~1e-5 there, so the surface factors are checked with step 1e-7.
-STEP = 1e-7
-
-
-def random_chain(rng, mount_key: bool = False):
-    """Random gripper, object and mount poses; returns (values, mount argument, S_T_O)."""
-    W_T_O, W_T_G = se3.random_pose(rng, 1.0, 0.1), se3.random_pose(rng, 1.0, 0.1)
-    G_T_S = se3.random_pose(rng, 0.5, 0.03)
-    values = gtsam.Values()
-    values.insert(X(0), W_T_O)
-    values.insert(G(0), W_T_G)
-    if mount_key:
-        values.insert(S(0), G_T_S)
-    return values, (S(0) if mount_key else G_T_S), G_T_S.inverse().compose(W_T_G.inverse()).compose(W_T_O)
-
-
-def near_box_edges(rng, half: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Points on random faces of a cube within 0.2 mm of an edge (or corner), up to 0.1 mm off the surface.
-
-    Inside the box the SDF gradient jumps where two faces are equally near; a point is kept at most
-    0.4× its edge gap deep, away from that crease (a central difference across it is meaningless).
-    """
-    axis = rng.integers(3, size=n)
-    sign = rng.choice([-1.0, 1.0], size=n)
-    p = rng.uniform(-half, half, (n, 3))
-    rows = np.arange(n)
-    for shift in (1, 2):
-        close = rng.uniform(size=n) < 0.7
-        other = (axis + shift) % 3
-        p[rows[close], other[close]] = rng.choice([-1.0, 1.0], close.sum()) * (half - rng.uniform(2e-5, 2e-4, close.sum()))
-    gap = np.minimum(half - np.abs(p[rows, (axis + 1) % 3]), half - np.abs(p[rows, (axis + 2) % 3]))
-    p[rows, axis] = sign * (half + rng.uniform(-0.4, 1.0, n) * np.minimum(gap, 1e-4))
-    normals = np.zeros((n, 3))
-    normals[rows, axis] = sign
-    return p, normals
-
-
 def contacts_on(model, rng, n: int, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """Contact points and outward normals on ``model``: random, near box edges, or nearly coplanar."""
     if mode == "edges":

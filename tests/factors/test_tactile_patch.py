@@ -10,18 +10,11 @@ from manipgraph import se3
 from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.tactile_patch import point_weights, tactile_patch
 from manipgraph.records import ContactPoints, TactilePatch
-from manipgraph.testing import analytic_jacobians, check_jacobians_random
-from tests.factors.test_tactile_contact import STEP, near_box_edges, random_chain
+from manipgraph.testing import SURFACE_STEP as STEP
+from manipgraph.testing import analytic_jacobians, check_jacobians_random, grid_patch, near_box_edges, random_chain
 
 CUBE = mg.objects.get("rubiks_cube")
 CAN = mg.objects.get("tomato_soup_can")
-
-
-def grid_patch(half_width: float = 0.006, n: int = 10) -> np.ndarray:
-    """An n×n GelSight-like grid of points in the sensor's contact plane z = 0 (sensor frame)."""
-    u = np.linspace(-half_width, half_width, n)
-    uu, vv = np.meshgrid(u, u)
-    return np.stack([uu.ravel(), vv.ravel(), np.zeros(n * n)], axis=1)
 
 
 def patch_points(model, rng, mode: str, n: int = 40) -> np.ndarray:

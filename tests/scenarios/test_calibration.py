@@ -8,7 +8,7 @@ from gtsam.symbol_shorthand import C, X
 from manipgraph import se3
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.factors.vision import VisibleSurface
-from manipgraph.scenarios import registry
+from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.calibration import world
 from manipgraph.scenarios.calibration.config import CalibrationConfig
 from manipgraph.scenarios.calibration.methods import (
@@ -35,9 +35,9 @@ def _random_rotation(rng):
 # ----------------------------------------------------------------------------- geometry
 def test_seen_centroid_is_biased_toward_the_visible_faces():
     config = CalibrationConfig()
-    scene = world.sample_scene(config, 3)
+    scene = world.sample_scene(config, harness.Trial(config, 3))
     for i, W_T_O in enumerate(scene.W_T_O):
-        com_W = scene.W_T_C.transformFrom(world.see(config, scene, i, 3).centroid.p_C)
+        com_W = scene.W_T_C.transformFrom(world.see(config, scene, i, harness.Trial(config, 3)).centroid.p_C)
         bias_O = W_T_O.transformTo(com_W)
         cam_O = W_T_O.transformTo(scene.W_T_C.translation())
         # toward every face the camera sees (camera beyond the face plane), away from none it does not
@@ -52,9 +52,9 @@ def test_visible_area_centroid_matches_the_visible_surface_model_better_than_the
     model = VisibleSurface(world.cube_model(), 20000, 0, "truth")
     plain, area = [], []
     for seed in range(2):
-        scene = world.sample_scene(config, seed)
+        scene = world.sample_scene(config, harness.Trial(config, seed))
         for i in range(config.scene.n_cubes):
-            p_C = world.see(config, scene, i, seed).p_C
+            p_C = world.see(config, scene, i, harness.Trial(config, seed)).p_C
             pred = model.predict_centroid(scene.W_T_C, scene.W_T_O[i], (C(0), X(0)), False)[0]
             plain.append(np.linalg.norm(p_C.mean(axis=0) - pred))
             area.append(np.linalg.norm(visible_area_centroid(p_C) - pred))
@@ -65,9 +65,9 @@ def test_visible_area_centroid_matches_the_visible_surface_model_better_than_the
 
 def test_algorithm_1_centroid_of_four_exact_contacts_is_the_cube_centre():
     config = CalibrationConfig.model_validate(EXACT_TOUCH)
-    scene = world.sample_scene(config, 5)
+    scene = world.sample_scene(config, harness.Trial(config, 5))
     for i, W_T_O in enumerate(scene.W_T_O):
-        touch = world.touch(config, scene, i, 5)
+        touch = world.touch(config, scene, i, harness.Trial(config, 5))
         c = se3.translation(W_T_O)
         P = touch.P_W
         # P0, P1 on the −x/+x faces, P2, P3 on the −y/+y faces, at the height of the centre
@@ -81,8 +81,8 @@ def test_algorithm_1_centroid_of_four_exact_contacts_is_the_cube_centre():
 def test_algorithm_1_com_carries_half_of_each_closings_offset_along_the_face():
     config = CalibrationConfig.model_validate({"errors": {**EXACT_TOUCH["errors"], "contact_offset_max": H,
                                                           "placement_yaw_sigma": 0.0}})
-    scene = world.sample_scene(config, 7)
-    touch = world.touch(config, scene, 0, 7)
+    scene = world.sample_scene(config, harness.Trial(config, 7))
+    touch = world.touch(config, scene, 0, harness.Trial(config, 7))
     c = scene.centers_W[0]
     P = touch.P_W
     offsets = np.array([P[2, 0] - c[0], P[0, 1] - c[1]])  # where along the face each closing landed
@@ -95,22 +95,22 @@ def test_the_extrinsic_prior_covers_the_drawn_calibration_errors():
     config = CalibrationConfig()
     nees = []
     for seed in range(1500):
-        scene = world.sample_scene(config, seed)
+        scene = world.sample_scene(config, harness.Trial(config, seed))
         xi = se3.local(scene.W_T_C_believed, scene.W_T_C)
         P = world.extrinsic_prior_covariance(config, scene.W_T_C_believed)
         nees.append(xi @ np.linalg.solve(P, xi))
     assert abs(np.mean(nees) - 6.0) < 0.6  # second moments of the error model, to first order in the angle
     shift = [np.mean(np.linalg.norm(se3.transform_points(s.W_T_C_believed.compose(s.W_T_C.inverse()), s.centers_W)
-                                    - s.centers_W, axis=1)) for s in map(lambda k: world.sample_scene(config, k),
+                                    - s.centers_W, axis=1)) for s in map(lambda k: world.sample_scene(config, harness.Trial(config, k)),
                                                                           range(200))]
     assert 0.025 < np.mean(shift) < 0.045  # the thesis's "typical scene offset of 3cm" at the cubes
 
 
 def test_orientation_detection_resolves_the_cube_symmetry_with_the_believed_camera():
     config = CalibrationConfig()
-    scene = world.sample_scene(config, 2)
+    scene = world.sample_scene(config, harness.Trial(config, 2))
     for i in range(2):
-        view = world.see(config, scene, i, 2)
+        view = world.see(config, scene, i, harness.Trial(config, 2))
         det = orientation_detection(matcher(1, 5000), view.p_C, 0.0016, se3.rotation(scene.W_T_C_believed),
                                     np.radians(20.0))
         R_true = se3.rotation(scene.W_T_C.between(scene.W_T_O[i]))
@@ -198,4 +198,4 @@ def test_config_rejects_unknown_methods_and_impossible_layouts():
         build_config(CalibrationConfig, {}, ["methods=seed_translation_svd,icp"])
     config = build_config(CalibrationConfig, {}, ["scene.n_cubes=8", "scene.area_half=0.05"])
     with pytest.raises(ConfigError, match="area_half"):
-        world.sample_scene(config, 0)
+        world.sample_scene(config, harness.Trial(config, 0))

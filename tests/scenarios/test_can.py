@@ -11,7 +11,7 @@ from manipgraph import se3
 from manipgraph.errors import ConfigError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.metrics import per_axis_error
-from manipgraph.scenarios import registry, runner
+from manipgraph.scenarios import harness, registry, runner
 from manipgraph.scenarios.can import methods, scenario, world
 from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.scenarios.can.world import Setup
@@ -28,11 +28,11 @@ def setup(image_error=(0.0,) * 6, support_error=(0.0,) * 6, alpha=0.0, delta=0.0
 
 
 def test_thesis_transform_is_rx_ry_rz_then_translation():
-    l, m, n = 0.3, -0.7, 1.9
-    Rx = np.array([[1, 0, 0], [0, np.cos(l), -np.sin(l)], [0, np.sin(l), np.cos(l)]])
+    l_, m, n = 0.3, -0.7, 1.9
+    Rx = np.array([[1, 0, 0], [0, np.cos(l_), -np.sin(l_)], [0, np.sin(l_), np.cos(l_)]])
     Ry = np.array([[np.cos(m), 0, np.sin(m)], [0, 1, 0], [-np.sin(m), 0, np.cos(m)]])
     Rz = np.array([[np.cos(n), -np.sin(n), 0], [np.sin(n), np.cos(n), 0], [0, 0, 1]])
-    T = world.thesis_transform([0.1, 0.2, 0.3], [l, m, n])
+    T = world.thesis_transform([0.1, 0.2, 0.3], [l_, m, n])
     np.testing.assert_allclose(T.rotation().matrix(), Rx @ Ry @ Rz, atol=1e-12)
     np.testing.assert_allclose(T.translation(), [0.1, 0.2, 0.3])
 
@@ -53,7 +53,7 @@ def test_pad_sits_on_the_can_facing_its_axis(alpha, delta, h, d):
 
 def test_gelsight_patch_lies_on_the_support_can_and_its_pad():
     s = setup(support_error=(0.0008, -0.0005, 0.0009, 0.04, -0.03, 0.02), alpha=0.7, delta=1.2, h=0.02, d=0.0312)
-    touch = world.observe(NOISELESS, s, 0, h=s.h, pads=1).touches[0]
+    touch = world.observe(NOISELESS, s, harness.Trial(NOISELESS, 0), h=s.h, pads=1).touches[0]
     p_W = se3.transform_points(touch.W_T_S, touch.patch.p_S)
     W_T_SS = W_T_O.compose(world.thesis_transform(s.support_error[:3], s.support_error[3:]))
     can = world.can_model()
@@ -70,7 +70,7 @@ def test_gelsight_patch_lies_on_the_support_can_and_its_pad():
 
 def test_a_line_contact_gives_no_patch_and_every_method_keeps_the_image():
     s = setup(image_error=(0.003, -0.002, 0.001, 0.05, 0.02, -0.04), d=R)
-    obs = world.observe(NOISELESS, s, 0, h=0.0, pads=2)
+    obs = world.observe(NOISELESS, s, harness.Trial(NOISELESS, 0), h=0.0, pads=2)
     assert all(t.patch is None for t in obs.touches)
     for estimate in (methods.seed_icp(NOISELESS, obs), methods.graph(NOISELESS, obs, pads=2)):
         assert estimate.equals(obs.W_T_I, 1e-12)
@@ -79,10 +79,12 @@ def test_a_line_contact_gives_no_patch_and_every_method_keeps_the_image():
 def test_seed_icp_recovers_an_offset_along_the_pad_normal_and_trades_a_tangential_one_for_yaw():
     # Pad at δ = 0: its normal is the can's x axis, observed; y is tangential at the contact.
     e = per_axis_error(W_T_O, methods.seed_icp(NOISELESS, world.observe(NOISELESS, setup((0.002, 0, 0, 0, 0, 0)),
-                                                                        0, h=0.0, pads=1)))
+                                                                        harness.Trial(NOISELESS, 0), h=0.0,
+                                                                        pads=1)))
     assert abs(e[0]) < 1e-4 and np.all(np.abs(e[3:5]) < 0.01)  # 2 mm along the normal: gone
     e = per_axis_error(W_T_O, methods.seed_icp(NOISELESS, world.observe(NOISELESS, setup((0, 0.002, 0, 0, 0, 0)),
-                                                                        0, h=0.0, pads=1)))
+                                                                        harness.Trial(NOISELESS, 0), h=0.0,
+                                                                        pads=1)))
     assert abs(e[1]) < 2e-4  # the axis is put back ...
     assert abs(e[5]) > 0.02  # ... but the image had no yaw error and ICP added one (thesis §4.3.3)
 
@@ -96,7 +98,7 @@ RIM = dict(image_error=(-0.0002, -0.0034, 0.0023, -0.0773, -0.0218, 0.0033),
 def test_graph_does_not_snap_a_rim_patch_onto_the_cap():
     config = CanConfig()
     s = setup(**RIM)
-    obs = world.observe(config, s, 3, h=s.h, pads=1)
+    obs = world.observe(config, s, harness.Trial(config, 3), h=s.h, pads=1)
     icp = per_axis_error(W_T_O, methods.seed_icp(config, obs))
     one_solve = per_axis_error(W_T_O, BatchSmoother("dogleg").solve(
         methods.build_graph(config, obs, 1, world.can_model())).pose(X(0)))
@@ -121,12 +123,12 @@ def test_sensor_covariance_is_the_support_error_carried_to_the_pad():
 def test_shared_second_pad_error_keeps_the_finger_geometry():
     s = setup(support_error=(0.0008, -0.0005, 0.0009, 0.04, -0.03, 0.02), second=(0, 0, 0, 0, 0, 0))
     finger = world.opposite_pad(gtsam.Pose3(), R, s.d)
-    shared = world.observe(NOISELESS, setup(support_error=s.support_error), 0, h=0.0, pads=2).touches
+    shared = world.observe(NOISELESS, setup(support_error=s.support_error), harness.Trial(NOISELESS, 0), h=0.0, pads=2).touches
     assert shared[0].W_T_S.between(shared[1].W_T_S).equals(finger, 1e-9)
-    independent = world.observe(NOISELESS, s, 0, h=0.0, pads=2).touches
+    independent = world.observe(NOISELESS, s, harness.Trial(NOISELESS, 0), h=0.0, pads=2).touches
     assert not independent[0].W_T_S.between(independent[1].W_T_S).equals(finger, 1e-4)
-    both = world.draw(CanConfig(placement={"second_sensor_error": "shared"}), 5)
-    own = world.draw(CanConfig(), 5)
+    both = world.draw(CanConfig(placement={"second_sensor_error": "shared"}), harness.Trial(None, 5))
+    own = world.draw(CanConfig(), harness.Trial(None, 5))
     assert both.second_support_error is both.support_error
     np.testing.assert_array_equal(own.support_error, both.support_error)  # the first pad's draw is the same
     assert not np.allclose(own.second_support_error, own.support_error)
@@ -135,8 +137,9 @@ def test_shared_second_pad_error_keeps_the_finger_geometry():
 def test_height_filter_regrasps_within_the_band():
     config = CanConfig()
     for seed in range(5):
-        s = world.draw(config, seed)
-        touch = scenario.filtered(config, s, seed).touches[0]
+        trial = harness.Trial(config, seed)
+        s = world.draw(config, trial)
+        touch = scenario.filtered(config, s, trial).touches[0]
         W_T_SS = s.W_T_O.compose(world.thesis_transform(s.support_error[:3], s.support_error[3:]))
         h = W_T_SS.between(touch.W_T_S).translation()[2]
         assert h == pytest.approx(s.h * 0.4, abs=1e-12) and abs(h) <= 0.02

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from manipgraph import se3
+from manipgraph.scenarios import harness
+from manipgraph.scenarios.rubiks import control, frames, sensing
 from manipgraph.scenarios.rubiks import world as w
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.methods import Baseline, PretouchReset, detect_edge, gate_beams
@@ -16,14 +18,14 @@ QUIET = dict(calibration_sigma=0, calibration_sigma_rot=0, regrasp_sigma=0, turn
 
 def _scan(config, offset_xz, holder="left", gp=0, seed=0):
     """Hold the cube offset by ``offset_xz`` (m) from its nominal grasp, scan it from the nominal scan pose."""
-    world = w.World(config, seed)
+    world = w.World(config, harness.Trial(config, seed))
     world.pickup(holder, gp, np.random.default_rng(0))
     t = se3.translation(world.H_T_O) + np.array([offset_xz[0], 0.0, offset_xz[1]])
     world.H_T_O = gtsam.Pose3(world.H_T_O.rotation(), t)
     free = "right" if holder == "left" else "left"
-    q = w.nominal_q(free, holder, gp, ("scan",), config.scan.mount, config.scan.standoff)
-    sweep = world.sweep(free, q, np.random.default_rng(seed))
-    H_T_S = world.W_T_G(holder, w.holding_q(holder)).compose(w.G_T_H).between(world.W_T_G(free, q))
+    q = control.nominal_q(free, holder, gp, ("scan",), config.scan.mount, config.scan.standoff)
+    sweep = sensing.sweep(world, free, q, np.random.default_rng(seed))
+    H_T_S = world.W_T_G(holder, control.holding_q(holder)).compose(frames.G_T_H).between(world.W_T_G(free, q))
     return world, sweep, H_T_S
 
 
@@ -37,9 +39,9 @@ def test_edge_and_final_reading_find_the_cube(holder, gp, offset_mm):
     found = detect_edge(beams, H_T_S, config.scan.edge_threshold)
     x_true, _, z_true = se3.translation(world.H_T_O)
     spacing = np.max(np.abs(np.diff(se3.transform_points(H_T_S, beams.origin_S)[:, 2])))
-    assert found.x_face - w.HALF == pytest.approx(x_true, abs=1e-3)
+    assert found.x_face - frames.HALF == pytest.approx(x_true, abs=1e-3)
     # The first changed reading lies on the face, at most one reading past the edge.
-    assert 0.0 <= z_true - (found.z_edge - w.HALF) <= spacing + 1e-3
+    assert 0.0 <= z_true - (found.z_edge - frames.HALF) <= spacing + 1e-3
 
 
 def test_pretouch_reset_recovers_a_shifted_grasp_that_the_baseline_misses():
@@ -47,8 +49,8 @@ def test_pretouch_reset_recovers_a_shifted_grasp_that_the_baseline_misses():
     world, sweep, _ = _scan(config, (5e-3, -6e-3))
     base, pre = Baseline(config), PretouchReset(config)
     for m in (base, pre):
-        m.start("left", w.O_T_H_hold("left", 0))
-        m.at_home(1, w.holding_q("left"))
+        m.start("left", frames.O_T_H_hold("left", 0))
+        m.at_home(1, control.holding_q("left"))
     pre.scan(1, sweep)
     err = lambda m: se3.translation(m.H_T_O())[[0, 2]] - se3.translation(world.H_T_O)[[0, 2]]
     assert np.allclose(err(base), [-5e-3, 6e-3], atol=1e-6)
@@ -59,7 +61,7 @@ def test_gate_drops_a_spurious_reading_and_keeps_the_consistent_ones():
     config = RubiksConfig(errors=QUIET)
     world, sweep, _ = _scan(config, (0.0, 0.0))
     beams = sweep.beams
-    q = w.nominal_q("right", "left", 0, ("scan",), config.scan.mount, config.scan.standoff)
+    q = control.nominal_q("right", "left", 0, ("scan",), config.scan.mount, config.scan.standoff)
     S_T_O = world.W_T_G("right", q).between(world.W_T_O())
     clean = gate_beams(beams, S_T_O, config)
     assert clean.returned.sum() == beams.returned.sum()  # every true hit passes the gate

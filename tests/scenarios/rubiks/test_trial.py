@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.config import build_config
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.scenario import run_trial, summarize
@@ -11,7 +12,7 @@ SHORT = ["min_turns=6", "max_turns=6"]
 
 def test_trial_is_reproducible_from_config_and_seed():
     config = build_config(RubiksConfig, {}, SHORT + ["methods=baseline,pretouch_reset"])
-    assert run_trial(config, 11) == run_trial(config, 11)
+    assert harness.timeless(run_trial(config, 11)) == harness.timeless(run_trial(config, 11))
     assert run_trial(config, 11)["moves"] != run_trial(config, 12)["moves"]
 
 
