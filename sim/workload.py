@@ -28,7 +28,7 @@ import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph import objects, se3
-from manipgraph.factors.base import Factor, RobustKind
+from manipgraph.factors.base import Factor, RobustKind, noise_model
 from manipgraph.factors.motion import regrasp
 from manipgraph.factors.proximity import proximity_range
 from manipgraph.factors.tactile_contact import tactile_contact
@@ -120,12 +120,12 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
         factors: list = []
         values = {}
         if t == 0:
-            factors.append(Factor("calibration", gtsam.PriorFactorPose3(C(0), W_T_C0, gtsam.noiseModel.Diagonal.Sigmas(SIGMA_CAMERA))))
+            factors.append(Factor("calibration", gtsam.PriorFactorPose3(C(0), W_T_C0, noise_model(sigmas=SIGMA_CAMERA))))
             values[C(0)] = W_T_C0
         else:
             factors.append(regrasp(X(t - 1), X(t), sigmas=SIGMA_REGRASP))
         G_meas = se3.perturb(W_T_G, np.diag(SIGMA_KINEMATIC ** 2), noise)
-        factors.append(Factor("kinematic", gtsam.PriorFactorPose3(G(t), G_meas, gtsam.noiseModel.Diagonal.Sigmas(SIGMA_KINEMATIC))))
+        factors.append(Factor("kinematic", gtsam.PriorFactorPose3(G(t), G_meas, noise_model(sigmas=SIGMA_KINEMATIC))))
         C_T_O = W_T_C_TRUE.between(W_T_O)
         C_T_O_meas = se3.perturb(C_T_O, np.diag(SIGMA_VISION ** 2), noise)
         if outlier[t]:

@@ -46,6 +46,7 @@ from gtsam.symbol_shorthand import C, G, X
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
 from manipgraph.estimators import BatchSmoother
+from manipgraph.factors.base import noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.factors.vision import vision_centroid, vision_pose
 from manipgraph.frontends.matcher import FeatureMatcher
@@ -192,8 +193,8 @@ class GraphCalibration:
         self.views = tuple(views)
         self.model = model
         self.half_edge = float(half_edge)
-        self.rotation_noise = gtsam.noiseModel.Diagonal.Sigmas([FLAT_SIGMA, FLAT_SIGMA, max(yaw_sigma, FLAT_SIGMA)])
-        self.table_noise = gtsam.noiseModel.Diagonal.Sigmas([FREE_XY, FREE_XY, table_sigma])
+        self.rotation_noise = noise_model(sigmas=[FLAT_SIGMA, FLAT_SIGMA, max(yaw_sigma, FLAT_SIGMA)])
+        self.table_noise = noise_model(sigmas=[FREE_XY, FREE_XY, table_sigma])
         self.arm_sigma = float(arm_sigma)
         self.contact_sigma = float(contact_sigma)
         self.n_samples = int(n_samples)
@@ -208,7 +209,7 @@ class GraphCalibration:
         W_T_C0 = self._initial_extrinsic(touches) if touches else self.W_T_C_believed
         graph.insert(C(0), W_T_C0, "camera extrinsic W_T_C")
         graph.add(gtsam.PriorFactorPose3(C(0), self.W_T_C_believed,
-                                         gtsam.noiseModel.Gaussian.Covariance(self.prior_covariance)))
+                                         noise_model(covariance=self.prior_covariance)))
         for i, view in enumerate(self.views):
             guess = contact_center(touches[i].P_W, self.half_edge) if i in touches else \
                 se3.transform_points(W_T_C0, view.centroid.p_C[None])[0]
@@ -245,7 +246,7 @@ class GraphCalibration:
             sigmas = np.array([HAND_ROT_SIGMA] * 3 + [self.arm_sigma] * 3)
             sigmas[4] = np.hypot(self.arm_sigma, closing.push_sigma)  # the gripper's y is the closing axis
             graph.insert(key, closing.W_T_G, f"gripper at closing {a} on cube {i}")
-            graph.add(gtsam.PriorFactorPose3(key, closing.W_T_G, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+            graph.add(gtsam.PriorFactorPose3(key, closing.W_T_G, noise_model(sigmas=sigmas)))
             for s in (S6, S14):
                 graph.add(tactile_contact(key, X(i), contact, self.model, mount=mounts[s].B_T_S(closing.q)))
 
@@ -255,7 +256,7 @@ class GraphCalibration:
         for i, view in enumerate(self.views):
             graph = Graph(self.model)
             graph.insert(C(0), gtsam.Pose3())
-            graph.add(gtsam.PriorFactorPose3(C(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+            graph.add(gtsam.PriorFactorPose3(C(0), gtsam.Pose3(), noise_model(sigmas=[1e-6], dim=6)))
             if view.detection is None:  # no orientation seen: the believed camera's axis-aligned one
                 R_CO = self.W_T_C_believed.rotation().inverse()
                 graph.add(gtsam.PoseRotationPrior3D(X(i), R_CO, self.rotation_noise))

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from manipgraph.errors import ConfigError, ManipgraphError, TrialError
-from manipgraph.scenarios import registry
+from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.config import ScenarioConfig
 from manipgraph.scenarios.runner import TRIALS_FILE, run_sweep, trial_seed
 
@@ -175,7 +175,7 @@ def test_dask_cluster_runs_the_same_trials_as_in_process(tmp_path):
                          scheduler=cluster.scheduler_address, progress=False)
 
     def results(res):
-        return {r["index"]: r["result"] for r in map(json.loads, _lines(res.out))}
+        return {r["index"]: harness.timeless(r["result"]) for r in map(json.loads, _lines(res.out))}
 
     assert results(one) == results(dask)
     assert one.summary == dask.summary
