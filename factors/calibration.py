@@ -47,7 +47,7 @@ from manipgraph.records import CentroidObservation, TouchedCentroid
 CALIBRATION_TOUCH = "calibration_touch"
 
 
-def calibration_touch(C: int, target: int, touched: TouchedCentroid, seen: CentroidObservation, *, model=None,
+def calibration_touch(C_key: int, target_key: int, touched: TouchedCentroid, seen: CentroidObservation, *, model=None,
                       n_samples: int = DEFAULT_SAMPLES, seed: int = 0, robust: RobustKind | None = None,
                       robust_k: float = 1.345) -> Factor:
     """A touched centroid ``touched.p_W`` and the seen centroid ``seen.p_C`` of the same object.
@@ -55,7 +55,7 @@ def calibration_touch(C: int, target: int, touched: TouchedCentroid, seen: Centr
     ``target`` is a Point3 centroid key when ``model`` is None, else the object
     pose key X (``n_samples`` surface samples of ``model``, ``seed``).
     """
-    keys = distinct_keys(CALIBRATION_TOUCH, C=C, target=target)
+    keys = distinct_keys(CALIBRATION_TOUCH, C_key=C_key, target_key=target_key)
     check_record(touched, TouchedCentroid, CALIBRATION_TOUCH, "touched")
     check_centroid(seen, CALIBRATION_TOUCH)
     noise = noise_model(covariance=block_diag(seen.covariance, touched.covariance), dim=6, robust=robust,

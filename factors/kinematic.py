@@ -35,7 +35,7 @@ from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_
 if TYPE_CHECKING:  # the model is passed in; importing it here would pull torch into every factor import
     from manipgraph.robots.model import RobotModel
 
-FAMILY = "kinematic"
+KINEMATIC = "kinematic"
 
 DEFAULT_SIGMA_FLOOR = 1e-6  # rad and m
 
@@ -49,7 +49,7 @@ def kinematic_noise(robot: RobotModel, q: np.ndarray, sigma_q: ArrayLike, link: 
         raise FactorError(f"sigma_floor must be a positive number of rad / m, got {sigma_floor}")
     B_T_G, cov = robot.pose_covariance(q, sigma_q, link)
     return B_T_G, noise_model(covariance=cov + sigma_floor ** 2 * np.eye(6), robust=robust, robust_k=robust_k,
-                              field=f"{FAMILY} noise")
+                              field=f"{KINEMATIC} noise")
 
 
 def one_reading(robot: RobotModel, q_meas: ArrayLike) -> np.ndarray:
@@ -60,34 +60,34 @@ def one_reading(robot: RobotModel, q_meas: ArrayLike) -> np.ndarray:
     return robot.check_joints(q_meas)[0]
 
 
-def kinematic_pose_factor(key_G: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
+def kinematic_pose_factor(G_key: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
                           W_T_Base: gtsam.Pose3 | None = None, link: str | None = None,
                           sigma_floor: float = DEFAULT_SIGMA_FLOOR, robust: RobustKind | None = None,
                           robust_k: float = 1.345) -> Factor:
     """Prior on G at ``W_T_Base · FK(q_meas)`` with noise J Σq Jᵀ (body frame of G)."""
     q = one_reading(robot, q_meas)
     if W_T_Base is not None and (not isinstance(W_T_Base, gtsam.Pose3) or not np.all(np.isfinite(W_T_Base.matrix()))):
-        raise FactorError(f"{FAMILY}: W_T_Base must be a finite gtsam.Pose3 (the arm base in the world), "
+        raise FactorError(f"{KINEMATIC}: W_T_Base must be a finite gtsam.Pose3 (the arm base in the world), "
                           f"got {type(W_T_Base).__name__}")
     B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor, robust=robust, robust_k=robust_k)
     W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
-    return Factor(FAMILY, gtsam.PriorFactorPose3(distinct_keys(FAMILY, key_G=key_G)[0], W_T_G, noise))
+    return Factor(KINEMATIC, gtsam.PriorFactorPose3(distinct_keys(KINEMATIC, G_key=G_key)[0], W_T_G, noise))
 
 
-def kinematic_base_factor(key_G: int, key_base: int, B_T_G: gtsam.Pose3, noise: gtsam.noiseModel.Base) -> Factor:
+def kinematic_base_factor(G_key: int, base_key: int, B_T_G: gtsam.Pose3, noise: gtsam.noiseModel.Base) -> Factor:
     """Factor between the arm base (Pose3 variable) and the tool pose G: ``G = Base · B_T_G`` up to ``noise``.
 
     ``(B_T_G, noise)`` is what :func:`kinematic_noise` returns for one joint reading."""
-    keys = distinct_keys(FAMILY, key_base=key_base, key_G=key_G)
+    keys = distinct_keys(KINEMATIC, base_key=base_key, G_key=G_key)
     if not isinstance(B_T_G, gtsam.Pose3) or not isinstance(noise, gtsam.noiseModel.Base):
-        raise FactorError(f"{FAMILY}: B_T_G must be a gtsam.Pose3 and noise a gtsam noise model "
+        raise FactorError(f"{KINEMATIC}: B_T_G must be a gtsam.Pose3 and noise a gtsam noise model "
                           "(both as kinematic_noise returns them)")
     if noise.dim() != 6:
-        raise FactorError(f"{FAMILY}: noise must be 6-dimensional ([ω; v] of the tool pose), got {noise.dim()}")
-    return Factor(FAMILY, gtsam.BetweenFactorPose3(keys[0], keys[1], B_T_G, noise))
+        raise FactorError(f"{KINEMATIC}: noise must be 6-dimensional ([ω; v] of the tool pose), got {noise.dim()}")
+    return Factor(KINEMATIC, gtsam.BetweenFactorPose3(keys[0], keys[1], B_T_G, noise))
 
 
-def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, robot: RobotModel,
+def kinematic_calibration_factor(G_key: int, base_key: int, offset_key: int, robot: RobotModel,
                                  q_meas: ArrayLike, sigma_q: ArrayLike, *, link: str | None = None,
                                  b0: ArrayLike | None = None, sigma_floor: float = DEFAULT_SIGMA_FLOOR,
                                  robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
@@ -103,7 +103,7 @@ def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, rob
     ``b0`` (default zeros) is where the noise model's Jacobian is evaluated.
     """
     q = one_reading(robot, q_meas)
-    keys = distinct_keys(FAMILY, key_G=key_G, key_base=key_base, key_offset=key_offset)
+    keys = distinct_keys(KINEMATIC, G_key=G_key, base_key=base_key, offset_key=offset_key)
     b0_ = np.zeros(robot.n_joints) if b0 is None else np.asarray(b0, dtype=float)
     if b0_.shape != (robot.n_joints,) or not np.all(np.isfinite(b0_)):
         raise FactorError(f"b0 must be {robot.n_joints} finite joint offsets {list(robot.joint_names)}, "
@@ -114,27 +114,27 @@ def kinematic_calibration_factor(key_G: int, key_base: int, key_offset: int, rob
     def evaluate(values: gtsam.Values, want_H: bool):
         return _calibration_error(robot, link, q, keys, values, want_H)
 
-    return custom_factor(keys, [6, 6, robot.n_joints], noise, evaluate, FAMILY)
+    return custom_factor(keys, [6, 6, robot.n_joints], noise, evaluate, KINEMATIC)
 
 
-def joint_offset_prior(key_offset: int, sigma_b: ArrayLike, n: int, mean: ArrayLike | None = None
+def joint_offset_prior(offset_key: int, sigma_b: ArrayLike, n: int, mean: ArrayLike | None = None
                        ) -> Factor:
     """Prior N(mean, diag σ_b²) on the joint-offset vector b (rad / m), mean zeros by default."""
     mu = np.zeros(n) if mean is None else np.asarray(mean, dtype=float)
     if mu.shape != (n,) or not np.all(np.isfinite(mu)):
         raise FactorError(f"joint_offset_prior needs a finite mean of shape ({n},), got shape {mu.shape}")
     noise = noise_model(sigmas=sigma_b, dim=n, field="joint_offset_prior sigma_b")
-    return Factor(FAMILY, gtsam.PriorFactorVector(distinct_keys(FAMILY, key_offset=key_offset)[0], mu, noise))
+    return Factor(KINEMATIC, gtsam.PriorFactorVector(distinct_keys(KINEMATIC, offset_key=offset_key)[0], mu, noise))
 
 
 def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, keys: list[int],
                        values: gtsam.Values, want_H: bool):
-    key_G, key_base, key_offset = keys
-    G = values.atPose3(key_G)
-    W_T_Base = values.atPose3(key_base)
-    b = np.asarray(values.atVector(key_offset), dtype=float)
+    G_key, base_key, offset_key = keys
+    G = values.atPose3(G_key)
+    W_T_Base = values.atPose3(base_key)
+    b = np.asarray(values.atVector(offset_key), dtype=float)
     if b.shape != q_meas.shape:
-        raise FactorError(f"joint-offset variable {gtsam.DefaultKeyFormatter(key_offset)} has {b.size} entries, "
+        raise FactorError(f"joint-offset variable {gtsam.DefaultKeyFormatter(offset_key)} has {b.size} entries, "
                           f"robot '{robot.name}' has {q_meas.size} joints")
     F, J_F = robot.jacobian(q_meas - b, link, check_limits=False)
     E = W_T_Base.compose(F).between(G)

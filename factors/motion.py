@@ -42,7 +42,7 @@ GRASP_SLIP = "grasp_slip"
 REGRASP = "regrasp"
 
 
-def grasp_slip(X_t: int, X_next: int, G_t: int, G_next: int, *,
+def grasp_slip(X_key: int, X_next_key: int, G_key: int, G_next_key: int, *,
                sigmas: Sequence[float] | np.ndarray | None = None, covariance: np.ndarray | None = None,
                robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """The in-hand pose ``G⁻¹X`` is constant from step t to t+1 up to slip noise.
@@ -50,7 +50,7 @@ def grasp_slip(X_t: int, X_next: int, G_t: int, G_next: int, *,
     ``sigmas`` (6, [ω; v], radians and metres) or ``covariance`` (6×6) is the
     slip per step, in the in-hand body frame.
     """
-    keys = distinct_keys(GRASP_SLIP, X_t=X_t, X_next=X_next, G_t=G_t, G_next=G_next)
+    keys = distinct_keys(GRASP_SLIP, X_key=X_key, X_next_key=X_next_key, G_key=G_key, G_next_key=G_next_key)
     noise = noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, robust=robust, robust_k=robust_k,
                         field=f"{GRASP_SLIP}: noise")
 
@@ -69,7 +69,7 @@ def grasp_slip(X_t: int, X_next: int, G_t: int, G_next: int, *,
     return custom_factor(keys, [se3.POSE_DIM] * 4, noise, evaluate, GRASP_SLIP)
 
 
-def regrasp(X_t: int, X_next: int, *, sigmas: Sequence[float] | np.ndarray | None = None,
+def regrasp(X_key: int, X_next_key: int, *, sigmas: Sequence[float] | np.ndarray | None = None,
             covariance: np.ndarray | None = None, G_T_O: gtsam.Pose3 | None = None,
             robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """The object moves from step t to t+1 only by the regrasp disturbance (6, [ω; v]).
@@ -78,7 +78,7 @@ def regrasp(X_t: int, X_next: int, *, sigmas: Sequence[float] | np.ndarray | Non
     body frame; with the nominal in-hand pose ``G_T_O`` it is in the new
     gripper's frame and is carried to the object frame.
     """
-    keys = distinct_keys(REGRASP, X_t=X_t, X_next=X_next)
+    keys = distinct_keys(REGRASP, X_key=X_key, X_next_key=X_next_key)
     field = f"{REGRASP}: noise"
     if G_T_O is None:
         noise = noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, robust=robust,

@@ -46,7 +46,7 @@ from manipgraph.factors.base import (
 )
 from manipgraph.records import ProximityBeams
 
-FAMILY = "proximity_range"
+PROXIMITY_RANGE = "proximity_range"
 
 
 def free_space_samples(beams: ProximityBeams, free_samples: int, free_gap: float) -> np.ndarray:
@@ -67,28 +67,28 @@ def proximity_range(G_key: int, X_key: int, beams: ProximityBeams, model, *, mou
     hinges; ``free_margin`` (metres, ≥ 0) asks samples to stay that far
     outside; ``free_samples`` ≥ 0 samples per beam (0: hits only).
     """
-    check_record(beams, ProximityBeams, FAMILY, "beams")
-    chain = SensorChain(FAMILY, G_key, X_key, mount)
-    check_model(model, FAMILY)
+    check_record(beams, ProximityBeams, PROXIMITY_RANGE, "beams")
+    chain = SensorChain(PROXIMITY_RANGE, G_key, X_key, mount)
+    check_model(model, PROXIMITY_RANGE)
     if isinstance(free_samples, bool) or not isinstance(free_samples, (int, np.integer)) or free_samples < 0:
-        raise FactorError(f"{FAMILY}: free_samples must be an int ≥ 0, got {free_samples!r}")
+        raise FactorError(f"{PROXIMITY_RANGE}: free_samples must be an int ≥ 0, got {free_samples!r}")
     gap = 3.0 * beams.sigma if free_gap is None else float(free_gap)
     if not np.isfinite(gap) or gap < 0.0:
-        raise FactorError(f"{FAMILY}: free_gap must be a finite distance ≥ 0 m, got {free_gap!r}")
+        raise FactorError(f"{PROXIMITY_RANGE}: free_gap must be a finite distance ≥ 0 m, got {free_gap!r}")
     margin = float(free_margin)
     if not np.isfinite(margin) or margin < 0.0:
-        raise FactorError(f"{FAMILY}: free_margin must be a finite distance ≥ 0 m, got {free_margin!r}")
-    s_free = beams.sigma if sigma_free is None else check_positive(sigma_free, "sigma_free", FAMILY)
+        raise FactorError(f"{PROXIMITY_RANGE}: free_margin must be a finite distance ≥ 0 m, got {free_margin!r}")
+    s_free = beams.sigma if sigma_free is None else check_positive(sigma_free, "sigma_free", PROXIMITY_RANGE)
     returned = beams.returned
     n_hit = int(returned.sum())
     hits_S = beams.origin_S[returned] + beams.range[returned, None] * beams.direction_S[returned]
     free_S = free_space_samples(beams, int(free_samples), gap)
     if n_hit + len(free_S) == 0:
-        raise FactorError(f"{FAMILY}: no beam returned and free_samples is 0 — the factor would have no rows; "
+        raise FactorError(f"{PROXIMITY_RANGE}: no beam returned and free_samples is 0 — the factor would have no rows; "
                           "set free_samples ≥ 1 to use the no-return readings")
     points = SensorPoints(np.concatenate([hits_S, free_S]))
     sigmas = np.concatenate([np.full(n_hit, beams.sigma), np.full(len(free_S), s_free)])
-    noise = noise_model(sigmas=sigmas, robust=robust, robust_k=robust_k, field=f"{FAMILY} noise")
+    noise = noise_model(sigmas=sigmas, robust=robust, robust_k=robust_k, field=f"{PROXIMITY_RANGE} noise")
 
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)
@@ -102,4 +102,4 @@ def proximity_range(G_key: int, X_key: int, beams: ProximityBeams, model, *, mou
         g[n_hit:] *= np.where(hinge > 0.0, -1.0, 0.0)[:, None]
         return r, points.rows(frames, g)
 
-    return custom_factor(chain.keys, chain.dims, noise, evaluate, FAMILY)
+    return custom_factor(chain.keys, chain.dims, noise, evaluate, PROXIMITY_RANGE)

@@ -76,10 +76,10 @@ SILHOUETTE = "silhouette"
 DEFAULT_SAMPLES = 1000
 
 
-def silhouette(C: int, X: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
+def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
                robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``)."""
-    keys = distinct_keys(SILHOUETTE, C=C, X=X)
+    keys = distinct_keys(SILHOUETTE, C_key=C_key, X_key=X_key)
     check_record(rays, SilhouetteRays, SILHOUETTE, "rays")
     surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
     kernel = SilhouetteResidual(rays.d_C, surface, keys)

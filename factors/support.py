@@ -33,7 +33,7 @@ from manipgraph.errors import FactorError, ModelError
 from manipgraph.factors.base import Factor, check_key, check_positive, check_record, custom_factor, noise_model
 from manipgraph.records import Plane
 
-FAMILY = "supporting_surface"
+SUPPORTING_SURFACE = "supporting_surface"
 
 
 def asymmetric_huber(u: float, k: float, beta: float) -> tuple[float, float]:
@@ -53,20 +53,20 @@ def supporting_surface(X_key: int, plane: Plane, model, *, sigma: float, beta: f
     ``beta`` ≥ 1: hovering costs β times less than penetrating by the same
     height; ``huber_k`` is the Huber threshold in units of ``sigma``.
     """
-    check_record(plane, Plane, FAMILY, "plane")
-    key = check_key(X_key, "X_key", FAMILY)
-    sigma = check_positive(sigma, "sigma", FAMILY)
-    k = check_positive(huber_k, "huber_k", FAMILY)
-    beta = check_positive(beta, "beta", FAMILY)
+    check_record(plane, Plane, SUPPORTING_SURFACE, "plane")
+    key = check_key(X_key, "X_key", SUPPORTING_SURFACE)
+    sigma = check_positive(sigma, "sigma", SUPPORTING_SURFACE)
+    k = check_positive(huber_k, "huber_k", SUPPORTING_SURFACE)
+    beta = check_positive(beta, "beta", SUPPORTING_SURFACE)
     if beta < 1.0:
-        raise FactorError(f"{FAMILY}: beta must be ≥ 1 (hovering is penalised β times less than penetration), got {beta}")
+        raise FactorError(f"{SUPPORTING_SURFACE}: beta must be ≥ 1 (hovering is penalised β times less than penetration), got {beta}")
     mesh = getattr(model, "mesh", None)
     if mesh is None or not hasattr(mesh, "convex_hull"):
-        raise ModelError(f"{FAMILY}: model must be a manipgraph ObjectModel with a trimesh .mesh, "
+        raise ModelError(f"{SUPPORTING_SURFACE}: model must be a manipgraph ObjectModel with a trimesh .mesh, "
                           f"got {type(model).__name__}; use manipgraph.objects.get(name)")
     p_O = np.ascontiguousarray(mesh.convex_hull.vertices, dtype=float)
     n_W, offset = plane.n_W, plane.offset
-    noise = noise_model(sigmas=[sigma], dim=1, field=f"{FAMILY} noise")
+    noise = noise_model(sigmas=[sigma], dim=1, field=f"{SUPPORTING_SURFACE} noise")
 
     def evaluate(values: gtsam.Values, want_H: bool):
         W_T_O = values.atPose3(key)
@@ -78,4 +78,4 @@ def supporting_surface(X_key: int, plane: Plane, model, *, sigma: float, beta: f
         _, J = se3.transform_points(W_T_O, p_O[i:i + 1], jacobian=True)
         return np.array([sigma * r]), [(dr_du * (n_W @ J[0]))[None, :]]
 
-    return custom_factor([key], [se3.POSE_DIM], noise, evaluate, FAMILY)
+    return custom_factor([key], [se3.POSE_DIM], noise, evaluate, SUPPORTING_SURFACE)

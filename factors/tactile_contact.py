@@ -52,7 +52,7 @@ from manipgraph.factors.base import (
 )
 from manipgraph.records import ContactPoints
 
-FAMILY = "tactile_contact"
+TACTILE_CONTACT = "tactile_contact"
 HESSIAN_STEP = 1e-7  # metres: resolves the rounded SDF near box edges (curvature 1/distance), well above round-off
 
 
@@ -66,20 +66,20 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
     ``contacts.n_S`` is given.  ``robust`` wraps the whole factor in a GTSAM
     kernel (one weight for all contacts of this measurement).
     """
-    check_record(contacts, ContactPoints, FAMILY, "contacts")
-    chain = SensorChain(FAMILY, G_key, X_key, mount)
-    check_model(model, FAMILY)
+    check_record(contacts, ContactPoints, TACTILE_CONTACT, "contacts")
+    chain = SensorChain(TACTILE_CONTACT, G_key, X_key, mount)
+    check_model(model, TACTILE_CONTACT)
     points = SensorPoints(contacts.p_S)
     n = contacts.p_S.shape[0]
     if contacts.n_S is None:
         if sigma_normal is not None:
-            raise FactorError(f"{FAMILY}: sigma_normal given but contacts.n_S is None; measure normals or drop sigma_normal")
+            raise FactorError(f"{TACTILE_CONTACT}: sigma_normal given but contacts.n_S is None; measure normals or drop sigma_normal")
         sigmas = np.full(n, contacts.sigma)
     else:
         if sigma_normal is None:
-            raise FactorError(f"{FAMILY}: contacts.n_S is set, so give sigma_normal (the normal noise, radians)")
-        sigmas = np.concatenate([np.full(n, contacts.sigma), np.full(3 * n, check_positive(sigma_normal, "sigma_normal", FAMILY))])
-    noise = noise_model(sigmas=sigmas, robust=robust, robust_k=robust_k, field=f"{FAMILY} noise")
+            raise FactorError(f"{TACTILE_CONTACT}: contacts.n_S is set, so give sigma_normal (the normal noise, radians)")
+        sigmas = np.concatenate([np.full(n, contacts.sigma), np.full(3 * n, check_positive(sigma_normal, "sigma_normal", TACTILE_CONTACT))])
+    noise = noise_model(sigmas=sigmas, robust=robust, robust_k=robust_k, field=f"{TACTILE_CONTACT} noise")
     n_S = contacts.n_S
 
     def evaluate(values: gtsam.Values, want_H: bool):
@@ -100,7 +100,7 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
         J_normals = frames.to_keys((dn_O - dnhat @ dp_O).reshape(3 * n, se3.POSE_DIM))
         return r, [np.vstack([J_d, J_n]) for J_d, J_n in zip(points.rows(frames, grad), J_normals)]
 
-    return custom_factor(chain.keys, chain.dims, noise, evaluate, FAMILY)
+    return custom_factor(chain.keys, chain.dims, noise, evaluate, TACTILE_CONTACT)
 
 
 def _gradient_jacobian(model, p_O: np.ndarray) -> np.ndarray:

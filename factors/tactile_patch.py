@@ -45,7 +45,7 @@ from manipgraph.factors.base import (
 )
 from manipgraph.records import TactilePatch
 
-FAMILY = "tactile_patch"
+TACTILE_PATCH = "tactile_patch"
 PointKernel = Literal["huber", "cauchy"]
 MIN_SPREAD_M = 1e-6  # a patch whose points all lie within this radius is one point: use tactile_contact
 
@@ -67,19 +67,19 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
     ``point_k`` (whitened units) set the per-point IRLS weights; ``robust``
     additionally wraps the whole factor in a GTSAM kernel.
     """
-    check_record(patch, TactilePatch, FAMILY, "patch")
-    chain = SensorChain(FAMILY, G_key, X_key, mount)
-    check_model(model, FAMILY)
+    check_record(patch, TactilePatch, TACTILE_PATCH, "patch")
+    chain = SensorChain(TACTILE_PATCH, G_key, X_key, mount)
+    check_model(model, TACTILE_PATCH)
     if point_kernel not in (None, "huber", "cauchy"):
-        raise FactorError(f"{FAMILY}: point_kernel must be 'huber', 'cauchy' or None, got {point_kernel!r}")
-    k = check_positive(point_k, "point_k", FAMILY)
+        raise FactorError(f"{TACTILE_PATCH}: point_kernel must be 'huber', 'cauchy' or None, got {point_kernel!r}")
+    k = check_positive(point_k, "point_k", TACTILE_PATCH)
     spread = float(np.max(np.linalg.norm(patch.p_S - patch.p_S.mean(axis=0), axis=1)))
     if spread < MIN_SPREAD_M:
-        raise FactorError(f"{FAMILY}: all {len(patch.p_S)} points of patch.p_S coincide (spread {spread:.3g} m); "
+        raise FactorError(f"{TACTILE_PATCH}: all {len(patch.p_S)} points of patch.p_S coincide (spread {spread:.3g} m); "
                           "a patch needs extent — use tactile_contact for a single contact point")
     points = SensorPoints(patch.p_S)
     sigma = patch.sigma
-    noise = noise_model(sigmas=[sigma], dim=len(patch.p_S), robust=robust, robust_k=robust_k, field=f"{FAMILY} noise")
+    noise = noise_model(sigmas=[sigma], dim=len(patch.p_S), robust=robust, robust_k=robust_k, field=f"{TACTILE_PATCH} noise")
 
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)
@@ -91,4 +91,4 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
             kernels.irls_reweight(d, sigma, point_kernel == "cauchy", k, s)
         return d, (points.rows(frames, grad, s) if want_H else None)
 
-    return custom_factor(chain.keys, chain.dims, noise, evaluate, FAMILY)
+    return custom_factor(chain.keys, chain.dims, noise, evaluate, TACTILE_PATCH)

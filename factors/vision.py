@@ -100,24 +100,24 @@ def camera_in_object(W_T_C: gtsam.Pose3, W_T_O: gtsam.Pose3) -> np.ndarray:
     return np.asarray(W_T_O.transformTo(W_T_C.translation()), dtype=float)
 
 
-def vision_pose(C: int, X: int, detection: PoseDetection, *, robust: RobustKind | None = None,
+def vision_pose(C_key: int, X_key: int, detection: PoseDetection, *, robust: RobustKind | None = None,
                 robust_k: float = 1.345) -> Factor:
     """A camera-frame pose detection ``C_T_O`` between the camera extrinsic C and the object X."""
-    keys = distinct_keys(VISION_POSE, C=C, X=X)
+    keys = distinct_keys(VISION_POSE, C_key=C_key, X_key=X_key)
     check_record(detection, PoseDetection, VISION_POSE, "detection")
     noise = noise_model(covariance=detection.covariance, dim=se3.POSE_DIM, robust=robust, robust_k=robust_k,
                         field=f"{VISION_POSE}: detection.covariance")
     return Factor(VISION_POSE, gtsam.BetweenFactorPose3(keys[0], keys[1], detection.C_T_O, noise))
 
 
-def vision_centroid(C: int, X: int, observation: CentroidObservation, model, *, n_samples: int = DEFAULT_SAMPLES,
+def vision_centroid(C_key: int, X_key: int, observation: CentroidObservation, model, *, n_samples: int = DEFAULT_SAMPLES,
                     seed: int = 0, robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """The centroid ``p_C`` of the object points the camera sees, predicted from the visible model samples.
 
     ``n_samples`` surface samples (``seed``) of ``model`` represent the surface;
     the camera frame looks along +z, so ``p_C`` must lie in front of it.
     """
-    keys = distinct_keys(VISION_CENTROID, C=C, X=X)
+    keys = distinct_keys(VISION_CENTROID, C_key=C_key, X_key=X_key)
     check_centroid(observation, VISION_CENTROID)
     surface = VisibleSurface(model, n_samples, seed, VISION_CENTROID)
     noise = noise_model(covariance=observation.covariance, dim=3, robust=robust, robust_k=robust_k,

@@ -156,7 +156,7 @@ def test_modelling_the_visible_side_bias_beats_the_thesis_centroid_assumption(cu
 
 
 @pytest.mark.parametrize("build, err, msg", [
-    (lambda t, s, m: calibration_touch(C(0), C(0), t, s), FactorError, "target and C are the same key c0"),
+    (lambda t, s, m: calibration_touch(C(0), C(0), t, s), FactorError, "target_key and C_key are the same key c0"),
     (lambda t, s, m: calibration_touch(C(0), L(0), s, t), FactorError, "touched must be a manipgraph.records.TouchedCentroid"),
     (lambda t, s, m: calibration_touch(C(0), L(0), t, t), FactorError, "observation must be a manipgraph.records.CentroidObservation"),
     (lambda t, s, m: calibration_touch(C(0), L(0), t, CentroidObservation(p_C=[0, 0, -0.5], covariance=np.eye(3))),

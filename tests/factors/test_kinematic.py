@@ -131,7 +131,7 @@ def test_bad_inputs_raise_before_gtsam(arm):
         kinematic_calibration_factor(G(0), W(0), B(0), arm, np.zeros(7), SIGMA_Q)
     with pytest.raises(MeasurementError, match="joint 'panda_joint2' .* is nan"):
         kinematic_pose_factor(G(0), arm, np.r_[0, np.nan, np.zeros(6)], SIGMA_Q)
-    with pytest.raises(FactorError, match="key_base and key_G are the same key"):
+    with pytest.raises(FactorError, match="base_key and G_key are the same key"):
         kinematic_calibration_factor(G(0), G(0), B(0), arm, q, SIGMA_Q)
     with pytest.raises(FactorError, match="b0 must be 8 finite"):
         kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q, b0=np.zeros(3))

@@ -104,14 +104,14 @@ def test_robust_kernel_is_applied():
 
 
 @pytest.mark.parametrize("build, msg", [
-    (lambda: grasp_slip(X(0), X(0), G(0), G(1), sigmas=SLIP), "X_next and X_t are the same key x0"),
-    (lambda: grasp_slip(X(0), X(1), X(1), G(1), sigmas=SLIP), "G_t and X_next are the same key x1"),
-    (lambda: grasp_slip(X(0), X(1), G(0), 1.5, sigmas=SLIP), "G_next must be a GTSAM key"),
+    (lambda: grasp_slip(X(0), X(0), G(0), G(1), sigmas=SLIP), "X_next_key and X_key are the same key x0"),
+    (lambda: grasp_slip(X(0), X(1), X(1), G(1), sigmas=SLIP), "G_key and X_next_key are the same key x1"),
+    (lambda: grasp_slip(X(0), X(1), G(0), 1.5, sigmas=SLIP), "G_next_key must be a GTSAM key"),
     (lambda: grasp_slip(*KEYS, sigmas=[np.nan] * 6), "grasp_slip: noise: sigmas must be finite"),
     (lambda: grasp_slip(*KEYS, sigmas=[0.1] * 5), "expected 6 sigmas, got 5"),
     (lambda: grasp_slip(*KEYS), "give exactly one of sigmas= or covariance="),
     (lambda: grasp_slip(*KEYS, covariance=np.eye(3)), r"covariance must be square \(6×6\)"),
-    (lambda: regrasp(X(2), X(2), sigmas=SLIP), "X_next and X_t are the same key x2"),
+    (lambda: regrasp(X(2), X(2), sigmas=SLIP), "X_next_key and X_key are the same key x2"),
     (lambda: regrasp(X(0), X(1), sigmas=SLIP, G_T_O=np.eye(4)), "G_T_O must be a finite gtsam.Pose3"),
     (lambda: regrasp(X(0), X(1), sigmas=SLIP, G_T_O=gtsam.Pose3(gtsam.Rot3(), np.array([0.0, np.inf, 0.0]))),
      "G_T_O must be a finite gtsam.Pose3"),

@@ -141,7 +141,7 @@ def test_camera_inside_the_object_is_refused(box):
     (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 2.0]], sigma=SIGMA), MeasurementError, "d_C: directions must be unit vectors"),
     (lambda m: SilhouetteRays(d_C=np.zeros((0, 3)), sigma=SIGMA), MeasurementError, "d_C: needs at least 1 entries"),
     (lambda m: SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=0.0), MeasurementError, "sigma: must be a finite number > 0"),
-    (lambda m: silhouette(C(1), C(1), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), m), FactorError, "X and C are the same key c1"),
+    (lambda m: silhouette(C(1), C(1), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), m), FactorError, "X_key and C_key are the same key c1"),
     (lambda m: silhouette(C(0), X(0), np.array([[0.0, 0.0, 1.0]]), m), FactorError, "rays must be a manipgraph.records.SilhouetteRays"),
     (lambda m: silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), m, n_samples=2.5), FactorError, "n_samples must be a positive int"),
 ])

@@ -72,7 +72,7 @@ def test_vision_pose_whitened_residual_is_chi2_6(rng):
 
 
 @pytest.mark.parametrize("build, err, msg", [
-    (lambda d: vision_pose(C(0), C(0), d), FactorError, "X and C are the same key c0"),
+    (lambda d: vision_pose(C(0), C(0), d), FactorError, "X_key and C_key are the same key c0"),
     (lambda d: vision_pose(C(0), X(0), {"C_T_O": d.C_T_O}), FactorError, "detection must be a manipgraph.records.PoseDetection"),
     (lambda d: vision_pose(C(0), X(0), d, robust="l1"), FactorError, "unknown robust kernel 'l1'"),
     (lambda d: PoseDetection(C_T_O=d.C_T_O, covariance=np.eye(3)), MeasurementError, r"covariance: expected shape \(6, 6\)"),
@@ -171,7 +171,7 @@ def test_no_visible_point_is_refused_naming_the_keys(cube):
 
 
 @pytest.mark.parametrize("build, err, msg", [
-    (lambda o, m: vision_centroid(X(0), X(0), o, m), FactorError, "X and C are the same key x0"),
+    (lambda o, m: vision_centroid(X(0), X(0), o, m), FactorError, "X_key and C_key are the same key x0"),
     (lambda o, m: vision_centroid(C(0), X(0), o, m, n_samples=0), FactorError, "n_samples must be a positive int"),
     (lambda o, m: vision_centroid(C(0), X(0), o, "cube"), ModelError, "model must be a manipgraph ObjectModel"),
     (lambda o, m: vision_centroid(C(0), X(0), o.p_C, m), FactorError, "observation must be a manipgraph.records.CentroidObservation"),
