@@ -48,7 +48,8 @@ def noise_model(*, sigmas: Sequence[float] | np.ndarray | None = None, covarianc
     if covariance is not None:
         cov = np.asarray(covariance, dtype=float)
         if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or (dim is not None and cov.shape[0] != dim):
-            raise FactorError(f"{field}: covariance must be square{'' if dim is None else f' ({dim}×{dim})'}, got shape {cov.shape}")
+            want = "" if dim is None else f" ({dim}×{dim})"
+            raise FactorError(f"{field}: covariance must be square{want}, got shape {cov.shape}")
         if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * np.abs(cov).max()):
             raise FactorError(f"{field}: covariance must be finite and symmetric; it is not made symmetric for you")
         if np.linalg.eigvalsh(cov).min() <= 0:
@@ -84,7 +85,8 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseMo
     """
     keys, dims = list(keys), [int(d) for d in dims]
     if len(keys) != len(dims) or len(set(keys)) != len(keys):
-        raise FactorError(f"{family}: keys {[gtsam.DefaultKeyFormatter(k) for k in keys]} must be distinct, one dim each")
+        names = [gtsam.DefaultKeyFormatter(k) for k in keys]
+        raise FactorError(f"{family}: keys {names} must be distinct, one dim each")
     m = noise.dim()
 
     def callback(this: gtsam.CustomFactor, values: gtsam.Values, H):

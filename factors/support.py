@@ -59,7 +59,8 @@ def supporting_surface(X_key: int, plane: Plane, model, *, sigma: float, beta: f
     k = check_positive(huber_k, "huber_k", SUPPORTING_SURFACE)
     beta = check_positive(beta, "beta", SUPPORTING_SURFACE)
     if beta < 1.0:
-        raise FactorError(f"{SUPPORTING_SURFACE}: beta must be ≥ 1 (hovering is penalised β times less than penetration), got {beta}")
+        raise FactorError(f"{SUPPORTING_SURFACE}: beta must be ≥ 1 (hovering is penalised β times less than "
+                          f"penetration), got {beta}")
     mesh = getattr(model, "mesh", None)
     if mesh is None or not hasattr(mesh, "convex_hull"):
         raise ModelError(f"{SUPPORTING_SURFACE}: model must be a manipgraph ObjectModel with a trimesh .mesh, "

@@ -73,12 +73,15 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
     n = contacts.p_S.shape[0]
     if contacts.n_S is None:
         if sigma_normal is not None:
-            raise FactorError(f"{TACTILE_CONTACT}: sigma_normal given but contacts.n_S is None; measure normals or drop sigma_normal")
+            raise FactorError(f"{TACTILE_CONTACT}: sigma_normal given but contacts.n_S is None; "
+                              "measure normals or drop sigma_normal")
         sigmas = np.full(n, contacts.sigma)
     else:
         if sigma_normal is None:
-            raise FactorError(f"{TACTILE_CONTACT}: contacts.n_S is set, so give sigma_normal (the normal noise, radians)")
-        sigmas = np.concatenate([np.full(n, contacts.sigma), np.full(3 * n, check_positive(sigma_normal, "sigma_normal", TACTILE_CONTACT))])
+            raise FactorError(f"{TACTILE_CONTACT}: contacts.n_S is set, so give sigma_normal "
+                              "(the normal noise, radians)")
+        sigma_n = check_positive(sigma_normal, "sigma_normal", TACTILE_CONTACT)
+        sigmas = np.concatenate([np.full(n, contacts.sigma), np.full(3 * n, sigma_n)])
     noise = noise_model(sigmas=sigmas, robust=robust, robust_k=robust_k, field=f"{TACTILE_CONTACT} noise")
     n_S = contacts.n_S
 

@@ -75,11 +75,13 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
     k = check_positive(point_k, "point_k", TACTILE_PATCH)
     spread = float(np.max(np.linalg.norm(patch.p_S - patch.p_S.mean(axis=0), axis=1)))
     if spread < MIN_SPREAD_M:
-        raise FactorError(f"{TACTILE_PATCH}: all {len(patch.p_S)} points of patch.p_S coincide (spread {spread:.3g} m); "
+        raise FactorError(f"{TACTILE_PATCH}: all {len(patch.p_S)} points of patch.p_S coincide "
+                          f"(spread {spread:.3g} m); "
                           "a patch needs extent — use tactile_contact for a single contact point")
     points = SensorPoints(patch.p_S)
     sigma = patch.sigma
-    noise = noise_model(sigmas=[sigma], dim=len(patch.p_S), robust=robust, robust_k=robust_k, field=f"{TACTILE_PATCH} noise")
+    noise = noise_model(sigmas=[sigma], dim=len(patch.p_S), robust=robust, robust_k=robust_k,
+                        field=f"{TACTILE_PATCH} noise")
 
     def evaluate(values: gtsam.Values, want_H: bool):
         frames = chain.frames(values)

@@ -110,7 +110,8 @@ def vision_pose(C_key: int, X_key: int, detection: PoseDetection, *, robust: Rob
     return Factor(VISION_POSE, gtsam.BetweenFactorPose3(keys[0], keys[1], detection.C_T_O, noise))
 
 
-def vision_centroid(C_key: int, X_key: int, observation: CentroidObservation, model, *, n_samples: int = DEFAULT_SAMPLES,
+def vision_centroid(C_key: int, X_key: int, observation: CentroidObservation, model, *,
+                    n_samples: int = DEFAULT_SAMPLES,
                     seed: int = 0, robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
     """The centroid ``p_C`` of the object points the camera sees, predicted from the visible model samples.
 

@@ -10,7 +10,8 @@ The ToF beam simulation is :class:`manipgraph.sim.tof.TofSensor`.
   per metre: a thesis value ``b_cm`` (x in centimetres) is ``b = b_cm**100``.
   A reading within ``noise_floor`` of ``c`` is "no object" (the thesis adds a
   point only "when a sensor measurement is received above the noise floor").
-* :func:`beam_ends` — every beam's end point; :func:`beam_points` — the returned hits as a point cloud in the sensor frame
+* :func:`beam_ends` — every beam's end point; :func:`beam_points` — the returned hits as a point
+  cloud in the sensor frame
   (what the pre-touch thesis registers to a reference model with ICP).
 """
 
@@ -55,7 +56,8 @@ class ProximityCalibration:
         ratio = (y - self.c) / self.a
         if np.any(ratio <= 0.0):
             i = int(np.flatnonzero(ratio <= 0.0)[0])
-            raise MeasurementError(f"reading[{i}] = {y.flat[i]:.6g} is at or beyond the no-object value c = {self.c:.6g}: "
+            raise MeasurementError(f"reading[{i}] = {y.flat[i]:.6g} is at or beyond the no-object value "
+                                   f"c = {self.c:.6g}: "
                                    "no distance corresponds to it; treat it as 'no return' (see beams())")
         return np.log(ratio) / np.log(self.b)
 
@@ -96,7 +98,8 @@ class ProximityCalibration:
                 (a, k), _ = curve_fit(lambda x_, a_, k_: a_ * np.exp(k_ * x_) + c0, x, y, p0=p0, maxfev=10000)
                 c_fit = c0
         except RuntimeError as exc:
-            raise MeasurementError(f"fit: least squares did not converge ({exc}); check the calibration pairs") from None
+            raise MeasurementError(f"fit: least squares did not converge ({exc}); "
+                                   "check the calibration pairs") from None
         return cls(a=float(a), b=float(np.exp(k)), c=float(c_fit))
 
     def beams(self, reading: ArrayLike, origin_S: ArrayLike, direction_S: ArrayLike, *, sigma: float,

@@ -2,8 +2,9 @@
 
 A 1,000-point tactile patch is linearized thousands of times in a tracking
 run; in numpy each of its dozen array operations costs a few microseconds of
-call overhead on top of the arithmetic, so the patch spent ~0.4 ms per
-linearize.  These loops do the same arithmetic in one pass per point.  The
+call overhead on top of the arithmetic, which dominated a linearize (the measured
+figures are in ``benchmarks/bench_factors_surface.py``'s output).  These loops do the
+same arithmetic in one pass per point.  The
 tests hold each to a reference: the primitive SDFs to closed forms, the mesh
 grid to open3d's exact distance, both to central differences
 (``tests/core/test_objects.py``); the rows to the
@@ -11,8 +12,8 @@ grid to open3d's exact distance, both to central differences
 the weights to :func:`manipgraph.factors.tactile_patch.point_weights`
 (``tests/core/test_kernels.py``).  Callers validate their inputs first: the
 kernels assume finite float64 arrays of the documented shapes and write into
-preallocated outputs; a NaN point yields NaN, never an out-of-range index.  ``cache=True`` keeps the compiled code next to the
-module, so only the first process on a machine pays the compile time (~1 s).
+preallocated outputs; a NaN point yields NaN, never an out-of-range index.  ``cache=True`` keeps
+the compiled code next to the module, so only the first process on a machine pays the compile time.
 """
 
 from __future__ import annotations

@@ -32,7 +32,8 @@ def analytic_jacobians(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> d
     return blocks
 
 
-def numerical_jacobians(factor: gtsam.NonlinearFactor, values: gtsam.Values, step: float = 1e-6) -> dict[int, np.ndarray]:
+def numerical_jacobians(factor: gtsam.NonlinearFactor, values: gtsam.Values, step: float = 1e-6
+                        ) -> dict[int, np.ndarray]:
     """Central differences of ``factor.whitenedError`` on the manifold, ``{key: J_key}``."""
     dims = values.zeroVectors()
     out = {}
@@ -60,7 +61,8 @@ def check_jacobians(factor: gtsam.NonlinearFactor, values: gtsam.Values, *, step
     for key, N in numeric.items():
         A = analytic[key]
         if A.shape != N.shape:
-            raise AssertionError(f"key {gtsam.DefaultKeyFormatter(key)}: analytic block {A.shape} vs numerical {N.shape}")
+            raise AssertionError(f"key {gtsam.DefaultKeyFormatter(key)}: analytic block {A.shape} "
+                                 f"vs numerical {N.shape}")
         scale = max(float(np.max(np.abs(N))), 1.0)
         err = np.abs(A - N)
         if np.max(err) > atol * scale + rtol * scale:
@@ -122,7 +124,8 @@ def near_box_edges(rng, half: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     for shift in (1, 2):
         close = rng.uniform(size=n) < 0.7
         other = (axis + shift) % 3
-        p[rows[close], other[close]] = rng.choice([-1.0, 1.0], close.sum()) * (half - rng.uniform(2e-5, 2e-4, close.sum()))
+        inset = half - rng.uniform(2e-5, 2e-4, close.sum())
+        p[rows[close], other[close]] = rng.choice([-1.0, 1.0], close.sum()) * inset
     gap = np.minimum(half - np.abs(p[rows, (axis + 1) % 3]), half - np.abs(p[rows, (axis + 2) % 3]))
     p[rows, axis] = sign * (half + rng.uniform(-0.4, 1.0, n) * np.minimum(gap, 1e-4))
     normals = np.zeros((n, 3))

@@ -29,7 +29,8 @@ from manipgraph.units import mm
 
 
 def pr2_fingertip_tof(gripper: RobotModel) -> list[Mount]:
-    """Six VL6180x modules of the optical pre-touch fingertip (the pre-touch Rubik's cube thesis, ch. 2, Fig. 2.3) on ``left_tip``.
+    """Six VL6180x modules of the optical pre-touch fingertip on ``left_tip`` (the pre-touch Rubik's cube
+    thesis, ch. 2, Fig. 2.3).
 
     The casing replaces the PR2 fingertip (pybullet's ``left_tip`` box: 30 × 10 × 20 mm
     centred at (105, −5, 0) mm; x along the finger, −y towards the other finger,

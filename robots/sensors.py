@@ -139,9 +139,11 @@ VL6180X_TOF = RangeSensor("tof", min_range=mm(10.0), max_range=mm(100.0), sigma_
 # Seed 001 (RGB-D/proximity thesis): IR reflectance sensors in the Baxter fingers, calibrated as
 # y = a·bˣ + c over a few cm (Fig. 3.4); range 0.5–5 cm and σ = 2 mm are nominal values.
 FINGER_IR = RangeSensor("ir", min_range=mm(5.0), max_range=mm(50.0), sigma_range=mm(2.0),
-                        source="the RGB-D/proximity thesis, sec. 3: IR proximity (y = a*b^x + c); range and sigma nominal")
+                        source="the RGB-D/proximity thesis, sec. 3: IR proximity (y = a*b^x + c); "
+                               "range and sigma nominal")
 # Seed 004: the PR2 head Kinect; standard Kinect v1 depth/RGB intrinsics (640 × 480, f = 525 px).
-KINECT_V1 = PinholeCamera(525.0, 525.0, 319.5, 239.5, 640, 480, source="the pre-touch Rubik's cube thesis, head Kinect; nominal Kinect v1")
+KINECT_V1 = PinholeCamera(525.0, 525.0, 319.5, 239.5, 640, 480,
+                          source="the pre-touch Rubik's cube thesis, head Kinect; nominal Kinect v1")
 # Seed 000: ELP-SUSB1080P01-LC1100 palm cameras (1920 × 1080).  The paper gives no intrinsics:
 # a nominal 90° horizontal field of view (f = 960 px) is assumed.
 ELP_PALM_CAMERA = PinholeCamera(960.0, 960.0, 959.5, 539.5, 1920, 1080,

@@ -49,7 +49,8 @@ def summary_table(sc: Scenario, summary: dict) -> Table:
         cells = []
         for col in sc.columns:
             v = metrics.get(col.metric)
-            cells.append("—" if v is None or (isinstance(v, float) and math.isnan(v)) else col.fmt.format(v * col.scale))
+            missing = v is None or (isinstance(v, float) and math.isnan(v))
+            cells.append("—" if missing else col.fmt.format(v * col.scale))
         table.add_row(method, *cells)
     return table
 

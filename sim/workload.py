@@ -120,7 +120,8 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
         factors: list = []
         values = {}
         if t == 0:
-            factors.append(Factor("calibration", gtsam.PriorFactorPose3(C(0), W_T_C0, noise_model(sigmas=SIGMA_CAMERA))))
+            camera_prior = gtsam.PriorFactorPose3(C(0), W_T_C0, noise_model(sigmas=SIGMA_CAMERA))
+            factors.append(Factor("calibration", camera_prior))
             values[C(0)] = W_T_C0
         else:
             factors.append(regrasp(X(t - 1), X(t), sigmas=SIGMA_REGRASP))
@@ -131,8 +132,8 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
         if outlier[t]:
             C_T_O_meas = se3.retract(C_T_O, np.r_[_unit(gross) * OUTLIER_ROT, _unit(gross) * OUTLIER_T])
         if t == 0 or (vision_every is not None and t % vision_every == 0):
-            factors.append(vision_pose(C(0), X(t), PoseDetection(C_T_O_meas, np.diag(SIGMA_VISION ** 2), stamp=float(t)),
-                                       robust=robust))
+            detection = PoseDetection(C_T_O_meas, np.diag(SIGMA_VISION ** 2), stamp=float(t))
+            factors.append(vision_pose(C(0), X(t), detection, robust=robust))
         for side, S_mount in zip((-1.0, 1.0), G_T_S):
             if contacts_per_finger == 0:
                 break
@@ -141,7 +142,8 @@ def tracking_problem(n_steps: int, seed: int, *, noise_seed: int | None = None, 
                                    rng.uniform(-CONTACT_SPREAD, CONTACT_SPREAD, contacts_per_finger)])
             p_O[:, 1] += noise.normal(0.0, SIGMA_CONTACT, contacts_per_finger)  # noise along the face normal
             p_S = se3.relative_points(W_T_O, W_T_G.compose(S_mount), p_O)
-            factors.append(tactile_contact(G(t), X(t), ContactPoints(p_S, SIGMA_CONTACT, stamp=float(t)), cube, mount=S_mount))
+            contacts = ContactPoints(p_S, SIGMA_CONTACT, stamp=float(t))
+            factors.append(tactile_contact(G(t), X(t), contacts, cube, mount=S_mount))
         if tof_beams:
             factors.append(_tof(rng, noise, cube, t, W_T_O, W_T_G, tof_beams, half))
         values[X(t)] = G_meas.compose(O_T_G.inverse())  # dead reckoning: held at the nominal grasp
@@ -165,7 +167,8 @@ def _tof(rng, noise, cube, t: int, W_T_O, W_T_G, n: int, half: float) -> Factor:
     direction_S = np.tile([0.0, 0.0, -1.0], (n_top, 1))
     normal_O = np.tile([0.0, 0.0, 1.0], (n_top, 1))
     if side:  # aimed at a point within 8 mm of the +x face's centre, whatever the grasp offset
-        aim_S = se3.relative_points(W_T_O, W_T_G.compose(G_T_TOF), np.array([[half, *rng.uniform(-0.008, 0.008, 2)]]))[0]
+        aim_O = np.array([[half, *rng.uniform(-0.008, 0.008, 2)]])
+        aim_S = se3.relative_points(W_T_O, W_T_G.compose(G_T_TOF), aim_O)[0]
         origin_S = np.vstack([origin_S, [0.05, aim_S[1], aim_S[2]]])
         direction_S = np.vstack([direction_S, [-1.0, 0.0, 0.0]])
         normal_O = np.vstack([normal_O, [1.0, 0.0, 0.0]])

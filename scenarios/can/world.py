@@ -171,7 +171,8 @@ def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generat
 
     g = config.gelsight
     rows, cols = PAD.image_shape
-    image = render_tactile_depth(harness.raycaster(can_model()), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
+    image = render_tactile_depth(harness.raycaster(can_model()), S_T_O, (rows // g.stride, cols // g.stride),
+                                 PAD.pixel_pitch * g.stride,
                                  PAD.max_depth, sigma=g.depth_sigma, rng=rng)
     try:
         return depth_image_to_patch(image, g.depth_sigma)

@@ -70,7 +70,8 @@ def nominal_q(free: Arm, holder: Arm, holder_gp: int, key: tuple, mount: str, st
     h = cell_arm(holder)
     W_T_O = h.W_T_B.compose(h.arm.fk(holding_q(holder))).compose(G_T_H).compose(O_T_H_hold(holder, holder_gp).inverse())
     B_T_G = ca.W_T_B.between(W_T_O.compose(target_frame(key, holder, free, mount, standoff)))
-    starts = [ca.q_home] + list(np.random.default_rng(0).uniform(ca.arm.lower, ca.arm.upper, (_IK_RESTARTS, ca.arm.n_joints)))
+    restarts = np.random.default_rng(0).uniform(ca.arm.lower, ca.arm.upper, (_IK_RESTARTS, ca.arm.n_joints))
+    starts = [ca.q_home, *restarts]
     for q0 in starts:
         try:
             q = ca.arm.inverse_kinematics(B_T_G, q0)
