@@ -154,7 +154,7 @@ def tracking_rows(sizes=SIZES) -> list[dict]:
             rows.append(row(f"fixed-lag batch (5 s) per-step p95 @ {n} steps", p95, "ms",
                             f"isam2 median @ {n} steps", ref_n, lower_is_better=True))
     short = steps[:FILTER_STEPS]
-    ref200 = MS * float(np.median(isam[:FILTER_STEPS]))
+    ref200 = MS * float(np.median(isam[:FILTER_STEPS]))  # (fewer steps when quick: the problem is shorter)
     for label, est in (("EKF", FilterBaseline("ekf", persistent=[C(0)])), ("UKF", FilterBaseline("ukf", persistent=[C(0)]))):
         rows.append(row(f"{label} per-step median @ {FILTER_STEPS} steps",
                         MS * float(np.median(step_latencies(est, short))), "ms", f"isam2 median @ {FILTER_STEPS} steps",
@@ -210,8 +210,8 @@ def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict
     return rows
 
 
-def run(sizes=SIZES, pose_graphs: bool = True) -> list[dict]:
-    rows = tracking_rows(sizes)
-    if pose_graphs:
-        rows += pose_graph_rows()
-    return rows
+def run(quick: bool = False) -> list[dict]:
+    """Every row; ``quick``: 20 and 50 steps and the 5-pose ``pose3example`` graph (a smoke run)."""
+    if quick:
+        return tracking_rows((20, 50)) + pose_graph_rows("pose3example.txt")
+    return tracking_rows() + pose_graph_rows()

@@ -19,7 +19,7 @@ added.  Stamps must not go backwards: a step older than the last one would
 marginalise variables the window still needs, and is refused.
 
 **Fallback.**  Upstream reports crashes of the incremental smoother in some
-uses (ENGINE_NOTES), and an iSAM2 object is corrupt once ``update`` has
+uses (docs/engine-notes.md), and an iSAM2 object is corrupt once ``update`` has
 raised.  When the incremental smoother raises, the tracker therefore falls
 back to the batch one for the rest of the sequence: a
 ``BatchFixedLagSmoother`` is rebuilt from the factors and initial values of
