@@ -155,7 +155,8 @@ def tracking_rows(sizes=SIZES) -> list[dict]:
                             f"isam2 median @ {n} steps", ref_n, lower_is_better=True))
     short = steps[:FILTER_STEPS]
     ref200 = MS * float(np.median(isam[:FILTER_STEPS]))  # (fewer steps when quick: the problem is shorter)
-    for label, est in (("EKF", FilterBaseline("ekf", persistent=[C(0)])), ("UKF", FilterBaseline("ukf", persistent=[C(0)]))):
+    for label, kind in (("EKF", "ekf"), ("UKF", "ukf")):
+        est = FilterBaseline(kind, persistent=[C(0)])
         rows.append(row(f"{label} per-step median @ {FILTER_STEPS} steps",
                         MS * float(np.median(step_latencies(est, short))), "ms", f"isam2 median @ {FILTER_STEPS} steps",
                         ref200, lower_is_better=True))
@@ -203,7 +204,8 @@ def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict
     rows.append({**row(f"{label} gnc, {round(100 * OUTLIER_FRACTION)} % outliers", ours_s, "s",
                        "gtsam GncLMOptimizer (same known inliers)", gtsam_s, lower_is_better=True),
                  "injected": len(injected), "flagged_injected": len(flagged & injected_set),
-                 "true_rejected": len(flagged - injected_set), "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
+                 "true_rejected": len(flagged - injected_set),
+                 "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
                  "gtsam_true_rejected": len(gtsam_flagged - injected_set),
                  "clean_error_at_solution": clean.error(robust.values()),
                  "gtsam_clean_error_at_solution": float(nl.error(theirs)), "clean_final_error": ours})

@@ -101,7 +101,8 @@ class BatchSmoother:
         if not isinstance(graph, Graph):
             raise EstimationError(f"BatchSmoother.solve: expected a manipgraph.Graph, got {type(graph).__name__}")
         if initial is not None and not isinstance(initial, gtsam.Values):
-            raise EstimationError(f"BatchSmoother.solve: initial must be a gtsam.Values or None, got {type(initial).__name__}")
+            raise EstimationError("BatchSmoother.solve: initial must be a gtsam.Values or None, "
+                                  f"got {type(initial).__name__}")
         if graph is not self._graph:
             self._arrived.clear()
         self._revision += 1
@@ -122,7 +123,8 @@ class BatchSmoother:
         if self.check_observability and kinds:
             unobserved = tuple(find_unobserved(nl, values, kinds))
             if unobserved and self.on_unobserved == "raise":
-                raise EstimationError("; ".join(u.with_action("add a measurement or a prior").message for u in unobserved))
+                raise EstimationError("; ".join(u.with_action("add a measurement or a prior").message
+                                                for u in unobserved))
         solve_graph = gtsam.NonlinearFactorGraph(nl)
         for u in unobserved:
             solve_graph.add(directional_prior(u, kinds[u.key], value_at(values, u.key, kinds[u.key])))
@@ -198,7 +200,8 @@ class BatchSmoother:
             raise translate(exc, f"batch {self.method} solve") from None
         final = nl.error(result)
         if not np.isfinite(final):
-            raise EstimationError(f"batch {self.method} solve diverged (non-finite error); check the initial values and measurements")
+            raise EstimationError(f"batch {self.method} solve diverged (non-finite error); check the initial values "
+                                  "and measurements")
         return result, {**solver, "initial_error": float(initial_error), "final_error": float(final)}
 
     def _gnc(self, nl: gtsam.NonlinearFactorGraph, values: gtsam.Values, factors: list[Factor], indices: list[int]):

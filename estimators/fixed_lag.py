@@ -60,7 +60,8 @@ class FixedLagTracker:
 
     def __init__(self, lag: float, *, backend: Literal["incremental", "batch"] = "incremental",
                  persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3,
-                 relinearize_sigma: float = FIXED_LAG_RELINEARIZE_SIGMA, linearize_python: Literal["tracker", "smoother"] = "tracker",
+                 relinearize_sigma: float = FIXED_LAG_RELINEARIZE_SIGMA,
+                 linearize_python: Literal["tracker", "smoother"] = "tracker",
                  on_bad_factor: BadFactorPolicy = "reject"):
         """``relinearize_threshold`` is GTSAM's for the built-in factors.  With the incremental backend a Python
         factor enters as its linearisation (``gtsam.LinearContainerFactor``, moved to first order in C++) and is
@@ -107,7 +108,8 @@ class FixedLagTracker:
         if step.stamp is None:
             raise MeasurementError("stamp: a fixed-lag tracker needs Step(stamp=seconds) for every step")
         if self._last_stamp is not None and float(step.stamp) < self._last_stamp:
-            raise MeasurementError(f"stamp: {float(step.stamp)} s is older than the previous step's {self._last_stamp} s; "
+            raise MeasurementError(f"stamp: {float(step.stamp)} s is older than the previous step's "
+                                   f"{self._last_stamp} s; "
                                    "a fixed-lag tracker takes steps in time order (nothing of this step was added)")
         Admission.new_values(step, lambda k: k in self._kinds)
         theta = gtsam.Values()
@@ -119,7 +121,8 @@ class FixedLagTracker:
         kinds = {**self._kinds, **{k: value_kind(v) for k, v in step.values.items()}}
         accepted = []
         for f in step.factors:
-            reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds, f" (it left the {self.lag} s window)")
+            reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds,
+                                           f" (it left the {self.lag} s window)")
             if reason is None and not (self._proxied() and isinstance(f.factor, gtsam.CustomFactor)):
                 reason = Admission.evaluate(f, theta, kinds)  # a Python factor is checked once, by its linearisation
             if self._admission.verdict(self._step, f, reason):
@@ -173,7 +176,8 @@ class FixedLagTracker:
             graph.add(f)
         start = graph.initial()
         for k in self._history_initial:
-            start.update(k, calculate_estimate(self._smoother, k, self._kinds[k]) if k in self._window else self._left[k])
+            inside = k in self._window
+            start.update(k, calculate_estimate(self._smoother, k, self._kinds[k]) if inside else self._left[k])
         return (BatchSmoother() if smoother is None else smoother).solve(graph, start)
 
     def estimate(self) -> Estimate:
@@ -313,8 +317,8 @@ class _Proxy:
 
     @staticmethod
     def at(f: Factor, linear: gtsam.GaussianFactor, point: gtsam.Values, kinds: dict[int, str]) -> _Proxy:
-        return _Proxy(f, gtsam.LinearContainerFactor(linear, point), tuple(value_at(point, k, kinds[k]) for k in f.keys),
-                      linear.jacobian()[0])
+        linpoint = tuple(value_at(point, k, kinds[k]) for k in f.keys)
+        return _Proxy(f, gtsam.LinearContainerFactor(linear, point), linpoint, linear.jacobian()[0])
 
 
 def _first_line(exc: BaseException) -> str:

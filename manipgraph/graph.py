@@ -158,7 +158,8 @@ class Step:
     def __post_init__(self):
         object.__setattr__(self, "factors", tuple(as_factor(f) for f in self.factors))
         if not isinstance(self.values, Mapping):
-            raise EstimationError(f"Step.values: expected a mapping key → initial value, got {type(self.values).__name__}")
+            raise EstimationError("Step.values: expected a mapping key → initial value, "
+                                  f"got {type(self.values).__name__}")
         object.__setattr__(self, "values", {check_key(k, "Step.values"): check_value(int(k), v)
                                             for k, v in dict(self.values).items()})
         if self.stamp is not None and not (np.isfinite(self.stamp) and self.stamp >= 0):

@@ -45,6 +45,7 @@ def with_random_loop_closures(graph: Graph, fraction: float, seed: int) -> tuple
             factor = gtsam.BetweenFactorPose3(keys[a], keys[b], wrong, noise)
         else:
             d = rng.uniform(lo, hi) - rng.uniform(lo, hi)
-            factor = gtsam.BetweenFactorPose2(keys[a], keys[b], gtsam.Pose2(d[0], d[1], rng.uniform(-np.pi, np.pi)), noise)
+            wrong = gtsam.Pose2(d[0], d[1], rng.uniform(-np.pi, np.pi))
+            factor = gtsam.BetweenFactorPose2(keys[a], keys[b], wrong, noise)
         injected.append(out.add(Factor(OUTLIER_FAMILY, factor)))
     return out, injected

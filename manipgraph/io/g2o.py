@@ -74,7 +74,8 @@ def load(path: str | os.PathLike, *, anchor: bool = True) -> Graph:
     tags = _tags(path)
     dim = dimension(tags, path)
     # TORO 2-D edges hold the information in TORO's order (xx, xy, yy, θθ, xθ, yθ) or, in some files, g2o's
-    readers = [lambda: gtsam.load2D(str(path), noiseFormat=gtsam.NoiseFormat.NoiseFormatTORO)] if "EDGE2" in tags else []
+    toro = gtsam.NoiseFormat.NoiseFormatTORO
+    readers = [lambda: gtsam.load2D(str(path), noiseFormat=toro)] if "EDGE2" in tags else []
     readers.append(lambda: gtsam.readG2o(str(path), dim == 3))
     for i, read in enumerate(readers):
         try:
