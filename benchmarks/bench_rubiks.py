@@ -21,12 +21,14 @@ import json
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks._timing import row, step_latencies
 from manipgraph.estimators.batch import BatchSmoother
+from manipgraph.scenarios.config import build_config
 from manipgraph.scenarios.harness import Trial
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.cube import face_sequence
@@ -37,6 +39,7 @@ from manipgraph.scenarios.runner import TRIALS_FILE
 STREAM_SEED = 2
 THROUGHPUT_TRIALS = 12
 THROUGHPUT_SET: list[str] = []  # the default config, all four methods
+QUICK_SET = ["min_turns=2", "max_turns=2"]  # --quick: two-turn trials
 
 _SWEEP = """
 import sys, time
@@ -50,9 +53,10 @@ if __name__ == "__main__":
 """
 
 
-def rubiks_stream(seed: int = STREAM_SEED):
-    """The iSAM2 steps of one default ``graph_online`` trial (plain Step objects, rebuilt in this process)."""
-    config = RubiksConfig(methods=("graph_online",))
+def rubiks_stream(seed: int = STREAM_SEED, overrides: Sequence[str] = ()):
+    """The iSAM2 steps of one ``graph_online`` trial (default config unless ``overrides``; plain Step objects,
+    rebuilt in this process)."""
+    config = build_config(RubiksConfig, {"methods": ["graph_online"]}, overrides)
     _, moves = face_sequence(Trial(config, seed).rng(0, _SEQUENCE), solver=config.solver, min_turns=config.min_turns,
                              max_turns=config.max_turns)
     tracker = GraphTracker(config)
@@ -60,13 +64,13 @@ def rubiks_stream(seed: int = STREAM_SEED):
     return tracker.steps, config
 
 
-def _sweep(workers: int, out: Path, trials: int) -> tuple[float, float]:
+def _sweep(workers: int, out: Path, trials: int, overrides: Sequence[str]) -> tuple[float, float]:
     """(end-to-end seconds, steady-state trials/s) of a fresh-process sweep with ``workers`` workers.
 
     Steady state leaves out each worker's first trial (process start-up): rate over the completions after
     the first ``workers`` ones, from the ``finished_at`` stamps in ``trials.jsonl``."""
     done = subprocess.run([sys.executable, "-c", _SWEEP, str(out), str(trials), str(workers),
-                           *THROUGHPUT_SET], capture_output=True, text=True, check=True)
+                           *overrides], capture_output=True, text=True, check=True)
     stamps = sorted(json.loads(line)["finished_at"] for line in (out / TRIALS_FILE).read_text().splitlines())
     steady = (len(stamps) - workers) / (stamps[-1] - stamps[workers - 1])
     return float(done.stdout.strip().splitlines()[-1]), steady
@@ -74,7 +78,8 @@ def _sweep(workers: int, out: Path, trials: int) -> tuple[float, float]:
 
 def run(quick: bool = False) -> list[dict]:
     n = 3 if quick else THROUGHPUT_TRIALS
-    steps, config = rubiks_stream()
+    overrides = QUICK_SET if quick else THROUGHPUT_SET
+    steps, config = rubiks_stream(overrides=overrides)
     isam = 1e3 * step_latencies(incremental_tracker(config), steps)
     batch = 1e3 * step_latencies(BatchSmoother("lm", check_observability=False), steps)
     rows = []
@@ -83,8 +88,8 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(row(f"rubiks graph_online iSAM2 step latency ({label}, {len(steps)} steps)", v, "ms",
                         f"batch LM re-solve per step ({label})", b, lower_is_better=True))
     with tempfile.TemporaryDirectory() as tmp:
-        t1, steady1 = _sweep(1, Path(tmp) / "one", n)
-        t2, steady2 = _sweep(2, Path(tmp) / "two", n)
+        t1, steady1 = _sweep(1, Path(tmp) / "one", n, overrides)
+        t2, steady2 = _sweep(2, Path(tmp) / "two", n, overrides)
     rows.append(row(f"rubiks sweep throughput, 2 workers, steady state ({n} trials)", steady2, "trials/s",
                     "1 worker, steady state", steady1, lower_is_better=False))
     rows.append(row(f"rubiks sweep throughput, 2 workers, end to end with start-up ({n} trials)", n / t2,
