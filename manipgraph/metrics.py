@@ -118,3 +118,28 @@ def _orthonormal(R: np.ndarray) -> np.ndarray:
     """Remove the round-off of a product of rotations (SVD projection onto SO(3))."""
     U, _, Vt = np.linalg.svd(R)
     return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def ate(reference: Sequence[gtsam.Pose3], estimate: Sequence[gtsam.Pose3]) -> float:
+    """Absolute trajectory error: RMSE over poses of the translation of ``T_ref⁻¹ · T_est`` (metres), no
+    alignment — evo's ``evo_ape tum REF EST`` (translation part) on matched stamps."""
+    E = _matched_poses(reference, estimate)
+    return float(np.sqrt(np.mean([np.sum(np.asarray(r.between(e).translation()) ** 2) for r, e in E])))
+
+
+def rpe(reference: Sequence[gtsam.Pose3], estimate: Sequence[gtsam.Pose3], delta: int = 1) -> float:
+    """Relative pose error over ``delta`` frames: RMSE of the translation of
+    ``(T_ref,i⁻¹ T_ref,i+δ)⁻¹ (T_est,i⁻¹ T_est,i+δ)`` — evo's ``evo_rpe tum REF EST --delta δ`` (translation)."""
+    E = _matched_poses(reference, estimate)
+    if len(E) <= delta:
+        raise MeasurementError(f"rpe: needs more than delta={delta} poses, got {len(E)}")
+    sq = [np.sum(np.asarray(E[i][0].between(E[i + delta][0]).between(
+        E[i][1].between(E[i + delta][1])).translation()) ** 2) for i in range(len(E) - delta)]
+    return float(np.sqrt(np.mean(sq)))
+
+
+def _matched_poses(reference, estimate) -> list[tuple[gtsam.Pose3, gtsam.Pose3]]:
+    if len(reference) != len(estimate) or not len(reference):
+        raise MeasurementError(f"trajectories: {len(reference)} reference and {len(estimate)} estimated poses; "
+                               "they must match one to one and be non-empty")
+    return list(zip(reference, estimate))

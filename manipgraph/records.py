@@ -285,6 +285,22 @@ class ProximityBeams:
 
 
 @dataclass(frozen=True)
+class PointCloud:
+    """A depth camera's points ``p_S`` in its sensor frame S (metres), e.g. from a ``sensor_msgs/PointCloud2``."""
+
+    p_S: np.ndarray
+    sensor: str = "camera"
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _array(self.p_S, "p_S", (-1, 3))
+        _nonempty(p, "p_S")
+        _plausible_metres(p, "p_S", _MAX_SCENE_M)
+        object.__setattr__(self, "p_S", p)
+        object.__setattr__(self, "stamp", _stamp(self.stamp))
+
+
+@dataclass(frozen=True)
 class JointReading:
     """Encoder readings of an arm (radians / metres per joint) with per-joint standard deviations."""
 
@@ -342,7 +358,7 @@ class TouchedCentroid:
 
 
 Record = (PoseDetection | CentroidObservation | SilhouetteRays | SilhouetteMask | ContactPoints
-          | TactileDepthImage | TactilePatch | ProximityBeams | JointReading | TouchedCentroid)
+          | TactileDepthImage | TactilePatch | ProximityBeams | PointCloud | JointReading | TouchedCentroid)
 
 
 @dataclass

@@ -1,0 +1,4 @@
+"""Reading and writing data the field's tools use: rig files, ROS bags / MCAP (:mod:`.bag`), TUM trajectories.
+
+Submodules are imported explicitly (``from manipgraph.io import bag``); this package imports nothing itself.
+"""
