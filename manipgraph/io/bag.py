@@ -302,6 +302,11 @@ class BagWriter:
         if self.path.exists():
             raise ConfigError(f"bag: {self.path} exists already; writers never overwrite")
         self.typestore = get_typestore(Stores.ROS1_NOETIC if fmt == "ros1" else Stores.ROS2_HUMBLE)
+        if fmt == "ros1":  # rosbags' Noetic store lacks tf2_msgs; its ROS 1 definition is this one line
+            from rosbags.typesys import get_types_from_msg
+
+            self.typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                                       "tf2_msgs/msg/TFMessage"))
         self.types = self.typestore.types
         if fmt == "ros1":
             from rosbags.rosbag1 import Writer

@@ -30,18 +30,16 @@ from functools import lru_cache
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import C, G, X
+from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
-from manipgraph.estimators import BatchSmoother
-from manipgraph.factors import tactile_patch, vision_pose
 from manipgraph.graph import Graph
 from manipgraph.records import PoseDetection, TactilePatch
 from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.scenarios.can.world import W_T_C, Observations, can_model
+from manipgraph.tracking.graph import Observation, Touch, build, smooth
 
 CAMERA_SIGMA = 1e-6  # m / rad: the camera extrinsic is known (the thesis neglects its error)
-LATERAL_HEIGHT = 1.0  # m: height of the lateral-surface model of the first solve (no cap within reach)
 _MIN_SIGMA = 1e-6  # floor of a configured zero error, so every covariance stays positive definite
 
 
@@ -93,58 +91,45 @@ def seed_icp(config: CanConfig, obs: Observations) -> gtsam.Pose3:
     return obs.W_T_I.compose(I_T_icp.inverse())
 
 
-@lru_cache(maxsize=1)
-def lateral_surface():
-    """The can's lateral surface alone: a cylinder of the can's radius, far taller than the can."""
-    from manipgraph.objects import Cylinder
+def observation(config: CanConfig, obs: Observations, pads: int, stamp: float = 0.0) -> Observation:
+    """The trial as one tracking step: the image detection in the camera frame and the first ``pads`` pads in
+    contact, each with its proprioceptive pose and eq. 4.5's covariance carried to the pad frame.
 
-    return Cylinder(can_model().radius, LATERAL_HEIGHT, name="tomato_soup_can_lateral")
+    With ``second_sensor_error='shared'`` both pads hang off one pad-pose body (the second through the known
+    finger geometry, its ``mount``); otherwise each pad is its own body with its own prior.
+    """
+    g = config.graph
+    shared = config.placement.second_sensor_error == "shared"
+    first = obs.touches[0].W_T_S
+    touches = []
+    for i, touch in enumerate(obs.touches[:pads]):
+        if touch.patch is None:
+            continue
+        prior = first if shared else touch.W_T_S
+        touches.append(Touch(prior, sensor_covariance(config, obs.W_T_I, prior),
+                             TactilePatch(touch.patch.p_S, max(g.patch_sigma, touch.patch.sigma), touch.patch.sensor),
+                             body=0 if shared else i, mount=first.between(touch.W_T_S) if shared else gtsam.Pose3(),
+                             point_kernel=None if g.point_kernel == "none" else g.point_kernel, point_k=g.point_k))
+    detection = PoseDetection(W_T_C.between(obs.W_T_I),
+                              uniform_covariance(config.image.translation, config.image.rotation), stamp=stamp)
+    return Observation(stamp, W_T_C, detection, tuple(touches), camera_sigma=CAMERA_SIGMA)
 
 
 def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
     """The factor-graph estimate ``W_T_O`` from the image pose and the first ``pads`` GelSight patches.
 
-    Two solves.  The patches are first fitted to the can's lateral surface alone
-    (:func:`lateral_surface`): from the image pose a patch near the rim can lie
-    closer to a cap than to the side wall, and the full can's SDF would then pull
-    it onto the cap — the thesis's 90° failure (§4.3.3).  From that start the
-    points sit on the side wall, and the final solve on the full can (caps
-    included) adds what the rim says about the height.
+    The tracking graph of :mod:`manipgraph.tracking.graph` on the trial as one step, solved in two stages:
+    the patches are first fitted to the can's lateral surface alone, then to the full can, caps included
+    (``initial_fit='lateral_surface'``): from the image pose a patch near the rim can lie closer to a cap
+    than to the side wall, and the full can's SDF would pull it onto the cap — the thesis's 90° failure
+    (§4.3.3); the final solve adds what the rim says about the height.  A recording of the trial exported by
+    :mod:`.export` and read back by ``manipgraph track`` runs exactly this.
     """
-    smoother = BatchSmoother(config.graph.solver, max_iterations=config.graph.max_iterations)
-    start = smoother.solve(build_graph(config, obs, pads, lateral_surface())).values()
-    return smoother.solve(build_graph(config, obs, pads, can_model()), initial=start).pose(X(0))
+    return smooth(can_model(), [observation(config, obs, pads)], method=config.graph.solver,
+                  max_iterations=config.graph.max_iterations, initial_fit="lateral_surface").pose(X(0))
 
 
 def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph:
-    """Vision pose + pad-pose priors + one tactile-patch factor per pad in contact, against ``model``.
-
-    With ``second_sensor_error='shared'`` both pads hang off one pad-pose
-    variable (the second through the known finger geometry); otherwise each
-    pad's pose is its own variable with its own prior.
-    """
-    g = config.graph
-    shared = config.placement.second_sensor_error == "shared"
-    graph_ = Graph(model)
-    graph_.insert(C(0), W_T_C)
-    graph_.insert(X(0), obs.W_T_I)
-    graph_.add(gtsam.PriorFactorPose3(C(0), W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, CAMERA_SIGMA)))
-    detection = PoseDetection(W_T_C.between(obs.W_T_I),
-                              uniform_covariance(config.image.translation, config.image.rotation))
-    graph_.add(vision_pose(C(0), X(0), detection))
-    first = obs.touches[0].W_T_S
-    for i, touch in enumerate(obs.touches[:pads]):
-        if touch.patch is None:
-            continue
-        key = G(0) if shared else G(i)
-        prior = first if shared else touch.W_T_S
-        if key not in graph_.keys():
-            graph_.insert(key, prior, meaning=f"GelSight pad {0 if shared else i} pose (W_T_S)")
-            noise = gtsam.noiseModel.Gaussian.Covariance(sensor_covariance(config, obs.W_T_I, prior))
-            graph_.add(gtsam.PriorFactorPose3(key, prior, noise))
-        mount = first.between(touch.W_T_S) if shared else gtsam.Pose3()
-        patch = TactilePatch(touch.patch.p_S, max(g.patch_sigma, touch.patch.sigma), touch.patch.sensor)
-        graph_.add(tactile_patch(key, X(0), patch, model, mount=mount,
-                                 point_kernel=None if g.point_kernel == "none" else g.point_kernel,
-                                 point_k=g.point_k))
-    return graph_
+    """The trial's tracking graph against ``model`` (vision pose, pad-pose priors, one tactile-patch factor
+    per pad in contact)."""
+    return build(model, [observation(config, obs, pads)])

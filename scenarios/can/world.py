@@ -43,7 +43,7 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError
-from manipgraph.records import TactilePatch
+from manipgraph.records import TactileDepthImage, TactilePatch
 from manipgraph.robots.sensors import GELSIGHT
 from manipgraph.scenarios.can.config import CanConfig
 
@@ -139,11 +139,13 @@ def draw(config: CanConfig, seed: int) -> Setup:
 
 @dataclass(frozen=True)
 class Touch:
-    """One GelSight's reading: the pad pose proprioception reports, ``W_T_S``, and its contact patch
-    (``None`` when no pixel is in contact: the pad touches the can along a line thinner than a pixel)."""
+    """One GelSight's reading: the pad pose proprioception reports, ``W_T_S``, its contact patch
+    (``None`` when no pixel is in contact: the pad touches the can along a line thinner than a pixel) and the
+    depth image the patch came from."""
 
     W_T_S: gtsam.Pose3
     patch: TactilePatch | None
+    image: TactileDepthImage | None = None
 
 
 @dataclass(frozen=True)
@@ -169,20 +171,26 @@ def observe(config: CanConfig, setup: Setup, seed: int, *, h: float, pads: int, 
     for i, (SS_T_Si, error) in enumerate(placements):
         W_T_SS = setup.W_T_O.compose(thesis_transform(error[:3], error[3:]))
         rng = np.random.default_rng([int(seed), _DEPTH_NOISE, i, int(variant)])
-        touches.append(Touch(W_T_SS.compose(SS_T_Si), gelsight_patch(SS_T_Si.inverse(), config, rng)))
+        image = gelsight_image(SS_T_Si.inverse(), config, rng)
+        touches.append(Touch(W_T_SS.compose(SS_T_Si), gelsight_patch(image, config), image))
     return Observations(W_T_I, tuple(touches))
 
 
-def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generator) -> TactilePatch | None:
-    """The GelSight output of the can at ``S_T_O``: depth image on every ``stride``-th pixel → points ``p_S``."""
-    from manipgraph.frontends.tactile import depth_image_to_patch
+def gelsight_image(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generator) -> TactileDepthImage:
+    """The GelSight depth image of the can at ``S_T_O``, on every ``stride``-th pixel."""
     from manipgraph.sim.tactile import render_tactile_depth
 
     g = config.gelsight
     rows, cols = PAD.image_shape
-    image = render_tactile_depth(raycaster(), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
-                                 PAD.max_depth, sigma=g.depth_sigma, rng=rng)
+    return render_tactile_depth(raycaster(), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
+                                PAD.max_depth, sigma=g.depth_sigma, rng=rng)
+
+
+def gelsight_patch(image: TactileDepthImage, config: CanConfig) -> TactilePatch | None:
+    """The contact points ``p_S`` of a GelSight depth image (``None``: fewer than 3 pixels in contact)."""
+    from manipgraph.frontends.tactile import depth_image_to_patch
+
     try:
-        return depth_image_to_patch(image, g.depth_sigma)
+        return depth_image_to_patch(image, config.gelsight.depth_sigma)
     except MeasurementError:  # fewer than 3 pixels in contact
         return None

@@ -1,0 +1,161 @@
+"""The object-tracking graph built from measurement records — one construction for scenarios and recordings.
+
+A recording (or a scenario trial) is a sequence of :class:`Observation` s, one
+per step: a camera's object detection ``C_T_O`` with the camera's world pose
+``W_T_C``, and the tactile pads' readings (proprioceptive pad pose ``W_T_S``
+with its covariance, contact patch ``p_S``).  Per step ``t`` the graph gets
+
+* the object pose ``X(t)``, initialised at ``W_T_C · C_T_O``;
+* the camera extrinsic ``C(k)`` with a prior at its TF pose (first step that
+  sees camera ``k`` only: the camera is one variable over the recording);
+* a vision-pose factor ``C(k) → X(t)`` with the detection's covariance;
+* per pad body ``b``: its pose ``G(·)`` with the proprioceptive prior, and per
+  patch a dense tactile-patch factor against the object's SDF, with the patch's
+  ``mount`` (its pose in the body's frame: identity for a pad on its own body).
+
+Steps are independent (no motion model between ``X(t)`` and ``X(t+1)``): each
+is a re-detection of the object, as in the Tiago GelSight thesis's setup
+(§4.3), where every trial is one image estimate refined by one touch.
+
+:func:`smooth` is the batch solve of the whole sequence; with
+``initial_fit='lateral_surface'`` it first fits every patch to the cylinder's
+side wall alone (:func:`lateral_surface`) and then solves on the full object
+from there — a patch near the rim lies closer to a cap than to the side wall
+from the image pose, and the full SDF would pull it onto the cap (the thesis's
+90° failure, §4.3.3).  :class:`OnlineTracker` is the iSAM2 update per step, the
+step's new variables initialised the same way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Literal
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import C, G, X
+
+from manipgraph.estimators import BatchSmoother, IncrementalTracker
+from manipgraph.estimators.estimate import Estimate
+from manipgraph.factors import tactile_patch, vision_pose
+from manipgraph.graph import Graph, Step
+from manipgraph.records import PoseDetection, TactilePatch
+
+InitialFit = Literal["none", "lateral_surface"]
+LATERAL_HEIGHT = 1.0  # m: height of the lateral-surface model (no cap within reach of any patch)
+
+
+@dataclass(frozen=True)
+class Touch:
+    """One pad reading: the proprioceptive pose ``W_T_S`` of body ``body`` with its body-frame covariance, and the
+    contact patch with its per-point kernel; ``mount`` places the patch's sensor in the body's frame."""
+
+    W_T_S: gtsam.Pose3
+    covariance: np.ndarray
+    patch: TactilePatch
+    body: int = 0
+    mount: gtsam.Pose3 = field(default_factory=gtsam.Pose3)
+    point_kernel: str | None = "huber"
+    point_k: float = 1.345
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one step measures: a detection ``C_T_O`` by camera ``camera`` at world pose ``W_T_C`` (a prior of
+    σ ``camera_sigma`` m/rad), and the touches of the step."""
+
+    stamp: float
+    W_T_C: gtsam.Pose3
+    detection: PoseDetection
+    touches: tuple[Touch, ...] = ()
+    camera: int = 0
+    camera_sigma: float = 1e-6
+
+
+def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: list[int]) -> Step:
+    """The factors and new values of step ``t`` (see the module docstring).
+
+    ``cameras_seen`` (camera indices with a variable already) and ``bodies`` (a one-element counter of the ``G``
+    keys used so far) carry the sequence's state; both are updated.
+    """
+    values: dict[int, object] = {}
+    factors: list = []
+    cam = C(obs.camera)
+    if obs.camera not in cameras_seen:
+        values[cam] = obs.W_T_C
+    values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O)
+    if obs.camera not in cameras_seen:
+        factors.append(gtsam.PriorFactorPose3(cam, obs.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, obs.camera_sigma)))
+        cameras_seen.add(obs.camera)
+    factors.append(vision_pose(cam, X(t), obs.detection))
+    keys: dict[int, int] = {}
+    for touch in obs.touches:
+        if touch.body not in keys:
+            keys[touch.body] = G(bodies[0])
+            bodies[0] += 1
+            values[keys[touch.body]] = touch.W_T_S
+            factors.append(gtsam.PriorFactorPose3(keys[touch.body], touch.W_T_S,
+                                                  gtsam.noiseModel.Gaussian.Covariance(touch.covariance)))
+        factors.append(tactile_patch(keys[touch.body], X(t), touch.patch, model, mount=touch.mount,
+                                     point_kernel=touch.point_kernel, point_k=touch.point_k))
+    return Step(factors, values, stamp=obs.stamp)
+
+
+def build(model, observations: Sequence[Observation]) -> Graph:
+    """The graph of a whole sequence against ``model``."""
+    graph = Graph(model)
+    seen: set[int] = set()
+    bodies = [0]
+    for t, obs in enumerate(observations):
+        graph.add_step(step(t, obs, model, cameras_seen=seen, bodies=bodies))
+    return graph
+
+
+@lru_cache(maxsize=4)
+def lateral_surface(model):
+    """A cylinder model's lateral surface alone: its radius, :data:`LATERAL_HEIGHT` tall."""
+    from manipgraph.errors import ConfigError
+    from manipgraph.objects import Cylinder
+
+    if not isinstance(model, Cylinder):
+        raise ConfigError(f"initial_fit: 'lateral_surface' needs a cylinder object, {model.name!r} is a "
+                          f"{type(model).__name__}; use initial_fit 'none'")
+    return Cylinder(model.radius, LATERAL_HEIGHT, name=f"{model.name}_lateral")
+
+
+def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg", max_iterations: int = 50,
+           initial_fit: InitialFit = "none") -> Estimate:
+    """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence."""
+    smoother = BatchSmoother(method, max_iterations=max_iterations)
+    start = None
+    if initial_fit == "lateral_surface":
+        start = smoother.solve(build(lateral_surface(model), observations)).values()
+    return smoother.solve(build(model, observations), initial=start)
+
+
+class OnlineTracker:
+    """iSAM2 over the same steps, one update per step: the estimate a robot would have had at each step.
+
+    With ``initial_fit`` the step's new variables start from the batch solve of that step alone on the
+    lateral surface (as :func:`smooth` starts the whole sequence)."""
+
+    def __init__(self, model, *, method: str = "dogleg", max_iterations: int = 50, initial_fit: InitialFit = "none"):
+        self.model, self.initial_fit = model, initial_fit
+        self._fit = BatchSmoother(method, max_iterations=max_iterations)
+        self.tracker = IncrementalTracker()
+        self._seen: set[int] = set()
+        self._bodies = [0]
+        self.steps = 0
+
+    def update(self, obs: Observation) -> Estimate:
+        s = step(self.steps, obs, self.model, cameras_seen=self._seen, bodies=self._bodies)
+        if self.initial_fit == "lateral_surface":
+            alone = Graph(lateral_surface(self.model))
+            alone.add_step(step(self.steps, obs, lateral_surface(self.model), cameras_seen=set(),
+                                bodies=[self._bodies[0] - len({t.body for t in obs.touches})]))
+            fitted = self._fit.solve(alone)
+            s = Step(s.factors, {k: fitted.value(k) for k in s.values}, stamp=s.stamp)
+        self.steps += 1
+        return self.tracker.update(s)
