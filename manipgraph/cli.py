@@ -17,7 +17,8 @@ app = typer.Typer(
     help="Probabilistic state estimation for robotic manipulation (GTSAM pose graphs).\n\n"
          "Examples:\n\n"
          "  manipgraph objects                      # the built-in object catalogue\n\n"
-         "  manipgraph demo                         # the main job on its embedded default",
+         "  manipgraph demo                         # the main job on its embedded default\n\n"
+         "  manipgraph track BAG --rig RIG --out DIR  # a recording to TUM trajectories with covariances",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -69,6 +70,83 @@ def demo(
     Example: manipgraph demo
     """
     _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
+
+
+@app.command()
+def track(
+    bag: str = typer.Argument(..., help="ROS 1 .bag file, or ROS 2 bag folder (sqlite3 or MCAP storage)"),
+    rig: str = typer.Option(..., "--rig", "-r", help="rig file (YAML or TOML): object, sensors, topics, noise"),
+    out: str = typer.Option(..., "--out", "-o", help="output folder: online.tum, smoothed.tum, covariances, report"),
+) -> None:
+    """Track the object through a recording: iSAM2 message by message (online), then the batch smoother
+    (smoothed); writes TUM trajectories, 6×6 covariances, report.json and, with ground truth, errors.json.
+
+    Examples:
+
+      manipgraph export can --trials 20 --out runs/can.bag2
+
+      manipgraph track runs/can.bag2 --rig examples/rigs/can.yaml --out runs/can-track
+
+      evo_ape tum runs/can-track/ground_truth.tum runs/can-track/smoothed.tum
+
+    Ctrl-C stops after the current step and writes the online results so far (report.json says interrupted).
+    """
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from manipgraph.console import console
+    from manipgraph.io import rig as rig_file
+    from manipgraph.tracking.pipeline import track as track_bag
+
+    spec = rig_file.load(rig)
+    with Progress(console=console(), transient=True) as bar:
+        task = bar.add_task("reading", total=None)
+        result = track_bag(bag, spec, out, progress=lambda done, total: bar.update(task, completed=done, total=total))
+    shown = console()
+    for line in result.skipped:
+        shown.print(f"skipped: {line}")
+    if result.errors:
+        table = Table(title=f"errors against ground truth over {len(result.stamps)} steps (mm, mrad)")
+        for column in ("estimate", "ATE", "RPE", *(f"|{a}|" for a in ("x", "y", "z", "roll", "pitch", "yaw"))):
+            table.add_column(column)
+        for name, e in result.errors.items():
+            rpe = "—" if e["rpe_m"] is None else f"{1e3 * e['rpe_m']:.3f}"
+            table.add_row(name, f"{1e3 * e['ate_m']:.3f}", rpe,
+                          *(f"{1e3 * e[f'mae_{a}']:.3f}" for a in ("x", "y", "z", "roll", "pitch", "yaw")))
+        shown.print(table)
+    shown.print(f"{len(result.stamps)} steps from {result.messages} messages; wrote {result.out}")
+
+
+@app.command()
+def export(
+    scenario: str = typer.Argument(..., help="scenario to export (can)"),
+    out: str = typer.Option(..., "--out", "-o", help="new bag path (a folder for ros2/mcap, a .bag file for ros1)"),
+    trials: int = typer.Option(1, "--trials", "-n", help="trials, one step each, stamped 0.1 s apart"),
+    seed: int = typer.Option(0, "--seed", help="sweep seed: trial i uses the seed `run` gives trial i"),
+    fmt: str = typer.Option("ros2", "--format", "-f", help="ros2 (sqlite3), mcap or ros1"),
+    pads: int = typer.Option(1, "--pads", help="GelSight pads per trial (1 or 2)"),
+    set_: list[str] = typer.Option([], "--set", help="override a config key: --set image.translation=0.05"),
+) -> None:
+    """Write SCENARIO's trials (measurement stream and ground truth) as a ROS 2 bag, MCAP or ROS 1 bag.
+
+    Examples:
+
+      manipgraph export can --trials 20 --out runs/can.bag2
+
+      manipgraph export can --trials 5 --format ros1 --out runs/can.bag
+    """
+    from manipgraph.console import console
+    from manipgraph.errors import ConfigError
+    from manipgraph.scenarios import registry, runner
+    from manipgraph.scenarios.config import build_config
+
+    if scenario != "can":
+        raise ConfigError(f"export: {scenario!r} cannot be exported yet; the can scenario can")
+    from manipgraph.scenarios.can.export import export as export_can
+
+    config = build_config(registry.get(scenario).config_cls, overrides=set_)
+    path = export_can(config, [runner.trial_seed(seed, i) for i in range(trials)], out, fmt=fmt, pads=pads)
+    console().print(f"{trials} {scenario} trials written to {path}")
 
 
 def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,

@@ -45,6 +45,7 @@ from manipgraph.records import PoseDetection, TactilePatch
 
 InitialFit = Literal["none", "lateral_surface"]
 LATERAL_HEIGHT = 1.0  # m: height of the lateral-surface model (no cap within reach of any patch)
+POLISH_ITERATIONS = 10  # Gauss–Newton iterations that end a batch solve (see smooth)
 
 
 @dataclass(frozen=True)
@@ -126,13 +127,29 @@ def lateral_surface(model):
 
 
 def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg", max_iterations: int = 50,
-           initial_fit: InitialFit = "none") -> Estimate:
-    """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence."""
+           initial_fit: InitialFit = "none", polish: int = POLISH_ITERATIONS) -> Estimate:
+    """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence.
+
+    The solve ends with ``polish`` Gauss–Newton iterations from the solver's result.  A trust-region solver
+    stops on the change of the error, which floating point resolves only to ~1e-14 of its value: in a
+    direction only the image observes (σ 0.06 rad) that leaves the pose undetermined at ~1e-8 rad, so a
+    recording of the trial (poses through quaternions) and the trial itself stopped apart by up to 3.5e-9 rad
+    (measured on the 2-pad can).  Gauss–Newton's fixed point is where the gradient vanishes, which is
+    resolved to round-off (the per-point IRLS weights make the iteration converge linearly, ~×0.3 per
+    iteration on the can, hence 10); after it both agree to ~1e-14.
+    """
     smoother = BatchSmoother(method, max_iterations=max_iterations)
     start = None
     if initial_fit == "lateral_surface":
         start = smoother.solve(build(lateral_surface(model), observations)).values()
-    return smoother.solve(build(model, observations), initial=start)
+    graph = build(model, observations)
+    solved = smoother.solve(graph, initial=start)
+    if polish == 0:
+        return solved
+    gn = gtsam.GaussNewtonOptimizer(graph.factor_graph(), solved.values(), gtsam.GaussNewtonParams())
+    for _ in range(polish - 1):  # iterate() unconditionally: GTSAM's own loop stops once the error stops falling
+        gn.iterate()
+    return BatchSmoother("gauss_newton", max_iterations=1).solve(graph, initial=gn.values())
 
 
 class OnlineTracker:

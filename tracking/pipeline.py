@@ -110,11 +110,11 @@ def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observ
             yield obs, truth
 
 
-def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int], None] | None = None
+def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int, int], None] | None = None
           ) -> TrackResult:
     """Track the object through ``bag`` as ``rig`` describes it; write the files listed in the module docstring.
 
-    ``progress(messages_read)`` is called after every step.
+    ``progress(messages_read, messages_total)`` is called after every step.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +136,7 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
             if truth is not None:
                 result.truth.append(truth)
             if progress is not None:
-                progress(reader.messages_read)
+                progress(reader.messages_read, reader.total)
     except KeyboardInterrupt:
         result.interrupted = True
     result.skipped = reader.skipped + result.skipped

@@ -146,6 +146,7 @@ class BagReader:
         self.rig = rig
         self.skipped: list[str] = []
         self.messages_read = 0
+        self.total: int | None = None  # messages on the topics read, known once iteration has opened the bag
         self._sensors: dict[str, tuple[str, str, object]] = {}
         for c in rig.cameras:
             self._sensors[c.topic] = (c.name, "detection", c)
@@ -183,6 +184,7 @@ class BagReader:
                 elif present[topic] != msgtype:
                     raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
             wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
+            self.total = sum(c.msgcount for c in wanted)
             tf = TfTree(self.rig.world_frame)
             last: dict[str, float] = {}
             for connection, _, raw in reader.messages(connections=wanted):

@@ -1,0 +1,69 @@
+"""Scenario trial → bag → ``manipgraph track`` gives the in-process scenario's estimate (same factors, same order).
+
+Any frame, stamp, unit or covariance-order slip on the way through the bag moves the estimate far beyond 1e-9.
+"""
+
+import numpy as np
+import pytest
+
+from manipgraph import se3
+from manipgraph.io import rig as rig_file
+from manipgraph.scenarios.can import export, methods, world
+from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.tracking.pipeline import track
+
+from .conftest import SEEDS
+
+CONFIG = CanConfig()
+
+
+def _scenario_estimate(seed: int, pads: int):
+    setup = world.draw(CONFIG, seed)
+    return methods.graph(CONFIG, world.observe(CONFIG, setup, seed, h=setup.h, pads=pads), pads=pads)
+
+
+def _two_pad_rig(rig):
+    data = rig.model_dump(mode="json", exclude_none=True)
+    second = dict(data["tactile"][0], name="gelsight_1", topic="/gelsight_1/depth", pose_topic="/gelsight_1/pose")
+    return rig_file.parse({**data, "tactile": [data["tactile"][0], second]})
+
+
+@pytest.mark.parametrize("fmt, pads", [("ros2", 1), ("mcap", 2), ("ros1", 1)])
+def test_tracked_bag_equals_the_scenario_run(fmt, pads, can_rig, tmp_path):
+    seed = SEEDS[0]
+    path = tmp_path / ("can.bag" if fmt == "ros1" else "can")
+    export.export(CONFIG, [seed], path, fmt=fmt, pads=pads)
+    result = track(path, can_rig if pads == 1 else _two_pad_rig(can_rig), tmp_path / "out")
+    expected = _scenario_estimate(seed, pads)
+    assert len(result.smoothed) == 1 and not result.skipped
+    assert np.abs(se3.local(expected, result.smoothed[0])).max() < 1e-9
+    # The ground truth comes back too, and the estimate is the scenario's quality, not a coincidence.
+    assert np.abs(se3.local(world.draw(CONFIG, seed).W_T_O, result.truth[0])).max() < 1e-9
+
+
+def test_every_step_of_a_recording_is_its_trial(can_tracked):
+    """Steps are independent: step t of the 4-trial recording is trial t's scenario estimate."""
+    for t, seed in enumerate(SEEDS):
+        assert np.abs(se3.local(_scenario_estimate(seed, 1), can_tracked.smoothed[t])).max() < 1e-9
+    assert np.allclose(can_tracked.stamps, [0.0, 0.1, 0.2, 0.3], atol=1e-9)
+
+
+def test_written_files_hold_the_estimates(can_tracked):
+    from manipgraph.io import tum
+
+    stamps, poses = tum.read_trajectory(can_tracked.out / "smoothed.tum")
+    assert np.allclose(stamps, can_tracked.stamps, atol=0)
+    assert all(np.abs(se3.local(a, b)).max() < 1e-12 for a, b in zip(poses, can_tracked.smoothed))
+    cov = np.load(can_tracked.out / "smoothed_cov.npz")
+    assert cov["covariance"].shape == (4, 6, 6) and "[rx ry rz x y z]" in str(cov["frame"])
+    assert np.all(np.linalg.eigvalsh(cov["covariance"]) > 0)
+
+
+def test_smoothing_beats_the_image_alone_across_the_axis(can_tracked):
+    """The touch refines the image estimate in x and y of the can frame (thesis Fig. 4.4: z and yaw are not)."""
+    from manipgraph.metrics import per_axis_error
+
+    truth = [world.draw(CONFIG, s).W_T_O for s in SEEDS]
+    image = [world.observe(CONFIG, world.draw(CONFIG, s), s, h=world.draw(CONFIG, s).h, pads=1).W_T_I for s in SEEDS]
+    err = lambda poses: np.abs([per_axis_error(T, E)[:2] for T, E in zip(truth, poses)]).mean()  # noqa: E731
+    assert err(can_tracked.smoothed) < 0.5 * err(image)
