@@ -1,0 +1,110 @@
+"""Bag readers and writers: every standard message comes back as its record; each defect of a recording is the
+named MeasurementError, or a reported skip where the rig says so."""
+
+import numpy as np
+import pytest
+
+from manipgraph import se3
+from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.io import bag, rig
+
+RIG = {
+    "object": {"name": "rubiks_cube"},
+    "cameras": [{"name": "cam", "topic": "/cam/detection", "frame": "cam"}],
+    "ranges": [{"name": "tof", "topic": "/tof", "frame": "tof", "sigma": 0.001}],
+    "joints": [{"name": "arm", "topic": "/joint_states", "sigma": 0.002}],
+    "clouds": [{"name": "depth", "topic": "/cam/points", "frame": "cam"}],
+}
+
+
+def _rig(**policy):
+    return rig.parse({**RIG, "policy": policy})
+
+
+def _write(path, fmt="ros2", *, cloud_scale=1.0, tf=True, stamps=(0.5, 1.0), rng=None):
+    rng = rng or np.random.default_rng(0)
+    W_T_cam, cam_T_O = se3.random_pose(rng, 1.0, 0.5), se3.random_pose(rng, 1.0, 0.5)
+    A = rng.normal(size=(6, 6))
+    cov = A @ A.T + np.eye(6)
+    points = rng.uniform(-0.5, 0.5, (50, 3)) + [0, 0, 1.0]
+    with bag.BagWriter(path, fmt) as w:
+        if tf:
+            w.transforms("world", {"cam": W_T_cam, "tof": se3.random_pose(rng, 1.0, 0.5)})
+        for t in stamps:
+            w.pose_with_covariance("/cam/detection", "cam", t, cam_T_O, cov)
+            w.range("/tof", "tof", t, 0.05, 0.3)
+            w.joints("/joint_states", t, ("j1", "j2"), np.array([0.1, -0.2]))
+            w.cloud("/cam/points", "cam", t, points * cloud_scale)
+    return W_T_cam, cam_T_O, cov, points
+
+
+@pytest.mark.parametrize("fmt", ["ros2", "mcap", "ros1"])
+def test_messages_come_back_as_their_records(tmp_path, fmt):
+    path = tmp_path / ("b.bag" if fmt == "ros1" else "b")
+    W_T_cam, cam_T_O, cov, points = _write(path, fmt)
+    readings = list(bag.BagReader(path, _rig()))
+    assert [r.kind for r in readings[:4]] == ["detection", "range", "joints", "cloud"]
+    assert [r.stamp for r in readings] == [0.5] * 4 + [1.0] * 4
+    det = readings[0]
+    assert np.abs(se3.local(det.record.C_T_O, cam_T_O)).max() < 1e-15
+    assert np.abs(se3.local(det.W_T_F, W_T_cam)).max() < 1e-15
+    assert np.array_equal(det.record.covariance, cov)  # ROS order (x y z rx ry rz) and back, exactly
+    assert readings[1].record.range[0] == pytest.approx(0.05, abs=1e-8)
+    assert readings[2].record.names == ("j1", "j2") and np.array_equal(readings[2].record.q, [0.1, -0.2])
+    assert np.allclose(readings[3].record.p_S, points, atol=1e-7)  # float32 cloud
+
+
+def test_covariance_order_is_rotation_first():
+    ros = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).ravel()  # x y z rx ry rz
+    assert np.array_equal(np.diag(bag.ros_to_gtsam_covariance(ros)), [4, 5, 6, 1, 2, 3])
+    assert np.array_equal(bag.gtsam_to_ros_covariance(bag.ros_to_gtsam_covariance(ros)), ros)
+
+
+def test_millimetre_cloud_is_refused(tmp_path):
+    _write(tmp_path / "b", cloud_scale=1000.0)
+    with pytest.raises(MeasurementError, match=r"/cam/points.*millimetres"):
+        list(bag.BagReader(tmp_path / "b", _rig()))
+
+
+def test_missing_tf_frame_raises_or_is_reported(tmp_path):
+    _write(tmp_path / "b", tf=False)
+    with pytest.raises(MeasurementError, match=r"/cam/detection.*no transform from 'world' to frame 'cam'"):
+        list(bag.BagReader(tmp_path / "b", _rig()))
+    reader = bag.BagReader(tmp_path / "b", _rig(missing_frame="skip"))
+    kinds = [r.kind for r in reader]
+    assert kinds == ["joints", "joints"]  # only the world-independent messages
+    assert len(reader.skipped) == 6 and all("no transform" in s for s in reader.skipped)
+
+
+def test_duplicate_stamp_raises(tmp_path):
+    _write(tmp_path / "b", stamps=(0.5, 0.5))
+    with pytest.raises(MeasurementError, match=r"stamp 0\.500000000 s repeats"):
+        list(bag.BagReader(tmp_path / "b", _rig()))
+
+
+def test_topic_named_in_the_rig_but_absent(tmp_path):
+    _write(tmp_path / "b")
+    spec = {**RIG, "ground_truth": "/truth"}
+    with pytest.raises(MeasurementError, match="topic /truth: named in the rig but absent"):
+        list(bag.BagReader(tmp_path / "b", rig.parse(spec)))
+    reader = bag.BagReader(tmp_path / "b", rig.parse({**spec, "policy": {"missing_topic": "skip"}}))
+    assert len(list(reader)) == 8 and "/truth" in reader.skipped[0]
+
+
+def test_nan_image_is_refused(tmp_path):
+    spec = rig.parse({"object": {"name": "tomato_soup_can"},
+                      "tactile": [{"name": "g", "topic": "/g/depth", "pose_topic": "/g/pose", "pixel_pitch": 2e-4,
+                                   "max_depth": 1.5e-3, "depth_sigma": 2e-5, "patch_sigma": 1e-4}]})
+    with bag.BagWriter(tmp_path / "b") as w:
+        w.pose_with_covariance("/g/pose", "world", 0.0, se3.pose(), np.eye(6) * 1e-6)
+        w.depth_image("/g/depth", "g", 0.0, np.full((30, 40), np.nan), encoding="32FC1")
+    with pytest.raises(MeasurementError, match=r"/g/depth at 0\.000000000 s: depth: contains NaN"):
+        list(bag.BagReader(tmp_path / "b", spec))
+
+
+def test_writers_never_overwrite(tmp_path):
+    _write(tmp_path / "b")
+    with pytest.raises(ConfigError, match="exists already"):
+        bag.BagWriter(tmp_path / "b")
+    with pytest.raises(ConfigError, match="format"):
+        bag.BagWriter(tmp_path / "c", "hdf5")

@@ -1,0 +1,57 @@
+"""Rig files: the shipped examples load; a typo, a missing unit or a duplicate topic is a ConfigError naming it."""
+
+from pathlib import Path
+
+import pytest
+
+from manipgraph.errors import ConfigError
+from manipgraph.io import rig as rig_file
+
+RIGS = Path(__file__).resolve().parents[2] / "examples" / "rigs"
+
+
+@pytest.mark.parametrize("name", ["can.yaml", "rubiks.yaml", "calibration.toml"])
+def test_example_rigs_load(name):
+    rig = rig_file.load(RIGS / name)
+    assert rig.topics() and rig.object_model() is not None
+
+
+def _can():
+    return rig_file.load(RIGS / "can.yaml").model_dump(mode="json", exclude_none=True)
+
+
+def test_a_typo_names_the_key():
+    data = _can()
+    data["tactile"][0]["pixel_pich"] = data["tactile"][0].pop("pixel_pitch")
+    with pytest.raises(ConfigError, match=r"tactile\.0\.pixel_pich.*[Ee]xtra") as err:
+        rig_file.parse(data)
+    assert "tactile.0.pixel_pitch" in str(err.value)  # the key it should have been is missing, and said so
+
+
+def test_unknown_top_level_key_and_bad_policy_value():
+    with pytest.raises(ConfigError, match="sensors"):
+        rig_file.parse({**_can(), "sensors": []})
+    with pytest.raises(ConfigError, match="policy.missing_frame"):
+        rig_file.parse({**_can(), "policy": {"missing_frame": "ignore"}})
+
+
+def test_mesh_needs_its_unit_and_one_source():
+    with pytest.raises(ConfigError, match="object.unit is required"):
+        rig_file.parse({**_can(), "object": {"mesh": "cube.stl"}})
+    with pytest.raises(ConfigError, match="exactly one"):
+        rig_file.parse({**_can(), "object": {"name": "rubiks_cube", "mesh": "cube.stl", "unit": "mm"}})
+
+
+def test_a_topic_used_twice_is_refused():
+    data = _can()
+    data["tactile"][0]["pose_topic"] = data["cameras"][0]["topic"]
+    with pytest.raises(ConfigError, match="topics must be distinct"):
+        rig_file.parse(data)
+
+
+def test_a_millimetre_pitch_is_out_of_range(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text('[object]\nname = "tomato_soup_can"\n[[tactile]]\nname = "g"\ntopic = "/d"\npose_topic = "/p"\n'
+                    "pixel_pitch = 0.232\nmax_depth = 0.0015\ndepth_sigma = 2e-5\npatch_sigma = 1e-4\n")
+    with pytest.raises(ConfigError, match=r"tactile\.0\.pixel_pitch"):
+        rig_file.load(path)
