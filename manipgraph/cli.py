@@ -125,7 +125,7 @@ def export(
     seed: int = typer.Option(0, "--seed", help="sweep seed: trial i uses the seed `run` gives trial i"),
     fmt: str = typer.Option("ros2", "--format", "-f", help="ros2 (sqlite3), mcap or ros1"),
     pads: int = typer.Option(1, "--pads", help="GelSight pads per trial (1 or 2)"),
-    set_: list[str] = typer.Option([], "--set", help="override a config key: --set image.translation=0.05"),
+    set_: list[str] = typer.Option([], "--set", help="override a config key: --set image.translation=0.05"),  # noqa: B008
 ) -> None:
     """Write SCENARIO's trials (measurement stream and ground truth) as a ROS 2 bag, MCAP or ROS 1 bag.
 

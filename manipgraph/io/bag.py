@@ -175,7 +175,8 @@ class BagReader:
         try:
             reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         except Exception as exc:  # rosbags' reader errors carry no common base
-            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: {exc}") from None
+            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: {exc}"
+                                   ) from None
         with reader:
             present = {c.topic: c.msgtype for c in reader.connections}
             for topic, msgtype in self.rig.topics().items():

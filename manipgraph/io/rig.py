@@ -76,7 +76,8 @@ class TactileSpec(_Strict):
     topic: str
     pose_topic: str = Field(..., description="the pad pose W_T_S with its covariance, stamped as the images")
     pixel_pitch: float = Field(..., gt=0, le=0.01, description="m per pixel of the published image")
-    max_depth: float = Field(..., gt=0, le=0.05, description="m: deepest indentation; pixels at or beyond it are dropped")
+    max_depth: float = Field(..., gt=0, le=0.05, description=(
+        "m: deepest indentation; pixels at or beyond it are dropped"))
     depth_sigma: float = Field(..., gt=0, le=1e-3, description="m: depth noise per pixel")
     patch_sigma: float = Field(..., gt=0, le=5e-3, description=(
         "m: σ of each patch point in the tactile-patch factor (the larger of it and depth_sigma is used)"))

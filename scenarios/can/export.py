@@ -46,17 +46,20 @@ def export(config: CanConfig, seeds: Sequence[int], path: str | Path, *, fmt: Fo
     with BagWriter(path, fmt) as bag:
         bag.transforms(WORLD_FRAME, {CAMERA_FRAME: world.W_T_C})
         for t, seed in enumerate(seeds):
-            stamp = t * DT
             setup = world.draw(config, seed)
-            obs = world.observe(config, setup, seed, h=setup.h, pads=pads)
-            step = methods.observation(config, obs, pads, stamp)
-            bag.pose_with_covariance(DETECTION, CAMERA_FRAME, stamp, step.detection.C_T_O, step.detection.covariance)
-            for i, touch in enumerate(obs.touches):
-                frame, depth_topic, pose_topic = pad_topics(i)
-                bag.pose_with_covariance(pose_topic, WORLD_FRAME, stamp, touch.W_T_S,
-                                         methods.sensor_covariance(config, obs.W_T_I, touch.W_T_S))
-                bag.depth_image(depth_topic, frame, stamp, touch.image.depth)
-            bag.pose(GROUND_TRUTH, WORLD_FRAME, stamp, setup.W_T_O)
+            write_trial(bag, config, setup, world.observe(config, setup, seed, h=setup.h, pads=pads), t * DT)
             if progress is not None:
                 progress(t + 1)
     return Path(path)
+
+
+def write_trial(bag: BagWriter, config: CanConfig, setup: world.Setup, obs: world.Observations, stamp: float) -> None:
+    """One trial's messages at ``stamp`` (the camera's /tf_static is written once, by :func:`export`)."""
+    step = methods.observation(config, obs, len(obs.touches), stamp)
+    bag.pose_with_covariance(DETECTION, CAMERA_FRAME, stamp, step.detection.C_T_O, step.detection.covariance)
+    for i, touch in enumerate(obs.touches):
+        frame, depth_topic, pose_topic = pad_topics(i)
+        bag.pose_with_covariance(pose_topic, WORLD_FRAME, stamp, touch.W_T_S,
+                                 methods.sensor_covariance(config, obs.W_T_I, touch.W_T_S))
+        bag.depth_image(depth_topic, frame, stamp, touch.image.depth)
+    bag.pose(GROUND_TRUTH, WORLD_FRAME, stamp, setup.W_T_O)

@@ -1,0 +1,109 @@
+"""Streaming through recordings: messages per second through the bag reader and through ``track``, and the
+reader's peak memory on a short against a ten-times-longer recording.
+
+The recording is the ``can`` scenario's export (``scenarios/can/export.py``): per step the head camera's
+detection, the GelSight pad's pose and its 60 × 80 64FC1 depth image, and the true pose (4 messages, ~39 kB).
+To keep the benchmark within minutes on a small machine each step repeats one rendered trial at its own stamp
+(ray casting a trial costs ~0.3 s and is the simulator's cost, not the reader's).
+
+* reader: ``BagReader`` over ``SHORT`` and ``LONG`` steps — messages/s (baseline: rosbags' own
+  ``AnyReader`` deserialising the same messages) and Python peak memory (tracemalloc) at both lengths; the
+  ratio long/short must stay ≤ 1.5 (streaming: memory does not grow with the bag's length).
+* track: ``track`` (iSAM2 per step, then the batch smoother) over ``TRACK`` steps, messages/s against the
+  reader alone on the same bag; its peak memory at ``TRACK / 2`` and ``TRACK`` steps is the estimator's own
+  state, which grows with the graph (Python allocations only: GTSAM's C++ memory is not traced).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+from benchmarks._timing import row
+from manipgraph.io import rig as rig_file
+from manipgraph.io.bag import BagReader, BagWriter
+from manipgraph.scenarios.can import export, world
+from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.tracking.pipeline import track
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT, LONG, TRACK = 500, 5000, 100
+SEED = 7
+
+
+def _recording(path: Path, steps: int) -> Path:
+    config = CanConfig()
+    setup = world.draw(config, SEED)
+    obs = world.observe(config, setup, SEED, h=setup.h, pads=1)
+    with BagWriter(path) as bag:
+        bag.transforms(export.WORLD_FRAME, {export.CAMERA_FRAME: world.W_T_C})
+        for t in range(steps):
+            export.write_trial(bag, config, setup, obs, t * export.DT)
+    return path
+
+
+def _read(path: Path, rig) -> tuple[int, float, float]:
+    """(messages, seconds, peak MB) of one pass of the reader."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    reader = BagReader(path, rig)
+    for _ in reader:
+        pass
+    seconds = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
+    return reader.messages_read, seconds, peak
+
+
+def _rosbags(path: Path) -> tuple[int, float]:
+    from rosbags.highlevel import AnyReader
+
+    t0 = time.perf_counter()
+    n = 0
+    with AnyReader([path]) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            n += 1
+    return n, time.perf_counter() - t0
+
+
+def _track(path: Path, rig, out: Path) -> tuple[int, float, float]:
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    result = track(path, rig, out)
+    seconds = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
+    return result.messages, seconds, peak
+
+
+def run() -> list[dict]:
+    rig = rig_file.load(ROOT / "examples" / "rigs" / "can.yaml")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_io_"))
+    try:
+        rows = []
+        bags = {n: _recording(tmp / f"can{n}", n) for n in (SHORT, LONG, TRACK // 2, TRACK)}
+        peaks = {}
+        for n in (SHORT, LONG):
+            messages, seconds, peaks[n] = _read(bags[n], rig)
+            base_messages, base_seconds = _rosbags(bags[n])
+            rows.append(row(f"io: BagReader over {n} steps ({messages} messages)", messages / seconds, "msg/s",
+                            "rosbags AnyReader + deserialize, same bag", base_messages / base_seconds,
+                            lower_is_better=False))
+        rows.append(row(f"io: BagReader peak memory at {LONG} steps", peaks[LONG], "MB",
+                        f"same at {SHORT} steps (streaming: ratio ≥ 1/1.5)", peaks[SHORT], lower_is_better=True))
+        track_peaks = {}
+        for n in (TRACK // 2, TRACK):
+            messages, seconds, track_peaks[n] = _track(bags[n], rig, tmp / f"out{n}")
+        read_messages, read_seconds, _ = _read(bags[TRACK], rig)
+        rows.append(row(f"io: track over {TRACK} steps (iSAM2 + batch)", messages / seconds, "msg/s",
+                        "BagReader alone, same bag", read_messages / read_seconds, lower_is_better=False))
+        rows.append(row(f"io: track peak memory (Python) at {TRACK} steps", track_peaks[TRACK], "MB",
+                        f"same at {TRACK // 2} steps (estimator state grows with the graph)",
+                        track_peaks[TRACK // 2], lower_is_better=True))
+        return rows
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
