@@ -45,17 +45,22 @@ def _recording(path: Path, steps: int) -> Path:
     return path
 
 
-def _read(path: Path, rig) -> tuple[int, float, float]:
-    """(messages, seconds, peak MB) of one pass of the reader."""
-    tracemalloc.start()
+def _read(path: Path, rig) -> tuple[int, float]:
+    """(messages, seconds) of one pass of the reader."""
     t0 = time.perf_counter()
     reader = BagReader(path, rig)
     for _ in reader:
         pass
-    seconds = time.perf_counter() - t0
+    return reader.messages_read, time.perf_counter() - t0
+
+
+def _peak(fn) -> float:
+    """Python peak memory (MB) while ``fn()`` runs (a separate pass: tracemalloc slows Python several-fold)."""
+    tracemalloc.start()
+    fn()
     peak = tracemalloc.get_traced_memory()[1] / 1e6
     tracemalloc.stop()
-    return reader.messages_read, seconds, peak
+    return peak
 
 
 def _rosbags(path: Path) -> tuple[int, float]:
@@ -70,37 +75,30 @@ def _rosbags(path: Path) -> tuple[int, float]:
     return n, time.perf_counter() - t0
 
 
-def _track(path: Path, rig, out: Path) -> tuple[int, float, float]:
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    result = track(path, rig, out)
-    seconds = time.perf_counter() - t0
-    peak = tracemalloc.get_traced_memory()[1] / 1e6
-    tracemalloc.stop()
-    return result.messages, seconds, peak
-
-
 def run() -> list[dict]:
     rig = rig_file.load(ROOT / "examples" / "rigs" / "can.yaml")
     tmp = Path(tempfile.mkdtemp(prefix="bench_io_"))
     try:
         rows = []
         bags = {n: _recording(tmp / f"can{n}", n) for n in (SHORT, LONG, TRACK // 2, TRACK)}
+        _read(bags[SHORT], rig)  # warm-up: imports, typestore
         peaks = {}
         for n in (SHORT, LONG):
-            messages, seconds, peaks[n] = _read(bags[n], rig)
+            messages, seconds = _read(bags[n], rig)
             base_messages, base_seconds = _rosbags(bags[n])
             rows.append(row(f"io: BagReader over {n} steps ({messages} messages)", messages / seconds, "msg/s",
                             "rosbags AnyReader + deserialize, same bag", base_messages / base_seconds,
                             lower_is_better=False))
+            peaks[n] = _peak(lambda n=n: _read(bags[n], rig))
         rows.append(row(f"io: BagReader peak memory at {LONG} steps", peaks[LONG], "MB",
                         f"same at {SHORT} steps (streaming: ratio ≥ 1/1.5)", peaks[SHORT], lower_is_better=True))
-        track_peaks = {}
-        for n in (TRACK // 2, TRACK):
-            messages, seconds, track_peaks[n] = _track(bags[n], rig, tmp / f"out{n}")
-        read_messages, read_seconds, _ = _read(bags[TRACK], rig)
-        rows.append(row(f"io: track over {TRACK} steps (iSAM2 + batch)", messages / seconds, "msg/s",
+        t0 = time.perf_counter()
+        result = track(bags[TRACK], rig, tmp / "out")
+        seconds = time.perf_counter() - t0
+        read_messages, read_seconds = _read(bags[TRACK], rig)
+        rows.append(row(f"io: track over {TRACK} steps (iSAM2 + batch)", result.messages / seconds, "msg/s",
                         "BagReader alone, same bag", read_messages / read_seconds, lower_is_better=False))
+        track_peaks = {n: _peak(lambda n=n: track(bags[n], rig, tmp / f"out{n}")) for n in (TRACK // 2, TRACK)}
         rows.append(row(f"io: track peak memory (Python) at {TRACK} steps", track_peaks[TRACK], "MB",
                         f"same at {TRACK // 2} steps (estimator state grows with the graph)",
                         track_peaks[TRACK // 2], lower_is_better=True))

@@ -10,6 +10,8 @@ All poses are ``gtsam.Pose3`` ``W_T_O`` (object in some common frame), metres an
 * ``per_axis_error``: (x, y, z, roll, pitch, yaw) of ``T_true⁻¹ · T_est`` (seed 003's
   per-axis errors, in the true object frame); ``rmsd`` over chosen axes (seed 004:
   RMSD over x and z).
+* ``ate`` / ``rpe``: absolute and relative trajectory error (RMSE of translations, no
+  alignment), as evo's ``evo_ape`` / ``evo_rpe`` compute them on TUM files (equal to 1e-6, tested).
 
 With a :class:`~manipgraph.objects.Symmetry`, ``T_true`` is first replaced by its
 symmetric equivalent ``T_true · S`` nearest in rotation to ``T_est``

@@ -382,6 +382,8 @@ class BagWriter:
     def depth_image(self, topic: str, frame: str, stamp: float, depth: np.ndarray,
                     encoding: Literal["32FC1", "64FC1"] = "64FC1") -> None:
         """``Image`` of a depth map in metres (64FC1 keeps every bit of a float64 map)."""
+        if encoding not in _ENCODINGS:
+            raise ConfigError(f"encoding: {encoding!r} is not one of {sorted(_ENCODINGS)} (depth in metres)")
         d = np.ascontiguousarray(depth, dtype=_ENCODINGS[encoding])
         self._write(topic, self.types["sensor_msgs/msg/Image"](
             header=self._header(stamp, frame), height=d.shape[0], width=d.shape[1], encoding=encoding,

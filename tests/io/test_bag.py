@@ -102,6 +102,31 @@ def test_nan_image_is_refused(tmp_path):
         list(bag.BagReader(tmp_path / "b", spec))
 
 
+def test_unknown_image_encoding_raises_or_is_reported(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    spec = {"object": {"name": "tomato_soup_can"},
+            "tactile": [{"name": "g", "topic": "/g/depth", "pose_topic": "/g/pose", "pixel_pitch": 2e-4,
+                         "max_depth": 1.5e-3, "depth_sigma": 2e-5, "patch_sigma": 1e-4}],
+            "policy": {"missing_topic": "skip"}}
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="g")
+    image = T["sensor_msgs/msg/Image"](header=header, height=2, width=2, encoding="16UC1", is_bigendian=0, step=4,
+                                       data=np.zeros(8, dtype=np.uint8))
+    with Writer(tmp_path / "b", version=9) as w:
+        conn = w.add_connection("/g/depth", image.__msgtype__, typestore=store)
+        w.write(conn, 10**9, store.serialize_cdr(image, image.__msgtype__))
+    with pytest.raises(MeasurementError, match=r"/g/depth at 1\.000000000 s: image encoding '16UC1'"):
+        list(bag.BagReader(tmp_path / "b", rig.parse(spec)))
+    reader = bag.BagReader(tmp_path / "b", rig.parse({**spec, "policy": {"missing_topic": "skip",
+                                                                         "unknown_encoding": "skip"}}))
+    assert list(reader) == [] and any("16UC1" in s for s in reader.skipped)
+    with bag.BagWriter(tmp_path / "c") as w, pytest.raises(ConfigError, match="encoding"):
+        w.depth_image("/g/depth", "g", 0.0, np.zeros((2, 2)), encoding="16UC1")
+
+
 def test_writers_never_overwrite(tmp_path):
     _write(tmp_path / "b")
     with pytest.raises(ConfigError, match="exists already"):
