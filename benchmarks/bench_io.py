@@ -36,8 +36,7 @@ SEED = 7
 
 def _recording(path: Path, steps: int) -> Path:
     config = CanConfig()
-    setup = world.draw(config, SEED)
-    obs = world.observe(config, setup, SEED, h=setup.h, pads=1)
+    setup, obs = export.simulate(config, SEED)
     with BagWriter(path) as bag:
         bag.transforms(export.WORLD_FRAME, {export.CAMERA_FRAME: world.W_T_C})
         for t in range(steps):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from manipgraph.errors import ConfigError
 from manipgraph.io.bag import BagWriter, Format
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.can import methods, world
 from manipgraph.scenarios.can.config import CanConfig
 
@@ -46,11 +47,17 @@ def export(config: CanConfig, seeds: Sequence[int], path: str | Path, *, fmt: Fo
     with BagWriter(path, fmt) as bag:
         bag.transforms(WORLD_FRAME, {CAMERA_FRAME: world.W_T_C})
         for t, seed in enumerate(seeds):
-            setup = world.draw(config, seed)
-            write_trial(bag, config, setup, world.observe(config, setup, seed, h=setup.h, pads=pads), t * DT)
+            write_trial(bag, config, *simulate(config, seed, pads), t * DT)
             if progress is not None:
                 progress(t + 1)
     return Path(path)
+
+
+def simulate(config: CanConfig, seed: int, pads: int = 1) -> tuple[world.Setup, world.Observations]:
+    """Trial ``seed``'s draw and what its ``pads`` pads and the camera measure (as the scenario's trial has it)."""
+    trial = harness.Trial(config, seed)
+    setup = world.draw(config, trial)
+    return setup, world.observe(config, setup, trial, h=setup.h, pads=pads)
 
 
 def write_trial(bag: BagWriter, config: CanConfig, setup: world.Setup, obs: world.Observations, stamp: float) -> None:

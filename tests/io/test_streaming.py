@@ -14,8 +14,7 @@ RIG = Path(__file__).resolve().parents[2] / "examples" / "rigs" / "can.yaml"
 
 def _recording(path, steps):
     config = CanConfig()
-    setup = world.draw(config, 5)
-    obs = world.observe(config, setup, 5, h=setup.h, pads=1)
+    setup, obs = export.simulate(config, 5)
     with BagWriter(path) as bag:
         bag.transforms(export.WORLD_FRAME, {export.CAMERA_FRAME: world.W_T_C})
         for t in range(steps):

@@ -8,7 +8,7 @@ import pytest
 
 from manipgraph import se3
 from manipgraph.io import rig as rig_file
-from manipgraph.scenarios.can import export, methods, world
+from manipgraph.scenarios.can import export, methods
 from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.tracking.pipeline import track
 
@@ -18,8 +18,7 @@ CONFIG = CanConfig()
 
 
 def _scenario_estimate(seed: int, pads: int):
-    setup = world.draw(CONFIG, seed)
-    return methods.graph(CONFIG, world.observe(CONFIG, setup, seed, h=setup.h, pads=pads), pads=pads)
+    return methods.graph(CONFIG, export.simulate(CONFIG, seed, pads)[1], pads=pads)
 
 
 def _two_pad_rig(rig):
@@ -38,7 +37,7 @@ def test_tracked_bag_equals_the_scenario_run(fmt, pads, can_rig, tmp_path):
     assert len(result.smoothed) == 1 and not result.skipped
     assert np.abs(se3.local(expected, result.smoothed[0])).max() < 1e-9
     # The ground truth comes back too, and the estimate is the scenario's quality, not a coincidence.
-    assert np.abs(se3.local(world.draw(CONFIG, seed).W_T_O, result.truth[0])).max() < 1e-9
+    assert np.abs(se3.local(export.simulate(CONFIG, seed)[0].W_T_O, result.truth[0])).max() < 1e-9
 
 
 def test_every_step_of_a_recording_is_its_trial(can_tracked):
@@ -63,7 +62,7 @@ def test_smoothing_beats_the_image_alone_across_the_axis(can_tracked):
     """The touch refines the image estimate in x and y of the can frame (thesis Fig. 4.4: z and yaw are not)."""
     from manipgraph.metrics import per_axis_error
 
-    truth = [world.draw(CONFIG, s).W_T_O for s in SEEDS]
-    image = [world.observe(CONFIG, world.draw(CONFIG, s), s, h=world.draw(CONFIG, s).h, pads=1).W_T_I for s in SEEDS]
+    trials = [export.simulate(CONFIG, s) for s in SEEDS]
+    truth, image = [setup.W_T_O for setup, _ in trials], [obs.W_T_I for _, obs in trials]
     err = lambda poses: np.abs([per_axis_error(T, E)[:2] for T, E in zip(truth, poses)]).mean()  # noqa: E731
     assert err(can_tracked.smoothed) < 0.5 * err(image)
