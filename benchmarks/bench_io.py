@@ -74,33 +74,34 @@ def _rosbags(path: Path) -> tuple[int, float]:
     return n, time.perf_counter() - t0
 
 
-def run() -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    short, long, n_track = (5, 50, 4) if quick else (SHORT, LONG, TRACK)
     rig = rig_file.load(ROOT / "examples" / "rigs" / "can.yaml")
     tmp = Path(tempfile.mkdtemp(prefix="bench_io_"))
     try:
         rows = []
-        bags = {n: _recording(tmp / f"can{n}", n) for n in (SHORT, LONG, TRACK // 2, TRACK)}
-        _read(bags[SHORT], rig)  # warm-up: imports, typestore
+        bags = {n: _recording(tmp / f"can{n}", n) for n in (short, long, n_track // 2, n_track)}
+        _read(bags[short], rig)  # warm-up: imports, typestore
         peaks = {}
-        for n in (SHORT, LONG):
+        for n in (short, long):
             messages, seconds = _read(bags[n], rig)
             base_messages, base_seconds = _rosbags(bags[n])
             rows.append(row(f"io: BagReader over {n} steps ({messages} messages)", messages / seconds, "msg/s",
                             "rosbags AnyReader + deserialize, same bag", base_messages / base_seconds,
                             lower_is_better=False))
             peaks[n] = _peak(lambda n=n: _read(bags[n], rig))
-        rows.append(row(f"io: BagReader peak memory at {LONG} steps", peaks[LONG], "MB",
-                        f"same at {SHORT} steps (streaming: ratio ≥ 1/1.5)", peaks[SHORT], lower_is_better=True))
+        rows.append(row(f"io: BagReader peak memory at {long} steps", peaks[long], "MB",
+                        f"same at {short} steps (streaming: ratio ≥ 1/1.5)", peaks[short], lower_is_better=True))
         t0 = time.perf_counter()
-        result = track(bags[TRACK], rig, tmp / "out")
+        result = track(bags[n_track], rig, tmp / "out")
         seconds = time.perf_counter() - t0
-        read_messages, read_seconds = _read(bags[TRACK], rig)
-        rows.append(row(f"io: track over {TRACK} steps (iSAM2 + batch)", result.messages / seconds, "msg/s",
+        read_messages, read_seconds = _read(bags[n_track], rig)
+        rows.append(row(f"io: track over {n_track} steps (iSAM2 + batch)", result.messages / seconds, "msg/s",
                         "BagReader alone, same bag", read_messages / read_seconds, lower_is_better=False))
-        track_peaks = {n: _peak(lambda n=n: track(bags[n], rig, tmp / f"out{n}")) for n in (TRACK // 2, TRACK)}
-        rows.append(row(f"io: track peak memory (Python) at {TRACK} steps", track_peaks[TRACK], "MB",
-                        f"same at {TRACK // 2} steps (estimator state grows with the graph)",
-                        track_peaks[TRACK // 2], lower_is_better=True))
+        track_peaks = {n: _peak(lambda n=n: track(bags[n], rig, tmp / f"out{n}")) for n in (n_track // 2, n_track)}
+        rows.append(row(f"io: track peak memory (Python) at {n_track} steps", track_peaks[n_track], "MB",
+                        f"same at {n_track // 2} steps (estimator state grows with the graph)",
+                        track_peaks[n_track // 2], lower_is_better=True))
         return rows
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
