@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from manipgraph.errors import ConfigError
 
@@ -142,7 +142,7 @@ class Rig(_Strict):
     ground_truth: str | None = Field(None, description="PoseStamped topic of the true object pose W_T_O, if any")
     solver: SolverSpec = SolverSpec()
     policy: Policy = Policy()
-    source: str | None = Field(None, exclude=True, description="the file this rig was read from (set by load)")
+    _source: str | None = PrivateAttr(None)  # the file this rig was read from (set by parse/load)
 
     @model_validator(mode="after")
     def _distinct(self):
@@ -175,18 +175,20 @@ class Rig(_Strict):
         if self.object.name is not None:
             return objects.get(self.object.name)
         mesh = Path(self.object.mesh)
-        if not mesh.is_absolute() and self.source is not None:
-            mesh = Path(self.source).parent / mesh
-        return objects.ObjectModel.from_mesh(mesh, units=self.object.unit)
+        if not mesh.is_absolute() and self._source is not None:
+            mesh = Path(self._source).parent / mesh
+        return objects.from_mesh(mesh, units=self.object.unit)
 
 
 def parse(data: dict, source: str | None = None) -> Rig:
     """Validate a rig given as a mapping; one ConfigError naming every bad key."""
     try:
-        return Rig.model_validate({**data, "source": source})
+        rig = Rig.model_validate(data)
     except ValidationError as exc:
         problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '(rig)'}: {e['msg']}" for e in exc.errors())
         raise ConfigError(f"rig{f' {source}' if source else ''}: {problems}") from None
+    rig._source = source
+    return rig
 
 
 def load(path: str | Path) -> Rig:

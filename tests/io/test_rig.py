@@ -35,6 +35,17 @@ def test_unknown_top_level_key_and_bad_policy_value():
         rig_file.parse({**_can(), "policy": {"missing_frame": "ignore"}})
 
 
+def test_a_mesh_path_is_relative_to_the_rig_file(tmp_path):
+    import trimesh
+
+    trimesh.creation.box((40.0, 40.0, 40.0)).export(tmp_path / "box.stl")
+    (tmp_path / "rig.yaml").write_text("object: {mesh: box.stl, unit: mm}\n")
+    model = rig_file.load(tmp_path / "rig.yaml").object_model()
+    assert abs(float(model.sdf([[0.0, 0.0, 0.0]])[0]) + 0.02) < 1e-3  # 40 mm box: 20 mm deep at its centre
+    with pytest.raises(ConfigError, match="source"):
+        rig_file.parse({"object": {"name": "rubiks_cube"}, "source": "x"})
+
+
 def test_mesh_needs_its_unit_and_one_source():
     with pytest.raises(ConfigError, match="object.unit is required"):
         rig_file.parse({**_can(), "object": {"mesh": "cube.stl"}})
