@@ -99,9 +99,15 @@ def track(
     from manipgraph.tracking.pipeline import track as track_bag
 
     spec = rig_file.load(rig)
-    with Progress(console=console(), transient=True) as bar:
-        task = bar.add_task("reading", total=None)
-        result = track_bag(bag, spec, out, progress=lambda done, total: bar.update(task, completed=done, total=total))
+    try:
+        with Progress(console=console(), transient=True) as bar:
+            task = bar.add_task("reading", total=None)
+            result = track_bag(bag, spec, out,
+                               progress=lambda done, total: bar.update(task, completed=done, total=total))
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the online estimate of the steps done is in {out} (report.json: interrupted)",
+                   err=True)
+        raise typer.Exit(130) from None
     shown = console()
     for line in result.skipped:
         shown.print(f"skipped: {line}")
