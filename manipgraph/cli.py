@@ -107,7 +107,7 @@ def track(
     except KeyboardInterrupt:
         typer.echo(f"interrupted: the online estimate of the steps done is in {out} (report.json: interrupted)",
                    err=True)
-        raise typer.Exit(130) from None
+        raise SystemExit(130) from None
     shown = console()
     for line in result.skipped:
         shown.print(f"skipped: {line}")
