@@ -1,8 +1,7 @@
 """A damaged recording stops ``track`` with the named error before anything is estimated; Ctrl-C leaves
-consistent files; the CLI prints a rig typo as one line."""
+consistent files; the CLI prints a rig typo as one line (exit status 1)."""
 
 import json
-import subprocess
 import sys
 
 import pytest
@@ -13,8 +12,6 @@ from manipgraph.tracking.pipeline import track
 
 from .bags import rewrite
 from .conftest import CAN_RIG
-
-MANIPGRAPH = [sys.executable, "-c", "from manipgraph.cli import main; main()"]
 
 
 def test_shuffled_topic_is_refused(can_bag, can_rig, tmp_path):
@@ -42,10 +39,15 @@ def test_ctrl_c_leaves_the_online_steps_done(can_bag, can_rig, tmp_path):
     assert not (tmp_path / "smoothed.tum").exists() and not list(tmp_path.glob("*.partial"))
 
 
-def test_cli_rig_typo_is_one_line(can_bag, tmp_path):
+def test_cli_rig_typo_is_one_line(can_bag, tmp_path, capsys, monkeypatch):
+    from manipgraph.cli import main
+
     typo = tmp_path / "rig.yaml"
     typo.write_text(CAN_RIG.read_text().replace("patch_sigma:", "patch_sigam:"))
-    proc = subprocess.run([*MANIPGRAPH, "track", str(can_bag), "--rig", str(typo), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 1 and proc.stderr.strip().count("\n") == 0
-    assert "tactile.0.patch_sigam" in proc.stderr and "Traceback" not in proc.stderr
+    monkeypatch.setattr(sys, "argv", ["manipgraph", "track", str(can_bag), "--rig", str(typo), "--out",
+                                      str(tmp_path / "o")])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    err = capsys.readouterr().err
+    assert exit_.value.code == 1 and err.strip().count("\n") == 0
+    assert "tactile.0.patch_sigam" in err and "Traceback" not in err
