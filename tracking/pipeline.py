@@ -14,8 +14,10 @@ the whole sequence in batch (offline).  It writes into ``out``:
 * with a ground-truth topic: ``ground_truth.tum`` and ``errors.json`` (ATE, RPE,
   mean absolute per-axis error of both estimates).
 
-A step is the readings sharing one header stamp: the camera's detection (one
-camera per step), and per pad its pose and depth image.  A step without a
+A step is the readings stamped within the rig's ``step_window`` after its first
+one (default 0: one exact header stamp), each topic at most once: the camera's
+detection (one camera per step), and per pad its pose and depth image.  The
+step's stamp is its first reading's.  A step without a
 detection is skipped and reported.  Every file is written whole or not at all;
 on Ctrl-C (``KeyboardInterrupt``) the online results of the steps done so far
 are written, marked ``"interrupted": true`` in the report, and the interrupt
@@ -60,8 +62,14 @@ class TrackResult:
 
 def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Observation | None, gtsam.Pose3 | None]:
     """One step's readings → an :class:`Observation` (``None`` when it has no detection) and the true pose."""
-    by = {(r.sensor, r.kind): r for r in readings}
     stamp = readings[0].stamp
+    by: dict[tuple[str, str], Reading] = {}
+    for r in readings:
+        if (r.sensor, r.kind) in by:
+            raise MeasurementError(f"topic {r.topic}: two messages ({by[(r.sensor, r.kind)].stamp:.9f} s and "
+                                   f"{r.stamp:.9f} s) within one step of step_window {rig.step_window} s; "
+                                   "shorten the rig's step_window")
+        by[(r.sensor, r.kind)] = r
     truth = by.get(("ground_truth", "ground_truth"))
     cams = [(i, by[(c.name, "detection")]) for i, c in enumerate(rig.cameras) if (c.name, "detection") in by]
     if not cams:
@@ -92,13 +100,13 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Obs
 
 
 def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
-    """Group the reader's stream into steps (one header stamp each) and yield them as observations."""
+    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations."""
     pending: list[Reading] = []
     for reading in reader:
-        if pending and reading.stamp != pending[0].stamp:
-            if reading.stamp < pending[0].stamp:
-                raise MeasurementError(f"topic {reading.topic}: stamp {reading.stamp:.9f} s arrives after the step "
-                                       f"at {pending[0].stamp:.9f} s; log each message at its header stamp")
+        if pending and reading.stamp < pending[0].stamp:
+            raise MeasurementError(f"topic {reading.topic}: stamp {reading.stamp:.9f} s arrives after the step "
+                                   f"at {pending[0].stamp:.9f} s; log each message at its header stamp")
+        if pending and reading.stamp > pending[0].stamp + reader.rig.step_window:
             obs, truth = _step_of(reader.rig, pending, skipped)
             if obs is not None:
                 yield obs, truth

@@ -140,6 +140,9 @@ class Rig(_Strict):
     joints: tuple[JointsSpec, ...] = ()
     clouds: tuple[CloudSpec, ...] = ()
     ground_truth: str | None = Field(None, description="PoseStamped topic of the true object pose W_T_O, if any")
+    step_window: float = Field(0.0, ge=0.0, le=1.0, description=(
+        "s: a step gathers the messages stamped within this window after its first one (0: one exact stamp); "
+        "a topic may appear once per step"))
     solver: SolverSpec = SolverSpec()
     policy: Policy = Policy()
     _source: str | None = PrivateAttr(None)  # the file this rig was read from (set by parse/load)

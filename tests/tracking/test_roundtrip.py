@@ -66,3 +66,38 @@ def test_smoothing_beats_the_image_alone_across_the_axis(can_tracked):
     truth, image = [setup.W_T_O for setup, _ in trials], [obs.W_T_I for _, obs in trials]
     err = lambda poses: np.abs([per_axis_error(T, E)[:2] for T, E in zip(truth, poses)]).mean()  # noqa: E731
     assert err(can_tracked.smoothed) < 0.5 * err(image)
+
+
+def _staggered(path, seed, offsets):
+    """A can trial whose messages carry their own stamps: detection(s) at ``offsets``, the pad 4 ms later."""
+    from manipgraph.io.bag import BagWriter
+    from manipgraph.scenarios.can import world
+
+    setup, obs = export.simulate(CONFIG, seed)
+    step = methods.observation(CONFIG, obs, 1)
+    touch = obs.touches[0]
+    frame, depth_topic, pose_topic = export.pad_topics(0)
+    with BagWriter(path) as bag:
+        bag.transforms(export.WORLD_FRAME, {export.CAMERA_FRAME: world.W_T_C})
+        for t in offsets:
+            bag.pose_with_covariance(export.DETECTION, export.CAMERA_FRAME, t, step.detection.C_T_O,
+                                     step.detection.covariance)
+        bag.pose_with_covariance(pose_topic, export.WORLD_FRAME, 0.004, touch.W_T_S, step.touches[0].covariance)
+        bag.depth_image(depth_topic, frame, 0.004, touch.image.depth)
+        bag.pose(export.GROUND_TRUTH, export.WORLD_FRAME, 0.0, setup.W_T_O)
+    return path
+
+
+def test_step_window_gathers_sensors_stamped_apart(can_rig, tmp_path):
+    from manipgraph.errors import MeasurementError
+
+    seed = SEEDS[1]
+    path = _staggered(tmp_path / "b", seed, [0.0])
+    windowed = can_rig.model_copy(update={"step_window": 0.01})
+    result = track(path, windowed, tmp_path / "w")
+    assert np.abs(se3.local(_scenario_estimate(seed, 1), result.smoothed[0])).max() < 1e-9
+    exact = track(path, can_rig, tmp_path / "e")  # exact stamps: the pad's step has no detection
+    assert len(exact.smoothed) == 1 and any("no detection" in s for s in exact.skipped)
+    assert np.abs(se3.local(_scenario_estimate(seed, 1), exact.smoothed[0])).max() > 1e-6  # image only
+    with pytest.raises(MeasurementError, match="two messages .* within one step"):
+        track(_staggered(tmp_path / "c", seed, [0.0, 0.002]), windowed, tmp_path / "c_out")
