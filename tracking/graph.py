@@ -39,7 +39,7 @@ from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph.estimators import BatchSmoother, IncrementalTracker
 from manipgraph.estimators.estimate import Estimate
-from manipgraph.factors import tactile_patch, vision_pose
+from manipgraph.factors import noise_model, tactile_patch, vision_pose
 from manipgraph.graph import Graph, Step
 from manipgraph.records import PoseDetection, TactilePatch
 
@@ -98,7 +98,7 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
             bodies[0] += 1
             values[keys[touch.body]] = touch.W_T_S
             factors.append(gtsam.PriorFactorPose3(keys[touch.body], touch.W_T_S,
-                                                  gtsam.noiseModel.Gaussian.Covariance(touch.covariance)))
+                                                  noise_model(covariance=touch.covariance)))
         factors.append(tactile_patch(keys[touch.body], X(t), touch.patch, model, mount=touch.mount,
                                      point_kernel=touch.point_kernel, point_k=touch.point_k))
     return Step(factors, values, stamp=obs.stamp)
