@@ -1,1 +1,5 @@
-"""manipgraph.io — readers for problem and data files (``manipgraph.io.g2o``: g2o / TORO pose graphs)."""
+"""Reading and writing data the field's tools use: rig files, ROS bags / MCAP (:mod:`.bag`), TUM trajectories,
+g2o / TORO pose graphs (:mod:`.g2o`).
+
+Submodules are imported explicitly (``from manipgraph.io import bag``); this package imports nothing itself.
+"""
