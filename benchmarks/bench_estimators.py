@@ -57,6 +57,7 @@ FILTER_STEPS = 200
 WINDOW = 50
 BATCH_SAMPLES = 3
 OUTLIER_FRACTION = 0.05
+RAW_PRIOR_EVERY = 50
 MS = 1e3
 DATA = os.path.join(os.path.dirname(gtsam.__file__), "Data")
 
@@ -78,13 +79,20 @@ def _batch_resolve(steps, n: int) -> float:
 
 
 def raw_isam2_latencies(steps) -> np.ndarray:
-    """Seconds per ``gtsam.ISAM2.update`` (default parameters) with each step's built-in factors."""
+    """Seconds per ``gtsam.ISAM2.update`` (default parameters) with each step's built-in factors, plus a loose
+    prior (1 rad / 1 m) on every ``RAW_PRIOR_EVERY``-th new pose: without the Python factors the object chain is
+    held by the regrasp factors alone and becomes numerically indeterminate after ~8,000 steps."""
     isam, out = gtsam.ISAM2(gtsam.ISAM2Params()), []
-    for s in steps:
+    loose = gtsam.noiseModel.Isotropic.Sigma(6, 1.0)
+    for t, s in enumerate(steps):
         graph = gtsam.NonlinearFactorGraph()
         for f in s.factors:
             if not isinstance(f.factor, gtsam.CustomFactor):
                 graph.add(f.factor)
+        if t % RAW_PRIOR_EVERY == 0:
+            for k, v in s.values.items():
+                if isinstance(v, gtsam.Pose3):
+                    graph.add(gtsam.PriorFactorPose3(k, v, loose))
         used = {k for i in range(graph.size()) for k in graph.at(i).keys()}
         values = gtsam.Values()
         for k, v in s.values.items():
