@@ -10,7 +10,8 @@ steps before each size.  Rows:
   1,000 steps (growth; ratio < 1: slower than at 1,000); at 100 steps against a warm-started batch LM
   re-solve of the whole graph (re-solves timed for the last 3 steps only);
 * ``raw gtsam.ISAM2`` — GTSAM's ISAM2 (default parameters) fed the same steps' built-in factors only (the
-  Python factors need the tracker: inside ISAM2 each evaluation copies every variable), the pure-GTSAM share;
+  Python factors need the tracker: inside ISAM2 each evaluation copies every variable) and a loose prior every
+  50 steps, the pure-GTSAM share;
 * ``online tracker`` — :class:`FixedLagTracker` (incremental backend, lag 5 s, C(0) persistent: the
   bounded-latency tracker with the whole history smoothable on demand) at the same sizes, against the iSAM2
   tracker at the same size; ``online tracker smooth()`` — the full-history batch solve on demand at 1,000 steps;
