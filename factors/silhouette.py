@@ -77,12 +77,19 @@ DEFAULT_SAMPLES = 1000
 
 
 def silhouette(C: int, X: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
-               robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
-    """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``)."""
+               robust: RobustKind | None = None, robust_k: float = 1.345,
+               image: tuple[np.ndarray, tuple[int, int]] | None = None) -> Factor:
+    """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``).
+
+    ``image = (K, (H, W))`` bounds the view: samples that project outside the
+    image count as not visible, so an object cut by the image border (a palm
+    camera close to a long object) is not pulled into the frame.  Without it
+    the whole object is assumed in view (SilRef's setting).
+    """
     keys = distinct_keys(SILHOUETTE, C=C, X=X)
     check_record(rays, SilhouetteRays, SILHOUETTE, "rays")
     surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
-    kernel = SilhouetteResidual(rays.d_C, surface, keys)
+    kernel = SilhouetteResidual(rays.d_C, surface, keys, image)
     noise = noise_model(sigmas=[rays.sigma], dim=kernel.dim, robust=robust, robust_k=robust_k,
                         field=f"{SILHOUETTE}: rays.sigma")
     return custom_factor(keys, [se3.POSE_DIM, se3.POSE_DIM], noise, kernel.evaluate, SILHOUETTE)
@@ -91,8 +98,16 @@ def silhouette(C: int, X: int, rays: SilhouetteRays, model, *, n_samples: int = 
 class SilhouetteResidual:
     """The vectorised residual and Jacobians of :func:`silhouette` (one call per evaluation)."""
 
-    def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys):
+    def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys,
+                 image: tuple[np.ndarray, tuple[int, int]] | None = None):
         self.d_C = np.ascontiguousarray(d_C, dtype=float)
+        self.image = None
+        if image is not None:
+            K, shape = image
+            K = np.asarray(K, dtype=float)
+            if K.shape != (3, 3) or len(shape) != 2 or min(shape) < 1:
+                raise ModelError(f"{surface.family}: image must be (K (3×3), (H, W)), got {K.shape}, {shape}")
+            self.image = (K, (int(shape[0]), int(shape[1])))
         self.B = ray_bases(self.d_C)
         self.ray_tree = cKDTree(self.d_C)
         spacing = np.median(self.ray_tree.query(self.d_C, k=2)[0][:, 1]) if len(self.d_C) > 1 else 0.0
@@ -113,12 +128,25 @@ class SilhouetteResidual:
         rays[:, 3:] = self.d_C @ se3.rotation(O_T_C).T
         return self.scene.test_occlusions(o3d.core.Tensor(rays)).numpy()
 
+    def in_view(self, q_C: np.ndarray) -> np.ndarray:
+        """Boolean (N,): camera-frame points in front of the camera that project inside the image."""
+        K, (H, W) = self.image
+        z = q_C[:, 2]
+        uvw = q_C @ K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = uvw[:, 0] / z, uvw[:, 1] / z
+        return (z > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
+
     def evaluate(self, values: gtsam.Values, want_H: bool):
         W_T_C, W_T_O = values.atPose3(self.keys[0]), values.atPose3(self.keys[1])
         visible = np.flatnonzero(self.surface.checked_mask(camera_in_object(W_T_C, W_T_O), self.keys))
         missed = np.flatnonzero(~self.hits(W_T_O.between(W_T_C)))
+        q_C = se3.relative_points(W_T_O, W_T_C, self.surface.points_O[visible])
+        if self.image is not None:
+            in_view = self.in_view(q_C)
+            if in_view.any():  # an estimate that leaves the view entirely keeps every visible sample
+                visible, q_C = visible[in_view], q_C[in_view]
         p_O = self.surface.points_O[visible]
-        q_C = se3.relative_points(W_T_O, W_T_C, p_O)
         u_C = q_C / np.maximum(np.linalg.norm(q_C, axis=1, keepdims=True), 1e-12)
         gap, ray_of_point = self.ray_tree.query(u_C)
         outside = np.flatnonzero(gap > self.inside)

@@ -71,6 +71,42 @@ def demo(
     _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
 
 
+@app.command("train-matcher")
+def train_matcher(
+    out: str = typer.Option(None, "--out", "-o", help="weights file (default: the package's shipped weights)"),
+    objects_: int = typer.Option(60, "--objects", help="random primitive stacks rendered"),
+    grasps: int = typer.Option(10, "--grasps", help="random grasps per stack"),
+    epochs: int = typer.Option(8, "--epochs", help="training epochs of each autoencoder"),
+    seed: int = typer.Option(0, "--seed", help="seed of the objects, grasps, noise and weights"),
+) -> None:
+    """Train the template matcher's autoencoders on random primitive stacks (the in-hand pose thesis, §IV).
+
+    Deterministic from --seed; the defaults reproduce the shipped weights.
+    Example: manipgraph train-matcher --out /tmp/encoders.pt
+    """
+    import time
+    from importlib import resources
+    from pathlib import Path
+
+    from manipgraph.console import console
+    from manipgraph.frontends.template import WEIGHTS, save_encoders
+    from manipgraph.sim.templates import robotiq_rig, train_encoders
+
+    con = console()
+    t0 = time.perf_counter()
+
+    def progress(stage: str, i: int, total: int, loss: float) -> None:
+        extra = "" if loss != loss else f"  loss {loss:.4g}"
+        con.print(f"{stage}: {i}/{total}{extra}  ({time.perf_counter() - t0:.0f} s)")
+
+    encoders, meta = train_encoders(robotiq_rig(), n_objects=objects_, grasps_per_object=grasps, epochs=epochs,
+                                    seed=seed, progress=progress)
+    meta["train_s"] = round(time.perf_counter() - t0, 1)
+    path = Path(out) if out else Path(str(resources.files("manipgraph.frontends") / WEIGHTS))
+    save_encoders(encoders, path, meta)
+    con.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) in {meta['train_s']} s: {meta}")
+
+
 def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,
            scheduler: str | None) -> None:
     from manipgraph.console import console
