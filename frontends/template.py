@@ -199,7 +199,7 @@ def fit_autoencoder(inputs: np.ndarray, targets: np.ndarray, *, seed: int, epoch
                 loss = torch.mean((net(X[idx]) - Y[idx]) ** 2)
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(idx)
+                total += float(loss.detach()) * len(idx)
             if progress is not None:
                 progress(epoch, total / len(X))
         net.eval()

@@ -16,3 +16,11 @@ def arm():
     from manipgraph.robots.assets import panda
 
     return panda()
+
+
+@pytest.fixture(scope="session")
+def inhand_rig():
+    """The Robotiq 2F-85 with two palm cameras and two GelSight pads (templates' resolution), built once."""
+    from manipgraph.sim.templates import robotiq_rig
+
+    return robotiq_rig()

@@ -101,10 +101,15 @@ def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.nda
     """``(G_T_O, covariance (6×6, body), index of the winning start)``."""
     hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
     model = objects.get(world.FAMILIES[config.series][0])
-    rig = world.config_rig(config)
+    return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps])
+
+
+def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
+               starts: list[gtsam.Pose3]) -> tuple[gtsam.Pose3, np.ndarray, int]:
+    """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index."""
     best = None
-    for i, h in enumerate(hyps):
-        g = build_graph(config, ho, model, rig, h.M_T_O)
+    for i, start in enumerate(starts):
+        g = build_graph(config, ho, model, rig, start)
         est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
         err = g.factor_graph().error(est.values())
         if best is None or err < best[0]:

@@ -100,9 +100,14 @@ def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) 
 
 
 def observe(config: InHandConfig, seed: int) -> Handover:
+    """The series' object handed over in a random pose, seen by the four sensors."""
     name, fam = FAMILIES[config.series]
+    return handover(config, name, fam, draw_pose(config, np.random.default_rng([int(seed), _POSE])), seed)
+
+
+def handover(config: InHandConfig, name: str, fam: templates.GraspFamily, params: np.ndarray, seed: int) -> Handover:
+    """Object ``name`` held at grasp ``params`` of ``fam``: the sensor data with the configured noise."""
     r = config_rig(config)
-    params = draw_pose(config, np.random.default_rng([int(seed), _POSE]))
     G_T_O, gap = fam.pose(params, r), fam.gap(params)
     views = templates.render_views(raycaster(name), r, G_T_O, gap,
                                    cameras=[c.scaled(config.camera.observed_factor) for c in r.cameras])
