@@ -84,7 +84,7 @@ class MatcherConfig(ScenarioConfig):
     fine_angle: float = Field(deg(1.0), gt=0, le=deg(10.0), description="rad: fine θ step")
     fine_length: float = Field(mm(1.0), gt=0, le=mm(5.0), description="m: fine slide / offset step")
     fine_penetration: float = Field(mm(0.2), gt=0, le=mm(1.0), description="m: fine penetration step")
-    fine_window: int = Field(4, ge=0, le=10, description="fine candidates on each side of the current best")
+    fine_window: int = Field(3, ge=0, le=10, description="fine candidates on each side of the current best")
     fine_passes: int = Field(1, ge=0, le=5, description="coordinate-search passes over the four parameters")
 
 

@@ -10,15 +10,13 @@ symmetric equivalents (:func:`manipgraph.metrics.symmetric_equivalent`).
 
 from __future__ import annotations
 
-import time
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from manipgraph import objects
 from manipgraph.estimators.consistency import nees, pose_error
 from manipgraph.metrics import position_error, rotation_error, symmetric_equivalent
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.inhand import methods, world
 from manipgraph.scenarios.inhand.config import METHODS, InHandConfig
 from manipgraph.scenarios.registry import Column, Scenario
@@ -31,31 +29,27 @@ THESIS_SECONDS = 167.0  # per case, §VII
 
 
 def run_trial(config: InHandConfig, seed: int) -> dict:
-    ho = world.observe(config, seed)
-    model = objects.get(world.FAMILIES[config.series][0])
-    runs = {"template": lambda: (methods.template(config, ho), None, None),
-            "graph": lambda: methods.graph(config, ho)}
-    out = {"params": [float(v) for v in ho.params], "category": ho.category,
-           "dropped": sorted(k for k, v in ho.dropped.items() if v),
-           "bank_build_s": round(methods.bank_and_build_time(config)[1], 3), "methods": {}}
-    for name in config.methods:
-        t0 = time.perf_counter()
-        G_T_O, cov, start = runs[name]()
-        ms = 1e3 * (time.perf_counter() - t0)
+    trial = harness.Trial(config, seed)
+    ho = world.observe(trial)
+    model = harness.model(world.FAMILIES[config.series][0])
+
+    def scored(G_T_O, cov=None, start=None) -> dict:
         sym = symmetric_equivalent(ho.G_T_O, G_T_O, model.symmetry)
         row = {"position_error_m": position_error(ho.G_T_O, G_T_O),
                "rotation_error_rad": rotation_error(ho.G_T_O, G_T_O),
                "position_error_symmetric_m": position_error(sym, G_T_O),
-               "rotation_error_symmetric_rad": rotation_error(sym, G_T_O), "ms": round(ms, 3)}
+               "rotation_error_symmetric_rad": rotation_error(sym, G_T_O)}
         if cov is not None:
             row["nees"] = nees(pose_error(G_T_O, ho.G_T_O), cov)
             row["start"] = int(start)
-        out["methods"][name] = row
-    return out
+        return row
 
-
-def column(results: Sequence[dict], method: str, key: str) -> np.ndarray:
-    return np.array([r["methods"][method][key] for r in results if method in r["methods"]], dtype=float)
+    runs = {"template": lambda: scored(methods.template(config, ho)),
+            "graph": lambda: scored(*methods.graph(config, ho))}
+    return {"params": [float(v) for v in ho.params], "category": ho.category,
+            "dropped": sorted(k for k, v in ho.dropped.items() if v),
+            "bank_build_s": round(methods.bank_and_build_time(config)[1], 3),
+            "methods": harness.run_methods(config.methods, runs)}
 
 
 def _success(p: np.ndarray, w: np.ndarray) -> float:
@@ -66,49 +60,41 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
     """Per method: the success rates (plain and symmetry-reduced), median errors, median time, trial count;
     ``graph`` also its mean NEES over the converged (successful) cases."""
     out = {}
-    for m in _methods(results):
-        p, w = column(results, m, "position_error_m"), column(results, m, "rotation_error_rad")
-        ps, ws = column(results, m, "position_error_symmetric_m"), column(results, m, "rotation_error_symmetric_rad")
+    for m in harness.methods_present(results, METHODS):
+        p, w = harness.values(results, m, "position_error_m"), harness.values(results, m, "rotation_error_rad")
+        ps = harness.values(results, m, "position_error_symmetric_m")
+        ws = harness.values(results, m, "rotation_error_symmetric_rad")
         row = {"success_rate": _success(p, w), "success_rate_symmetric": _success(ps, ws),
                "median_position_error_m": float(np.median(p)), "median_rotation_error_rad": float(np.median(w)),
-               "median_ms": float(np.median(column(results, m, "ms"))), "trials": int(len(p))}
+               "median_ms": harness.median_ms(results, m), "trials": int(len(p))}
         if m == "graph":
             ok = (ps < SUCCESS_POSITION) & (ws < SUCCESS_ROTATION)
-            row["mean_nees_converged"] = float(np.mean(column(results, m, "nees")[ok])) if ok.any() else float("nan")
+            nees_ = harness.values(results, m, "nees")
+            row["mean_nees_converged"] = float(np.mean(nees_[ok])) if ok.any() else float("nan")
         out[m] = row
     return out
 
 
 def figures(results: list[dict], out_dir: Path) -> list[Path]:
     """The thesis's Fig. 9a: Δp against Δω per case, with the 15 mm / 15° success box, one panel per method."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
-    names = _methods(results)
-    fig = Figure(figsize=(4.5 * len(names), 4.0), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = np.atleast_1d(fig.subplots(1, len(names)))
-    for ax, m in zip(axes, names):
-        p, w = column(results, m, "position_error_m") * 1e3, np.degrees(column(results, m, "rotation_error_rad"))
-        inside = (p < 15) & (w < 15)
-        ax.scatter(p[inside], w[inside], s=12, color="tab:green", label=f"{inside.sum()}/{len(p)} inside")
-        ax.scatter(p[~inside], w[~inside], s=12, color="tab:red")
-        ax.add_patch(Rectangle((0, 0), 15, 15, fill=False, ls="--", color="k"))
-        ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_yscale("symlog", linthresh=1.0)
-        ax.set_xlabel("Δp (mm)")
-        ax.set_ylabel("Δω (°)")
-        ax.set_title(m)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"in-hand pose error per case ({len(results)} handovers; thesis: 32/45 inside)")
+    names = harness.methods_present(results, METHODS)
     path = Path(out_dir) / "errors_scatter.png"
-    fig.savefig(path, dpi=110)
+    with harness.figure(path, 1, len(names), figsize=(4.5 * len(names), 4.0)) as (fig, axes):
+        for ax, m in zip(axes.ravel(), names):
+            p = harness.values(results, m, "position_error_m") * 1e3
+            w = np.degrees(harness.values(results, m, "rotation_error_rad"))
+            inside = (p < 15) & (w < 15)
+            ax.scatter(p[inside], w[inside], s=12, color="tab:green", label=f"{inside.sum()}/{len(p)} inside")
+            ax.scatter(p[~inside], w[~inside], s=12, color="tab:red")
+            ax.add_patch(Rectangle((0, 0), 15, 15, fill=False, ls="--", color="k"))
+            ax.set_xscale("symlog", linthresh=1.0)
+            ax.set_yscale("symlog", linthresh=1.0)
+            ax.set(xlabel="Δp (mm)", ylabel="Δω (°)", title=m)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"in-hand pose error per case ({len(results)} handovers; thesis: 32/45 inside)")
     return [path]
-
-
-def _methods(results: Sequence[dict]) -> list[str]:
-    return [m for m in METHODS if any(m in r["methods"] for r in results)]
 
 
 SCENARIO = Scenario(

@@ -31,19 +31,18 @@ import gtsam
 import numpy as np
 from scipy import ndimage
 
-from manipgraph import objects
 from manipgraph.errors import MeasurementError
 from manipgraph.records import SilhouetteMask, TactileDepthImage
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.inhand.config import InHandConfig
 from manipgraph.sim import templates
 from manipgraph.sim.masks import corrupt_mask
-from manipgraph.sim.raycast import Raycaster
 
 #: Series → (object, its grasp family): the bar of the two-cube object (15 mm square, along O x) between the pads.
 FAMILIES = {"A": ("two_cubes_handle", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.015, np.pi))}
 
-# Random streams of a trial: (seed, purpose[, sensor]).
-_POSE, _MASK, _DEPTH = 0, 1, 2
+# Random streams of a trial (harness.Trial.rng): purpose[, sensor index].
+_POSE, _MASK, _DEPTH = "pose", "mask", "depth"
 
 
 @lru_cache(maxsize=2)
@@ -53,11 +52,6 @@ def rig(template_width: int, rows: int, cols: int) -> templates.InHandRig:
 
 def config_rig(config: InHandConfig) -> templates.InHandRig:
     return rig(config.camera.template_width, config.gelsight.rows, config.gelsight.cols)
-
-
-@lru_cache(maxsize=2)
-def raycaster(name: str) -> Raycaster:
-    return Raycaster(objects.get(name))
 
 
 def grid(config: InHandConfig) -> templates.TemplateGrid:
@@ -90,7 +84,7 @@ class Handover:
 
 def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) -> np.ndarray:
     name, fam = FAMILIES[config.series]
-    model, r, h = objects.get(name), config_rig(config), config.handover
+    model, r, h = harness.model(name), config_rig(config), config.handover
     for _ in range(tries):
         p = np.array([rng.uniform(0.0, fam.theta_period), rng.uniform(-h.slide, h.slide),
                       rng.uniform(-h.offset, h.offset), rng.uniform(h.penetration_min, h.penetration_max)])
@@ -99,27 +93,29 @@ def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) 
     raise MeasurementError(f"no handover of {name} within the configured ranges clears the palm after {tries} draws")
 
 
-def observe(config: InHandConfig, seed: int) -> Handover:
+def observe(trial: harness.Trial) -> Handover:
     """The series' object handed over in a random pose, seen by the four sensors."""
+    config = trial.config
     name, fam = FAMILIES[config.series]
-    return handover(config, name, fam, draw_pose(config, np.random.default_rng([int(seed), _POSE])), seed)
+    return handover(trial, name, fam, draw_pose(config, trial.rng(_POSE)))
 
 
-def handover(config: InHandConfig, name: str, fam: templates.GraspFamily, params: np.ndarray, seed: int) -> Handover:
+def handover(trial: harness.Trial, name: str, fam: templates.GraspFamily, params: np.ndarray) -> Handover:
     """Object ``name`` held at grasp ``params`` of ``fam``: the sensor data with the configured noise."""
+    config = trial.config
     r = config_rig(config)
     G_T_O, gap = fam.pose(params, r), fam.gap(params)
-    views = templates.render_views(raycaster(name), r, G_T_O, gap,
+    views = templates.render_views(harness.raycaster(harness.model(name)), r, G_T_O, gap,
                                    cameras=[c.scaled(config.camera.observed_factor) for c in r.cameras])
     masks, seen, dropped = {}, {}, {}
     for k, cam in enumerate(r.cameras):
-        rng = np.random.default_rng([int(seed), _MASK, k])
+        rng = trial.rng(_MASK, k)
         K = cam.scaled(config.camera.observed_factor).K
         seen[cam.name] = bool(views[cam.name].any())
         masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], K, config, rng)
     depth = {}
     for k, pad in enumerate(r.pads):
-        rng = np.random.default_rng([int(seed), _DEPTH, k])
+        rng = trial.rng(_DEPTH, k)
         depth[pad.name] = tactile_image(views[pad.name], pad, config, rng)
     return Handover(params, G_T_O, gap, masks, depth, seen, dropped)
 

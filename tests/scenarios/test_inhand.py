@@ -6,7 +6,7 @@ import pytest
 import manipgraph.objects as objects
 from manipgraph.errors import ConfigError
 from manipgraph.metrics import position_error, rotation_error
-from manipgraph.scenarios import registry
+from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.config import build_config
 from manipgraph.scenarios.inhand import methods, scenario, world
 from manipgraph.scenarios.inhand.config import InHandConfig
@@ -24,7 +24,7 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
-    ho = world.handover(config, "test_tube", TUBE, params, seed=4)
+    ho = world.handover(harness.Trial(config, 4), "test_tube", TUBE, params)
     flipped = TUBE.pose(params * [1, -1, -1, 1] + [np.pi, 0, 0, 0], rig)  # same place, ends swapped
     rough = TUBE.pose(params + [np.radians(4.0), 0.003, 0.001, 0.0], rig)
     sym = model.symmetry  # the turn about the tube's own axis is unobservable; the flip is not
