@@ -7,7 +7,9 @@
 * :mod:`~manipgraph.frontends.camera` — pinhole pixel rays and depth image → points;
   :mod:`~manipgraph.frontends.proximity_model` (IR calibration curve and its inverse, ToF hits),
   :mod:`~manipgraph.frontends.tactile` (GelSight depth → points),
-  :mod:`~manipgraph.frontends.silhouette` (mask → rays).
+  :mod:`~manipgraph.frontends.silhouette` (mask → rays);
+* :mod:`~manipgraph.frontends.template` — the in-hand template matcher (autoencoder features, cosine
+  similarity, coarse-to-fine → :class:`PoseHypothesis`); imported on its own, it loads torch.
 
 Front-ends never simulate: rendering and sensor noise live in :mod:`manipgraph.sim`.
 """

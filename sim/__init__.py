@@ -5,7 +5,8 @@
 * :mod:`~manipgraph.sim.masks` — binarisation noise (:func:`corrupt_mask`);
 * :mod:`~manipgraph.sim.tactile` — GelSight depth images (:func:`render_tactile_depth`);
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
-* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
+* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload;
+* :mod:`~manipgraph.sim.templates` — the in-hand rig, template banks and encoder training (imported on its own).
 
 Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;
 ``tests/test_layers.py`` enforces that.

@@ -24,7 +24,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 
-from manipgraph.errors import MeasurementError
+from manipgraph.errors import EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.factors import silhouette, tactile_patch
 from manipgraph.frontends.silhouette import mask_to_rays
@@ -101,21 +101,34 @@ def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.nda
     """``(G_T_O, covariance (6×6, body), index of the winning start)``."""
     hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
     model = harness.model(world.FAMILIES[config.series][0])
-    return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps])
+    return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
+                      fallback=hyps[0].measurement.covariance)
 
 
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
-               starts: list[gtsam.Pose3]) -> tuple[gtsam.Pose3, np.ndarray, int]:
-    """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index."""
+               starts: list[gtsam.Pose3], fallback: np.ndarray | None = None) -> tuple[gtsam.Pose3, np.ndarray, int]:
+    """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index.
+
+    A start from which the solve fails (e.g. an iterate at which a camera sees
+    none of the object's samples) is dropped; when every start fails the
+    first start is returned with the ``fallback`` covariance (index −1), or
+    EstimationError is raised without one.
+    """
     best = None
     for i, start in enumerate(starts):
         g = build_graph(config, ho, model, rig, start)
-        est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
-        err = g.factor_graph().error(est.values())
-        if best is None or err < best[0]:
-            best = (err, est, i)
-    _, est, i = best
-    return est.pose(X(0)), est.covariance(X(0)), i
+        try:
+            est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
+            err = g.factor_graph().error(est.values())
+            if best is None or err < best[0]:
+                best = (err, est.pose(X(0)), est.covariance(X(0)), i)
+        except (FactorError, EstimationError):
+            continue
+    if best is None:
+        if fallback is None:
+            raise EstimationError(f"inhand graph: the solve failed from all {len(starts)} starts")
+        return starts[0], fallback, -1
+    return best[1:]
 
 
 def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
