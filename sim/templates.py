@@ -170,12 +170,19 @@ def robotiq_rig(camera_shape: tuple[int, int] = (36, 64), tactile_shape: tuple[i
 class GraspFamily:
     """Parallel grasps of ``axis_O`` (in the pad plane) with ``normal_O`` along the closing axis; the object is
     ``width`` (m) across the pads there.  θ has period ``theta_period`` (rad): π for an object that a half turn
-    about the closing axis maps onto itself (the symmetry's fundamental domain), 2π otherwise."""
+    about the closing axis maps onto itself (the symmetry's fundamental domain), 2π otherwise; it is kept in
+    ``[theta_start, theta_start + theta_period)`` — put the seam where no grasp fits the hand, so that no two
+    templates on either side of it look alike."""
 
     axis_O: tuple[float, float, float]
     normal_O: tuple[float, float, float]
     width: float
     theta_period: float = 2.0 * np.pi
+    theta_start: float = 0.0
+
+    def wrap(self, theta: float) -> float:
+        """θ in ``[theta_start, theta_start + theta_period)``."""
+        return self.theta_start + float(np.mod(theta - self.theta_start, self.theta_period))
 
     def gap(self, params: np.ndarray) -> float:
         return self.width - 2.0 * float(params[3])
@@ -245,7 +252,7 @@ def render_bank(model: ObjectModel, rig: InHandRig, family: GraspFamily, params:
     rows, poses, images = [], [], {name: [] for name in rig.sensors()}
     for i, p in enumerate(np.asarray(params, dtype=float)):
         p = p.copy()
-        p[0] = np.mod(p[0], family.theta_period)
+        p[0] = family.wrap(p[0])
         gap = family.gap(p)
         if p[3] < 0 or not (rig.pads[0].gaps[0] <= gap <= rig.pads[0].gaps[-1]):
             continue

@@ -10,8 +10,9 @@ segmentation), the fingertip GelSight pads give depth images.  Here:
   :class:`~.config.HandoverConfig`, redrawn until the object clears the palm;
   θ covers the half turn that the object's symmetry leaves distinguishable
   (the two-cube object is identical after a half turn about the closing axis,
-  so no sensor can tell θ from θ + π: the draw and the templates stay in one
-  half, as a marked object handed over "this end first" would);
+  so no sensor can tell θ from θ + π: the draw and the templates stay in
+  [−90°, 90°), as a marked object handed over "this end first" would; the seam
+  at ±90° — the bar along the approach axis — is a grasp that hits the palm);
 * the masks are rendered at the observed resolution and corrupted with the
   thesis's three noise kinds (:func:`manipgraph.sim.masks.corrupt_mask`) plus,
   per camera with ``dropout_probability``, a lost disc of the silhouette (its
@@ -39,7 +40,8 @@ from manipgraph.sim import templates
 from manipgraph.sim.masks import corrupt_mask
 
 #: Series → (object, its grasp family): the bar of the two-cube object (15 mm square, along O x) between the pads.
-FAMILIES = {"A": ("two_cubes_handle", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.015, np.pi))}
+FAMILIES = {"A": ("two_cubes_handle", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.015, np.pi,
+                                                            -np.pi / 2))}
 
 # Random streams of a trial (harness.Trial.rng): purpose[, sensor index].
 _POSE, _MASK, _DEPTH = "pose", "mask", "depth"
@@ -59,7 +61,7 @@ def grid(config: InHandConfig) -> templates.TemplateGrid:
     m, h, fam = config.matcher, config.handover, FAMILIES[config.series][1]
     pens = sorted(m.penetrations)
     pen_step = float(np.min(np.diff(pens))) if len(pens) > 1 else 1.0
-    return templates.TemplateGrid(theta=(0.0, fam.theta_period - 1e-9, m.coarse_angle),
+    return templates.TemplateGrid(theta=(fam.theta_start, fam.theta_start + fam.theta_period - 1e-9, m.coarse_angle),
                                   slide=(-h.slide, h.slide + 1e-12, m.coarse_length),
                                   offset=(-h.offset, h.offset + 1e-12, m.coarse_length),
                                   penetration=(pens[0], pens[-1] + 1e-12, pen_step))
@@ -86,7 +88,7 @@ def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) 
     name, fam = FAMILIES[config.series]
     model, r, h = harness.model(name), config_rig(config), config.handover
     for _ in range(tries):
-        p = np.array([rng.uniform(0.0, fam.theta_period), rng.uniform(-h.slide, h.slide),
+        p = np.array([rng.uniform(fam.theta_start, fam.theta_start + fam.theta_period), rng.uniform(-h.slide, h.slide),
                       rng.uniform(-h.offset, h.offset), rng.uniform(h.penetration_min, h.penetration_max)])
         if templates.fits(model, r, fam.pose(p, r)):
             return p
