@@ -94,11 +94,14 @@ class GraphConfig(ScenarioConfig):
     hypotheses: int = Field(3, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
     silhouette_sigma: float = Field(mm(1.0), gt=0, le=0.02, description=(
         "m: RMS ray–point distance of a silhouette as a whole (covers the mask noise)"))
-    silhouette_stride: int = Field(2, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
-    silhouette_samples: int = Field(600, ge=50, le=5000, description="model surface samples of each silhouette factor")
+    silhouette_stride: int = Field(1, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
+    silhouette_samples: int = Field(1500, ge=50, le=5000, description="model surface samples of each silhouette factor")
     patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description="m: σ of each tactile-patch point")
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
-    max_iterations: int = Field(30, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
+    max_iterations: int = Field(60, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
+    start_prior: bool = Field(True, description=(
+        "each start also enters as a front-end pose prior with its template grid cell's covariance "
+        "(uniform over a 5 mm / 5° cell)"))
 
 
 class InHandConfig(ScenarioConfig):

@@ -11,7 +11,9 @@
   tactile-patch factor per GelSight pad in contact, each at its pad pose from
   the gripper's kinematics at the measured opening (the grasp geometry: both
   pads' surfaces bound the object from either side), cameras and gripper held
-  by tight priors (known mounts).  Solved by Levenberg–Marquardt; the start
+  by tight priors (known mounts), and the start itself as a front-end pose
+  prior with the template grid cell's covariance (``graph.start_prior``).
+  Solved by Levenberg–Marquardt; the start
   with the smallest whitened error wins; its marginal covariance is reported.
 """
 
@@ -102,12 +104,19 @@ def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.nda
     hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
     model = harness.model(world.FAMILIES[config.series][0])
     return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
+                      [h.measurement.covariance for h in hyps] if config.graph.start_prior else None,
                       fallback=hyps[0].measurement.covariance)
 
 
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
-               starts: list[gtsam.Pose3], fallback: np.ndarray | None = None) -> tuple[gtsam.Pose3, np.ndarray, int]:
+               starts: list[gtsam.Pose3], covariances: list[np.ndarray] | None = None,
+               fallback: np.ndarray | None = None) -> tuple[gtsam.Pose3, np.ndarray, int]:
     """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index.
+
+    With ``covariances``, each start is also a front-end pose prior on ``X(0)``
+    with that covariance (the template grid cell's): the silhouettes alone do
+    not hold the slide along the bar when a camera sees the bar's end leave
+    its image, and LM could otherwise wander 20 mm along it from a 2 mm start.
 
     A start from which the solve fails (e.g. an iterate at which a camera sees
     none of the object's samples) is dropped; when every start fails the
@@ -117,6 +126,8 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     best = None
     for i, start in enumerate(starts):
         g = build_graph(config, ho, model, rig, start)
+        if covariances is not None:
+            g.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Gaussian.Covariance(covariances[i])))
         try:
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
             err = g.factor_graph().error(est.values())
