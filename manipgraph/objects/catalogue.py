@@ -12,6 +12,8 @@ name                   geometry (frame O)
 ``mug``                pybullet_data ``objects/mug.obj`` (metres), handle capped by repair
 ``duck``               pybullet_data ``duck.obj`` × 0.05 (≈ 83 × 77 × 58 mm)
 ``bunny``              pybullet_data ``bunny.obj`` × 0.1 (file ≈ 2 units tall → ≈ 0.20 m)
+household objects      the pre-touch thesis's chapters 4–5 (``air_freshener`` … ``soda_bottle``): see
+                       :mod:`manipgraph.objects.household` for their sizes
 =====================  ===========================================================
 
 Seed 000 gives no dimensions for its 3D-printed two-cube object; the ones above
@@ -35,6 +37,7 @@ import numpy as np
 
 from manipgraph import se3
 from manipgraph.errors import ModelError
+from manipgraph.objects.household import BUILDERS as HOUSEHOLD
 from manipgraph.objects.mesh import from_mesh
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.primitives import Box, Cylinder, Sphere, Tube, Union
@@ -87,6 +90,7 @@ _BUILDERS: dict[str, Callable[[], ObjectModel]] = {
     "mug": lambda: _pybullet_mesh("objects/mug.obj", "mug", 1.0, repair=True),
     "duck": lambda: _pybullet_mesh("duck.obj", "duck", 0.05, repair=False),
     "bunny": lambda: _pybullet_mesh("bunny.obj", "bunny", 0.1, repair=False),
+    **HOUSEHOLD,
 }
 
 
