@@ -31,13 +31,11 @@ import numpy as np
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
 from manipgraph.objects.household import CHAPTER_4, TABLE_5_1
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.pretouch import methods, proposals, world
 from manipgraph.scenarios.pretouch.config import ESTIMATORS, PROPOSALS, PretouchConfig
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.sim.scans import Rectangle
-
-_STREAM = {"world": 0, "random": 1, "narf": 2, "learned": 3, "info": 4, "line": 5}
-_SCAN_NOISE = 10  # offset of the scan-noise streams
 
 
 def objects_of(config: PretouchConfig) -> tuple[str, ...]:
@@ -47,80 +45,85 @@ def objects_of(config: PretouchConfig) -> tuple[str, ...]:
 
 
 def run_trial(config: PretouchConfig, seed: int) -> dict:
-    """Every object of the protocol in its own world; JSON-safe."""
-    out = {}
-    for i, name in enumerate(objects_of(config)):
-        w = world.build(config, name, np.random.default_rng([int(seed), i, _STREAM["world"]]))
-        run = regions_object if config.protocol == "regions" else line_object
-        out[name] = {"kinect_error_m": w.alignment_error(w.W_T_C_nominal), **run(config, w, int(seed), i)}
-        if i == 0:  # the first object's height image (mm, cropped), for the figure of the chosen rectangles
-            out[name]["height_image_mm"] = np.round(w.image.height * 1e3).astype(int).tolist()
-    return {"objects": out}
+    """Every object of the protocol in its own world, every configured method on all of them; JSON-safe.
+
+    ``methods`` holds per proposal method (``line`` for chapter 4) the per-object records; ``objects`` the
+    uncorrected (Kinect-only) error per object and, for the first object, its height image (mm) for the figure.
+    """
+    trial = harness.Trial(config, seed)
+    worlds = [world.build(config, name, trial.rng("world", i)) for i, name in enumerate(objects_of(config))]
+    if config.protocol == "regions":
+        runs = {p: (lambda p=p: {"objects": {w.name: regions_object(config, trial, w, i, p)
+                                             for i, w in enumerate(worlds)}}) for p in PROPOSALS}
+        names = config.methods
+    else:
+        runs = {"line": lambda: {"objects": {w.name: line_object(config, trial, w, i) for i, w in enumerate(worlds)}}}
+        names = ("line",)
+    objects = {w.name: {"kinect_error_m": w.alignment_error(w.W_T_C_nominal)} for w in worlds}
+    objects[worlds[0].name]["height_image_mm"] = np.round(worlds[0].image.height * 1e3).astype(int).tolist()
+    return {"objects": objects, "methods": harness.run_methods(names, runs)}
 
 
 def _ms(t0: float) -> float:
     return round(1e3 * (time.perf_counter() - t0), 3)
 
 
-def regions_object(config: PretouchConfig, w: world.ObjectWorld, seed: int, index: int) -> dict:
-    """Chapter 5 on one object: for every proposal method, ``scans`` rectangles, each matched and fused."""
-    result = {}
-    for proposal in config.methods:
-        rng = np.random.default_rng([seed, index, _STREAM[proposal]])
-        scan_rng = np.random.default_rng([seed, index, _SCAN_NOISE + _STREAM[proposal]])
-        fused = methods.ScanGraph(config, w)
-        row = {"rectangles": [], "icp": [], "graph": [], "fused": [], "icp_ms": [], "graph_ms": [],
-               "select_ms": [], "missed": 0}
-        queue: list = []
-        if proposal != "info":
+def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWorld, index: int,
+                   proposal: str) -> dict:
+    """Chapter 5 on one object and proposal method: ``scans`` rectangles, each matched alone and fused."""
+    rng, scan_rng = trial.rng(proposal, index), trial.rng(proposal, "scan noise", index)
+    fused = methods.ScanGraph(config, w)
+    row = {"rectangles": [], "icp": [], "graph": [], "fused": [], "icp_ms": [], "graph_ms": [], "select_ms": [],
+           "missed": 0}
+    queue: list = []
+    if proposal != "info":
+        t0 = time.perf_counter()
+        if proposal == "random":
+            queue = proposals.random_proposals(config, w, rng, config.scans)
+        elif proposal == "narf":
+            queue = proposals.narf(config, w, config.scans)
+        else:
+            queue = proposals.learned(config, w, rng, config.scans)
+        row["select_ms"].append(_ms(t0))
+    last = w.W_T_C_nominal
+    for k in range(config.scans):
+        if proposal == "info":
             t0 = time.perf_counter()
-            if proposal == "random":
-                queue = proposals.random_proposals(config, w, rng, config.scans)
-            elif proposal == "narf":
-                queue = proposals.narf(config, w, config.scans)
-            else:
-                queue = proposals.learned(config, w, rng, config.scans)
+            rect, _ = proposals.next_info_rectangle(config, w, fused, proposals.random_proposals(
+                config, w, rng, config.info.candidates))
             row["select_ms"].append(_ms(t0))
-        last = w.W_T_C_nominal
-        for k in range(config.scans):
-            if proposal == "info":
-                t0 = time.perf_counter()
-                cands = proposals.random_proposals(config, w, rng, config.info.candidates)
-                rect, _ = proposals.next_info_rectangle(config, w, fused, cands)
-                row["select_ms"].append(_ms(t0))
-            elif k < len(queue):
-                rect = queue[k]
-            else:
-                break  # the method proposed fewer rectangles than scans (NARF on a small object)
-            row["rectangles"].append(rect.as_list())
-            try:
-                scan = world.scan_rectangle(config, w, rect, scan_rng)
-            except MeasurementError:
-                row["missed"] += 1
-                for key in ("icp", "graph"):
+        elif k < len(queue):
+            rect = queue[k]
+        else:
+            break  # the method proposed fewer rectangles than scans (NARF on a small object)
+        row["rectangles"].append(rect.as_list())
+        try:
+            scan = world.scan_rectangle(config, w, rect, scan_rng)
+        except MeasurementError:  # every beam missed: nothing to match
+            row["missed"] += 1
+            for key in ("icp", "graph"):
+                if key in config.estimators:
                     row[key].append(w.alignment_error(w.W_T_C_nominal))
-                row["fused"].append(w.alignment_error(last))
-                continue
-            if "icp" in config.estimators:
-                t0 = time.perf_counter()
-                est = methods.icp_extrinsic(config, w, scan, rect)
-                row["icp_ms"].append(_ms(t0))
-                row["icp"].append(w.alignment_error(est))
-            if "graph" in config.estimators:
-                t0 = time.perf_counter()
-                est = methods.ScanGraph(config, w).single(scan)
-                row["graph_ms"].append(_ms(t0))
-                row["graph"].append(w.alignment_error(est))
-                last = fused.add(scan).pose(methods.C(0))
-                row["fused"].append(w.alignment_error(last))
-        result[proposal] = row
-    return {"methods": result}
+            row["fused"].append(w.alignment_error(last))
+            continue
+        if "icp" in config.estimators:
+            t0 = time.perf_counter()
+            est = methods.icp_extrinsic(config, w, scan, rect)
+            row["icp_ms"].append(_ms(t0))
+            row["icp"].append(w.alignment_error(est))
+        if "graph" in config.estimators or proposal == "info":
+            t0 = time.perf_counter()
+            est = methods.ScanGraph(config, w).single(scan)
+            row["graph_ms"].append(_ms(t0))
+            row["graph"].append(w.alignment_error(est))
+            last = fused.add(scan).pose(methods.C(0))
+            row["fused"].append(w.alignment_error(last))
+    return row
 
 
-def line_object(config: PretouchConfig, w: world.ObjectWorld, seed: int, index: int) -> dict:
+def line_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWorld, index: int) -> dict:
     """Chapter 4 on one object: one line scan, ICP to the reference cloud, fitness and match."""
-    rng = np.random.default_rng([seed, index, _STREAM["line"]])
-    scan = world.line_scan(config, w, rng)
+    scan = world.line_scan(config, w, trial.rng("line", index))
     m = world.model(w.name)
     ref_O, _ = m.surface_samples(config.line.reference_points, seed=0)
     reference = se3.transform_points(w.W_T_O_kinect, ref_O)
@@ -149,31 +152,35 @@ def _object_names(results: Sequence[dict]) -> list[str]:
     return list(results[0]["objects"]) if results else []
 
 
+def _rows(results: Sequence[dict], method: str, name: str) -> list[dict]:
+    return [rec["objects"][name] for rec in harness.method_records(results, method)]
+
+
 def summarize(results: list[dict]) -> dict[str, dict]:
-    """``<proposal>_<estimator>`` rows (Table 5.1) or ``line_icp`` (Table 4.1), and the uncorrected ``kinect``."""
+    """``<proposal>_<estimator>`` rows (Table 5.1) or ``line_icp`` / ``line_graph`` (Table 4.1), and ``kinect``
+    (the uncorrected extrinsic's error)."""
     names = _object_names(results)
     out = {"kinect": _by_object({n: [r["objects"][n]["kinect_error_m"] for r in results] for n in names})}
-    first = results[0]["objects"][names[0]] if names else {}
-    if "methods" not in first:
+    if harness.methods_present(results, ("line",)):
         return {**out, **_line_summary(results, names)}
-    for proposal in [p for p in PROPOSALS if p in first["methods"]]:
-        rows = [r["objects"][n]["methods"][proposal] for r in results for n in names]
+    for proposal in harness.methods_present(results, PROPOSALS):
+        rows = [row for n in names for row in _rows(results, proposal, n)]
         select = [v for row in rows for v in row["select_ms"]]
         for est in ESTIMATORS:
-            per = {n: [v for r in results for v in r["objects"][n]["methods"][proposal][est]] for n in names}
+            per = {n: [v for row in _rows(results, proposal, n) for v in row[est]] for n in names}
             if not any(per.values()):
                 continue
-            row = _by_object(per)
-            row["median_ms"] = float(np.median([v for x in rows for v in x[f"{est}_ms"]] or [np.nan]))
-            row["select_median_ms"] = float(np.median(select)) if select else None
-            row["missed_scans"] = int(sum(x["missed"] for x in rows))
+            summary = _by_object(per)
+            summary["median_ms"] = float(np.median([v for x in rows for v in x[f"{est}_ms"]] or [np.nan]))
+            summary["select_median_ms"] = float(np.median(select)) if select else None
+            summary["missed_scans"] = int(sum(x["missed"] for x in rows))
             if est == "graph":
                 curves = [x["fused"] for x in rows]
                 n_k = min(len(c) for c in curves)
                 after = [float(np.mean([c[k] for c in curves])) for k in range(n_k)]
-                row["error_m_after_scans"] = after
-                row["scans_to_5mm"] = next((k + 1 for k, v in enumerate(after) if v < 0.005), None)
-            out[f"{proposal}_{est}"] = row
+                summary["error_m_after_scans"] = after
+                summary["scans_to_5mm"] = next((k + 1 for k, v in enumerate(after) if v < 0.005), None)
+            out[f"{proposal}_{est}"] = summary
     return out
 
 
@@ -185,7 +192,7 @@ def _by_object(per: dict[str, list[float]]) -> dict:
 
 
 def _line_summary(results: list[dict], names: list[str]) -> dict:
-    rows = {n: [r["objects"][n] for r in results] for n in names}
+    rows = {n: _rows(results, "line", n) for n in names}
     icp = _by_object({n: [x["error_m"] for x in v if x["error_m"] is not None] for n, v in rows.items()})
     icp["fitness_m2_by_object"] = {n: float(np.nanmean([np.nan if x["fitness_m2"] is None else x["fitness_m2"]
                                                          for x in v])) for n, v in rows.items()}
@@ -212,58 +219,47 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
             _rectangles(out_dir / "chosen_rectangles.png", results[0])]
 
 
-def _figure(w: float, h: float, rows: int = 1, cols: int = 1):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(rows, cols, squeeze=False)
-
-
 def _bars(path: Path, rows: dict[str, dict[str, float]], scale: float, ylabel: str) -> Path:
-    fig, ax = _figure(11.0, 4.5)
-    ax = ax[0, 0]
-    names = list(next(iter(rows.values())))
-    width = 0.8 / max(len(rows), 1)
-    for j, (method, vals) in enumerate(rows.items()):
-        ax.bar(np.arange(len(names)) + j * width, [vals.get(n, np.nan) * scale for n in names], width, label=method)
-    ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2, names, rotation=30, ha="right")
-    ax.set_ylabel(ylabel)
-    ax.legend(fontsize=7, ncol=4)
-    fig.savefig(path, dpi=110)
+    with harness.figure(path, figsize=(11.0, 4.5)) as (_, axes):
+        ax = axes[0, 0]
+        names = list(next(iter(rows.values())))
+        width = 0.8 / max(len(rows), 1)
+        for j, (method, vals) in enumerate(rows.items()):
+            ax.bar(np.arange(len(names)) + j * width, [vals.get(n, np.nan) * scale for n in names], width,
+                   label=method)
+        ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2, names, rotation=30, ha="right")
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=7, ncol=4)
     return path
 
 
 def _after_scans(path: Path, summary: dict) -> Path:
-    fig, ax = _figure(6.0, 4.0)
-    ax = ax[0, 0]
-    for method, row in summary.items():
-        if "error_m_after_scans" in row:
-            after = np.asarray(row["error_m_after_scans"]) * 100.0
-            ax.plot(np.arange(1, len(after) + 1), after, marker="o", label=method.replace("_graph", " (fused graph)"))
-    ax.axhline(0.5, color="k", lw=0.6, ls="--")
-    ax.set_xlabel("scans fused")
-    ax.set_ylabel("mean error (cm)")
-    ax.legend(fontsize=7)
-    fig.savefig(path, dpi=110)
+    with harness.figure(path) as (_, axes):
+        ax = axes[0, 0]
+        for method, row in summary.items():
+            if "error_m_after_scans" in row:
+                after = np.asarray(row["error_m_after_scans"]) * 100.0
+                ax.plot(np.arange(1, len(after) + 1), after, marker="o", label=method.replace("_graph", " (fused)"))
+        ax.axhline(0.5, color="k", lw=0.6, ls="--")
+        ax.set_xlabel("scans fused")
+        ax.set_ylabel("mean error (cm)")
+        ax.legend(fontsize=7)
     return path
 
 
 def _rectangles(path: Path, result: dict) -> Path:
-    """The first object's chosen rectangles per method over its top-down Kinect height image (trial 0's world)."""
+    """The first object's chosen rectangles per method over its top-down Kinect height image (the first trial)."""
     name = next(iter(result["objects"]))
-    methods_run = result["objects"][name]["methods"]
-    fig, axes = _figure(3.2 * len(methods_run), 3.4, 1, len(methods_run))
     height = np.asarray(result["objects"][name]["height_image_mm"], dtype=float)
-    for ax, (method, row) in zip(axes[0], methods_run.items()):
-        ax.imshow(height, cmap="viridis")
-        for r in row["rectangles"]:
-            c = Rectangle(*r).corners()
-            ax.plot(*np.vstack([c, c[:1]]).T, lw=0.8)
-        ax.set_title(f"{name}: {method}", fontsize=8)
-        ax.set_axis_off()
-    fig.savefig(path, dpi=110)
+    runs = {m: rec["objects"][name] for m, rec in result["methods"].items()}
+    with harness.figure(path, 1, len(runs), figsize=(3.2 * len(runs), 3.4)) as (_, axes):
+        for ax, (method, row) in zip(axes[0], runs.items()):
+            ax.imshow(height, cmap="viridis")
+            for r in row["rectangles"]:
+                c = Rectangle(*r).corners()
+                ax.plot(*np.vstack([c, c[:1]]).T, lw=0.8)
+            ax.set_title(f"{name}: {method}", fontsize=8)
+            ax.set_axis_off()
     return path
 
 

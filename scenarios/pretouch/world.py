@@ -36,27 +36,23 @@ from manipgraph import se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.icp import PoseMeasurement
 from manipgraph.objects.model import ObjectModel
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.pretouch.config import PretouchConfig
 from manipgraph.sim.scans import Rectangle, Scan, TopImage, perimeter_scan, scan_path
 from manipgraph.sim.tof import TofSensor
 
 
-@lru_cache(maxsize=32)
 def model(name: str) -> ObjectModel:
-    from manipgraph import objects
-
-    return objects.get(name)
+    return harness.model(name)
 
 
-@lru_cache(maxsize=32)
 def raycaster(name: str):
-    from manipgraph.sim.raycast import Raycaster
-
-    return Raycaster(model(name))
+    return harness.raycaster(harness.model(name))
 
 
 @lru_cache(maxsize=32)
 def kinect_icp(name: str):
+    """The Kinect-cloud registration of ``name`` (the library's ICP front-end), built once per process."""
     from manipgraph.frontends.icp import IcpRegistration
 
     return IcpRegistration(model(name), max_correspondence_distance=0.02, n_model_points=5000)

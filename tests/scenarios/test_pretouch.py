@@ -99,7 +99,7 @@ def test_information_rows_equal_the_proximity_factors_linearisation():
         values.insert(G(0), gtsam.Pose3())
         values.insert(X(0), pose)
         info = np.zeros((6, 6))
-        for beams in (scan.beams, scan.table):
+        for beams in (b for b in (scan.beams, scan.table) if b is not None):
             f = proximity_range(G(0), X(0), beams, BOX, mount=gtsam.Pose3(), free_samples=4)
             A, _ = f.factor.linearize(values).jacobian()
             info += A[:, 6:].T @ A[:, 6:]
