@@ -4,30 +4,30 @@ The thesis scanned real objects (Kinect Fusion reference models); it gives no
 dimensions.  These stand-ins have everyday sizes, rest on the table with their
 frame O's z axis up, and each carries an asymmetric detail (a nozzle, a hand,
 a fruit) where the real object has one, so that a full scan fixes the pose.
-Sizes in millimetres (x × y × z of the resting object, frame O centred on the
-bounding box):
+Sizes in millimetres; "overall" is x × y × z of the resting object (frame O is
+centred on its bounding box):
 
-=================  ===================================================================================
-name               geometry
-=================  ===================================================================================
-**Table 5.1 (test objects)**
-``air_freshener``  spray can: cylinder r 33, h 150 + cap r 27, h 36 + nozzle 12 × 14 × 10 (≈ 66 × 66 × 186)
-``clock``          wall clock lying on its back: rim tube r 100–110, h 46 + face disc r 101, h 40 + two hands
-``cleanser``       bottle 95 × 60 × 190 + cap r 16, h 34 off-centre + spout 34 × 12 × 12
-``controller``     game-pad body 100 × 55 × 28 + two grips (capsules r 22, slanted) + two sticks r 8
-``fruit_bowl``     bowl r 105–112, h 70 with an 8 mm floor, two fruits (spheres r 35 and r 30) in it
-``gripper``        parallel gripper lying down: palm 60 × 90 × 45 + two fingers 70 × 14 × 20
-``toy``            block figure: body 50 × 40 × 60, head sphere r 22, two arms (capsules r 9)
-``wallet``         folded wallet 110 × 90 × 18 + flap 110 × 45 × 4 + strap 20 × 30 × 3
-**Chapter 4 (Table 4.1)**
-``metal_bowl``     bowl r 85–90, h 60 with a 5 mm floor
-``banana``         three capsules r 18, 60 long, in a 30°-bent arc
-``lemon``          capsule r 28, 20 long (along x) + two tips (spheres r 8)
-``coffee_can``     upright cylinder r 50, h 140
-``hammer``         lying: handle 280 × 25 × 25, head 30 × 100 × 30, claw 40 × 30 × 22
-``bell_pepper``    four lobes (spheres r 38) + stem r 6, h 25
-``soda_bottle``    lying: body r 33, 160 long + shoulder capsule + neck r 13, 60 long (axis x)
-=================  ===================================================================================
+==================  ====================================================================  ===============
+name                geometry                                                              overall (mm)
+==================  ====================================================================  ===============
+**Table 5.1**       (test objects)
+``air_freshener``   spray can: cylinder r 33, h 150 + cap r 27, h 36 + nozzle 12 × 14 × 10   66 × 66 × 183
+``clock``           lying on its back: rim tube r 100–110, h 46 + face disc r 101 + 2 hands  220 × 220 × 46
+``cleanser``        bottle 95 × 60 × 190 + cap r 16, h 34 off-centre + spout 34 × 12 × 12    114 × 60 × 222
+``controller``      body 100 × 55 × 28 + two slanted grips (capsules r 22) + two sticks r 8  194 × 91 × 46
+``fruit_bowl``      bowl r 105–112, h 70, 8 mm floor, two fruits (spheres r 35, r 30) in it  224 × 224 × 78
+``gripper``         lying parallel gripper: palm 60 × 90 × 45 + two fingers 70 × 14 × 20     128 × 90 × 45
+``toy``             block figure: body 50 × 40 × 60, head sphere r 22, arms (capsules r 9)  104 × 44 × 100
+``wallet``          folded wallet 110 × 90 × 18 + flap 110 × 45 × 4 + strap 20 × 30 × 3     110 × 90 × 21
+**Chapter 4**       (Table 4.1)
+``metal_bowl``      bowl r 85–90, h 60, 5 mm floor                                          180 × 180 × 60
+``banana``          three capsules r 18, 60 long, in a 30°-bent arc                          205 × 79 × 36
+``lemon``           capsule r 28, 20 long along x + two tips (spheres r 8)                   96 × 56 × 56
+``coffee_can``      upright cylinder r 50, h 140                                             100 × 100 × 140
+``hammer``          lying: handle 280 × 25 × 25, head 30 × 100 × 30, claw 40 × 30 × 22       304 × 132 × 30
+``bell_pepper``     four lobes (spheres r 38) + stem r 6, h 25                               120 × 120 × 96
+``soda_bottle``     lying: body r 33, 160 long + shoulder capsule r 22 + neck r 13, 60 long  240 × 66 × 66
+==================  ====================================================================  ===============
 """
 
 from __future__ import annotations

@@ -315,6 +315,12 @@ EXPECTED_EXTENT_MM = {
     "rubiks_cube": [57, 57, 57], "calibration_cube": [25, 25, 25], "tomato_soup_can": [60, 60, 100],
     "cup": [104, 80, 100], "test_tube": [16, 16, 98], "two_cubes_handle": [160, 40, 40],
     "mug": [82, 121.6, 100], "duck": [82.7, 77.0, 57.6], "bunny": [92.6, 144.3, 197.5],
+    # the pre-touch thesis's household objects (manipgraph.objects.household)
+    "air_freshener": [66, 66, 183], "clock": [220, 220, 46], "cleanser": [114.5, 60, 222],
+    "controller": [193.6, 91.3, 46], "fruit_bowl": [224, 224, 78], "gripper": [128, 90, 45],
+    "toy": [103.6, 44, 100], "wallet": [110, 90, 21], "metal_bowl": [180, 180, 60], "banana": [205.2, 78.9, 36],
+    "lemon": [96, 56, 56], "coffee_can": [100, 100, 140], "hammer": [304.3, 131.6, 30],
+    "bell_pepper": [120, 120, 95.5], "soda_bottle": [240, 66, 66],
 }
 
 
