@@ -95,7 +95,8 @@ class LearnedConfig(ScenarioConfig):
     train_rectangles: int = Field(120, ge=10, le=5000, description=(
         "random rectangles per training object (thesis: 1000)"))
     train_trials: int = Field(2, ge=1, le=20, description="random offsets per rectangle (Algorithm 1's n_trials)")
-    offset_translation: float = Field(0.01, ge=0, le=0.05, description="m: half-range of Algorithm 1's offsets")
+    offset_translation: float = Field(0.025, ge=0, le=0.1, description=(
+        "m: half-range of Algorithm 1's random offsets (spans the expected miscalibration, ≈ 2 cm of cloud error)"))
     offset_rotation: float = Field(0.05, ge=0, le=0.3, description="rad: half-range of Algorithm 1's rotations")
     label_sigma: float = Field(0.0015, gt=0, le=0.01, description="m: Algorithm 1's source noise (0.15 cm)")
     ridge: float = Field(1.0, gt=0, le=1e4, description="ridge penalty on the standardised features")

@@ -140,19 +140,21 @@ def narf(config: PretouchConfig, world: world_mod.ObjectWorld, n: int, *, border
 
 
 # ---------------------------------------------------------------------------------------------- learned
-def features(image: TopImage, box: np.ndarray, rect: Rectangle, min_height: float) -> np.ndarray:
+def features(image: TopImage, box: np.ndarray, rect: Rectangle, min_height: float,
+             gradient: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Eleven depth features of a rectangle's perimeter in the height image (what a scan along it would meet).
 
     On-object fraction, mean and spread of the heights met, mean absolute height
     step, on/off transitions per unit length, the two eigenvalue shares of the
     height-gradient directions met (does the path see surface change in two
     directions?), the same for the path's direction at the transitions, the
-    area fraction and the aspect ratio.
+    area fraction and the aspect ratio.  ``gradient`` is ``np.gradient(image.height)`` when the caller
+    scores many rectangles of one image.
     """
     pts = rect.perimeter(1.0)
     hts = image.sample(pts)
     on = hts > min_height
-    gy, gx = np.gradient(image.height)
+    gy, gx = np.gradient(image.height) if gradient is None else gradient
     q = np.clip(np.floor(pts).astype(int), 0, np.array(image.shape)[::-1] - 1)
     g = np.column_stack([gx[q[:, 1], q[:, 0]], gy[q[:, 1], q[:, 0]]])
     trans = np.flatnonzero(on != np.roll(on, 1))
@@ -235,8 +237,9 @@ def training_set(config: PretouchConfig, seed: int = 0) -> tuple[np.ndarray, np.
     for i, name in enumerate(config.learned.train_objects):
         rng = np.random.default_rng([seed, i])
         w = world_mod.build(config, name, rng)
+        grad = np.gradient(w.image.height)
         for rect in random_rectangles(rng, w.box, config.learned.train_rectangles, w.image.shape):
-            F.append(features(w.image, w.box, rect, config.image.min_height))
+            F.append(features(w.image, w.box, rect, config.image.min_height, grad))
             y.append(algorithm1_score(config, w, rect, rng))
     return np.array(F), np.array(y)
 
@@ -253,7 +256,9 @@ def learned(config: PretouchConfig, world: world_mod.ObjectWorld, rng: np.random
     """The ``n`` best-scored random candidates, no two overlapping by more than IoU 0.5."""
     scorer = trained_scorer(config)
     cands = random_rectangles(rng, world.box, config.learned.candidates, world.image.shape)
-    pred = scorer.predict(np.array([features(world.image, world.box, r, config.image.min_height) for r in cands]))
+    grad = np.gradient(world.image.height)
+    pred = scorer.predict(np.array([features(world.image, world.box, r, config.image.min_height, grad)
+                                    for r in cands]))
     chosen: list[Rectangle] = []
     for i in np.argsort(pred):
         r = cands[i]
