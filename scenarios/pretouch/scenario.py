@@ -123,7 +123,11 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
 
 def line_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWorld, index: int) -> dict:
     """Chapter 4 on one object: one line scan, ICP to the reference cloud, fitness and match."""
-    scan = world.line_scan(config, w, trial.rng("line", index))
+    try:
+        scan = world.line_scan(config, w, trial.rng("line", index))
+    except MeasurementError:  # the line missed the object (Kinect pixels the ToF does not see)
+        return {"samples": config.line.samples, "hits": 0, "icp_ms": 0.0, "fitness_m2": None, "error_m": None,
+                "matched": False}
     m = world.model(w.name)
     ref_O, _ = m.surface_samples(config.line.reference_points, seed=0)
     reference = se3.transform_points(w.W_T_O_kinect, ref_O)
@@ -252,9 +256,13 @@ def _rectangles(path: Path, result: dict) -> Path:
     name = next(iter(result["objects"]))
     height = np.asarray(result["objects"][name]["height_image_mm"], dtype=float)
     runs = {m: rec["objects"][name] for m, rec in result["methods"].items()}
+    v, u = np.nonzero(height > 0)
+    margin = 0.6 * max(np.ptp(u), np.ptp(v))  # room for rectangles reaching past the object
     with harness.figure(path, 1, len(runs), figsize=(3.2 * len(runs), 3.4)) as (_, axes):
         for ax, (method, row) in zip(axes[0], runs.items()):
             ax.imshow(height, cmap="viridis")
+            ax.set_xlim(u.min() - margin, u.max() + margin)
+            ax.set_ylim(v.max() + margin, v.min() - margin)
             for r in row["rectangles"]:
                 c = Rectangle(*r).corners()
                 ax.plot(*np.vstack([c, c[:1]]).T, lw=0.8)

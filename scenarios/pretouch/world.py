@@ -147,15 +147,17 @@ def scan_rectangle(config: PretouchConfig, world: ObjectWorld, rect: Rectangle,
 def line_scan(config: PretouchConfig, world: ObjectWorld, rng: np.random.Generator) -> Scan:
     """Chapter 4's scan: a straight line of ``line.samples`` points along the object's longest top-view axis.
 
-    The line runs through the centroid of the object's pixels along their principal
-    axis, ``line.overhang`` beyond them at each end — the trajectory "likely to
-    capture distinctive features" the thesis's experimenter chose by hand.
+    The line runs along the principal axis of the object's pixels through the object
+    pixel nearest their centroid (a bent banana's centroid lies off the banana),
+    ``line.overhang`` beyond them at each end — the trajectory "likely to capture
+    distinctive features" the thesis's experimenter chose by hand.
     """
     mask = world.image.object_mask(config.image.min_height)
     v, u = np.nonzero(mask)
     xy = world.image.to_table(np.column_stack([u, v]) + 0.5)
-    centre = xy.mean(axis=0)
-    _, vecs = np.linalg.eigh(np.cov((xy - centre).T))
+    centroid = xy.mean(axis=0)
+    centre = xy[np.argmin(np.linalg.norm(xy - centroid, axis=1))]
+    _, vecs = np.linalg.eigh(np.cov((xy - centroid).T))
     axis = vecs[:, -1]
     extent = np.abs((xy - centre) @ axis).max() * (1.0 + config.line.overhang)
     s = np.linspace(-extent, extent, config.line.samples)
