@@ -88,7 +88,7 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
         values[cam] = obs.W_T_C
     values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O)
     if obs.camera not in cameras_seen:
-        factors.append(gtsam.PriorFactorPose3(cam, obs.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, obs.camera_sigma)))
+        factors.append(gtsam.PriorFactorPose3(cam, obs.W_T_C, noise_model(sigmas=[obs.camera_sigma], dim=6)))
         cameras_seen.add(obs.camera)
     factors.append(vision_pose(cam, X(t), obs.detection))
     keys: dict[int, int] = {}
