@@ -26,6 +26,7 @@ _SCENARIOS = {
     "can": "manipgraph.scenarios.can.scenario:SCENARIO",
     "calibration": "manipgraph.scenarios.calibration.scenario:SCENARIO",
     "inhand": "manipgraph.scenarios.inhand.scenario:SCENARIO",
+    "pretouch": "manipgraph.scenarios.pretouch.scenario:SCENARIO",
 }
 
 
