@@ -1,6 +1,6 @@
-"""Template matcher: in-hand pose by cosine similarity of encoded sensor images (the in-hand pose thesis, §IV–VI).
+"""Template matcher: in-hand pose by cosine similarity of encoded sensor images (the in-hand RGB+GelSight paper, §IV–VI).
 
-The in-hand pose thesis estimates the pose of an object held by a parallel
+The in-hand RGB+GelSight paper estimates the pose of an object held by a parallel
 gripper from two palm cameras' binary masks and two fingertip GelSight depth
 images.  Each image is encoded by a small convolutional autoencoder (a
 *denoising* one for the masks, noisy mask in, clean mask out; a plain one for

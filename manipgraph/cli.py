@@ -80,7 +80,7 @@ def train_matcher(
     epochs: int = typer.Option(8, "--epochs", help="training epochs of each autoencoder"),
     seed: int = typer.Option(0, "--seed", help="seed of the objects, grasps, noise and weights"),
 ) -> None:
-    """Train the template matcher's autoencoders on random primitive stacks (the in-hand pose thesis, §IV).
+    """Train the template matcher's autoencoders on random primitive stacks (the in-hand RGB+GelSight paper, §IV).
 
     Deterministic from --seed; the defaults reproduce the shipped weights.
     Example: manipgraph train-matcher --out /tmp/encoders.pt

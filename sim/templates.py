@@ -1,6 +1,6 @@
 """In-hand sensor rendering for the template matcher: the rig, the grasp grid, template banks, encoder training.
 
-The in-hand pose thesis (§IV, §VI) renders, for an object held by a Robotiq
+The in-hand RGB+GelSight paper (§IV, §VI) renders, for an object held by a Robotiq
 2F-85, what its two palm cameras (binary masks) and two fingertip GelSight pads
 (depth images normalised by the maximal depth) would show, over a grid of
 in-hand poses — and, for training its autoencoders, over random grasps of
@@ -131,7 +131,7 @@ class InHandRig:
 
 def robotiq_rig(camera_shape: tuple[int, int] = (36, 64), tactile_shape: tuple[int, int] = (48, 64),
                 palm_z: float = 0.085, samples: int = 33) -> InHandRig:
-    """The in-hand pose thesis's hand: Robotiq 2F-85 with :func:`~manipgraph.robots.hands.robotiq_inhand_sensors`.
+    """The in-hand RGB+GelSight paper's hand: Robotiq 2F-85 with :func:`~manipgraph.robots.hands.robotiq_inhand_sensors`.
 
     The palm cameras keep the ELP camera's field of view at ``camera_shape``
     pixels (intrinsics scaled from :data:`~manipgraph.robots.sensors.ELP_PALM_CAMERA`);
@@ -321,7 +321,7 @@ def build_bank(model: ObjectModel, rig: InHandRig, family: GraspFamily, grid: Te
 
 # ------------------------------------------------------------------------------------------ encoder training
 def primitive_stack(rng: np.random.Generator) -> ObjectModel:
-    """A "dummy object" of the in-hand pose thesis (§IV, Fig. 4a): 2–3 random primitives (box, cylinder,
+    """A "dummy object" of the in-hand RGB+GelSight paper (§IV, Fig. 4a): 2–3 random primitives (box, cylinder,
     capsule, sphere; the library has no pyramid or cone primitive) of 8–50 mm, stacked along z with random
     lateral offsets and turns."""
     parts, z = [], 0.0

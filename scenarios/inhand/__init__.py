@@ -1,4 +1,4 @@
-"""The ``inhand`` scenario: in-hand pose from two palm cameras and two GelSight pads (the in-hand pose thesis).
+"""The ``inhand`` scenario: in-hand pose from two palm cameras and two GelSight pads (the in-hand RGB+GelSight paper).
 
 :mod:`.config` (rig resolutions, handover ranges, mask noise, matcher grids, graph noise),
 :mod:`.world` (one handover: the true in-hand pose and the four sensor images),

@@ -1,4 +1,4 @@
-"""Configuration of the ``inhand`` scenario (the in-hand pose thesis, §VII).
+"""Configuration of the ``inhand`` scenario (the in-hand RGB+GelSight paper, §VII).
 
 Every free choice the thesis leaves open is a field with its documented
 default; ``docs/scenarios/inhand.md`` lists them and how they were chosen.
@@ -105,7 +105,7 @@ class GraphConfig(ScenarioConfig):
 
 
 class InHandConfig(ScenarioConfig):
-    """In-hand pose after a handover, from palm-camera masks and GelSight depth (the in-hand pose thesis)."""
+    """In-hand pose after a handover, from palm-camera masks and GelSight depth (the in-hand RGB+GelSight paper)."""
 
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
     series: Literal["A"] = Field("A", description=(

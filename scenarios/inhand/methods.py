@@ -1,4 +1,4 @@
-"""The in-hand pose estimators compared on the same handovers (the in-hand pose thesis, §VI).
+"""The in-hand pose estimators compared on the same handovers (the in-hand RGB+GelSight paper, §VI).
 
 * :func:`template` — the thesis's method: the shipped autoencoders (or PCA),
   mean cosine similarity over the sensors of the chosen set, the best of the

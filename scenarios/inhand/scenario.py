@@ -1,4 +1,4 @@
-"""The ``inhand`` scenario: one handover, the per-method summary, the figures (the in-hand pose thesis, §VII-A).
+"""The ``inhand`` scenario: one handover, the per-method summary, the figures (the in-hand RGB+GelSight paper, §VII-A).
 
 Errors are the thesis's eq. (1) on the in-hand pose ``G_T_O``: Δp = |p̂ − p|
 (object origin: the bar's centre) and Δω the geodesic angle, with no symmetry
@@ -99,7 +99,7 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
 
 SCENARIO = Scenario(
     name="inhand",
-    title="In-hand pose, palm cameras + GelSight (in-hand pose thesis, Fig. 9)",
+    title="In-hand pose, palm cameras + GelSight (in-hand RGB+GelSight paper, Fig. 9)",
     config_cls=InHandConfig,
     run_trial=run_trial,
     summarize=summarize,

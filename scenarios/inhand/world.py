@@ -1,6 +1,6 @@
 """One handover of the ``inhand`` scenario: the true in-hand pose and what the four sensors show.
 
-The in-hand pose thesis, §VII-A: a person hands the object to a Robotiq 2F-85
+The in-hand RGB+GelSight paper, §VII-A: a person hands the object to a Robotiq 2F-85
 in a random pose; the palm cameras give binary masks (after its MiDaS + RAFT
 segmentation), the fingertip GelSight pads give depth images.  Here:
 

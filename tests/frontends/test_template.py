@@ -1,4 +1,4 @@
-"""The template matcher (the in-hand pose thesis): encoders, cosine matching, coarse-to-fine, bad input."""
+"""The template matcher (the in-hand RGB+GelSight paper): encoders, cosine matching, coarse-to-fine, bad input."""
 
 import numpy as np
 import pytest

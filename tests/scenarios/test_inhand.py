@@ -1,4 +1,4 @@
-"""Scenario ``inhand`` (the in-hand pose thesis): the graph recovers a flipped start, a trial end to end, config."""
+"""Scenario ``inhand`` (the in-hand RGB+GelSight paper): the graph recovers a flipped start, a trial end to end, config."""
 
 import numpy as np
 import pytest
