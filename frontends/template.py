@@ -1,4 +1,4 @@
-"""Template matcher: in-hand pose by cosine similarity of encoded sensor images (the in-hand RGB+GelSight paper, §IV–VI).
+"""Template matcher: in-hand pose by cosine similarity of encoded sensor images (in-hand RGB+GelSight paper, §IV–VI).
 
 The in-hand RGB+GelSight paper estimates the pose of an object held by a parallel
 gripper from two palm cameras' binary masks and two fingertip GelSight depth

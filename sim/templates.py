@@ -131,7 +131,8 @@ class InHandRig:
 
 def robotiq_rig(camera_shape: tuple[int, int] = (36, 64), tactile_shape: tuple[int, int] = (48, 64),
                 palm_z: float = 0.085, samples: int = 33) -> InHandRig:
-    """The in-hand RGB+GelSight paper's hand: Robotiq 2F-85 with :func:`~manipgraph.robots.hands.robotiq_inhand_sensors`.
+    """The in-hand RGB+GelSight paper's hand: the Robotiq 2F-85 with its palm cameras and GelSight pads
+    (:func:`~manipgraph.robots.hands.robotiq_inhand_sensors`).
 
     The palm cameras keep the ELP camera's field of view at ``camera_shape``
     pixels (intrinsics scaled from :data:`~manipgraph.robots.sensors.ELP_PALM_CAMERA`);
