@@ -1,0 +1,187 @@
+"""The one input-conversion path: arrays, numbers, poses and keys checked where they enter the library.
+
+Every public entry point that takes numbers from a user (records, object models,
+``se3`` constructors, front-ends) converts them here, so the same bad input
+gets the same clear error everywhere, before GTSAM, open3d or numba sees it:
+
+* **dtype** — complex, boolean, string, object and ragged inputs are refused
+  (numpy would silently drop an imaginary part, read ``True`` as 1.0, or raise
+  its own ``ValueError`` for a ragged list);
+* **finiteness** — NaN / inf are refused with the index of the first one;
+* **shape** — compared, never reshaped (``-1`` = any length);
+* **plausibility by physical quantity** (:class:`Quantity`) — a length beyond
+  the limit of its kind looks like millimetres, an angle beyond 2π like
+  degrees, a standard deviation beyond the largest a sensor of that kind could
+  have (or below anything a sensor resolves) like a unit or a variance/σ
+  mix-up; each message says which conversion in :mod:`manipgraph.units` fixes it.
+
+Poses are checked for a proper rotation (``RᵀR = I``, ``det R = +1``):
+``gtsam.Rot3`` accepts any 3×3 matrix and would carry a shear into every factor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from manipgraph.errors import ManipgraphError, MeasurementError
+
+_ROTATION_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A physical quantity's plausible magnitude range, and the remedy when a value falls outside it."""
+
+    what: str
+    unit: str
+    high: float
+    too_large: str
+    low: float = 0.0
+    too_small: str = ""
+
+
+_MM_HINT = "this looks like millimetres; convert with manipgraph.units.mm() (all interfaces are in metres)"
+_DEG_HINT = "this looks like degrees; convert with manipgraph.units.deg() (all interfaces are in radians)"
+_SIGMA_SMALL = ("no sensor resolves that; a σ is a standard deviation in SI units (a covariance holds σ², "
+                "not σ⁴) — check the units and that the variance was not squared twice")
+
+LOCAL_LENGTH = Quantity("a length in a sensor, gripper or object frame", "m", 1.0, _MM_HINT)
+SCENE_LENGTH = Quantity("a length in a camera or world frame", "m", 20.0, _MM_HINT)
+RANGE = Quantity("a proximity / ToF range", "m", 5.0, _MM_HINT)
+JOINT = Quantity("a joint position (radians, or metres for a prismatic joint)", "rad", 2.0 * np.pi, _DEG_HINT)
+ANGLE = Quantity("an angle", "rad", 2.0 * np.pi, _DEG_HINT)
+POINT_SIGMA = Quantity("the σ of a contact, tactile or proximity point", "m", 0.05,
+                       "no contact sensor is that uncertain — give σ in metres (e.g. manipgraph.units.mm(1))")
+POSE_SIGMA_T = Quantity("the translation σ of a pose measurement", "m", 2.0,
+                        "that is metres-sized for a pose measurement — give σ in metres "
+                        "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
+POSE_SIGMA_R = Quantity("the rotation σ of a pose measurement", "rad", np.pi,
+                        _DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", 1e-10,
+                        _SIGMA_SMALL)
+POINT_COV_SIGMA = Quantity("the σ of a measured position", "m", 2.0,
+                           "that is metres-sized for a position measurement — give σ in metres "
+                           "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
+JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", np.pi, _DEG_HINT)
+
+
+def array(value, name: str, shape: tuple[int, ...], *, error: type[ManipgraphError] = MeasurementError,
+          quantity: Quantity | None = None, writeable: bool = False) -> np.ndarray:
+    """A float64 copy of ``value`` of exactly ``shape`` (``-1``: any length), finite, plausible as ``quantity``.
+
+    The copy is read-only unless ``writeable``.  Every refusal is an ``error`` naming ``name``."""
+    arr = _real(value, name, error)
+    if arr.ndim != len(shape) or any(s != -1 and s != a for s, a in zip(shape, arr.shape)):
+        dims = ["N" if s == -1 else str(s) for s in shape]
+        want = f"({dims[0]},)" if len(dims) == 1 else "(" + ", ".join(dims) + ")"
+        raise error(f"{name}: expected shape {want}, got {arr.shape}; pass the array in that shape "
+                    "(it is not reshaped for you)")
+    finite(arr, name, error)
+    if quantity is not None:
+        plausible(arr, name, quantity, error)
+    arr.setflags(write=writeable)
+    return arr
+
+
+def number(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
+           quantity: Quantity | None = None, positive: bool = False) -> float:
+    """A finite real ``float`` (not a bool, complex or string), > 0 when ``positive``, plausible as ``quantity``."""
+    if isinstance(value, (bool, np.bool_)) or not np.isscalar(value) and np.ndim(value) != 0:
+        raise error(f"{name}: expected a real number, got {value!r}")
+    v = float(_real(value, name, error))
+    if not np.isfinite(v) or (positive and v <= 0.0):
+        raise error(f"{name}: must be a finite number{' > 0' if positive else ''}, got {value!r}")
+    if quantity is not None:
+        plausible(np.array([v]), name, quantity, error)
+    return v
+
+
+def finite(arr: np.ndarray, name: str, error: type[ManipgraphError] = MeasurementError) -> None:
+    """Refuse NaN / inf, naming the first offending index."""
+    if not np.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise error(f"{name}: contains NaN or inf (first at index {tuple(int(i) for i in bad)}); "
+                    "drop invalid samples before passing them")
+
+
+def plausible(arr: np.ndarray, name: str, quantity: Quantity, error: type[ManipgraphError] = MeasurementError) -> None:
+    """Refuse magnitudes outside ``quantity``'s plausible range, with its remedy."""
+    if not arr.size:
+        return
+    mag = np.abs(arr)
+    if float(mag.max()) > quantity.high:
+        raise error(f"{name}: magnitude {float(mag.max()):.4g} {quantity.unit} exceeds {quantity.high:.4g} "
+                    f"{quantity.unit}, implausible for {quantity.what}; {quantity.too_large}")
+    if quantity.low and float(mag.min()) < quantity.low:
+        raise error(f"{name}: magnitude {float(mag.min()):.3g} {quantity.unit} is below {quantity.low:g} "
+                    f"{quantity.unit}, implausible for {quantity.what}; {quantity.too_small}")
+
+
+def covariance(value, name: str, dim: int, sigmas: tuple[Quantity, ...] = (), *,
+               exempt: np.ndarray | None = None, error: type[ManipgraphError] = MeasurementError) -> np.ndarray:
+    """A symmetric positive-definite ``dim``×``dim`` covariance; ``sigmas`` gives the quantity of each block of
+    three diagonal entries (e.g. ``(POSE_SIGMA_R, POSE_SIGMA_T)`` for [ω; v]) whose σ = √diag must be plausible.
+
+    ``exempt`` (k, dim) holds orthonormal rows of directions deliberately left with a weak prior's huge
+    variance (an ICP's unobserved directions): the check applies to the covariance with them projected out."""
+    cov = array(value, name, (dim, dim), error=error)
+    if not np.allclose(cov, cov.T, atol=1e-12 + 1e-9 * np.abs(cov).max()):
+        raise error(f"{name}: covariance must be symmetric; it is not made symmetric for you")
+    if np.linalg.eigvalsh(cov).min() <= 0.0:
+        raise error(f"{name}: covariance must be positive definite (smallest eigenvalue ≤ 0); "
+                    "use a large variance, not zero information, for unobserved directions")
+    keep = np.ones(dim, dtype=bool)
+    if exempt is not None and len(exempt):
+        P = np.eye(dim) - exempt.T @ exempt
+        cov_checked = P @ cov @ P
+        keep = np.linalg.norm(P, axis=1) > 0.5  # axes mostly outside the exempt directions
+    else:
+        cov_checked = cov
+    sigma = np.sqrt(np.abs(np.diag(cov_checked)))
+    for k, quantity in enumerate(sigmas):
+        rows = slice(3 * k, 3 * k + 3)
+        plausible(sigma[rows][keep[rows]], f"{name} (σ of rows {3 * k}–{3 * k + 2})", quantity, error)
+    return cov
+
+
+def rotation_matrix(R: np.ndarray, name: str, error: type[ManipgraphError] = MeasurementError) -> None:
+    """Refuse a 3×3 matrix that is not a proper rotation (RᵀR ≠ I or det R ≠ +1)."""
+    if not np.allclose(R.T @ R, np.eye(3), atol=_ROTATION_TOL) or np.linalg.det(R) < 0:
+        raise error(f"{name}: rotation is not orthonormal with det +1 (max |RᵀR − I| = "
+                    f"{float(np.abs(R.T @ R - np.eye(3)).max()):.3g}, det {np.linalg.det(R):.4g}); build it from a "
+                    "rotation (gtsam.Rot3.Rodrigues, manipgraph.se3.pose) or orthonormalise it first")
+
+
+def pose(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
+         quantity: Quantity | None = SCENE_LENGTH) -> gtsam.Pose3:
+    """A finite ``gtsam.Pose3`` with a proper rotation and a translation plausible as ``quantity``."""
+    if not isinstance(value, gtsam.Pose3):
+        raise error(f"{name}: expected a gtsam.Pose3, got {type(value).__name__}; "
+                    "build one with manipgraph.se3.pose(R, t)")
+    M = np.asarray(value.matrix())
+    if not np.all(np.isfinite(M)):
+        raise error(f"{name}: pose contains NaN or inf; drop the invalid sample")
+    rotation_matrix(M[:3, :3], name, error)
+    if quantity is not None:
+        plausible(M[:3, 3], f"{name}.translation", quantity, error)
+    return value
+
+
+def _real(value, name: str, error: type[ManipgraphError]) -> np.ndarray:
+    """``value`` as a float64 array copy, refusing what float conversion would get wrong or raise on."""
+    try:
+        raw = np.array(value)
+    except ValueError:  # numpy ≥ 1.24: a ragged nested sequence
+        raise error(f"{name}: ragged input (rows of different lengths); pass a rectangular array of numbers") from None
+    kind = raw.dtype.kind
+    if kind == "c":
+        raise error(f"{name}: complex values are not accepted; pass real numbers (np.real() if the imaginary part "
+                    "is known to be zero)")
+    if kind == "b":
+        raise error(f"{name}: boolean values are not numbers here; pass real numbers (floats, SI units)")
+    if kind not in "iuf":
+        raise error(f"{name}: expected real numbers, got {'ragged or mixed' if kind == 'O' else 'non-numeric'} input "
+                    f"(dtype {raw.dtype}); pass a rectangular array of floats")
+    return raw.astype(float, copy=True)
