@@ -4,10 +4,13 @@ A record is what a producer (a scenario, a front-end, a log reader) hands to a
 factor.  Validation happens at construction, so a bad measurement is rejected
 with a message naming the field before it can reach GTSAM:
 
-* NaN / inf, wrong shapes, non-unit directions, negative ranges → :class:`MeasurementError`;
-* values that look like millimetres where metres are expected (a contact point
-  400 units from its sensor, a 57-unit cube) → a :class:`MeasurementError`
-  telling the caller to convert with :func:`manipgraph.units.mm`;
+* NaN / inf, wrong shapes, complex / boolean / non-numeric / ragged arrays,
+  non-unit directions, negative ranges, improper rotations → :class:`MeasurementError`;
+* values implausible for their physical quantity (:mod:`manipgraph.validate`): a
+  length that looks like millimetres (a contact point 400 units from its sensor),
+  a joint angle or rotation σ that looks like degrees, a contact σ of 0.3 m, a
+  pose σ of metres or of 1e-15 → a :class:`MeasurementError` naming the conversion
+  in :mod:`manipgraph.units` or the mistake;
 * out-of-order timestamps → rejected by :class:`Stream`.
 
 Arrays are copied and made read-only, so a record cannot change after it was
@@ -22,40 +25,22 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from manipgraph import validate as V
 from manipgraph.errors import MeasurementError
 
-# Largest plausible magnitudes (metres) before we suspect millimetres.
-_MAX_LOCAL_M = 1.0  # points in a sensor / gripper / object frame
-_MAX_SCENE_M = 20.0  # points and translations in a camera or world frame
-_MAX_RANGE_M = 5.0  # proximity / ToF / IR ranges
 _UNIT_TOL = 1e-6
+_INDENTATION = V.Quantity("a GelSight indentation depth", "m", 0.05, V.MM_HINT)
+_PIXEL_PITCH = V.Quantity("a tactile pixel pitch", "m", 0.01, V.MM_HINT)
 
 
-def _array(value, name: str, shape: tuple, dtype=float) -> np.ndarray:
-    """Copy to a read-only array of the given shape (``-1`` = any length ≥ 0)."""
-    arr = np.array(value, dtype=dtype, copy=True)
-    if arr.ndim != len(shape) or any(s != -1 and s != a for s, a in zip(shape, arr.shape)):
-        dims = ["N" if s == -1 else str(s) for s in shape]
-        want = f"({dims[0]},)" if len(dims) == 1 else "(" + ", ".join(dims) + ")"
-        raise MeasurementError(f"{name}: expected shape {want}, got {arr.shape}; pass the array in that shape (it is not reshaped for you)")
-    if dtype is float and not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise MeasurementError(f"{name}: contains NaN or inf (first at index {tuple(int(i) for i in bad)}); drop invalid samples before building the record")
-    arr.setflags(write=False)
-    return arr
+def _array(value, name: str, shape: tuple, quantity: V.Quantity | None = None) -> np.ndarray:
+    """A read-only float64 copy of ``shape`` (``-1`` = any length ≥ 0): :func:`manipgraph.validate.array`."""
+    return V.array(value, name, shape, quantity=quantity)
 
 
 def _nonempty(arr: np.ndarray, name: str, minimum: int = 1) -> None:
     if arr.shape[0] < minimum:
         raise MeasurementError(f"{name}: needs at least {minimum} entries, got {arr.shape[0]}")
-
-
-def _plausible_metres(arr: np.ndarray, name: str, limit: float) -> None:
-    if arr.size and float(np.max(np.abs(arr))) > limit:
-        raise MeasurementError(
-            f"{name}: magnitude {float(np.max(np.abs(arr))):.4g} exceeds {limit} m — this looks like millimetres; "
-            "convert with manipgraph.units.mm() (all interfaces are in metres)"
-        )
 
 
 def _unit_vectors(arr: np.ndarray, name: str) -> None:
@@ -67,52 +52,37 @@ def _unit_vectors(arr: np.ndarray, name: str) -> None:
         raise MeasurementError(f"{name}: directions must be unit vectors (index {i} has norm {norms[i]:.6g}); normalise them first")
 
 
-def _covariance(value, name: str, dim: int) -> np.ndarray:
-    cov = _array(value, name, (dim, dim))
-    if not np.allclose(cov, cov.T, atol=1e-12 + 1e-9 * np.abs(cov).max()):
-        raise MeasurementError(f"{name}: covariance must be symmetric")
-    if np.linalg.eigvalsh(cov).min() <= 0.0:
-        raise MeasurementError(f"{name}: covariance must be positive definite (smallest eigenvalue ≤ 0); "
-                               "use a large variance, not zero information, for unobserved directions")
-    return cov
-
-
 def _number(value, name: str) -> float:
-    """``float(value)`` or a MeasurementError naming the field (never a bare TypeError/ValueError)."""
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise MeasurementError(f"{name}: expected a number, got {value!r}") from None
+    """A finite real number or a MeasurementError naming the field (never a bare TypeError/ValueError)."""
+    return V.number(value, name)
 
 
 def _stamp(value: float, name: str = "stamp") -> float:
-    t = _number(value, name)
-    if not np.isfinite(t) or t < 0.0:
+    t = V.number(value, name)
+    if t < 0.0:
         raise MeasurementError(f"{name}: timestamp must be a finite number of seconds ≥ 0, got {value!r}")
     return t
 
 
-def _pose(value, name: str) -> gtsam.Pose3:
-    if not isinstance(value, gtsam.Pose3):
-        raise MeasurementError(f"{name}: expected a gtsam.Pose3, got {type(value).__name__}; build one with manipgraph.se3.pose(R, t)")
-    M = value.matrix()
-    if not np.all(np.isfinite(M)):
-        raise MeasurementError(f"{name}: pose contains NaN or inf")
-    _plausible_metres(np.asarray(value.translation()), f"{name}.translation", _MAX_SCENE_M)
-    return value
-
-
 @dataclass(frozen=True)
 class PoseDetection:
-    """An object pose seen by a camera, ``C_T_O``, with a 6×6 body-frame covariance ([ω; v])."""
+    """An object pose seen by a camera, ``C_T_O``, with a 6×6 body-frame covariance ([ω; v]).
+
+    The covariance's σ must be plausible for a pose measurement (rotation ≤ π rad, translation ≤ 2 m, both
+    ≥ 1e-10) except along ``unobserved`` (k, 6) orthonormal rows in [ω; v]: directions deliberately given a weak
+    prior's huge variance (an ICP's unobserved directions, :class:`manipgraph.frontends.icp.PoseMeasurement`)."""
 
     C_T_O: gtsam.Pose3
     covariance: np.ndarray
     stamp: float = 0.0
+    unobserved: np.ndarray | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "C_T_O", _pose(self.C_T_O, "C_T_O"))
-        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 6))
+        object.__setattr__(self, "C_T_O", V.pose(self.C_T_O, "C_T_O"))
+        exempt = None if self.unobserved is None else _array(self.unobserved, "unobserved", (-1, 6))
+        object.__setattr__(self, "unobserved", exempt)
+        object.__setattr__(self, "covariance", V.covariance(self.covariance, "covariance", 6,
+                                                            (V.POSE_SIGMA_R, V.POSE_SIGMA_T), exempt=exempt))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -130,10 +100,8 @@ class CentroidObservation:
     stamp: float = 0.0
 
     def __post_init__(self):
-        p = _array(self.p_C, "p_C", (3,))
-        _plausible_metres(p, "p_C", _MAX_SCENE_M)
-        object.__setattr__(self, "p_C", p)
-        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 3))
+        object.__setattr__(self, "p_C", _array(self.p_C, "p_C", (3,), V.SCENE_LENGTH))
+        object.__setattr__(self, "covariance", V.covariance(self.covariance, "covariance", 3, (V.POINT_COV_SIGMA,)))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -188,15 +156,14 @@ class ContactPoints:
     stamp: float = 0.0
 
     def __post_init__(self):
-        p = _array(self.p_S, "p_S", (-1, 3))
+        p = _array(self.p_S, "p_S", (-1, 3), V.LOCAL_LENGTH)
         _nonempty(p, "p_S")
-        _plausible_metres(p, "p_S", _MAX_LOCAL_M)
         object.__setattr__(self, "p_S", p)
         if self.n_S is not None:
             n = _array(self.n_S, "n_S", (p.shape[0], 3))
             _unit_vectors(n, "n_S")
             object.__setattr__(self, "n_S", n)
-        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma", V.POINT_SIGMA))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -216,10 +183,10 @@ class TactileDepthImage:
             raise MeasurementError("depth: empty image")
         if d.min() < 0.0:
             raise MeasurementError("depth: indentation must be ≥ 0 m")
-        _plausible_metres(d, "depth", 0.05)
+        V.plausible(d, "depth", _INDENTATION)
         object.__setattr__(self, "depth", d)
-        object.__setattr__(self, "pixel_pitch", _positive(self.pixel_pitch, "pixel_pitch", limit=0.01))
-        object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", limit=0.05))
+        object.__setattr__(self, "pixel_pitch", _positive(self.pixel_pitch, "pixel_pitch", _PIXEL_PITCH))
+        object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", _INDENTATION))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -233,11 +200,10 @@ class TactilePatch:
     stamp: float = 0.0
 
     def __post_init__(self):
-        p = _array(self.p_S, "p_S", (-1, 3))
+        p = _array(self.p_S, "p_S", (-1, 3), V.LOCAL_LENGTH)
         _nonempty(p, "p_S", minimum=3)
-        _plausible_metres(p, "p_S", _MAX_LOCAL_M)
         object.__setattr__(self, "p_S", p)
-        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma", V.POINT_SIGMA))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -260,17 +226,15 @@ class ProximityBeams:
     stamp: float = 0.0
 
     def __post_init__(self):
-        o = _array(self.origin_S, "origin_S", (-1, 3))
+        o = _array(self.origin_S, "origin_S", (-1, 3), V.LOCAL_LENGTH)
         _nonempty(o, "origin_S")
-        _plausible_metres(o, "origin_S", _MAX_LOCAL_M)
         d = _array(self.direction_S, "direction_S", (o.shape[0], 3))
         _unit_vectors(d, "direction_S")
-        r = _array(self.range, "range", (o.shape[0],))
-        _plausible_metres(r, "range", _MAX_RANGE_M)
+        r = _array(self.range, "range", (o.shape[0],), V.RANGE)
         if np.any(r < 0.0):
             raise MeasurementError(f"range: negative range at index {int(np.argmin(r))} ({r.min():.4g} m); ranges are ≥ 0 m")
-        max_range = _positive(self.max_range, "max_range", limit=_MAX_RANGE_M)
-        returned = r < max_range if self.returned is None else np.array(self.returned, dtype=bool, copy=True)
+        max_range = _positive(self.max_range, "max_range", V.RANGE)
+        returned = r < max_range if self.returned is None else _flags(self.returned, "returned")
         if returned.shape != r.shape:
             raise MeasurementError(f"returned: expected shape ({r.shape[0]},), got {returned.shape}")
         if np.any(r[returned] > max_range):
@@ -280,7 +244,7 @@ class ProximityBeams:
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "returned", returned)
         object.__setattr__(self, "max_range", max_range)
-        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma"))
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma", V.POINT_SIGMA))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -297,8 +261,10 @@ class JointReading:
         names = tuple(self.names)
         if len(set(names)) != len(names):
             raise MeasurementError(f"names: duplicate joint names in {names}")
-        q = _array(self.q, "q", (len(names),))
-        s = _array(np.broadcast_to(self.sigma, q.shape) if np.ndim(self.sigma) == 0 else self.sigma, "sigma", (len(names),))
+        q = _array(self.q, "q", (len(names),), V.JOINT)
+        scalar = np.isscalar(self.sigma) or isinstance(self.sigma, np.ndarray) and self.sigma.ndim == 0
+        sigma = np.full(q.shape, V.number(self.sigma, "sigma")) if scalar else self.sigma
+        s = _array(sigma, "sigma", (len(names),), V.JOINT_SIGMA)
         if np.any(s <= 0.0):
             raise MeasurementError("sigma: every joint standard deviation must be > 0")
         object.__setattr__(self, "names", names)
@@ -317,10 +283,7 @@ class Plane:
     def __post_init__(self):
         n = _array(self.n_W, "n_W", (3,))
         _unit_vectors(n[None], "n_W")
-        off = _number(self.offset, "offset")
-        if not np.isfinite(off):
-            raise MeasurementError("offset: must be finite")
-        _plausible_metres(np.array([off]), "offset", _MAX_SCENE_M)
+        off = V.number(self.offset, "offset", quantity=V.SCENE_LENGTH)
         object.__setattr__(self, "n_W", n)
         object.__setattr__(self, "offset", off)
 
@@ -334,10 +297,8 @@ class TouchedCentroid:
     stamp: float = 0.0
 
     def __post_init__(self):
-        p = _array(self.p_W, "p_W", (3,))
-        _plausible_metres(p, "p_W", _MAX_SCENE_M)
-        object.__setattr__(self, "p_W", p)
-        object.__setattr__(self, "covariance", _covariance(self.covariance, "covariance", 3))
+        object.__setattr__(self, "p_W", _array(self.p_W, "p_W", (3,), V.SCENE_LENGTH))
+        object.__setattr__(self, "covariance", V.covariance(self.covariance, "covariance", 3, (V.POINT_COV_SIGMA,)))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 
 
@@ -381,13 +342,17 @@ class Stream:
         return self._records[i]
 
 
-def _positive(value, name: str, limit: float | None = None) -> float:
-    v = _number(value, name)
-    if not np.isfinite(v) or v <= 0.0:
-        raise MeasurementError(f"{name}: must be a finite number > 0, got {value!r}")
-    if limit is not None and v > limit:
-        raise MeasurementError(f"{name}: {v:.4g} exceeds {limit} m — this looks like millimetres; convert with manipgraph.units.mm()")
-    return v
+def _positive(value, name: str, quantity: V.Quantity | None = None) -> float:
+    """A finite real number > 0, plausible as ``quantity``."""
+    return V.number(value, name, positive=True, quantity=quantity)
+
+
+def _flags(value, name: str) -> np.ndarray:
+    """A boolean array (``returned`` flags): booleans only, never numbers read as truth values."""
+    arr = np.array(value, copy=True)
+    if arr.dtype != bool:
+        raise MeasurementError(f"{name}: expected booleans (True = a return), got dtype {arr.dtype}")
+    return arr
 
 
 def stamps_in_order(stamps: Sequence[float], name: str = "stamps") -> np.ndarray:

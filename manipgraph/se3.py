@@ -21,6 +21,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike
 
+from manipgraph import validate as V
 from manipgraph.errors import MeasurementError
 
 POSE_DIM = 6
@@ -29,29 +30,28 @@ TRANS = slice(3, 6)
 
 
 def pose(R: ArrayLike | None = None, t: ArrayLike | None = None) -> gtsam.Pose3:
-    """Build a Pose3 from a 3×3 rotation matrix and a translation in metres."""
-    R_ = np.eye(3) if R is None else np.asarray(R, dtype=float)
-    t_ = np.zeros(3) if t is None else np.asarray(t, dtype=float)
-    if R_.shape != (3, 3) or t_.shape != (3,):
-        raise MeasurementError(f"pose needs R of shape (3, 3) and t of shape (3,), got {R_.shape} and {t_.shape}")
-    if not (np.all(np.isfinite(R_)) and np.all(np.isfinite(t_))):
-        raise MeasurementError("pose: R and t must be finite (found NaN or inf)")
-    if not np.allclose(R_.T @ R_, np.eye(3), atol=1e-6) or np.linalg.det(R_) < 0:
-        raise MeasurementError("pose: R is not a rotation matrix (RᵀR ≠ I or det < 0); orthonormalise it first")
+    """Build a Pose3 from a 3×3 rotation matrix and a translation in metres (both validated)."""
+    R_ = np.eye(3) if R is None else V.array(R, "R", (3, 3))
+    t_ = np.zeros(3) if t is None else V.array(t, "t", (3,), quantity=V.SCENE_LENGTH)
+    V.rotation_matrix(R_, "R")
     return gtsam.Pose3(gtsam.Rot3(R_), t_)
 
 
 def from_matrix(M: ArrayLike) -> gtsam.Pose3:
-    """Pose3 from a 4×4 homogeneous matrix."""
-    M_ = np.asarray(M, dtype=float)
-    if M_.shape != (4, 4):
-        raise MeasurementError(f"from_matrix needs a (4, 4) matrix, got shape {M_.shape}")
+    """Pose3 from a 4×4 homogeneous matrix (bottom row exactly [0, 0, 0, 1])."""
+    M_ = V.array(M, "M", (4, 4))
+    if not np.array_equal(M_[3], [0.0, 0.0, 0.0, 1.0]):
+        raise MeasurementError(f"M: bottom row must be [0, 0, 0, 1] for a rigid transform, got {M_[3].tolist()}")
     return pose(M_[:3, :3], M_[:3, 3])
 
 
 def expmap(xi: ArrayLike) -> gtsam.Pose3:
-    """``Exp(ξ)`` with ξ = [ω; v]."""
-    return gtsam.Pose3.Expmap(_vec6(xi, "xi"))
+    """``Exp(ξ)`` with ξ = [ω; v] (ω in radians: a rotation vector longer than 2π is refused as degrees)."""
+    v = _vec6(xi, "xi")
+    angle = float(np.linalg.norm(v[ROT]))
+    if angle > 2.0 * np.pi:
+        raise MeasurementError(f"xi: rotation angle |ω| = {angle:.4g} rad exceeds 2π; {V.DEG_HINT}")
+    return gtsam.Pose3.Expmap(v)
 
 
 def logmap(T: gtsam.Pose3) -> np.ndarray:
@@ -60,8 +60,8 @@ def logmap(T: gtsam.Pose3) -> np.ndarray:
 
 
 def retract(T: gtsam.Pose3, xi: ArrayLike) -> gtsam.Pose3:
-    """Right perturbation ``T * Exp(ξ)`` (identical to ``T.retract(ξ)``)."""
-    return T.compose(expmap(xi))
+    """Right perturbation ``T * Exp(ξ)`` (identical to ``T.retract(ξ)``; any rotation angle)."""
+    return T.compose(gtsam.Pose3.Expmap(_vec6(xi, "xi")))
 
 
 def local(T1: gtsam.Pose3, T2: gtsam.Pose3) -> np.ndarray:
@@ -93,6 +93,7 @@ def transform_points(A_T_B: gtsam.Pose3, p_B: np.ndarray, jacobian: bool = False
     With ``jacobian=True`` also returns ∂p_A/∂ξ of shape (N, 3, 6) for a right
     perturbation of ``A_T_B``: ``[-R [p_B]×, R]``.
     """
+    _points(p_B, "p_B")
     R, t = rotation(A_T_B), translation(A_T_B)
     p_A = p_B @ R.T + t
     if not jacobian:
@@ -109,6 +110,7 @@ def inverse_transform_points(A_T_B: gtsam.Pose3, p_A: np.ndarray, jacobian: bool
     With ``jacobian=True`` also returns ∂p_B/∂ξ (N, 3, 6) for a right
     perturbation of ``A_T_B``: ``[[p_B]×, -I]``.
     """
+    _points(p_A, "p_A")
     R, t = rotation(A_T_B), translation(A_T_B)
     p_B = (p_A - t) @ R
     if not jacobian:
@@ -149,7 +151,7 @@ def relative_points(W_T_A: gtsam.Pose3, W_T_B: gtsam.Pose3, p_A: np.ndarray, jac
 def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> gtsam.Pose3:
     """Camera pose ``W_T_C`` at ``eye`` looking at ``target``: +z (optical axis) toward the target, +x image
     right (perpendicular to ``up``), +y image down — the pinhole/OpenCV camera frame."""
-    e, g, u = (np.asarray(a, dtype=float) for a in (eye, target, up))
+    e, g, u = (V.array(a, name, (3,)) for a, name in ((eye, "eye"), (target, "target"), (up, "up")))
     z = g - e
     if np.linalg.norm(z) < 1e-12:
         raise MeasurementError("look_at: eye and target coincide; the viewing direction is undefined")
@@ -168,14 +170,60 @@ def adjoint(T: gtsam.Pose3) -> np.ndarray:
 
 def cov_body_to_world(W_T_B: gtsam.Pose3, cov_body: ArrayLike) -> np.ndarray:
     """Body-frame (right-perturbation) 6×6 covariance → world-frame (left) covariance."""
-    Ad = adjoint(W_T_B)
+    Ad = adjoint(V.pose(W_T_B, "W_T_B", quantity=None))
     return Ad @ _mat6(cov_body, "cov_body") @ Ad.T
 
 
 def cov_world_to_body(W_T_B: gtsam.Pose3, cov_world: ArrayLike) -> np.ndarray:
     """World-frame (left-perturbation) 6×6 covariance → body-frame (right) covariance."""
-    Ad_inv = adjoint(W_T_B.inverse())
+    Ad_inv = adjoint(V.pose(W_T_B, "W_T_B", quantity=None).inverse())
     return Ad_inv @ _mat6(cov_world, "cov_world") @ Ad_inv.T
+
+
+def cov_camera_to_body(C_T_O: gtsam.Pose3, cov_C: ArrayLike) -> np.ndarray:
+    """A pose covariance about the camera's axes → the library's body-frame covariance of ``C_T_O``.
+
+    ``cov_C`` is 6×6 in [θ; t] order (rotation first), the rotation error δθ and the position error δt of O
+    expressed along the axes of C (``R = Exp(δθ) R̂``, ``t = t̂ + δt``), as a detector reports it (e.g. a large
+    depth σ along the optical axis z).  To first order the body-frame right perturbation is
+    ``[ω; v] = [R̂ᵀ δθ; R̂ᵀ δt]``, so ``Σ_O = J Σ_C Jᵀ`` with ``J = diag(R̂ᵀ, R̂ᵀ)``.  C may be any parent frame.
+    """
+    R = rotation(V.pose(C_T_O, "C_T_O", quantity=None))
+    J = np.zeros((6, 6))
+    J[ROT, ROT] = J[TRANS, TRANS] = R.T
+    return J @ _mat6(cov_C, "cov_C") @ J.T
+
+
+def cov_body_to_camera(C_T_O: gtsam.Pose3, cov_body: ArrayLike) -> np.ndarray:
+    """The inverse of :func:`cov_camera_to_body`: body-frame [ω; v] → [θ; t] about the camera's axes."""
+    R = rotation(V.pose(C_T_O, "C_T_O", quantity=None))
+    J = np.zeros((6, 6))
+    J[ROT, ROT] = J[TRANS, TRANS] = R
+    return J @ _mat6(cov_body, "cov_body") @ J.T
+
+
+_ROS_ORDER = np.r_[3:6, 0:3]  # ROS [x, y, z, rot x, rot y, rot z] ↔ the library's [ω; v]
+
+
+def cov_from_ros(cov_ros: ArrayLike, parent_T_child: gtsam.Pose3 | None = None) -> np.ndarray:
+    """A ROS covariance (``geometry_msgs/PoseWithCovariance``: translation first, [v; θ]) in [ω; v] order.
+
+    ``cov_ros`` is 6×6 or the message's flat row-major 36 numbers.  ROS expresses it about the axes of the
+    header's (parent) frame; given the message's pose ``parent_T_child``, the result is also carried to the
+    library's body frame (:func:`cov_camera_to_body`); without it only the order changes."""
+    flat = V.array(cov_ros, "cov_ros", (-1,) if np.ndim(cov_ros) == 1 else (6, 6))
+    if flat.ndim == 1 and flat.size != 36:
+        raise MeasurementError(f"cov_ros: a flat ROS covariance has 36 entries (row-major 6×6), got {flat.size}")
+    cov = flat.reshape(6, 6)[np.ix_(_ROS_ORDER, _ROS_ORDER)]
+    return cov if parent_T_child is None else cov_camera_to_body(parent_T_child, cov)
+
+
+def cov_to_ros(cov_body: ArrayLike, parent_T_child: gtsam.Pose3 | None = None) -> np.ndarray:
+    """The inverse of :func:`cov_from_ros`: [ω; v] (body frame if ``parent_T_child`` is given) → ROS 6×6 [v; θ]."""
+    cov = _mat6(cov_body, "cov_body")
+    if parent_T_child is not None:
+        cov = cov_body_to_camera(parent_T_child, cov)
+    return cov[np.ix_(_ROS_ORDER, _ROS_ORDER)]
 
 
 def position_covariance_world(W_T_B: gtsam.Pose3, cov_body: ArrayLike) -> np.ndarray:
@@ -187,7 +235,7 @@ def position_covariance_world(W_T_B: gtsam.Pose3, cov_body: ArrayLike) -> np.nda
 def random_pose(rng: np.random.Generator, sigma_rot: float = np.pi, sigma_t: float = 1.0) -> gtsam.Pose3:
     """A random pose ``Exp(ξ)`` with ξ ~ N(0, diag(σ_rot², σ_t²)) (seeded)."""
     xi = np.concatenate([rng.normal(0.0, sigma_rot, 3), rng.normal(0.0, sigma_t, 3)])
-    return expmap(xi)
+    return gtsam.Pose3.Expmap(xi)
 
 
 def perturb(T: gtsam.Pose3, cov_body: ArrayLike, rng: np.random.Generator) -> gtsam.Pose3:
@@ -204,14 +252,17 @@ def rotation_angle(R: ArrayLike) -> float | np.ndarray:
 
 
 def _vec6(xi: ArrayLike, name: str) -> np.ndarray:
-    v = np.asarray(xi, dtype=float)
-    if v.shape != (6,):
-        raise MeasurementError(f"{name} must have shape (6,) ([ω; v]), got {v.shape}")
-    return v
+    return V.array(xi, name, (6,), writeable=True)
 
 
 def _mat6(M: ArrayLike, name: str) -> np.ndarray:
-    m = np.asarray(M, dtype=float)
-    if m.shape != (6, 6):
-        raise MeasurementError(f"{name} must be a 6×6 covariance in [ω; v] order, got shape {m.shape}")
-    return m
+    if np.shape(M) != (6, 6):
+        raise MeasurementError(f"{name} must be a 6×6 covariance in [ω; v] order, got shape {np.shape(M)}")
+    return V.array(M, name, (6, 6))
+
+
+def _points(p: np.ndarray, name: str) -> None:
+    """Shape check of the point helpers' (N, 3) input (hot path: no copy, no finiteness scan)."""
+    if np.ndim(p) != 2 or np.shape(p)[1] != 3:
+        raise MeasurementError(f"{name} must be an (N, 3) array of points, got shape {np.shape(p)}; "
+                               "pass a single point as p[None]")

@@ -43,28 +43,28 @@ class Quantity:
     too_small: str = ""
 
 
-_MM_HINT = "this looks like millimetres; convert with manipgraph.units.mm() (all interfaces are in metres)"
-_DEG_HINT = "this looks like degrees; convert with manipgraph.units.deg() (all interfaces are in radians)"
+MM_HINT = "this looks like millimetres; convert with manipgraph.units.mm() (all interfaces are in metres)"
+DEG_HINT = "this looks like degrees; convert with manipgraph.units.deg() (all interfaces are in radians)"
 _SIGMA_SMALL = ("no sensor resolves that; a σ is a standard deviation in SI units (a covariance holds σ², "
                 "not σ⁴) — check the units and that the variance was not squared twice")
 
-LOCAL_LENGTH = Quantity("a length in a sensor, gripper or object frame", "m", 1.0, _MM_HINT)
-SCENE_LENGTH = Quantity("a length in a camera or world frame", "m", 20.0, _MM_HINT)
-RANGE = Quantity("a proximity / ToF range", "m", 5.0, _MM_HINT)
-JOINT = Quantity("a joint position (radians, or metres for a prismatic joint)", "rad", 2.0 * np.pi, _DEG_HINT)
-ANGLE = Quantity("an angle", "rad", 2.0 * np.pi, _DEG_HINT)
+LOCAL_LENGTH = Quantity("a length in a sensor, gripper or object frame", "m", 1.0, MM_HINT)
+SCENE_LENGTH = Quantity("a length in a camera or world frame", "m", 20.0, MM_HINT)
+RANGE = Quantity("a proximity / ToF range", "m", 5.0, MM_HINT)
+JOINT = Quantity("a joint position (radians, or metres for a prismatic joint)", "rad", 2.0 * np.pi, DEG_HINT)
+ANGLE = Quantity("an angle", "rad", 2.0 * np.pi, DEG_HINT)
 POINT_SIGMA = Quantity("the σ of a contact, tactile or proximity point", "m", 0.05,
                        "no contact sensor is that uncertain — give σ in metres (e.g. manipgraph.units.mm(1))")
 POSE_SIGMA_T = Quantity("the translation σ of a pose measurement", "m", 2.0,
                         "that is metres-sized for a pose measurement — give σ in metres "
                         "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
 POSE_SIGMA_R = Quantity("the rotation σ of a pose measurement", "rad", np.pi,
-                        _DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", 1e-10,
+                        DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", 1e-10,
                         _SIGMA_SMALL)
 POINT_COV_SIGMA = Quantity("the σ of a measured position", "m", 2.0,
                            "that is metres-sized for a position measurement — give σ in metres "
                            "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
-JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", np.pi, _DEG_HINT)
+JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", np.pi, DEG_HINT)
 
 
 def array(value, name: str, shape: tuple[int, ...], *, error: type[ManipgraphError] = MeasurementError,
@@ -88,11 +88,13 @@ def array(value, name: str, shape: tuple[int, ...], *, error: type[ManipgraphErr
 def number(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
            quantity: Quantity | None = None, positive: bool = False) -> float:
     """A finite real ``float`` (not a bool, complex or string), > 0 when ``positive``, plausible as ``quantity``."""
-    if isinstance(value, (bool, np.bool_)) or not np.isscalar(value) and np.ndim(value) != 0:
-        raise error(f"{name}: expected a real number, got {value!r}")
-    v = float(_real(value, name, error))
+    real = isinstance(value, (int, float, np.integer, np.floating)) or (
+        isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf")
+    if not real or isinstance(value, (bool, np.bool_)):
+        raise error(f"{name}: expected a number, got {value!r}; pass a real float (SI units)")
+    v = float(value)
     if not np.isfinite(v) or (positive and v <= 0.0):
-        raise error(f"{name}: must be a finite number{' > 0' if positive else ''}, got {value!r}")
+        raise error(f"{name}: must be {'a finite number > 0' if positive else 'finite'}, got {value!r}")
     if quantity is not None:
         plausible(np.array([v]), name, quantity, error)
     return v
@@ -171,6 +173,8 @@ def pose(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
 
 def _real(value, name: str, error: type[ManipgraphError]) -> np.ndarray:
     """``value`` as a float64 array copy, refusing what float conversion would get wrong or raise on."""
+    if value is None:
+        raise error(f"{name}: expected real numbers, got None; pass the values (floats, SI units)")
     try:
         raw = np.array(value)
     except ValueError:  # numpy ≥ 1.24: a ragged nested sequence

@@ -113,13 +113,47 @@ def test_skew_is_cross_product(rng):
 
 
 def test_pose_rejects_bad_input():
-    with pytest.raises(MeasurementError, match=r"R of shape \(3, 3\)"):
+    with pytest.raises(MeasurementError, match=r"R: expected shape \(3, 3\)"):
         se3.pose(np.eye(4), np.zeros(3))
-    with pytest.raises(MeasurementError, match="not a rotation"):
+    with pytest.raises(MeasurementError, match="not orthonormal"):
         se3.pose(2 * np.eye(3), np.zeros(3))
     with pytest.raises(MeasurementError, match="NaN"):
         se3.pose(np.eye(3), [0.0, np.nan, 0.0])
     with pytest.raises(MeasurementError, match=r"cov_body must be a 6×6"):
         se3.cov_body_to_world(gtsam.Pose3(), np.eye(3))
-    with pytest.raises(MeasurementError, match=r"xi must have shape \(6,\)"):
+    with pytest.raises(MeasurementError, match=r"xi: expected shape \(6,\)"):
         se3.expmap(np.zeros(3))
+
+
+def test_ros_covariance_round_trip_and_order(rng):
+    """ROS [v; θ] about the parent's axes ↔ the library's body-frame [ω; v]: a pure reorder without a pose, an
+    exact round trip with one, and σ of the position along the parent's z lands on the body axis that points
+    along it."""
+    A = rng.normal(size=(6, 6))
+    cov_ros = A @ A.T
+    plain = se3.cov_from_ros(cov_ros.ravel())
+    assert np.allclose(plain[3:, 3:], cov_ros[:3, :3]) and np.allclose(plain[:3, :3], cov_ros[3:, 3:])
+    assert np.allclose(plain[:3, 3:], cov_ros[3:, :3])
+    T = se3.random_pose(rng)
+    assert np.allclose(se3.cov_to_ros(se3.cov_from_ros(cov_ros, T), T), cov_ros)
+    # depth σ along the camera's optical axis, object rotated 90° about x: body y axis points along camera −z
+    C_T_O = se3.pose(gtsam.Rot3.Rx(np.pi / 2).matrix(), [0.0, 0.0, 0.5])
+    body = se3.cov_camera_to_body(C_T_O, np.diag([1e-4] * 3 + [1e-6, 1e-6, 1e-2]))
+    assert np.isclose(body[4, 4], 1e-2) and np.isclose(body[5, 5], 1e-6)
+
+
+def test_camera_covariance_matches_sampled_perturbations(rng):
+    """Σ_body from :func:`se3.cov_camera_to_body` is the covariance of ``Log(T̂⁻¹ T)`` for T drawn about C's axes
+    (``R = Exp(δθ) R̂``, ``t = t̂ + δt``), to sampling error."""
+    C_T_O = se3.random_pose(rng, sigma_t=0.3)
+    cov_C = np.diag([1e-4, 4e-4, 1e-4, 1e-6, 1e-6, 1e-4])
+    draws = rng.multivariate_normal(np.zeros(6), cov_C, 20000)
+    R, t = se3.rotation(C_T_O), se3.translation(C_T_O)
+    xi = np.array([se3.local(C_T_O, se3.pose(gtsam.Rot3.Expmap(d[:3]).matrix() @ R, t + d[3:])) for d in draws])
+    assert np.allclose(np.cov(xi.T), se3.cov_camera_to_body(C_T_O, cov_C), atol=1e-5, rtol=0.05)  # ~3 sampling σ of a 4e-4 variance
+
+
+def test_expmap_refuses_a_rotation_vector_in_degrees():
+    with pytest.raises(MeasurementError, match=r"xi: rotation angle .*units\.deg"):
+        se3.expmap([0.0, 90.0, 0.0, 0.0, 0.0, 0.0])
+    assert np.allclose(se3.rotation(se3.expmap([0.0, np.pi / 2, 0, 0, 0, 0])), gtsam.Rot3.Ry(np.pi / 2).matrix())
