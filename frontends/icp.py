@@ -53,9 +53,14 @@ Pipeline
        observes them (the image pose) they come out as that factor says.
 
 Failures raise instead of returning a wrong pose: too few or invalid points,
-a cloud whose size says "millimetres" (:class:`MeasurementError`); no
-convergence (fitness below ``min_fitness``, too few inliers), or degenerate
-when ``require_full_rank`` (:class:`EstimationError`).
+a collinear cloud (its spread across the line within 2σ: a line of points
+cannot fix a pose, whatever the initial pose), a cloud whose size says
+"millimetres" (:class:`MeasurementError`); no convergence (fitness below
+``min_fitness``, too few inliers), an inconsistent fit (inlier RMSE above
+``max_rmse_ratio`` × σ: residuals of N(0, σ²) noise have an RMS of about σ,
+so a much larger one means the wrong model, a wrong σ or a local minimum —
+the cube cloud registered to the can model), or degenerate when
+``require_full_rank`` (:class:`EstimationError`).
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ import open3d as o3d
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
+from manipgraph import validate as V
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
 from manipgraph.factors.surface import Frames, SensorPoints
 from manipgraph.objects.model import ObjectModel, as_points
@@ -140,7 +146,8 @@ class PoseMeasurement:
 
     def as_detection(self) -> PoseDetection:
         """The same measurement as a camera :class:`PoseDetection` (for M = camera frame C)."""
-        return PoseDetection(C_T_O=self.M_T_O, covariance=self.covariance, stamp=self.stamp)
+        return PoseDetection(C_T_O=self.M_T_O, covariance=self.covariance, stamp=self.stamp,
+                             unobserved=self.unobserved)
 
 
 def model_cloud(model: ObjectModel, n_points: int, seed: int) -> o3d.geometry.PointCloud:
@@ -161,8 +168,8 @@ def validate_cloud(p_M: ArrayLike, model: ObjectModel, min_points: int, name: st
     or spans so many model sizes that it is almost surely in millimetres."""
     points = np.array(as_points(p_M, name))  # open3d needs a writeable copy
     if points.shape[0] < min_points:
-        raise MeasurementError(f"{name}: {points.shape[0]} point(s), registration needs at least {min_points}")
-    spread = float(np.max(np.ptp(p_M, axis=0)))
+        raise MeasurementError(f"{name}: {points.shape[0]} points, registration needs at least {min_points}")
+    spread = float(np.max(np.ptp(points, axis=0)))
     size = float(np.linalg.norm(model.extent))
     if spread > _UNIT_RATIO * size:
         raise MeasurementError(f"{name}: the cloud spans {spread:.4g} m, {spread / size:.0f}× the {model.name} model "
@@ -178,13 +185,15 @@ class IcpRegistration:
                  max_correspondence_distance: float = 0.01, max_iterations: int = 50,
                  median_factor: float | None = 3.0, n_model_points: int = 10000, seed: int = 0,
                  min_points: int = 10, min_fitness: float = 0.3, degeneracy_ratio: float = 1e-6,
-                 unobserved_sigma: float = 1.0, require_full_rank: bool = False, refine_iterations: int = 10):
+                 unobserved_sigma: float = 1.0, require_full_rank: bool = False, refine_iterations: int = 10,
+                 max_rmse_ratio: float = 3.0):
         if method not in ("point_to_plane", "point_to_point", "generalized"):
             raise ConfigError(f"method must be 'point_to_plane', 'point_to_point' or 'generalized', got {method!r}")
         _positive(max_correspondence_distance, "max_correspondence_distance")
         _positive(unobserved_sigma, "unobserved_sigma")
         if median_factor is not None:
             _positive(median_factor, "median_factor")
+        _positive(max_rmse_ratio, "max_rmse_ratio")
         if not (0.0 < degeneracy_ratio < 1.0):
             raise ConfigError(f"degeneracy_ratio must lie in (0, 1), got {degeneracy_ratio!r}")
         if not (0.0 <= min_fitness <= 1.0):
@@ -202,6 +211,7 @@ class IcpRegistration:
         self.unobserved_sigma = float(unobserved_sigma)
         self.require_full_rank = require_full_rank
         self.refine_iterations = int(refine_iterations)
+        self.max_rmse_ratio = float(max_rmse_ratio)
         self.length = characteristic_length(model)
         self.target = model_cloud(model, n_model_points, seed)
         self.sample_spacing = float(np.sqrt(model.mesh.area / n_model_points))
@@ -218,13 +228,12 @@ class IcpRegistration:
                  ) -> PoseMeasurement:
         """Pose of the model in frame M from points ``p_M`` (N, 3) with per-point noise ``sigma`` (metres)."""
         points = validate_cloud(p_M, self.model, self.min_points, "p_M")
-        _positive(sigma, "sigma", MeasurementError)
+        sigma = V.number(sigma, "sigma", positive=True)
         if sigma > self.max_correspondence_distance:
             raise MeasurementError(f"sigma {sigma} m exceeds max_correspondence_distance "
                                    f"{self.max_correspondence_distance} m; check units (metres)")
-        if not isinstance(M_T_O_init, gtsam.Pose3):
-            raise MeasurementError(f"M_T_O_init: expected a gtsam.Pose3, got {type(M_T_O_init).__name__}")
-        sigma = float(sigma)
+        V.pose(M_T_O_init, "M_T_O_init", quantity=None)
+        _not_collinear(points, sigma, "p_M")
         source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         O_T_M = self._icp(source, self.max_correspondence_distance, M_T_O_init.inverse().matrix()).transformation
         M_T_O = se3.from_matrix(O_T_M).inverse()
@@ -250,13 +259,20 @@ class IcpRegistration:
                 f"(min_fitness {self.min_fitness}), {int(inliers.sum())} inlier(s) (min_points {self.min_points}); "
                 "give a better initial pose (e.g. from FeatureMatcher) or a larger max_correspondence_distance, "
                 "and check that p_M is in metres")
+        rmse = float(np.sqrt(np.mean(residuals[inliers] ** 2)))
+        if rmse > self.max_rmse_ratio * sigma:
+            raise EstimationError(
+                f"ICP on {self.model.name}: inlier RMSE {rmse:.3g} m is {rmse / sigma:.1f}× the noise sigma "
+                f"{sigma:.3g} m (max_rmse_ratio {self.max_rmse_ratio:g}): the cloud does not fit the model at this "
+                "pose — check that the cloud shows this model and that sigma is the sensor's noise in metres "
+                "(a local minimum: start from FeatureMatcher)")
         covariance, ratio, unobserved = self._covariance(information)
         if self.require_full_rank and unobserved.shape[0]:
             raise EstimationError(f"ICP on {self.model.name}: {unobserved.shape[0]} unobserved direction(s) "
                                   f"{np.round(unobserved, 3).tolist()} ([ω; v], body frame); the data does not "
                                   "fix the pose (require_full_rank=True)")
         return PoseMeasurement(M_T_O=M_T_O, covariance=covariance, information=information,
-                               fitness=fitness, inlier_rmse=float(np.sqrt(np.mean(residuals[inliers] ** 2))),
+                               fitness=fitness, inlier_rmse=rmse,
                                n_inliers=int(inliers.sum()), eigenvalue_ratio=ratio, unobserved=unobserved,
                                stamp=stamp)
 
@@ -365,11 +381,22 @@ class IcpRegistration:
         return covariance, ratio, unobserved * signs[:, None]
 
 
+def _not_collinear(points: np.ndarray, sigma: float, name: str) -> None:
+    """Refuse a cloud whose points lie on one line within 2σ (RMS distance across the line's principal axis):
+    such a cloud leaves the rotation about the line and the slide along it unobserved on every model, so no
+    initial pose or threshold can fix it."""
+    centred = points - points.mean(axis=0)
+    across = np.linalg.svd(centred, compute_uv=False)[1] / np.sqrt(len(points))
+    if across < 2.0 * sigma:
+        raise MeasurementError(f"{name}: the {len(points)} points are collinear (rank-1 cloud: RMS spread across "
+                               f"the line {across:.2g} m < 2 sigma); a line of points cannot fix a pose — measure "
+                               "more of the surface (points spread in two directions)")
+
+
 def _truncated_cost(d: np.ndarray, threshold: float) -> float:
     """Σ min(dᵢ², τ²): the point-to-surface cost with outliers capped at the inlier threshold τ."""
     return float(np.sum(np.minimum(d ** 2, threshold ** 2)))
 
 
-def _positive(value: float, name: str, error: type = ConfigError) -> None:
-    if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value) and value > 0):
-        raise error(f"{name} must be a finite number > 0 (metres unless stated), got {value!r}")
+def _positive(value: float, name: str) -> None:
+    V.number(value, name, error=ConfigError, positive=True)

@@ -8,6 +8,11 @@ thesis uses on camera clouds of its calibration cubes and the pre-touch
 Rubik's cube thesis on pre-touch scans matched to reference models; it also
 initialises ICP.
 
+A cloud of fewer than ``min_points`` (default 100) points is refused: FPFH
+descriptors of a few dozen points are dominated by noise, and RANSAC then
+accepts a wrong pose whose handful of points happen to fit (15 points of the
+calibration cube gave one wrong hypothesis with millimetre confidence).
+
 Several RANSAC runs (seeded with ``o3d.utility.random.seed(seed + run)`` for
 reproducibility) give candidate poses.  Candidates that differ only by the
 model's symmetry (``ObjectModel.symmetry``: the 24 rotations of a cube, the
@@ -63,7 +68,7 @@ class FeatureMatcher:
     def __init__(self, model: ObjectModel, *, voxel_size: float | None = None, n_runs: int = 3,
                  ransac_iterations: int = 100000, confidence: float = 0.999, seed: int = 0,
                  rotation_tolerance: float = deg(10.0), translation_tolerance: float | None = None,
-                 n_model_points: int = 10000, mutual_filter: bool = False):
+                 n_model_points: int = 10000, mutual_filter: bool = False, min_points: int = 100):
         length = characteristic_length(model)
         self.voxel_size = float(voxel_size) if voxel_size is not None else length / 12.0
         if not (np.isfinite(self.voxel_size) and 0.0 < self.voxel_size < length):
@@ -71,7 +76,10 @@ class FeatureMatcher:
                               f"got {voxel_size!r}")
         if n_runs < 1 or ransac_iterations < 1 or not (0.0 < confidence < 1.0):
             raise ConfigError("n_runs and ransac_iterations must be ≥ 1 and confidence in (0, 1)")
+        if isinstance(min_points, bool) or not isinstance(min_points, (int, np.integer)) or min_points < 10:
+            raise ConfigError(f"min_points must be an int ≥ 10, got {min_points!r}")
         self.model = model
+        self.min_points = int(min_points)
         self.n_runs = int(n_runs)
         self.mutual_filter = mutual_filter
         self.seed = int(seed)
@@ -93,7 +101,7 @@ class FeatureMatcher:
         object for a scan).  Raises :class:`EstimationError` when no candidate
         survives ICP refinement.
         """
-        points = validate_cloud(p_M, self.model, self.icp.min_points, "p_M")
+        points = validate_cloud(p_M, self.model, self.min_points, "p_M")
         source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(self.voxel_size)
         if len(source.points) < 6:
             raise EstimationError(f"p_M: {len(source.points)} voxel(s) of {self.voxel_size:.3g} m after "

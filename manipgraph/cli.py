@@ -1,7 +1,13 @@
 """The ``manipgraph`` command line: a thin typer layer over library functions.
 
-Known errors (:class:`manipgraph.errors.ManipgraphError`) print as one line and
-exit with status 1; anything else is a bug and prints its traceback.
+The error path, one place for every command:
+
+* known errors (:class:`manipgraph.errors.ManipgraphError`) print as one line and exit with status 1;
+* usage errors (a mistyped option, a non-integer value, a missing argument) print click's usage message and
+  exit with its status (2) — typer raises its own vendored copies of click's exceptions, so both are caught;
+* an interrupt (Ctrl-C) prints ``interrupted: N trials saved; re-run to resume`` and exits with 130 (128 +
+  SIGINT, as a shell reports it), so ``manipgraph run … && next`` stops;
+* anything else is a bug and prints its traceback.
 """
 
 from __future__ import annotations
@@ -10,7 +16,7 @@ import sys
 
 import typer
 
-from manipgraph.errors import ManipgraphError
+from manipgraph.errors import Interrupted, ManipgraphError
 
 app = typer.Typer(
     name="manipgraph",
@@ -87,18 +93,32 @@ def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: 
 
 
 def main() -> None:
-    """Console entry point: one-line messages for known errors."""
+    """Console entry point: one-line messages for known errors, click's usage messages, exit 130 on interrupt."""
     try:
-        app(standalone_mode=False)
+        status = app(standalone_mode=False)  # typer returns 130 for a Ctrl-C it caught (an int, not an exception)
+    except Interrupted as exc:
+        typer.echo(str(exc), err=True)
+        sys.exit(130)
     except ManipgraphError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(1)
-    except typer.Abort:
+    except _CLICK_ERRORS as exc:  # usage errors carry their own message and exit code
+        exc.show()
+        sys.exit(exc.exit_code)
+    except typer.Abort:  # end of input at a prompt
         sys.exit(1)
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
+    if isinstance(status, int) and status:
+        if status == 130:
+            typer.echo("interrupted", err=True)
+        sys.exit(status)
 
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+
+def _click_errors() -> tuple[type[Exception], ...]:
+    """click's ClickException and typer's vendored copy of it (typer ≥ 0.16 raises the copy)."""
+    import click
+
+    vendored = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+    return (click.ClickException, vendored)
+
+
+_CLICK_ERRORS = _click_errors()

@@ -35,3 +35,9 @@ class FactorError(ManipgraphError, ValueError):
 
 class TrialError(ManipgraphError, RuntimeError):
     """Trials of a sweep raised; every other trial is on disk, so re-running the same sweep resumes it."""
+
+
+class Interrupted(ManipgraphError):
+    """The user interrupted a sweep (Ctrl-C / SIGINT); every finished trial is on disk, re-running resumes.
+
+    The CLI exits with status 130 (128 + SIGINT), as shells do, so ``run … && next`` stops."""

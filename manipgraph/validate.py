@@ -91,7 +91,9 @@ def number(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
     real = isinstance(value, (int, float, np.integer, np.floating)) or (
         isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf")
     if not real or isinstance(value, (bool, np.bool_)):
-        raise error(f"{name}: expected a number, got {value!r}; pass a real float (SI units)")
+        what = ("a boolean" if isinstance(value, (bool, np.bool_)) else "a complex number"
+                if isinstance(value, (complex, np.complexfloating)) else repr(value))
+        raise error(f"{name}: expected a number, got {what}; pass a real float (SI units)")
     v = float(value)
     if not np.isfinite(v) or (positive and v <= 0.0):
         raise error(f"{name}: must be {'a finite number > 0' if positive else 'finite'}, got {value!r}")
@@ -169,6 +171,19 @@ def pose(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
     if quantity is not None:
         plausible(M[:3, 3], f"{name}.translation", quantity, error)
     return value
+
+
+def points(value, name: str, *, error: type[ManipgraphError] = MeasurementError) -> np.ndarray:
+    """An (N, 3) float64 array of finite points (no copy when ``value`` already is one), never reshaped."""
+    arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else _real(value, name, error)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise error(f"{name} must be an (N, 3) array of points in metres, got shape {arr.shape}; "
+                    f"pass a single point as p[None] and reshape explicitly")
+    if not np.isfinite(arr.sum()) and not np.isfinite(arr).all():  # a finite sum: all finite; rows scanned on failure
+        rows = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
+        raise error(f"{name} has {rows.size} row(s) with NaN or inf (first rows {rows[:5].tolist()}); "
+                    f"drop or fix them before passing the points")
+    return arr
 
 
 def _real(value, name: str, error: type[ManipgraphError]) -> np.ndarray:

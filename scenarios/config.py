@@ -92,7 +92,9 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
 
 def build_config(config_cls: type[C], base: dict[str, Any] | None = None, overrides: Iterable[str] = ()) -> C:
     """Validate ``base`` (a plain dict of config values) with the ``--set`` overrides applied on top."""
-    data = _merge(dict(base or {}), parse_overrides(overrides))
+    nested = parse_overrides(overrides)
+    _refuse_booleans(config_cls, nested)
+    data = _merge(dict(base or {}), nested)
     try:
         return config_cls.model_validate(data)
     except ValidationError as exc:
@@ -102,6 +104,22 @@ def build_config(config_cls: type[C], base: dict[str, Any] | None = None, overri
             raise ConfigError(f"unknown config key '{key}' for {config_cls.__name__}; "
                               f"known keys: {', '.join(known_keys(config_cls))}") from None
         raise ConfigError(f"config key '{key}': {err['msg']} (got {err.get('input')!r})") from None
+
+
+def _refuse_booleans(config_cls: type[BaseModel], overrides: dict[str, Any], prefix: str = "") -> None:
+    """``--set key=true`` on a numeric field is a ConfigError: pydantic would read ``true`` as 1 (or 1.0)."""
+    for name, value in overrides.items():
+        field = config_cls.model_fields.get(name)
+        if field is None:
+            continue  # an unknown key: model_validate names it with the known keys
+        sub = field.annotation
+        if isinstance(sub, type) and issubclass(sub, BaseModel):
+            if isinstance(value, dict):
+                _refuse_booleans(sub, value, f"{prefix}{name}.")
+        elif isinstance(value, bool) and sub in (int, float):
+            kind = "an integer" if sub is int else "a number"
+            raise ConfigError(f"config key '{prefix}{name}': expected {kind}, got {str(value).lower()} (a boolean); "
+                              f"pass {kind}, e.g. --set {prefix}{name}={field.default!r}")
 
 
 def known_keys(config_cls: type[BaseModel], prefix: str = "") -> list[str]:

@@ -19,6 +19,17 @@ A trial that raises is not written; the other trials still run and are
 written, then the sweep raises :class:`TrialError` naming the first failed
 trial's index and seed (re-running resumes from everything on disk).
 
+Safety of the folder and the processes:
+
+* ``DIR/.lock`` is held (``flock``, released by the kernel even when the sweep is killed) for the whole
+  sweep: a second sweep into the same folder is a ConfigError instead of duplicate trials;
+* the folder is checked (its ``config.json`` and every line of ``trials.jsonl`` against this sweep's digest)
+  before ``config.json`` is written, so a refused run leaves the folder as it was;
+* Ctrl-C (SIGINT) stops the sweep: running trials are abandoned, the finished ones stay on disk, and
+  :class:`~manipgraph.errors.Interrupted` says how many (the CLI exits with 130);
+* pool workers ignore SIGINT (the parent decides) and exit on their own within a second when the parent
+  dies, even by SIGKILL (each watches its parent's pid), so no orphan keeps computing.
+
 Execution: ``workers=1`` runs in-process; otherwise a local process pool
 (``spawn`` start method: scripts need an ``if __name__ == "__main__":`` guard);
 ``scheduler=ADDRESS`` sends the same trials to a Dask distributed cluster, whose
@@ -27,9 +38,12 @@ own workers set the parallelism (``workers`` and ``scheduler`` together are a Co
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterable, Iterator
@@ -41,13 +55,15 @@ from pathlib import Path
 
 import numpy as np
 
-from manipgraph.errors import ConfigError, TrialError
+from manipgraph.errors import ConfigError, Interrupted, TrialError
 from manipgraph.scenarios import registry, report
 from manipgraph.scenarios.config import build_config, config_digest
 
 _THREAD_LIMITS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 CONFIG_FILE = "config.json"
 TRIALS_FILE = "trials.jsonl"
+LOCK_FILE = ".lock"
+_PARENT_POLL_S = 0.25  # how often a pool worker checks that its parent is alive
 
 
 @dataclass(frozen=True)
@@ -89,6 +105,8 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
     sc = registry.get(scenario)
     if int(trials) < 1:
         raise ConfigError(f"--trials must be ≥ 1, got {trials}")
+    if not 0 <= int(seed) < 2 ** 64:
+        raise ConfigError(f"--seed must be ≥ 0 and < 2^64 (a numpy SeedSequence entropy), got {seed}")
     if workers is not None and int(workers) < 1:
         raise ConfigError(f"--workers must be ≥ 1, got {workers}")
     if workers is not None and scheduler is not None:
@@ -96,33 +114,72 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
                           "trials; drop --workers (or drop --scheduler to run a local pool)")
     config = build_config(sc.config_cls, overrides=overrides)
     digest = config_digest(scenario, config, seed)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _claim_folder(out, scenario, config.model_dump(mode="json"), seed, digest)
-    done = _load_trials(out / TRIALS_FILE, digest)
-    pending = [i for i in range(int(trials)) if i not in done]
-    reused = int(trials) - len(pending)
-    config_data = config.model_dump(mode="json")
-    jobs = [(i, trial_seed(seed, i)) for i in pending]
-    show = sys.stderr.isatty() if progress is None else progress
-    failed: list[tuple[int, int, _Failure]] = []
-    with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
-        for index, s, outcome, wall in _execute(scenario, config_data, jobs, workers, scheduler):
-            bar.advance()
-            if isinstance(outcome, _Failure):
-                failed.append((index, s, outcome))
-                continue
-            line = json.dumps({"index": index, "seed": s, "digest": digest, "wall_s": round(wall, 4),
-                               "finished_at": round(time.time(), 3), "result": outcome}, separators=(",", ":"))
-            sink.write(line + "\n")
-            sink.flush()
-            os.fsync(sink.fileno())
-            done[index] = json.loads(line)
+    out = _folder(Path(out))
+    with _locked(out):
+        config_data = config.model_dump(mode="json")
+        _check_folder(out, scenario, config_data, seed, digest)
+        done = _load_trials(out / TRIALS_FILE, digest)
+        _write_config(out, scenario, config_data, seed, digest)  # only once the folder is accepted
+        pending = [i for i in range(int(trials)) if i not in done]
+        reused = int(trials) - len(pending)
+        jobs = [(i, trial_seed(seed, i)) for i in pending]
+        show = sys.stderr.isatty() if progress is None else progress
+        failed: list[tuple[int, int, _Failure]] = []
+        try:
+            with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
+                for index, s, outcome, wall in _execute(scenario, config_data, jobs, workers, scheduler):
+                    bar.advance()
+                    if isinstance(outcome, _Failure):
+                        failed.append((index, s, outcome))
+                        continue
+                    line = json.dumps({"index": index, "seed": s, "digest": digest, "wall_s": round(wall, 4),
+                                       "finished_at": round(time.time(), 3), "result": outcome},
+                                      separators=(",", ":"))
+                    sink.write(line + "\n")
+                    sink.flush()
+                    os.fsync(sink.fileno())
+                    done[index] = json.loads(line)
+        except KeyboardInterrupt:
+            raise Interrupted(f"interrupted: {len(done)} trials saved in {out / TRIALS_FILE}; re-run to resume") \
+                from None
     if failed:
         raise _trial_error(scenario, failed, len(done), out / TRIALS_FILE)
     records = [done[i] for i in range(int(trials))]
     summary, figures = report.write_report(sc, records, out)
     return SweepResult(out=out, summary=summary, figures=figures, computed=len(jobs), reused=reused)
+
+
+def _folder(out: Path) -> Path:
+    """``out`` created if needed; a file or an uncreatable path is a ConfigError naming ``--out``."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, not a folder; choose another --out (a folder, new or of this "
+                          "sweep)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot be created ({exc.strerror}); choose another --out") from None
+    return out
+
+
+@contextmanager
+def _locked(out: Path):
+    """Hold ``out/.lock`` exclusively for the sweep (the kernel drops it when the process dies)."""
+    with open(out / LOCK_FILE, "a+", encoding="utf-8") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise ConfigError(f"--out {out}: another sweep (pid {holder}) is writing to this folder; wait for it "
+                              "to finish or choose another --out") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _trial_error(scenario: str, failed: list[tuple[int, int, _Failure]], n_done: int, path: Path) -> TrialError:
@@ -149,16 +206,39 @@ def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], work
         for index, s in jobs:
             yield (index, s, *_timed(scenario, config_data, s))
         return
-    with ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"), initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    finished = False
+    try:
         with _single_threaded_children():  # the workers spawn on the first submits
             futures = {pool.submit(_timed, scenario, config_data, s): (index, s) for index, s in jobs}
-        try:
-            for fut in as_completed(futures):
-                index, s = futures[fut]
-                yield (index, s, *fut.result())
-        finally:
-            for fut in futures:
-                fut.cancel()
+        for fut in as_completed(futures):
+            index, s = futures[fut]
+            yield (index, s, *fut.result())
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:  # interrupted or abandoned: running trials are dropped, not waited for
+            workers_alive = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_alive:
+                proc.terminate()
+            for proc in workers_alive:
+                proc.join(timeout=5)
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Pool worker set-up: ignore SIGINT (the parent handles Ctrl-C and stops the pool) and exit as soon as the
+    parent is gone — a SIGKILLed parent cannot stop its pool, and orphaned workers would compute on."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 @contextmanager
@@ -213,23 +293,30 @@ def _timed(scenario: str, config_data: dict, seed: int) -> tuple[dict | _Failure
     return outcome, time.perf_counter() - t0
 
 
-def _claim_folder(out: Path, scenario: str, config_data: dict, seed: int, digest: str) -> None:
-    """Write ``config.json``, or check that the one already there describes the same sweep."""
+def _check_folder(out: Path, scenario: str, config_data: dict, seed: int, digest: str) -> None:
+    """Refuse a folder whose ``config.json`` describes another sweep (nothing is written)."""
     path = out / CONFIG_FILE
-    meta = {"scenario": scenario, "seed": int(seed), "digest": digest, "config": config_data}
-    if path.exists():
-        try:
-            old = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError:
-            raise ConfigError(f"{path}: not valid JSON; delete the folder or choose another --out") from None
-        if old.get("digest") != digest:
-            changed = sorted(k for k in set(config_data) | set(old.get("config", {}))
-                             if config_data.get(k) != old.get("config", {}).get(k))
-            what = ([f"scenario {old.get('scenario')!r}"] if old.get("scenario") != scenario else []) + \
-                   ([f"seed {old.get('seed')}"] if old.get("seed") != int(seed) else []) + changed
-            raise ConfigError(f"--out {out}: holds trials of a different sweep (differs in: {', '.join(what) or '?'}); "
-                              "re-run with the same --set/--seed to resume, or choose another --out")
+    if not path.exists():
         return
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError:
+        raise ConfigError(f"{path}: not valid JSON; delete the folder or choose another --out") from None
+    if old.get("digest") != digest:
+        changed = sorted(k for k in set(config_data) | set(old.get("config", {}))
+                         if config_data.get(k) != old.get("config", {}).get(k))
+        what = ([f"scenario {old.get('scenario')!r}"] if old.get("scenario") != scenario else []) + \
+               ([f"seed {old.get('seed')}"] if old.get("seed") != int(seed) else []) + changed
+        raise ConfigError(f"--out {out}: holds trials of a different sweep (differs in: {', '.join(what) or '?'}); "
+                          "re-run with the same --set/--seed to resume, or choose another --out")
+
+
+def _write_config(out: Path, scenario: str, config_data: dict, seed: int, digest: str) -> None:
+    """Write ``config.json`` (atomically) unless it is there already (then it describes this sweep)."""
+    path = out / CONFIG_FILE
+    if path.exists():
+        return
+    meta = {"scenario": scenario, "seed": int(seed), "digest": digest, "config": config_data}
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -50,6 +50,7 @@ from trimesh.graph import connected_components
 from trimesh.grouping import group_rows
 
 from manipgraph import kernels
+from manipgraph import validate as V
 from manipgraph.errors import ModelError
 from manipgraph.objects.model import ObjectModel, as_points, raycasting_scene
 from manipgraph.objects.symmetry import Symmetry
@@ -60,6 +61,7 @@ MAX_GRID_NODES = 20_000_000
 _UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
 _PLAUSIBLE = (2e-3, 2.0)  # largest extent of a manipulated object, metres
 _SIGN_RAYS = 3  # rays in the majority vote of the inside test
+_MIN_FILL = 1e-4  # volume / (largest extent)³ below which a closed mesh encloses nothing (a 1 mm plate of 5 cm: 0.02)
 
 
 class SdfGrid:
@@ -132,6 +134,11 @@ class MeshModel(ObjectModel):
                  resolution: float | None = None):
         if not mesh.is_watertight:
             raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with ObjectModel.from_mesh(..., repair=True)")
+        volume = abs(float(mesh.volume))
+        if volume < _MIN_FILL * float(np.max(mesh.extents)) ** 3:
+            raise ModelError(f"mesh {name!r} is watertight but encloses a volume of {volume:.3g} m³ (≈ zero): a flat, "
+                             "double-sided or self-cancelling surface has no inside, so its SDF sign is undefined; "
+                             "give a solid (closed, single-sided) mesh")
         spacing = DEFAULT_RESOLUTION if resolution is None else float(resolution)
         if not (np.isfinite(spacing) and 0.0 < spacing <= BAND):
             raise ModelError(f"resolution must be a grid spacing in metres in (0, {BAND}], got {resolution!r}")
@@ -147,19 +154,28 @@ class MeshModel(ObjectModel):
              resolution: float | None = None) -> MeshModel:
         if units not in _UNITS:
             raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), got {units!r}")
-        if not (np.isfinite(scale) and scale > 0.0):
-            raise ModelError(f"scale must be a positive finite factor, got {scale!r}")
+        scale = V.number(scale, "scale", error=ModelError, positive=True)
         if isinstance(source, trimesh.Trimesh):
-            raw, label = source, name or "mesh"
+            raw, label, where = source, name or "mesh", "mesh"
         else:
             path = Path(source)
             if not path.is_file():
                 raise ModelError(f"mesh file {str(path)!r} does not exist")
-            raw, label = trimesh.load(path, force="mesh", process=False), name or path.stem
+            label, where = name or path.stem, f"mesh file {str(path)!r}"
+            try:
+                raw = trimesh.load(path, force="mesh", process=False)
+            except Exception as exc:  # trimesh's loaders raise whatever their parser hits (IndexError, ValueError, …)
+                raise ModelError(f"{where} cannot be read as a mesh ({type(exc).__name__}: {exc}); check the file "
+                                 "and its format (the extension picks the parser)") from None
         if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
-            raise ModelError(f"mesh {label!r} has no faces")
+            raise ModelError(f"{where} has no faces (an empty or unparsable file); check the file and its format")
+        vertices = np.asarray(raw.vertices, dtype=float)
+        bad = np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))
+        if bad.size:
+            raise ModelError(f"{where}: {bad.size} vertex/vertices with NaN or inf coordinates (first {bad[:5].tolist()}); "
+                             "fix them in the file — repair=True cannot, it would drop the faces around them")
         # Geometry only: rebuilding from vertices and faces welds vertices split by texture seams.
-        mesh = trimesh.Trimesh(np.asarray(raw.vertices, dtype=float) * (_UNITS[units] * scale),
+        mesh = trimesh.Trimesh(vertices * (_UNITS[units] * scale),
                                np.asarray(raw.faces), process=True)
         _check_extent(mesh, units, scale, label)
         if not mesh.is_watertight:

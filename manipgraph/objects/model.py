@@ -15,7 +15,6 @@ Queries take (N, 3) arrays and refuse anything else (a single point is
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from functools import cached_property
 from pathlib import Path
@@ -25,6 +24,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import ArrayLike
 
+from manipgraph import validate as V
 from manipgraph.errors import MeasurementError
 from manipgraph.objects.symmetry import Symmetry
 
@@ -127,9 +127,7 @@ class ObjectModel(ABC):
         ``normal · (camera − p) > 0`` and the first mesh hit of the ray from the camera
         towards it lies within ``VISIBILITY_TOL`` of the point.
         """
-        c = np.asarray(camera_p_O, dtype=float)
-        if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise MeasurementError(f"camera_p_O must be a finite (3,) position in metres, got shape {c.shape}")
+        c = V.array(camera_p_O, "camera_p_O", (3,))
         p = as_points(points, "points")
         nrm = as_points(normals, "normals")
         if nrm.shape != p.shape:
@@ -177,17 +175,9 @@ class ObjectModel(ABC):
 
 
 def as_points(p: ArrayLike, name: str) -> np.ndarray:
-    """Validate an (N, 3) array of finite points (metres) and return it as float64 — never reshaped."""
-    arr = np.asarray(p, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise MeasurementError(f"{name} must be an (N, 3) array of points in metres, got shape {arr.shape}; "
-                               f"pass a single point as p[None] and reshape explicitly")
-    if not math.isfinite(arr.sum()) and not np.isfinite(arr).all():  # a finite sum: all finite; rows scanned on failure
-        bad = ~np.all(np.isfinite(arr), axis=1)
-        rows = np.flatnonzero(bad)
-        raise MeasurementError(f"{name} has {rows.size} row(s) with NaN or inf (first rows {rows[:5].tolist()}); "
-                               f"drop or fix them before querying the object model")
-    return arr
+    """Validate an (N, 3) array of finite real points (metres) and return it as float64 — never reshaped
+    (:func:`manipgraph.validate.points`)."""
+    return V.points(p, name)
 
 
 def raycasting_scene(mesh: trimesh.Trimesh) -> o3d.t.geometry.RaycastingScene:

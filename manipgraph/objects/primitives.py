@@ -19,12 +19,17 @@ import trimesh
 from numpy.typing import ArrayLike
 
 from manipgraph import kernels, se3
+from manipgraph import validate as V
 from manipgraph.errors import ModelError
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.symmetry import Symmetry
 
 _SECTIONS = 64  # tessellation of round meshes: chord error r·(1 − cos(π/64)) ≈ 1.2e-3·r
 _HIDDEN_TOL = 1e-9  # a union sample deeper than this inside another part is not on the surface
+#: A primitive dimension in metres: 0.1 mm (a thin wall) to 2 m.  57 µm is a 57 mm cube converted to metres twice.
+DIMENSION = V.Quantity("a dimension of a manipulated object", "m", 2.0, V.MM_HINT, 1e-4,
+                       "this looks like a value already in metres converted again with manipgraph.units.mm() — "
+                       "pass metres, converted once")
 
 
 class Primitive(ObjectModel):
@@ -40,8 +45,8 @@ class Box(Primitive):
     """Axis-aligned box of edge lengths ``size`` (scalar for a cube, or (3,)), metres."""
 
     def __init__(self, size: float | ArrayLike, name: str = "box", symmetry: Symmetry | None = None):
-        s = np.broadcast_to(np.asarray(size, dtype=float), (3,)).copy()
-        _positive(s, "size")
+        s = np.array(_dimensions(size=size) * 3 if np.ndim(size) == 0 else _dimensions(
+            **dict(zip(("size[0]", "size[1]", "size[2]"), V.array(size, "size", (3,), error=ModelError)))))
         super().__init__(name, symmetry)
         self.size = s
         self._half = s / 2.0
@@ -82,7 +87,7 @@ class Cylinder(Primitive):
     """Solid cylinder of ``radius`` and ``height`` (metres), axis z, centred."""
 
     def __init__(self, radius: float, height: float, name: str = "cylinder", symmetry: Symmetry | None = None):
-        _positive(np.array([radius, height]), "radius, height")
+        radius, height = _dimensions(radius=radius, height=height)
         super().__init__(name, symmetry)
         self.radius, self.height = float(radius), float(height)
 
@@ -116,7 +121,8 @@ class Tube(Primitive):
 
     def __init__(self, inner_radius: float, outer_radius: float, height: float, name: str = "tube",
                  symmetry: Symmetry | None = None):
-        _positive(np.array([inner_radius, outer_radius, height]), "inner_radius, outer_radius, height")
+        inner_radius, outer_radius, height = _dimensions(inner_radius=inner_radius, outer_radius=outer_radius,
+                                                         height=height)
         if inner_radius >= outer_radius:
             raise ModelError(f"Tube: inner_radius ({inner_radius}) must be smaller than outer_radius ({outer_radius})")
         super().__init__(name, symmetry)
@@ -160,7 +166,7 @@ class Sphere(Primitive):
     """Sphere of ``radius`` (metres) centred at the origin."""
 
     def __init__(self, radius: float, name: str = "sphere", symmetry: Symmetry | None = None):
-        _positive(np.array([radius]), "radius")
+        (radius,) = _dimensions(radius=radius)
         super().__init__(name, symmetry)
         self.radius = float(radius)
 
@@ -191,7 +197,7 @@ class Capsule(Primitive):
     """
 
     def __init__(self, radius: float, length: float, name: str = "capsule", symmetry: Symmetry | None = None):
-        _positive(np.array([radius, length]), "radius, length")
+        radius, length = _dimensions(radius=radius, length=length)
         super().__init__(name, symmetry)
         self.radius, self.length = float(radius), float(length)
 
@@ -372,9 +378,7 @@ def _shuffled(rng, points, normals):
     return p[order], nrm[order]
 
 
-def _positive(values: np.ndarray, name: str) -> None:
-    if not (np.all(np.isfinite(values)) and np.all(values > 0.0)):
-        raise ModelError(f"{name} must be finite and positive (metres), got {values.tolist()}")
-    if np.any(values > 2.0):
-        raise ModelError(f"{name} = {values.tolist()} m is implausibly large for a manipulated object; "
-                         f"dimensions are in metres (use manipgraph.units.mm to convert millimetres)")
+def _dimensions(**named) -> list[float]:
+    """The named dimensions as floats: real, finite, > 0 and plausible for a manipulated object
+    (:data:`DIMENSION`), else a :class:`ModelError` naming the dimension and the unit mistake."""
+    return [V.number(value, name, error=ModelError, positive=True, quantity=DIMENSION) for name, value in named.items()]

@@ -307,8 +307,10 @@ def test_visible_validates_each_argument():
 def test_primitive_with_non_si_dimension_is_refused():
     with pytest.raises(ModelError, match="metres"):
         Box(57.0)
-    with pytest.raises(ModelError, match="positive"):
+    with pytest.raises(ModelError, match="radius: must be a finite number > 0"):
         Cylinder(-0.01, 0.1)
+    with pytest.raises(ModelError, match=r"size: magnitude 5.7e-05 m is below .*converted again"):
+        Box(mm(0.057))
 
 
 # ---------------------------------------------------------------- catalogue

@@ -295,11 +295,11 @@ def _can():
 
 
 def _flat_mesh():
-    """A closed, watertight mesh of zero volume: a square's two triangles glued back to back."""
+    """A closed, watertight mesh of zero volume: a tetrahedron whose four vertices lie in one plane."""
     import trimesh
 
-    v = np.array([[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0], [0, 0.05, 0]], dtype=float)
-    f = np.array([[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]])
+    v = np.array([[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0], [0.02, 0.02, 0]], dtype=float)
+    f = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])
     return trimesh.Trimesh(v, f, process=False)
 
 
@@ -327,9 +327,9 @@ def object_faults() -> list[Fault]:
         return lambda: ObjectModel.from_mesh(source() if callable(source) else source, **{"units": "m", **kw})
 
     out = [
-        Fault("Box:57 µm", lambda: Box(57e-6), ModelError, (r"size", r"small", r"units")),
+        Fault("Box:57 µm", lambda: Box(57e-6), ModelError, (r"size", r"below", r"units\.mm")),
         Fault("Box:57 m", lambda: Box(57.0), ModelError, (r"size", r"units\.mm")),
-        Fault("Sphere:40 µm", lambda: Sphere(40e-6), ModelError, (r"radius", r"small")),
+        Fault("Sphere:40 µm", lambda: Sphere(40e-6), ModelError, (r"radius", r"below")),
         Fault("Cylinder:height 100 m", lambda: Cylinder(0.03, 100.0), ModelError, (r"height", r"units\.mm")),
         Fault("Tube:inner ≥ outer", lambda: Tube(0.02, 0.01, 0.05), ModelError, (r"inner_radius",)),
         Fault("Capsule:nan", lambda: Capsule(np.nan, 0.05), ModelError, (r"radius", r"finite")),
@@ -413,7 +413,7 @@ def _cube_icp():
 def _cube_in_can_cloud():
     """The calibration cube's visible faces, registered against the can model from near the truth."""
     p, n = _cube().surface_samples(800, 1)
-    top = p[n[:, 2] > 0.5] + [0.0, 0.0, 0.05 - 0.0125]  # the cube's top face on the can's cap
+    top = p[n[:, 2] > -0.5] + [0.0, 0.0, 0.05 - 0.0125]  # top and sides of the cube, its top on the can's cap
     return _can_icp().register(top, gtsam.Pose3(), 1e-4)
 
 
@@ -449,9 +449,9 @@ def frontend_faults() -> list[Fault]:
               1e-4), MeasurementError, (r"M_T_O_init", r"Pose3")),
         Fault("IcpRegistration.register:cube cloud on the can model", _cube_in_can_cloud, EstimationError,
               (r"inlier RMSE", r"noise|sigma", r"model|cloud")),
-        Fault("IcpRegistration.register:rank-1 cloud", _rank_one_cloud, EstimationError,
-              (r"rank|collinear|line", r"more of the surface|spread")),
-        Fault("FeatureMatcher.match:15 points", lambda: _matcher_on(15), EstimationError,
+        Fault("IcpRegistration.register:rank-1 cloud", _rank_one_cloud, MeasurementError,
+              (r"p_M", r"collinear", r"more of the surface")),
+        Fault("FeatureMatcher.match:15 points", lambda: _matcher_on(15), MeasurementError,
               (r"p_M", r"15", r"points")),
         Fault("IcpRegistration:max_correspondence_distance text", lambda: __import__(
             "manipgraph.frontends.icp", fromlist=["IcpRegistration"]).IcpRegistration(
@@ -516,7 +516,7 @@ def cli_faults(tmp: Path) -> list[Fault]:
         case("--set typo", [*base, "--set", "erors.tof_sigma=0.001"], 1, r"erors", r"known keys"),
         case("--set no =", [*base, "--set", "errors.tof_sigma"], 1, r"KEY=VALUE"),
         case("--set out of range", [*base, "--set", "errors.tof_sigma=5"], 1, r"errors\.tof_sigma", r"less than"),
-        case("--scheduler unreachable", [*base, "--scheduler", "tcp://127.0.0.1:9"], 1, r"--scheduler", r"connect"),
+        case("--scheduler unreachable", ["run", "rubiks", *tiny[2:], "--scheduler", "tcp://127.0.0.1:9"], 1, r"--scheduler", r"connect"),
         case("--bogus option", [*base, "--bogus"], 2, r"--bogus", r"no such option"),
         case("unknown scenario", ["run", "rubix"], 1, r"rubix", r"known scenarios"),
         case("unknown command", ["rn", "rubiks"], 2, r"rn", r"no such command"),
