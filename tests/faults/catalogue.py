@@ -321,10 +321,10 @@ def _mesh_file(text: str, suffix: str) -> Path:
 
 
 def object_faults() -> list[Fault]:
-    from manipgraph.objects import Box, Capsule, Cylinder, ObjectModel, Sphere, Tube
+    from manipgraph.objects import Box, Capsule, Cylinder, Sphere, Tube, from_mesh
 
     def load(source, **kw):
-        return lambda: ObjectModel.from_mesh(source() if callable(source) else source, **{"units": "m", **kw})
+        return lambda: from_mesh(source() if callable(source) else source, **{"units": "m", **kw})
 
     out = [
         Fault("Box:57 µm", lambda: Box(57e-6), ModelError, (r"size", r"below", r"units\.mm")),
