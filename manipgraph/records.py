@@ -49,7 +49,8 @@ def _unit_vectors(arr: np.ndarray, name: str) -> None:
         raise MeasurementError(f"{name}: zero-length direction at index {int(np.argmin(norms))}")
     if np.any(np.abs(norms - 1.0) > _UNIT_TOL):
         i = int(np.argmax(np.abs(norms - 1.0)))
-        raise MeasurementError(f"{name}: directions must be unit vectors (index {i} has norm {norms[i]:.6g}); normalise them first")
+        raise MeasurementError(f"{name}: directions must be unit vectors (index {i} has norm {norms[i]:.6g}); "
+                               "normalise them first")
 
 
 def _number(value, name: str) -> float:
@@ -139,7 +140,8 @@ class SilhouetteMask:
         m.setflags(write=False)
         K = _array(self.K, "K", (3, 3))
         if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
-            raise MeasurementError("K: expected pinhole intrinsics [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+            raise MeasurementError("K: expected pinhole intrinsics [[fx, s, cx], "
+                                   "[0, fy, cy], [0, 0, 1]] with fx, fy > 0")
         object.__setattr__(self, "mask", m)
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "stamp", _stamp(self.stamp))
@@ -232,13 +234,15 @@ class ProximityBeams:
         _unit_vectors(d, "direction_S")
         r = _array(self.range, "range", (o.shape[0],), V.RANGE)
         if np.any(r < 0.0):
-            raise MeasurementError(f"range: negative range at index {int(np.argmin(r))} ({r.min():.4g} m); ranges are ≥ 0 m")
+            raise MeasurementError(f"range: negative range at index {int(np.argmin(r))} ({r.min():.4g} m); "
+                                   "ranges are ≥ 0 m")
         max_range = _positive(self.max_range, "max_range", V.RANGE)
         returned = r < max_range if self.returned is None else _flags(self.returned, "returned")
         if returned.shape != r.shape:
             raise MeasurementError(f"returned: expected shape ({r.shape[0]},), got {returned.shape}")
         if np.any(r[returned] > max_range):
-            raise MeasurementError(f"range: a returned reading exceeds max_range {max_range} m; mark it returned=False or convert units")
+            raise MeasurementError(f"range: a returned reading exceeds max_range {max_range} m; "
+                                   "mark it returned=False or convert units")
         returned.setflags(write=False)
         for name, arr in (("origin_S", o), ("direction_S", d), ("range", r)):
             object.__setattr__(self, name, arr)

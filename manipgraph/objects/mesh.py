@@ -77,7 +77,8 @@ class SdfGrid:
         self.spacing = float(spacing)
         self.shape = np.array(np.shape(values))
         if self.shape.size != 3 or np.any(self.shape < 2):
-            raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, got shape {self.shape.tolist()}")
+            raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, "
+                             f"got shape {self.shape.tolist()}")
         self.values = np.ascontiguousarray(values, dtype=np.float32)
 
     @classmethod
@@ -133,7 +134,8 @@ class MeshModel(ObjectModel):
     def __init__(self, name: str, mesh: trimesh.Trimesh, symmetry: Symmetry | None = None,
                  resolution: float | None = None):
         if not mesh.is_watertight:
-            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with manipgraph.objects.from_mesh(..., repair=True)")
+            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; "
+                             "load it with manipgraph.objects.from_mesh(..., repair=True)")
         volume = abs(float(mesh.volume))
         if volume < _MIN_FILL * float(np.max(mesh.extents)) ** 3:
             raise ModelError(f"mesh {name!r} is watertight but encloses a volume of {volume:.3g} m³ (≈ zero): a flat, "
@@ -153,7 +155,8 @@ class MeshModel(ObjectModel):
              repair: bool = False, symmetry: Symmetry | None = None, scale: float = 1.0,
              resolution: float | None = None) -> MeshModel:
         if units not in _UNITS:
-            raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), got {units!r}")
+            raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), "
+                             f"got {units!r}")
         scale = V.number(scale, "scale", error=ModelError, positive=True)
         if isinstance(source, trimesh.Trimesh):
             raw, label, where = source, name or "mesh", "mesh"
@@ -172,7 +175,8 @@ class MeshModel(ObjectModel):
         vertices = np.asarray(raw.vertices, dtype=float)
         bad = np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))
         if bad.size:
-            raise ModelError(f"{where}: {bad.size} vertex/vertices with NaN or inf coordinates (first {bad[:5].tolist()}); "
+            raise ModelError(f"{where}: {bad.size} vertex/vertices with NaN or "
+                             f"inf coordinates (first {bad[:5].tolist()}); "
                              "fix them in the file — repair=True cannot, it would drop the faces around them")
         # Geometry only: rebuilding from vertices and faces welds vertices split by texture seams.
         mesh = trimesh.Trimesh(vertices * (_UNITS[units] * scale),
@@ -181,7 +185,8 @@ class MeshModel(ObjectModel):
         if not mesh.is_watertight:
             if not repair:
                 open_edges = len(group_rows(mesh.edges_sorted, require_count=1))
-                raise ModelError(f"mesh {label!r} is not watertight ({open_edges} open edges), so its inside is undefined; "
+                raise ModelError(f"mesh {label!r} is not watertight ({open_edges} open edges), "
+                                 "so its inside is undefined; "
                                  f"pass repair=True (fill holes, cap open boundary loops, fix normals) or fix the file")
             mesh = _repair(mesh, label)
         trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
@@ -273,7 +278,8 @@ def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) ->
     hint = (f"it looks like {words[fits[0]]}; pass units={fits[0]!r}" if fits
             else "check the file's units and pass units= and scale= accordingly")
     raise ModelError(f"mesh {name!r}: largest extent {largest:.4g} m after converting from units={units!r} "
-                     f"(scale {scale:g}) is implausible for a manipulated object (expected {lo * 1e3:g} mm to {hi:g} m); "
+                     f"(scale {scale:g}) is implausible for a manipulated object "
+                     f"(expected {lo * 1e3:g} mm to {hi:g} m); "
                      f"{hint}")
 
 

@@ -249,7 +249,8 @@ class Union(ObjectModel):
             elif isinstance(shape, Primitive):
                 flat.append((shape, O_T_part))
             else:
-                raise ModelError(f"Union parts[{i}] must be an analytic Primitive or Union, got {type(shape).__name__}; "
+                raise ModelError(f"Union parts[{i}] must be an analytic Primitive or Union, "
+                                 f"got {type(shape).__name__}; "
                                  f"mesh models cannot be combined analytically")
         if not flat:
             raise ModelError("Union needs at least one part")
