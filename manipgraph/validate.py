@@ -45,6 +45,10 @@ class Quantity:
 
 MM_HINT = "this looks like millimetres; convert with manipgraph.units.mm() (all interfaces are in metres)"
 DEG_HINT = "this looks like degrees; convert with manipgraph.units.deg() (all interfaces are in radians)"
+#: Smallest σ (m or rad) of a covariance: information above 1e26 next to any ordinary measurement (σ ~ 1 mm,
+#: information 1e6) puts the normal equations' condition number past 1/ε of double precision.  Noise-free
+#: simulations (σ ~ 1e-12) stay above it.
+SIGMA_FLOOR = 1e-13
 _SIGMA_SMALL = ("no sensor resolves that; a σ is a standard deviation in SI units (a covariance holds σ², "
                 "not σ⁴) — check the units and that the variance was not squared twice")
 
@@ -57,13 +61,13 @@ POINT_SIGMA = Quantity("the σ of a contact, tactile or proximity point", "m", 0
                        "no contact sensor is that uncertain — give σ in metres (e.g. manipgraph.units.mm(1))")
 POSE_SIGMA_T = Quantity("the translation σ of a pose measurement", "m", 2.0,
                         "that is metres-sized for a pose measurement — give σ in metres "
-                        "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
+                        "(e.g. manipgraph.units.mm(5))", SIGMA_FLOOR, _SIGMA_SMALL)
 POSE_SIGMA_R = Quantity("the rotation σ of a pose measurement", "rad", np.pi,
-                        DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", 1e-10,
+                        DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", SIGMA_FLOOR,
                         _SIGMA_SMALL)
 POINT_COV_SIGMA = Quantity("the σ of a measured position", "m", 2.0,
                            "that is metres-sized for a position measurement — give σ in metres "
-                           "(e.g. manipgraph.units.mm(5))", 1e-10, _SIGMA_SMALL)
+                           "(e.g. manipgraph.units.mm(5))", SIGMA_FLOOR, _SIGMA_SMALL)
 JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", np.pi, DEG_HINT)
 
 

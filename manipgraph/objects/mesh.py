@@ -136,7 +136,8 @@ class MeshModel(ObjectModel):
         if not mesh.is_watertight:
             raise ModelError(f"MeshModel {name!r} needs a watertight mesh; "
                              "load it with manipgraph.objects.from_mesh(..., repair=True)")
-        volume = abs(float(mesh.volume))
+        with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by the volume for the centre of mass
+            volume = abs(float(mesh.volume))
         if volume < _MIN_FILL * float(np.max(mesh.extents)) ** 3:
             raise ModelError(f"mesh {name!r} is watertight but encloses a volume of {volume:.3g} m³ (≈ zero): a flat, "
                              "double-sided or self-cancelling surface has no inside, so its SDF sign is undefined; "

@@ -16,7 +16,8 @@ wrong model, a rank-1 cloud, …).
 * ``silent`` — accepted (no error);
 * ``raw`` — an exception from underneath (numpy, pybind, trimesh, click, …) or a traceback from the CLI.
 
-``python -m tests.faults.catalogue`` prints the counts by outcome (and ``-v`` every case that is not clear).
+``python -m tests.faults.catalogue`` prints the counts by outcome, overall and per entry point (and ``-v`` every
+case that is not clear).
 """
 
 from __future__ import annotations
@@ -538,6 +539,11 @@ def main(argv: list[str]) -> None:
     counts = Counter(o.kind for _, o in outcomes)
     print(f"{len(faults)} cases: " + ", ".join(f"{k} {counts.get(k, 0)}" for k in ("clear", "handled", "silent",
                                                                                  "raw")))
+    groups: dict[str, Counter] = {}
+    for f, o in outcomes:
+        groups.setdefault(re.split(r"[.:]", f.id)[0], Counter())[o.kind] += 1
+    for name, c in groups.items():
+        print(f"  {name:24s} " + "  ".join(f"{k} {c.get(k, 0):3d}" for k in ("clear", "handled", "silent", "raw")))
     if "-v" in argv:
         for f, o in outcomes:
             if o.kind != "clear":
