@@ -190,7 +190,8 @@ class MeshModel(ObjectModel):
                                  "so its inside is undefined; "
                                  f"pass repair=True (fill holes, cap open boundary loops, fix normals) or fix the file")
             mesh = _repair(mesh, label)
-        trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
+        with np.errstate(invalid="ignore", divide="ignore"):  # a zero-volume mesh (refused next) divides by 0
+            trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
         return cls(label, mesh, symmetry=symmetry, resolution=resolution)
 
     @property
