@@ -373,10 +373,10 @@ def factor_faults() -> list[Fault]:
     keys = {"text": "x0", "negative": -1, "float": 1.5, "bool": True, "over 64 bits": 2 ** 70, "none": None}
     out = []
     for label, bad in keys.items():
-        out.append(Fault(f"vision_pose.C:{label}", lambda bad=bad: vision_pose(bad, X0, det), FactorError,
-                         (r"\bC\b", r"GTSAM key", r"symbol_shorthand")))
-        out.append(Fault(f"regrasp.X_next:{label}", lambda bad=bad: regrasp(X0, bad, sigmas=[1e-2] * 6),
-                         FactorError, (r"X_next", r"GTSAM key")))
+        out.append(Fault(f"vision_pose.C_key:{label}", lambda bad=bad: vision_pose(bad, X0, det), FactorError,
+                         (r"\bC_key\b", r"GTSAM key", r"symbol_shorthand")))
+        out.append(Fault(f"regrasp.X_next_key:{label}", lambda bad=bad: regrasp(X0, bad, sigmas=[1e-2] * 6),
+                         FactorError, (r"X_next_key", r"GTSAM key")))
         out.append(Fault(f"tactile_contact.X_key:{label}", lambda bad=bad: tactile_contact(
             G0, bad, contacts, _cube(), mount=gtsam.Pose3()), FactorError, (r"X_key", r"GTSAM key")))
     out += [
