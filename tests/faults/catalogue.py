@@ -464,6 +464,80 @@ def frontend_faults() -> list[Fault]:
     return out
 
 
+# --------------------------------------------------------------- estimators
+def _estimators() -> dict[str, Callable]:
+    from manipgraph.estimators import BatchSmoother, FilterBaseline, FixedLagTracker, IncrementalTracker
+
+    return {"BatchSmoother": lambda **kw: BatchSmoother(check_observability=False, **kw),
+            "IncrementalTracker": lambda **kw: IncrementalTracker(**kw),
+            "FixedLagTracker": lambda **kw: FixedLagTracker(10.0, **kw),
+            "FilterBaseline": lambda **kw: FilterBaseline("ekf", **kw)}
+
+
+def _two_steps(extra: list, stamps=(0.0, 1.0)):
+    from manipgraph.estimators import Step
+
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    prior = gtsam.PriorFactorPose3(X0, gtsam.Pose3(), noise)
+    between = gtsam.BetweenFactorPose3(X0, X1, se3.pose(t=[0.1, 0.0, 0.0]), noise)
+    return [Step([prior], {X0: gtsam.Pose3()}, stamp=stamps[0]),
+            Step([between, *extra], {X1: se3.pose(t=[0.12, 0.0, 0.0])}, stamp=stamps[1])]
+
+
+def _raising_factor():
+    from manipgraph.factors.base import custom_factor, noise_model
+
+    def evaluate(values, want_H):
+        raise KeyError("pad 3")
+
+    return custom_factor([X1], [6], noise_model(sigmas=[0.01]), evaluate, "user")
+
+
+def _run(make, steps):
+    est = make()
+    for step in steps:
+        est.update(step)
+
+
+def estimator_faults() -> list[Fault]:
+    from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
+
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    bad_factors = {
+        "unknown key": (lambda: gtsam.BetweenFactorPose3(X1, gtsam.symbol("x", 99), gtsam.Pose3(), noise),
+                        (r"x99", r"neither a variable")),
+        "NaN measurement": (lambda: gtsam.PriorFactorPose3(X1, gtsam.Pose3(gtsam.Rot3(), np.array([np.nan, 0, 0])),
+                                                           noise), (r"non-finite", r"NaN")),
+        "type disagreement": (lambda: gtsam.PriorFactorPose2(X1, gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 1)),
+                              (r"x1 holds a Pose3", r"Pose2", r"factor of the value's type")),
+        "user factor raises": (_raising_factor, (r"evaluation failed", r"KeyError")),
+    }
+    out = []
+    for name, make in _estimators().items():
+        for label, (factor, says) in bad_factors.items():
+            out.append(Fault(f"{name}.update:{label}", lambda make=make, factor=factor: _run(
+                lambda: make(on_bad_factor="raise"), _two_steps([factor()])), EstimationError,
+                (r"step 1", r"rejected", *says)))
+        out.append(Fault(f"{name}.update:a list", lambda make=make: make().update([]), EstimationError,
+                         (r"\.update", r"expected a manipgraph\.estimators\.Step")))
+        out.append(Fault(f"{name}:on_bad_factor typo", lambda make=make: make(on_bad_factor="ignore"), ConfigError,
+                         (r"on_bad_factor",)))
+        out.append(Fault(f"{name}.update:variable inserted twice", lambda make=make: _run(make, [
+            *_two_steps([])[:1], Step([], {X0: gtsam.Pose3()}, stamp=2.0)]), EstimationError,
+            (r"x0 was inserted before", r"only new variables")))
+    out += [
+        Fault("FixedLagTracker.update:older stamp", lambda: _run(lambda: FixedLagTracker(1.0),
+              _two_steps([], stamps=(5.0, 1.0))), MeasurementError, (r"stamp", r"older than")),
+        Fault("Step.values:text key", lambda: Step([], {"x0": gtsam.Pose3()}), EstimationError,
+              (r"Step\.values", r"key must be an int")),
+        Fault("Step.values:key over 64 bits", lambda: Step([], {2 ** 64: gtsam.Pose3()}), EstimationError,
+              (r"key 18446744073709551616", r"2\*\*64")),
+        Fault("BatchSmoother.solve:a list", lambda: BatchSmoother().solve([]), EstimationError,
+              (r"BatchSmoother\.solve", r"manipgraph\.Graph")),
+    ]
+    return out
+
+
 # ------------------------------------------------------------------------ CLI
 def _cli(*argv: str) -> tuple[int, str]:
     """(exit status, stderr) of ``manipgraph ARGV`` run in-process through the console entry point."""
@@ -527,7 +601,8 @@ def cli_faults(tmp: Path) -> list[Fault]:
 
 
 def all_faults(tmp: Path) -> list[Fault]:
-    return record_faults() + se3_faults() + object_faults() + factor_faults() + frontend_faults() + cli_faults(tmp)
+    return (record_faults() + se3_faults() + object_faults() + factor_faults() + frontend_faults()
+            + estimator_faults() + cli_faults(tmp))
 
 
 def main(argv: list[str]) -> None:
