@@ -70,8 +70,9 @@ class PoseDetection:
     """An object pose seen by a camera, ``C_T_O``, with a 6×6 body-frame covariance ([ω; v]).
 
     The covariance's σ must be plausible for a pose measurement (rotation ≤ π rad, translation ≤ 2 m, both
-    ≥ 1e-13, :data:`manipgraph.validate.SIGMA_FLOOR`) except along ``unobserved`` (k, 6) orthonormal rows in [ω; v]: directions deliberately given a weak
-    prior's huge variance (an ICP's unobserved directions, :class:`manipgraph.frontends.icp.PoseMeasurement`)."""
+    ≥ :data:`manipgraph.validate.SIGMA_FLOOR`) except along ``unobserved``: (k, 6) orthonormal rows in [ω; v],
+    directions deliberately given a weak prior's huge variance (the unobserved directions of an ICP
+    measurement, :class:`manipgraph.frontends.icp.PoseMeasurement`)."""
 
     C_T_O: gtsam.Pose3
     covariance: np.ndarray

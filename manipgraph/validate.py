@@ -56,7 +56,6 @@ LOCAL_LENGTH = Quantity("a length in a sensor, gripper or object frame", "m", 1.
 SCENE_LENGTH = Quantity("a length in a camera or world frame", "m", 20.0, MM_HINT)
 RANGE = Quantity("a proximity / ToF range", "m", 5.0, MM_HINT)
 JOINT = Quantity("a joint position (radians, or metres for a prismatic joint)", "rad", 2.0 * np.pi, DEG_HINT)
-ANGLE = Quantity("an angle", "rad", 2.0 * np.pi, DEG_HINT)
 POINT_SIGMA = Quantity("the σ of a contact, tactile or proximity point", "m", 0.05,
                        "no contact sensor is that uncertain — give σ in metres (e.g. manipgraph.units.mm(1))")
 POSE_SIGMA_T = Quantity("the translation σ of a pose measurement", "m", 2.0,
