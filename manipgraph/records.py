@@ -262,9 +262,8 @@ class PointCloud:
     stamp: float = 0.0
 
     def __post_init__(self):
-        p = _array(self.p_S, "p_S", (-1, 3))
+        p = _array(self.p_S, "p_S", (-1, 3), V.SCENE_LENGTH)
         _nonempty(p, "p_S")
-        _plausible_metres(p, "p_S", _MAX_SCENE_M)
         object.__setattr__(self, "p_S", p)
         object.__setattr__(self, "stamp", _stamp(self.stamp))
 

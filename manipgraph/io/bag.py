@@ -44,30 +44,29 @@ from typing import Literal
 import gtsam
 import numpy as np
 
+from manipgraph import se3
+from manipgraph import validate as V
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.io.rig import Rig
-from manipgraph.records import JointReading, PointCloud, PoseDetection, ProximityBeams, TactileDepthImage, _covariance
+from manipgraph.records import JointReading, PointCloud, PoseDetection, ProximityBeams, TactileDepthImage
 
 Format = Literal["ros2", "mcap", "ros1"]
 FORMATS: tuple[str, ...] = ("ros2", "mcap", "ros1")
 TF_TOPICS = ("/tf_static", "/tf")
 
-# (x, y, z, rx, ry, rz) → (rx, ry, rz, x, y, z)
-_ROS_TO_GTSAM = np.array([3, 4, 5, 0, 1, 2])
 _ENCODINGS = {"32FC1": np.dtype("<f4"), "64FC1": np.dtype("<f8")}
 _FIELD_TYPES = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
 
 
 def ros_to_gtsam_covariance(cov_ros) -> np.ndarray:
-    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz order) as GTSAM's 6×6 [ω; v] matrix."""
-    cov = np.asarray(cov_ros, dtype=float).reshape(6, 6)
-    return cov[np.ix_(_ROS_TO_GTSAM, _ROS_TO_GTSAM)]
+    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz order) as GTSAM's 6×6 [ω; v] matrix
+    (:func:`manipgraph.se3.cov_from_ros`, the order only)."""
+    return se3.cov_from_ros(cov_ros)
 
 
 def gtsam_to_ros_covariance(cov: np.ndarray) -> np.ndarray:
     """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order."""
-    back = np.argsort(_ROS_TO_GTSAM)
-    return np.asarray(cov, dtype=float)[np.ix_(back, back)].ravel()
+    return se3.cov_to_ros(cov).ravel()
 
 
 def stamp_seconds(stamp) -> float:
@@ -245,7 +244,7 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float):
     if kind in ("pad_pose", "ground_truth"):
         if kind == "pad_pose":
             pose = _pose_of(msg.pose.pose.position, msg.pose.pose.orientation)
-            cov = _covariance(ros_to_gtsam_covariance(msg.pose.covariance), "covariance", 6)
+            cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance), "covariance", 6)
         else:
             pose, cov = _pose_of(msg.pose.position, msg.pose.orientation), None
         if not np.all(np.isfinite(pose.matrix())):

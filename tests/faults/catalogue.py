@@ -101,6 +101,7 @@ VALID: dict[type, Callable[[], dict]] = {
     R.JointReading: lambda: {"names": ("j1", "j2"), "q": [0.1, -0.2], "sigma": [1e-3, 1e-3]},
     R.Plane: lambda: {"n_W": [0.0, 0.0, 1.0], "offset": 0.1},
     R.TouchedCentroid: lambda: {"p_W": [0.3, 0.0, 0.1], "covariance": _spd(3, 1e-3)},
+    R.PointCloud: lambda: {"p_S": [[0.0, 0.0, 0.5], [0.01, 0.0, 0.5]]},
 }
 
 ARRAY_FIELDS = [(R.PoseDetection, "covariance"), (R.CentroidObservation, "p_C"), (R.CentroidObservation, "covariance"),
@@ -108,7 +109,7 @@ ARRAY_FIELDS = [(R.PoseDetection, "covariance"), (R.CentroidObservation, "p_C"),
                 (R.TactileDepthImage, "depth"), (R.TactilePatch, "p_S"), (R.ProximityBeams, "origin_S"),
                 (R.ProximityBeams, "direction_S"), (R.ProximityBeams, "range"), (R.JointReading, "q"),
                 (R.JointReading, "sigma"), (R.Plane, "n_W"), (R.TouchedCentroid, "p_W"),
-                (R.TouchedCentroid, "covariance")]
+                (R.TouchedCentroid, "covariance"), (R.PointCloud, "p_S")]
 
 
 def _nan(a):
@@ -201,6 +202,8 @@ def record_faults() -> list[Fault]:
               (_field("p_S"), *mm)),
         Fault("TouchedCentroid.p_W:mm", _record(R.TouchedCentroid, p_W=[300.0, 0, 100.0]), MeasurementError,
               (_field("p_W"), *mm)),
+        Fault("PointCloud.p_S:mm", _record(R.PointCloud, p_S=[[0.0, 0.0, 500.0]]), MeasurementError,
+              (_field("p_S"), *mm)),
         Fault("ProximityBeams.range:mm", _record(R.ProximityBeams, range=[50.0, 80.0], max_range=100.0),
               MeasurementError, (r"range", *mm)),
         Fault("TactileDepthImage.depth:mm", _record(R.TactileDepthImage, depth=np.full((4, 5), 0.1)),

@@ -25,7 +25,7 @@ def _write(path, fmt="ros2", *, cloud_scale=1.0, tf=True, stamps=(0.5, 1.0), rng
     rng = rng or np.random.default_rng(0)
     W_T_cam, cam_T_O = se3.random_pose(rng, 1.0, 0.5), se3.random_pose(rng, 1.0, 0.5)
     A = rng.normal(size=(6, 6))
-    cov = A @ A.T + np.eye(6)
+    cov = (A @ A.T + np.eye(6)) * 1e-4  # σ of a few cm and rad: a plausible detection (records refuse metres)
     points = rng.uniform(-0.5, 0.5, (50, 3)) + [0, 0, 1.0]
     with bag.BagWriter(path, fmt) as w:
         if tf:
