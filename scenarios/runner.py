@@ -139,9 +139,9 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
                     sink.flush()
                     os.fsync(sink.fileno())
                     done[index] = json.loads(line)
-        except KeyboardInterrupt:
-            raise Interrupted(f"interrupted: {len(done)} trials saved in {out / TRIALS_FILE}; re-run to resume") \
-                from None
+        except KeyboardInterrupt:  # saved = complete lines (the file was cleaned on load; a cut last line is not)
+            saved = (out / TRIALS_FILE).read_text(encoding="utf-8").count("\n")
+            raise Interrupted(f"interrupted: {saved} trials saved in {out / TRIALS_FILE}; re-run to resume") from None
     if failed:
         raise _trial_error(scenario, failed, len(done), out / TRIALS_FILE)
     records = [done[i] for i in range(int(trials))]

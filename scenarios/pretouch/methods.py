@@ -32,7 +32,6 @@ from manipgraph.errors import EstimationError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.factors import proximity_range, vision_pose
 from manipgraph.graph import Graph
-from manipgraph.records import PoseDetection
 from manipgraph.scenarios.pretouch.config import PretouchConfig
 from manipgraph.scenarios.pretouch.world import ObjectWorld, model
 from manipgraph.sim.scans import Rectangle, Scan
@@ -109,7 +108,7 @@ class ScanGraph:
         graph.insert(G(0), gtsam.Pose3(), meaning="scanning arm frame (the table frame W)")
         graph.add(gtsam.PriorFactorPose3(C(0), w.W_T_C_nominal,
                                          gtsam.noiseModel.Gaussian.Covariance(miscalibration_covariance(self.config))))
-        graph.add(vision_pose(C(0), X(0), PoseDetection(w.kinect_pose.M_T_O, w.kinect_pose.covariance)))
+        graph.add(vision_pose(C(0), X(0), w.kinect_pose.as_detection()))  # its unobserved directions kept
         graph.add(gtsam.PriorFactorPose3(G(0), gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(
             np.array([2.0 * g.arm_sigma] * 3 + [g.arm_sigma] * 3))))
         return graph
