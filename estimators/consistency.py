@@ -31,9 +31,10 @@ from manipgraph.estimators.observability import translate
 from manipgraph.graph import Graph
 
 
-def pose_error(estimate: gtsam.Pose3, truth: gtsam.Pose3) -> np.ndarray:
-    """``ξ = Log(T̂⁻¹ T)``: the true pose as a right perturbation of the estimate ([ω; v])."""
-    return se3.local(estimate, truth)
+def pose_error(T_true: gtsam.Pose3, T_est: gtsam.Pose3) -> np.ndarray:
+    """``ξ = Log(T̂⁻¹ T)``: the true pose as a right perturbation of the estimate ([ω; v]), the error whose
+    covariance is the estimate's marginal.  Arguments in the order of :mod:`manipgraph.metrics`: truth first."""
+    return se3.local(T_est, T_true)
 
 
 def nees(error: np.ndarray, covariance: np.ndarray) -> float:
@@ -41,7 +42,8 @@ def nees(error: np.ndarray, covariance: np.ndarray) -> float:
     e = np.asarray(error, dtype=float)
     P = np.asarray(covariance, dtype=float)
     if P.shape != (e.size, e.size):
-        raise MeasurementError(f"covariance: expected shape ({e.size}, {e.size}) for an error of length {e.size}, got {P.shape}")
+        raise MeasurementError(f"covariance: expected shape ({e.size}, {e.size}) for an error of length {e.size}, "
+                               f"got {P.shape}")
     try:
         L = np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
@@ -80,7 +82,8 @@ def efficiency_bounds(covariance: np.ndarray, n_trials: int, confidence: float =
 
 
 def crlb(graph: Graph, truth: gtsam.Values, keys: Sequence[int] | None = None) -> dict[int, np.ndarray]:
-    """Cramér–Rao bound of each of ``keys`` (default: all): the marginal covariance of ``graph`` linearised at ``truth``."""
+    """Cramér–Rao bound of each of ``keys`` (default: all): the marginal covariance of ``graph`` linearised at
+    ``truth``."""
     keys = graph.keys() if keys is None else list(keys)
     try:
         marginals = gtsam.Marginals(graph.linearize(truth), truth)

@@ -100,7 +100,8 @@ class Estimate:
     def pose(self, key: int) -> gtsam.Pose3:
         self._check(key)
         if self._kinds[key] != "Pose3":
-            raise EstimationError(f"{key_name(key)} is a {self._kinds[key]}, not a pose; use estimate.value({key_name(key)})")
+            raise EstimationError(f"{key_name(key)} is a {self._kinds[key]}, not a pose; "
+                                  f"use estimate.value({key_name(key)})")
         return self._value(key)
 
     def covariance(self, key: int) -> np.ndarray:
@@ -150,7 +151,8 @@ class Estimate:
 
     def _check(self, key: int | None) -> None:
         if not self._fresh():
-            raise EstimationError("this estimate is stale: its estimator has been updated since; call estimator.estimate() again")
+            raise EstimationError("this estimate is stale: its estimator has been updated since; "
+                                  "call estimator.estimate() again")
         if key is not None and key not in self._keys:
             raise EstimationError(f"{key_name(key)} is not a variable of this estimate (unknown or marginalised out)")
 

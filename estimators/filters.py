@@ -53,7 +53,8 @@ UKF_ALPHA, UKF_BETA, UKF_KAPPA = 1e-2, 2.0, 0.0
 class FilterBaseline:
     """Error-state EKF (``kind="ekf"``) or UKF (``"ukf"``) over the current step's variables."""
 
-    def __init__(self, kind: Literal["ekf", "ukf"] = "ekf", *, persistent: Sequence[int] = (), new_sigma_scale: float = 1.0,
+    def __init__(self, kind: Literal["ekf", "ukf"] = "ekf", *, persistent: Sequence[int] = (),
+                 new_sigma_scale: float = 1.0,
                  on_bad_factor: BadFactorPolicy = "reject"):
         if kind not in ("ekf", "ukf"):
             raise ConfigError(f"kind: must be 'ekf' or 'ukf', got {kind!r}")

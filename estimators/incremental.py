@@ -127,8 +127,8 @@ def _threshold_pair(value) -> np.ndarray:
     except (TypeError, ValueError):
         t = np.full(3, np.nan)
     if t.ndim > 1 or t.size not in (1, 2) or not np.all(np.isfinite(t) & (t >= 0)):
-        raise ConfigError(f"relinearize_threshold: must be a value ≥ 0 or a (rotation rad, translation m) pair of them, "
-                          f"got {value!r}")
+        raise ConfigError("relinearize_threshold: must be a value ≥ 0 or a (rotation rad, translation m) pair "
+                          f"of them, got {value!r}")
     return np.broadcast_to(t.ravel(), (2,))
 
 
@@ -159,9 +159,11 @@ class IncrementalTracker:
         one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
         (threshold 0: every clique) picks up."""
         threshold = _threshold_pair(relinearize_threshold)
-        if not (isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):
+        sigma_ok = isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma)
+        if not (sigma_ok and relinearize_sigma >= 0):
             raise ConfigError(f"relinearize_sigma: must be a number ≥ 0, got {relinearize_sigma!r}")
-        for name, skip in (("relinearize_skip", relinearize_skip), ("python_relinearize_skip", python_relinearize_skip)):
+        skips = (("relinearize_skip", relinearize_skip), ("python_relinearize_skip", python_relinearize_skip))
+        for name, skip in skips:
             if isinstance(skip, bool) or not (isinstance(skip, int) and skip >= 1):
                 raise ConfigError(f"{name}: must be an int ≥ 1, got {skip!r}")
         if linearize_python not in ("tracker", "isam2"):
@@ -179,7 +181,8 @@ class IncrementalTracker:
         self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order
         self._next_id = 0
         self._by_key: dict[int, set[int]] = {}  # key → ids of the held linearised Python factors on it
-        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple, np.ndarray]] = {}  # relinearised, for the next update
+        # relinearised factors, swapped in at the next update
+        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple, np.ndarray]] = {}
         self._drops: set[int] = set()  # failed to relinearise: removed with the next update
         self._marked: set[int] = set()  # keys iSAM2 marked since the last relinearisation check
         self._initial = gtsam.Values()  # initial value of every inserted variable

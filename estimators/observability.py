@@ -71,7 +71,8 @@ class Unobserved:
 
     @property
     def message(self) -> str:
-        names = " and ".join(self.labels) if len(self.labels) <= 2 else ", ".join(self.labels[:-1]) + " and " + self.labels[-1]
+        labels = self.labels
+        names = " and ".join(labels) if len(labels) <= 2 else ", ".join(labels[:-1]) + " and " + labels[-1]
         verb = "is" if len(self.labels) == 1 else "are"
         shared = (" (jointly with the variables it is measured against: only relative measurements fix them, "
                   "a gauge freedom)") if self.joint else ""
@@ -184,7 +185,10 @@ def _conditional_information(linear: gtsam.GaussianFactorGraph, reg: dict[int, n
 def describe(U: np.ndarray, kind: str) -> tuple[str, ...]:
     """Human names for the subspace spanned by the orthonormal columns of ``U``."""
     dim, k = U.shape
-    names = POSE_DIRECTIONS if kind == "Pose3" else POSE_DIRECTIONS[:3] if kind == "Rot3" else tuple(f"component {i}" for i in range(dim))
+    if kind == "Pose3":
+        names = POSE_DIRECTIONS
+    else:
+        names = POSE_DIRECTIONS[:3] if kind == "Rot3" else tuple(f"component {i}" for i in range(dim))
     inside = np.sum(U ** 2, axis=1)  # ‖Uᵀ eᵢ‖²
     named = [i for i in range(dim) if inside[i] > _AXIS]
     labels = [names[i] for i in named]
@@ -209,7 +213,9 @@ def translate(exc: BaseException, context: str) -> EstimationError:
     """GTSAM's RuntimeError as an EstimationError naming the variable (never the bare GTSAM text)."""
     key = indeterminate_key(exc)
     if key is not None:
-        return EstimationError(f"{context}: the problem is under-constrained near {key_name(key)} — some of its directions "
-                               "are not observed; add a measurement or a prior on it (BatchSmoother(on_unobserved='prior') "
+        return EstimationError(f"{context}: the problem is under-constrained near {key_name(key)} — some of its "
+                               "directions are not observed; add a measurement or a prior on it "
+                               "(BatchSmoother(on_unobserved='prior') "
                                "adds a weak one and names the directions)")
-    return EstimationError(f"{context}: GTSAM failed: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}")
+    first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return EstimationError(f"{context}: GTSAM failed: {first_line}")

@@ -104,7 +104,7 @@ def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, ord
               "orientations_kept": sum(v.detection is not None for v in cube_views)}
     for k in range(len(order) + 1):
         W_T_C, cov = graph.solve({i: touches[i] for i in order[:k]})
-        xi = pose_error(W_T_C, scene.W_T_C)
+        xi = pose_error(scene.W_T_C, W_T_C)
         record["offset_m"].append(mean_offset(W_T_C, centers_C, scene.centers_W))
         record["nees"].append(nees(xi, cov))
         record["rotation_error_rad"].append(float(np.linalg.norm(xi[:3])))

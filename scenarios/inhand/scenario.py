@@ -40,7 +40,7 @@ def run_trial(config: InHandConfig, seed: int) -> dict:
                "position_error_symmetric_m": position_error(sym, G_T_O),
                "rotation_error_symmetric_rad": rotation_error(sym, G_T_O)}
         if cov is not None:
-            row["nees"] = nees(pose_error(G_T_O, sym), cov)  # against the equivalent the estimate converged to
+            row["nees"] = nees(pose_error(sym, G_T_O), cov)  # against the equivalent the estimate converged to
             row["start"] = int(start)
         return row
 

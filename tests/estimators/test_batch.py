@@ -25,7 +25,7 @@ def monte_carlo(n_trials: int, n_steps: int):
         pb = tracking_problem(n_steps, DESIGN_SEED, noise_seed=trial, contacts_per_finger=3, tof_beams=0)
         graph = pb.graph()
         est = BatchSmoother(check_observability=False).solve(graph)
-        e = np.stack([pose_error(est.pose(k), pb.truth.atPose3(k)) for k in pb.object_keys])
+        e = np.stack([pose_error(pb.truth.atPose3(k), est.pose(k)) for k in pb.object_keys])
         errors.append(e)
         joint_nees.append(nees(e.ravel(), est.joint_covariance(pb.object_keys)))
         bounds.append(np.stack([c for c in crlb(graph, pb.truth, pb.object_keys).values()]))
@@ -75,7 +75,7 @@ def test_methods_agree_with_lm_on_a_clean_problem(method):
 
 def _object_errors(est, pb):
     """RMSE of the object poses: (rotation rad, translation m)."""
-    e = np.stack([pose_error(est.pose(k), pb.truth.atPose3(k)) for k in pb.object_keys])
+    e = np.stack([pose_error(pb.truth.atPose3(k), est.pose(k)) for k in pb.object_keys])
     return np.array([rmse(e[:, se3.ROT]), rmse(e[:, se3.TRANS])])
 
 

@@ -51,4 +51,4 @@ def test_crlb_of_two_priors_is_their_fused_covariance():
 def test_pose_error_is_the_right_perturbation_of_the_estimate():
     T = se3.expmap([0.1, 0.2, -0.1, 0.3, 0.0, 1.0])
     xi = np.array([0.01, -0.02, 0.03, 0.001, 0.002, -0.003])
-    assert np.allclose(pose_error(T, se3.retract(T, xi)), xi)
+    assert np.allclose(pose_error(se3.retract(T, xi), T), xi)

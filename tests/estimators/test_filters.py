@@ -41,7 +41,7 @@ def test_smoother_beats_the_filters_on_the_whole_trajectory():
         pb = tracking_problem(10, 8, noise_seed=trial, **GAUSSIAN)
         ests = {"ekf": run("ekf", pb), "ukf": run("ukf", pb), "batch": BatchSmoother(**CONVERGED).solve(pb.graph())}
         for name, est in ests.items():
-            err[name] += [pose_error(est.pose(k), pb.truth.atPose3(k)) for k in pb.object_keys[:-1]]
+            err[name] += [pose_error(pb.truth.atPose3(k), est.pose(k)) for k in pb.object_keys[:-1]]
     smooth = rmse(np.array(err["batch"])[:, 3:])
     assert rmse(np.array(err["ekf"])[:, 3:]) > 1.1 * smooth
     assert rmse(np.array(err["ukf"])[:, 3:]) > 1.1 * smooth
