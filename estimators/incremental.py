@@ -152,7 +152,8 @@ class IncrementalTracker:
         check that waits 10 updates gathers them into one step that costs ×4 a plain one).
         ``relinearize_sigma`` / ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact
         Gauss–Newton (then :meth:`refine` converges to the batch solution; with the defaults it ends within
-        ~0.01 σ of it, the wildfire threshold's partial back-substitution).  ``partial_relinearization_check`` (default on) looks for
+        a small fraction of σ of it, the wildfire threshold's partial back-substitution; docs/estimators.md).
+        ``partial_relinearization_check`` (default on) looks for
         variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
         (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
         every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
@@ -349,8 +350,8 @@ class IncrementalTracker:
             point = points.of(h.factor.keys)
             linear, reason = Admission.linearize(h.factor, point)
             if reason is None:
-                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys),
-                                  linear.jacobian()[0])
+                at = tuple(points.value(k) for k in h.factor.keys)
+                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), at, linear.jacobian()[0])
             else:
                 self._swaps.pop(i, None)
                 self._drops.add(i)
@@ -377,7 +378,8 @@ class IncrementalTracker:
             if not found:
                 raise translate(exc, f"iSAM2 update at step {self._step}") from None
             self.unobserved += found
-            priors = [Factor("weak_prior", weak_prior(u.key, all_kinds[u.key], value_at(theta, u.key, all_kinds[u.key])))
+            priors = [Factor("weak_prior", weak_prior(u.key, all_kinds[u.key],
+                                                      value_at(theta, u.key, all_kinds[u.key])))
                       for u in found]
             return accepted + [_Held(f, f.factor) for f in priors]
         theta = self._current_point(new_values)

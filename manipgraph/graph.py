@@ -87,7 +87,8 @@ def check_value(key: int, value: Any) -> Value:
     if arr.ndim != 1 or arr.size == 0:
         raise MeasurementError(f"{key_name(key)}: a vector value must be 1-D and non-empty, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise MeasurementError(f"{key_name(key)}: initial vector contains NaN or inf at index {int(np.argmin(np.isfinite(arr)))}")
+        bad = int(np.argmin(np.isfinite(arr)))
+        raise MeasurementError(f"{key_name(key)}: initial vector contains NaN or inf at index {bad}")
     return arr
 
 
@@ -190,7 +191,8 @@ class Graph:
         """Initial value of a new variable (a key is inserted once; use :meth:`update` to change it)."""
         key = check_key(key)
         if self._values.exists(key):
-            raise EstimationError(f"{key_name(key)} already has an initial value; use graph.update({key_name(key)}, …) to change it")
+            raise EstimationError(f"{key_name(key)} already has an initial value; "
+                                  f"use graph.update({key_name(key)}, …) to change it")
         value = check_value(key, value)
         self._values.insert(key, value)
         self._kinds[key] = value_kind(value)
@@ -204,7 +206,8 @@ class Graph:
             raise EstimationError(f"{key_name(key)} has no initial value to update; insert it first")
         value = check_value(key, value)
         if value_kind(value) != self._kinds[key]:
-            raise MeasurementError(f"{key_name(key)} holds a {self._kinds[key]}; cannot update it with a {value_kind(value)}")
+            raise MeasurementError(f"{key_name(key)} holds a {self._kinds[key]}; "
+                                   f"cannot update it with a {value_kind(value)}")
         self._values.update(key, value)
 
     def add_step(self, step: Step) -> None:
