@@ -5,7 +5,7 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-DEBS    := libusb-1.0-0 libgl1 libegl1
+DEBS    := libusb-1.0-0 libgl1 libegl1 chromium
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT     ?= bench.json
 

@@ -71,6 +71,27 @@ def demo(
     _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
 
 
+@app.command()
+def view(
+    path: str = typer.Argument(..., help="a recording written by `run --record` (DIR/trial_<i>.rrd)"),
+    port: int = typer.Option(None, "--port", help="HTTP port of the viewer page (default: a free port)"),
+    open_browser: bool = typer.Option(False, "--open", help="also open the page in this machine's browser"),
+) -> None:
+    """Serve the recording PATH in rerun's web viewer on localhost and print its URL; Ctrl-C stops it.
+
+    Example: manipgraph view runs/rubiks-demo/trial_0.rrd
+    """
+    from manipgraph.io.recording import serve
+
+    with serve(path, web_port=port) as viewer:
+        typer.echo(f"viewer: {viewer.url}  (Ctrl-C stops it)")
+        if open_browser:
+            import webbrowser
+
+            webbrowser.open(viewer.url)
+        viewer.wait()
+
+
 def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,
            scheduler: str | None) -> None:
     from manipgraph.console import console

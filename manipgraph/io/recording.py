@@ -1,0 +1,466 @@
+"""Time-scrubbable 3-D recordings of a trial or a tracked sequence, written with rerun and viewed in a browser.
+
+A :class:`Recording` writes one ``.rrd`` file (the rerun SDK's log format,
+https://rerun.io) while a trial runs: object meshes at the true and the
+estimated pose with the estimate's 3σ position ellipsoid, gripper and sensor
+frames, camera frusta with their depth image or mask, point sets (contacts,
+tactile patches, clouds), proximity beams coloured by what the estimator made
+of them, scalar time series (errors, NEES, χ²) and text events (regrasp,
+rejection, rebuild).  Everything is logged on the ``step`` timeline (one tick
+per manipulation step), and on a ``stamp`` timeline (seconds) where the
+caller gives stamps, so the viewer's time slider scrubs through the sequence.
+
+:class:`NullRecording` has the same methods and does nothing: code logs
+unconditionally and a run without ``--record`` pays one no-op call per
+logged item.
+
+:func:`serve` hosts rerun's own web viewer (bundled in the ``rerun-sdk``
+wheel, so it works offline) for a recording on localhost.
+
+Entity layout (what a reader of the file finds):
+
+* ``world/<name>`` — a pose (``Transform3D``) for objects, frames and cameras;
+  ``world/<name>/mesh`` (static ``Mesh3D``), ``world/<name>/sigma3``
+  (``Ellipsoids3D`` in the object frame), ``world/<name>/image`` (``Pinhole``,
+  ``DepthImage`` / ``SegmentationImage``); ``world/<name>`` for points and beams;
+* ``plots/<name>`` — ``Scalars``; ``events`` — ``TextLog``.
+
+A name must not lie under a posed name (it would inherit that pose); names are
+``/``-separated, e.g. ``graph_online/cube``.
+
+``rerun`` is imported only when a :class:`Recording` is created or a viewer
+served, so ``import manipgraph`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import socket
+import subprocess
+import tempfile
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike
+
+from manipgraph import se3
+from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.objects.model import ObjectModel, as_points
+from manipgraph.records import ProximityBeams
+
+APPLICATION_ID = "manipgraph"
+GREY = (160, 160, 160, 255)  # the true pose
+BLUE = (40, 110, 230, 255)  # an estimate, unless the caller colours it
+#: proximity beam kinds and their colours: a return used by the estimator, a no-return beam used as free space,
+#: a no-return beam left out, a return left out (gated / rejected)
+BEAM_COLORS = {"hit": (40, 200, 80, 255), "free": (60, 140, 255, 255), "none": (230, 60, 60, 255),
+               "rejected": (250, 170, 0, 255)}
+SIGMA = 3.0  # the position ellipsoid's radius in standard deviations
+_ELLIPSOID_COLOR = (250, 200, 40, 255)
+
+
+def _rerun():
+    import rerun
+
+    return rerun
+
+
+def _name(name: str) -> str:
+    if not isinstance(name, str) or not name.strip("/") or name != name.strip("/ "):
+        raise ConfigError(f"recording entity name {name!r}: give a non-empty '/'-separated name such as "
+                          "'graph_online/cube' (no leading or trailing '/' or blanks)")
+    return name
+
+
+def _matrix(value: ArrayLike, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise MeasurementError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise MeasurementError(f"{name}: contains NaN or inf")
+    return arr
+
+
+def _image(value: ArrayLike, name: str, shape: tuple[int, int]) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.shape != tuple(shape):
+        raise MeasurementError(f"{name}: expected an image of shape {tuple(shape)} (rows, columns), got {arr.shape}")
+    return arr
+
+
+def _rgba(color: Sequence[int], n: int) -> np.ndarray:
+    return np.tile(np.asarray(color, dtype=np.uint8), (n, 1))
+
+
+def position_ellipsoid(cov_body: ArrayLike, sigma: float = SIGMA) -> tuple[np.ndarray, np.ndarray]:
+    """Half-axes and orientation (quaternion x, y, z, w) in the body frame of the ``sigma``-σ ellipsoid of a pose's
+    position, from its 6×6 body-frame covariance ([ω; v], right perturbation: the v block is in body axes)."""
+    cov = _matrix(cov_body, "covariance", (6, 6))[se3.TRANS, se3.TRANS]
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    if w[0] <= 0.0:
+        raise MeasurementError(f"covariance: position block not positive definite (eigenvalues {w.tolist()})")
+    if np.linalg.det(V) < 0.0:
+        V[:, 0] = -V[:, 0]
+    q = gtsam.Rot3(V).toQuaternion()
+    return sigma * np.sqrt(w), np.array([q.x(), q.y(), q.z(), q.w()])
+
+
+class _Rows:
+    """Rows of one archetype at one entity, buffered until the recording sends them as columns."""
+
+    def __init__(self, archetype):
+        self.archetype = archetype
+        self.steps: list[int] = []
+        self.stamps: list[float | None] = []
+        self.counts: list[int] = []  # instances per row
+        self.fields: dict[str, list] = {}
+
+    def clear(self) -> None:
+        self.steps, self.stamps, self.counts = [], [], []
+        self.fields = {k: [] for k in self.fields}
+
+
+class Recording:
+    """A rerun recording written to ``path`` (see the module docstring for the layout).
+
+    Time-varying data is buffered per entity and sent to the file as columns (``send_columns``) when
+    :data:`FLUSH_ROWS` rows have gathered and at :meth:`close`: one archetype per row through
+    ``RecordingStream.log`` costs about a millisecond of Python, which would add a sizeable fraction to a
+    trial; the columnar path costs a few microseconds per row.  Meshes, frame axes and camera
+    intrinsics are logged once, as static data; images are logged as they come.
+
+    ``plots`` names the groups of scalars shown in their own time-series view (``scalar("error/x", …)`` is in
+    group ``error``); without it every scalar shares one view.  Use as a context manager, or call
+    :meth:`close`: the file is complete only after it.
+    """
+
+    FLUSH_ROWS = 20_000
+
+    def __init__(self, path: str | Path, *, name: str = "trial", plots: Sequence[str] = ()):
+        rr = _rerun()
+        self._rr = rr
+        self.path = Path(path)
+        if self.path.suffix != ".rrd":
+            raise ConfigError(f"recording path {self.path}: must end in .rrd (rerun's file format)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._rec = rr.RecordingStream(APPLICATION_ID)
+        self._rec.set_log_time_enabled(False)
+        self._rec.set_log_tick_enabled(False)
+        self._rec.save(self.path, default_blueprint=_blueprint(rr, [_name(p) for p in plots]))
+        self._rec.send_recording_name(name)
+        self._rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._static: set[str] = set()
+        self._rows: dict[tuple[str, str], _Rows] = {}
+        self._buffered = 0
+        self._step, self._stamp = 0, None
+        self._open = True
+
+    # ---------------------------------------------------------------- time
+    def step(self, index: int, t: float | None = None) -> None:
+        """Everything logged from now on belongs to step ``index`` (and to stamp ``t`` seconds, if given)."""
+        self._step, self._stamp = int(index), None if t is None else float(t)
+        self._rec.set_time("step", sequence=self._step)
+        if t is not None:
+            self._rec.set_time("stamp", duration=self._stamp)
+
+    # ---------------------------------------------------------------- geometry
+    def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
+                    color: Sequence[int] = BLUE) -> None:
+        """``model``'s mesh at ``W_T_O``; with ``covariance`` (6×6 body frame) its 3σ position ellipsoid."""
+        path = f"world/{_name(name)}"
+        if path not in self._static:
+            mesh = model.mesh
+            self._rec.log(f"{path}/mesh", self._rr.Mesh3D(
+                vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
+                triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
+                vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color), static=True)
+            self._static.add(path)
+        self._pose(path, W_T_O)
+        if covariance is not None:
+            half, quat = position_ellipsoid(covariance)
+            self._buffer(f"{path}/sigma3", self._rr.Ellipsoids3D, 1, half_sizes=half[None], quaternions=quat[None],
+                         colors=_rgba(_ELLIPSOID_COLOR, 1), line_radii=np.full(1, 0.0003))
+
+    def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
+        """A coordinate frame (gripper, sensor) drawn as its axes, ``axis_length`` metres long."""
+        path = f"world/{_name(name)}"
+        if path not in self._static:
+            self._rec.log(path, self._rr.TransformAxes3D(float(axis_length)), static=True)
+            self._static.add(path)
+        self._pose(path, W_T_F)
+
+    def camera(self, name: str, W_T_C: gtsam.Pose3, K: ArrayLike, shape: tuple[int, int],
+               depth: ArrayLike | None = None, mask: ArrayLike | None = None) -> None:
+        """A pinhole camera (OpenCV axes: x right, y down, z forward) of intrinsics ``K`` and image ``shape``
+        (rows, columns) at ``W_T_C``, with its depth image (metres) or its object mask."""
+        path = f"world/{_name(name)}"
+        rows, cols = (int(s) for s in shape)
+        if path not in self._static:
+            self._rec.log(f"{path}/image", self._rr.Pinhole(image_from_camera=_matrix(K, "K", (3, 3)),
+                                                            resolution=[cols, rows]), static=True)
+            self._static.add(path)
+        self._pose(path, W_T_C)
+        if depth is not None:
+            self._rec.log(f"{path}/image", self._rr.DepthImage(
+                np.asarray(_image(depth, "depth", (rows, cols)), dtype=np.float32), meter=1.0))
+        if mask is not None:
+            self._rec.log(f"{path}/image", self._rr.SegmentationImage(
+                np.asarray(_image(mask, "mask", (rows, cols)), dtype=np.uint8)))
+
+    def points(self, name: str, p_W: ArrayLike, colors: ArrayLike | None = None, radius: float = 0.001) -> None:
+        """Points in the world frame (contacts, tactile patch points, a depth cloud); ``colors`` RGBA per point."""
+        p = as_points(p_W, "p_W")
+        rgba = _rgba(BLUE, len(p)) if colors is None else _matrix(colors, "colors", (len(p), 4)).astype(np.uint8)
+        self._buffer(f"world/{_name(name)}", self._rr.Points3D, len(p), positions=p, colors=rgba,
+                     radii=np.full(len(p), float(radius)))
+
+    def beams(self, name: str, origins_W: ArrayLike, ends_W: ArrayLike, kinds: Sequence[str]) -> None:
+        """Line segments from ``origins_W`` to ``ends_W``, coloured by kind (a key of :data:`BEAM_COLORS`)."""
+        o, e = as_points(origins_W, "origins_W"), as_points(ends_W, "ends_W")
+        if len(kinds) != len(o) or len(e) != len(o):
+            raise MeasurementError(f"beams {name!r}: {len(o)} origins, {len(e)} ends and {len(kinds)} kinds; "
+                                   "give one of each per beam")
+        unknown = set(kinds) - set(BEAM_COLORS)
+        if unknown:
+            raise ConfigError(f"beams {name!r}: unknown kind(s) {sorted(unknown)}; known: {', '.join(BEAM_COLORS)}")
+        self._buffer(f"world/{_name(name)}", self._rr.LineStrips3D, len(o), strips=np.stack([o, e], axis=1),
+                     colors=np.array([BEAM_COLORS[k] for k in kinds], dtype=np.uint8).reshape(-1, 4),
+                     radii=np.full(len(o), 0.0004))
+
+    def proximity(self, name: str, W_T_S: gtsam.Pose3, beams: ProximityBeams,
+                  used: ArrayLike | None = None) -> None:
+        """A proximity / ToF reading from a sensor at ``W_T_S``: a returned beam ends at its range, one without a
+        return at ``max_range``; ``used`` (per beam; default all) says which ones the estimator kept."""
+        keep = np.ones(len(beams.range), dtype=bool) if used is None else np.asarray(used, dtype=bool)
+        if keep.shape != beams.range.shape:
+            raise MeasurementError(f"used: expected shape {beams.range.shape} (one flag per beam), got {keep.shape}")
+        length = np.where(beams.returned, beams.range, beams.max_range)
+        origins = se3.transform_points(W_T_S, beams.origin_S)
+        ends = se3.transform_points(W_T_S, beams.origin_S + length[:, None] * beams.direction_S)
+        kinds = np.where(beams.returned, np.where(keep, "hit", "rejected"), np.where(keep, "free", "none"))
+        self.beams(name, origins, ends, kinds.tolist())
+
+    # ---------------------------------------------------------------- plots and events
+    def scalar(self, name: str, value: float) -> None:
+        """One sample of the time series ``plots/<name>``."""
+        self._buffer(f"plots/{_name(name)}", self._rr.Scalars, 1, scalars=np.array([float(value)]))
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        """A text entry in the event log (regrasp, rejection, rebuild, failure)."""
+        self._buffer("events", self._rr.TextLog, 1, text=[str(text)], level=[str(level)])
+
+    # ---------------------------------------------------------------- file
+    def flush(self) -> None:
+        """Send every buffered row to the file."""
+        rr = self._rr
+        for (path, _), rows in self._rows.items():
+            if not rows.steps:
+                continue
+            indexes = [rr.TimeColumn("step", sequence=rows.steps)]
+            if all(s is not None for s in rows.stamps):
+                indexes.append(rr.TimeColumn("stamp", duration=rows.stamps))
+            fields = {k: np.concatenate(v) if isinstance(v[0], np.ndarray) else [x for batch in v for x in batch]
+                      for k, v in rows.fields.items()}
+            columns = rows.archetype.columns(**fields).partition(rows.counts)
+            self._rec.send_columns(path, indexes=indexes, columns=columns)
+            rows.clear()
+        self._buffered = 0
+
+    def close(self) -> None:
+        """Send everything to the file and close it (idempotent)."""
+        if self._open:
+            self.flush()
+            self._rec.flush()
+            self._rec.disconnect()
+            self._open = False
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+    def _pose(self, path: str, W_T_X: gtsam.Pose3) -> None:
+        M = W_T_X.matrix()
+        self._buffer(path, self._rr.Transform3D, 1, translation=M[None, :3, 3], mat3x3=M[None, :3, :3])
+
+    def _buffer(self, path: str, archetype, count: int, **fields) -> None:
+        """One row of ``archetype`` at ``path`` and the current step: ``count`` instances, each field's value an
+        array (or list) of ``count`` entries; a field must be given on every row of its entity."""
+        rows = self._rows.get((path, archetype.__name__))
+        if rows is None:
+            rows = self._rows[(path, archetype.__name__)] = _Rows(archetype)
+        rows.steps.append(self._step)
+        rows.stamps.append(self._stamp)
+        rows.counts.append(int(count))
+        for k, v in fields.items():
+            rows.fields.setdefault(k, []).append(v)
+        self._buffered += 1
+        if self._buffered >= self.FLUSH_ROWS:
+            self.flush()
+
+
+class NullRecording:
+    """The recording that is off: every method of :class:`Recording`, doing nothing."""
+
+    path = None
+
+    def step(self, index: int, t: float | None = None) -> None:
+        pass
+
+    def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
+                    color: Sequence[int] = BLUE) -> None:
+        pass
+
+    def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
+        pass
+
+    def camera(self, name: str, W_T_C: gtsam.Pose3, K: ArrayLike, shape: tuple[int, int],
+               depth: ArrayLike | None = None, mask: ArrayLike | None = None) -> None:
+        pass
+
+    def points(self, name: str, p_W: ArrayLike, colors: ArrayLike | None = None, radius: float = 0.001) -> None:
+        pass
+
+    def beams(self, name: str, origins_W: ArrayLike, ends_W: ArrayLike, kinds: Sequence[str]) -> None:
+        pass
+
+    def proximity(self, name: str, W_T_S: gtsam.Pose3, beams: ProximityBeams,
+                  used: ArrayLike | None = None) -> None:
+        pass
+
+    def scalar(self, name: str, value: float) -> None:
+        pass
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> NullRecording:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        return False
+
+
+NULL = NullRecording()
+
+
+def _blueprint(rr, plots: list[str]):
+    """The default layout: the 3-D scene beside the time series and the event log; the time panel open."""
+    rrb = rr.blueprint
+    series = [rrb.TimeSeriesView(origin=f"plots/{p}", name=p) for p in plots] or [
+        rrb.TimeSeriesView(origin="plots", name="plots")]
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Spatial3DView(origin="world", name="scene"),
+                       rrb.Vertical(*series, rrb.TextLogView(origin="events", name="events")),
+                       column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="expanded"))
+
+
+# -------------------------------------------------------------------------------------------------- viewing
+@dataclass
+class Viewer:
+    """A running web viewer (a child process); :meth:`close` stops it."""
+
+    url: str
+    process: subprocess.Popen
+    log: IO[bytes]  # the viewer's own output
+
+    def wait(self) -> None:
+        """Block until the viewer exits or the user presses Ctrl-C."""
+        try:
+            self.process.wait()
+        except KeyboardInterrupt:
+            pass
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.log.close()
+
+    def __enter__(self) -> Viewer:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+
+def viewer_binary() -> Path:
+    """The rerun viewer executable shipped in the ``rerun-sdk`` wheel (it also serves the web viewer)."""
+    spec = importlib.util.find_spec("rerun_cli")
+    binary = Path(next(iter(spec.submodule_search_locations))) / "rerun" if spec else None
+    if binary is None or not binary.is_file():
+        raise ConfigError("the rerun viewer binary is missing: install rerun-sdk (pip install rerun-sdk)")
+    return binary
+
+
+def serve(path: str | Path, *, host: str = "127.0.0.1", web_port: int | None = None, grpc_port: int | None = None,
+          timeout: float = 60.0) -> Viewer:
+    """Serve recording ``path`` in rerun's bundled web viewer on ``host``; returns once the page answers.
+
+    The viewer binary hosts the recording over gRPC (``grpc_port``) and the viewer's page over HTTP
+    (``web_port``); both default to free ports.  Open :attr:`Viewer.url` in a browser."""
+    path = Path(path)
+    if not path.is_file() or path.suffix != ".rrd":
+        raise ConfigError(f"{path}: not an .rrd recording (write one with `manipgraph run SCENARIO --record`)")
+    web_port, grpc_port = web_port or _free_port(host), grpc_port or _free_port(host)
+    cmd = [str(viewer_binary()), "--serve-web", "--bind", host, "--port", str(grpc_port),
+           "--web-viewer-port", str(web_port), "--hide-welcome-screen", str(path)]
+    log = tempfile.TemporaryFile()  # not a pipe: a viewer that runs for hours must never block on a full one
+    process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                               env={**os.environ, "RUST_LOG": "warn"})
+    source = urllib.parse.quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
+    viewer = Viewer(f"http://{host}:{web_port}/?url={source}", process, log)
+    deadline = time.monotonic() + timeout
+    while True:
+        if process.poll() is not None:
+            log.seek(0)
+            output = log.read().decode(errors="replace").strip()[-500:]
+            log.close()
+            raise ConfigError(f"the rerun viewer exited ({process.returncode}) serving {path}: {output}")
+        if _answers(f"http://{host}:{web_port}/") and _listening(host, grpc_port):
+            return viewer
+        if time.monotonic() > deadline:
+            viewer.close()
+            raise ConfigError(f"the rerun viewer did not answer on {host}:{web_port} within {timeout:.0f} s")
+        time.sleep(0.1)
+
+
+def _free_port(host: str) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _answers(url: str) -> bool:
+    try:
+        with urllib.request.urlopen(url, timeout=1.0) as r:
+            return r.status == 200
+    except (urllib.error.URLError, OSError):
+        return False
+
+
+def _listening(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        return s.connect_ex((host, port)) == 0
