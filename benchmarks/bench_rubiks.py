@@ -53,10 +53,11 @@ if __name__ == "__main__":
 def rubiks_stream(seed: int = STREAM_SEED):
     """The iSAM2 steps of one default ``graph_online`` trial (plain Step objects, rebuilt in this process)."""
     config = RubiksConfig(methods=("graph_online",))
-    _, moves = face_sequence(Trial(config, seed).rng(0, _SEQUENCE), solver=config.solver, min_turns=config.min_turns,
+    trial = Trial(config, seed)
+    _, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver, min_turns=config.min_turns,
                              max_turns=config.max_turns)
     tracker = GraphTracker(config)
-    simulate(config, seed, moves, tracker)
+    simulate(trial, moves, tracker)
     return tracker.steps, config
 
 

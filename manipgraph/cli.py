@@ -52,23 +52,26 @@ def run(
     set_: list[str] = typer.Option([], "--set", help="override a config key: --set errors.tof_sigma=0.002"),
     workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
     scheduler: str = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)"),
+    record: bool = typer.Option(False, "--record", help="write a 3-D recording of every trial run: trial_<i>.rrd "
+                                "beside trials.jsonl (view one with `manipgraph view`)"),
 ) -> None:
     """Run (or resume) a sweep of SCENARIO's trials; writes trials.jsonl, summary.json, figures; prints the table.
 
     Example: manipgraph run rubiks --trials 200 --workers 2 --out runs/rubiks-200
     """
-    _sweep(scenario, trials, seed, out, set_, workers, scheduler)
+    _sweep(scenario, trials, seed, out, set_, workers, scheduler, record)
 
 
 @app.command()
 def demo(
     workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
 ) -> None:
-    """The main job on its default: `run rubiks` with the demo config (10 trials) into runs/rubiks-demo.
+    """The main job on its default: `run rubiks` with the demo config (10 trials) into runs/rubiks-demo;
+    the first trial is recorded (runs/rubiks-demo/trial_0.rrd, see `manipgraph view`).
 
     Example: manipgraph demo
     """
-    _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
+    _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None, {0})
 
 
 @app.command()
@@ -93,14 +96,14 @@ def view(
 
 
 def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: list[str], workers: int | None,
-           scheduler: str | None) -> None:
+           scheduler: str | None, record: bool | set[int]) -> None:
     from manipgraph.console import console
     from manipgraph.scenarios import registry, report, runner
 
     sc = registry.get(scenario)
     result = runner.run_sweep(scenario, trials=sc.demo_trials if trials is None else trials,
                               out=out or f"runs/{scenario}", seed=seed, overrides=sets, workers=workers,
-                              scheduler=scheduler)
+                              scheduler=scheduler, record=record)
     out_console = console()
     out_console.print(report.summary_table(sc, result.summary))
     out_console.print(f"{result.computed} trials run, {result.reused} reused from {result.out}; "

@@ -4,9 +4,11 @@ A scenario keeps only its world (what is simulated), its methods (what is
 estimated) and its summary and figures (what is reported); this module gives
 every one of them the same shape:
 
-* :class:`Trial` — one trial ``(config, seed)`` and its independent random
+* :class:`Trial` — one trial ``(config, seed)``, its independent random
   streams: ``trial.rng(PURPOSE, index…)`` is the same generator for every method,
-  so methods compared on a trial see the same draws.
+  so methods compared on a trial see the same draws, and its 3-D recorder
+  ``trial.record`` (:mod:`manipgraph.io.recording`; the null recorder unless the
+  runner records the trial).
 * :func:`model` / :func:`raycaster` — object models and their ray casters built
   once per process (a worker runs many trials).
 * :class:`Method` — the call shape of every method of every scenario: a
@@ -33,6 +35,7 @@ import numpy as np
 
 from manipgraph import objects
 from manipgraph.errors import ConfigError
+from manipgraph.io.recording import NULL, NullRecording, Recording
 from manipgraph.objects import ObjectModel
 from manipgraph.sim.raycast import Raycaster
 
@@ -49,10 +52,11 @@ class Method(Protocol):
 class Trial:
     """One reproducible trial: the scenario's config, its seed and its named random streams."""
 
-    def __init__(self, config: Any, seed: int, record: Any = None):
+    def __init__(self, config: Any, seed: int, record: Recording | NullRecording | None = None):
         self.config = config
         self.seed = int(seed)
-        self.record = record  # the trial's 3-D recorder (manipgraph.io.recording), None when not recording
+        # the trial's 3-D recorder; the null recorder (record.enabled False) when not recording
+        self.record = NULL if record is None else record
 
     def rng(self, *stream: int | str) -> np.random.Generator:
         """The random stream named by ``stream`` (ints, or strings hashed to ints) in this trial.

@@ -3,10 +3,12 @@
 A :class:`Scenario` is plain data and functions on plain data, so any worker
 process (local pool or Dask) rebuilds a trial from ``(name, config, seed)``:
 
-* ``run_trial(config, seed) -> dict`` — one reproducible trial, JSON-safe result;
+* ``run_trial(config, seed, record=None) -> dict`` — one reproducible trial, JSON-safe result;
+  ``record`` is the trial's 3-D recorder (:mod:`manipgraph.io.recording`) when the sweep records it;
 * ``summarize(results) -> {method: {metric: value}}`` — the numbers of ``summary.json``;
 * ``figures(results, out_dir) -> [Path]`` — PNG figures;
-* ``columns`` — how the printed summary table shows the metrics.
+* ``columns`` — how the printed summary table shows the metrics;
+* ``plots`` — the groups of scalars its recordings plot, one time-series view each.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from manipgraph.errors import ConfigError
 from manipgraph.scenarios.config import ScenarioConfig
@@ -43,11 +44,12 @@ class Scenario:
     name: str
     title: str
     config_cls: type[ScenarioConfig]
-    run_trial: Callable[[Any, int], dict]
+    run_trial: Callable[..., dict]  # (config, seed, record=None)
     summarize: Callable[[list[dict]], dict[str, dict[str, float]]]
     figures: Callable[[list[dict], Path], list[Path]]
     columns: tuple[Column, ...]
     demo_trials: int = 10
+    plots: tuple[str, ...] = ()
 
 
 def names() -> list[str]:

@@ -13,7 +13,9 @@ Layout of an output folder ``DIR``:
   re-running with the same ``DIR`` drops a last line cut by the kill, skips every
   trial already on disk and refuses (ConfigError) if the folder holds trials of
   another config;
-* ``DIR/summary.json`` and the scenario's PNG figures (see :mod:`manipgraph.scenarios.report`).
+* ``DIR/summary.json`` and the scenario's PNG figures (see :mod:`manipgraph.scenarios.report`);
+* ``DIR/trial_<i>.rrd`` — the 3-D recording of trial ``i`` when the sweep records it
+  (``run_sweep(record=…)``, ``manipgraph run --record``; view with ``manipgraph view``).
 
 A trial that raises is not written; the other trials still run and are
 written, then the sweep raises :class:`TrialError` naming the first failed
@@ -32,7 +34,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -48,6 +50,7 @@ from manipgraph.scenarios.config import build_config, config_digest
 _THREAD_LIMITS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 CONFIG_FILE = "config.json"
 TRIALS_FILE = "trials.jsonl"
+RECORDING = "trial_{}.rrd"  # a recorded trial's 3-D recording, beside TRIALS_FILE
 
 
 @dataclass(frozen=True)
@@ -75,15 +78,26 @@ def trial_seed(sweep_seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(sweep_seed), int(index)]).generate_state(1, dtype=np.uint64)[0])
 
 
-def run_trial(scenario: str, config_data: dict, seed: int) -> dict:
-    """Worker entry point: rebuild the scenario and its config from plain data, run one trial."""
+def run_trial(scenario: str, config_data: dict, seed: int, record_to: str | None = None) -> dict:
+    """Worker entry point: rebuild the scenario and its config from plain data, run one trial; with
+    ``record_to`` (an ``.rrd`` path) the trial writes its 3-D recording there."""
     sc = registry.get(scenario)
-    return sc.run_trial(sc.config_cls.model_validate(config_data), int(seed))
+    config = sc.config_cls.model_validate(config_data)
+    if record_to is None:
+        return sc.run_trial(config, int(seed))
+    from manipgraph.io.recording import Recording
+
+    with Recording(record_to, name=f"{scenario} trial seed {seed}", plots=sc.plots) as rec:
+        return sc.run_trial(config, int(seed), record=rec)
 
 
 def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, overrides: Iterable[str] = (),
-              workers: int | None = None, scheduler: str | None = None, progress: bool | None = None) -> SweepResult:
+              workers: int | None = None, scheduler: str | None = None, progress: bool | None = None,
+              record: bool | Collection[int] = False) -> SweepResult:
     """Run (or resume) ``trials`` trials of ``scenario`` into ``out``; write the summary and figures.
+
+    ``record``: which trials write a 3-D recording ``out/trial_<i>.rrd`` (True: every trial; or a collection of
+    indices); a trial already on disk from an earlier run is not run again, so it is not recorded.
 
     Raises :class:`TrialError` after writing every other trial if some trials raised."""
     sc = registry.get(scenario)
@@ -103,7 +117,8 @@ def run_sweep(scenario: str, *, trials: int, out: str | Path, seed: int = 0, ove
     pending = [i for i in range(int(trials)) if i not in done]
     reused = int(trials) - len(pending)
     config_data = config.model_dump(mode="json")
-    jobs = [(i, trial_seed(seed, i)) for i in pending]
+    recorded = set(range(int(trials))) if record is True else set(record or ())
+    jobs = [(i, trial_seed(seed, i), str(out / RECORDING.format(i)) if i in recorded else None) for i in pending]
     show = sys.stderr.isatty() if progress is None else progress
     failed: list[tuple[int, int, _Failure]] = []
     with open(out / TRIALS_FILE, "a", encoding="utf-8") as sink, _Progress(show, len(jobs), sc.title) as bar:
@@ -136,7 +151,7 @@ def _trial_error(scenario: str, failed: list[tuple[int, int, _Failure]], n_done:
     return err
 
 
-def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], workers: int | None,
+def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int, str | None]], workers: int | None,
              scheduler: str | None) -> Iterator[tuple[int, int, dict | _Failure, float]]:
     """Yield ``(index, seed, result or _Failure, wall_s)`` for every job as it finishes, in completion order."""
     if not jobs:
@@ -146,12 +161,13 @@ def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int]], work
         return
     n = min(int(workers or os.cpu_count() or 1), len(jobs))
     if n == 1:
-        for index, s in jobs:
-            yield (index, s, *_timed(scenario, config_data, s))
+        for index, s, record_to in jobs:
+            yield (index, s, *_timed(scenario, config_data, s, record_to))
         return
     with ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn")) as pool:
         with _single_threaded_children():  # the workers spawn on the first submits
-            futures = {pool.submit(_timed, scenario, config_data, s): (index, s) for index, s in jobs}
+            futures = {pool.submit(_timed, scenario, config_data, s, record_to): (index, s)
+                       for index, s, record_to in jobs}
         try:
             for fut in as_completed(futures):
                 index, s = futures[fut]
@@ -183,7 +199,7 @@ def _single_threaded_children():
                 os.environ[name] = value
 
 
-def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]], address: str):
+def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int, str | None]], address: str):
     from distributed import Client
     from distributed import as_completed as dask_completed
 
@@ -193,7 +209,8 @@ def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]],
         raise ConfigError(f"--scheduler {address!r}: cannot connect to a Dask scheduler ({exc}); "
                           "start one (dask scheduler / LocalCluster) or drop --scheduler") from None
     with client:
-        futures = {client.submit(_timed, scenario, config_data, s, pure=False): (index, s) for index, s in jobs}
+        futures = {client.submit(_timed, scenario, config_data, s, record_to, pure=False): (index, s)
+                   for index, s, record_to in jobs}
         try:
             for fut in dask_completed(list(futures)):
                 index, s = futures[fut]
@@ -202,12 +219,12 @@ def _execute_dask(scenario: str, config_data: dict, jobs: list[tuple[int, int]],
             client.cancel(list(futures))
 
 
-def _timed(scenario: str, config_data: dict, seed: int) -> tuple[dict | _Failure, float]:
+def _timed(scenario: str, config_data: dict, seed: int, record_to: str | None) -> tuple[dict | _Failure, float]:
     """One trial and its wall time; what it raises is returned as a :class:`_Failure`, so one failed trial
     leaves every other trial of the sweep running."""
     t0 = time.perf_counter()
     try:
-        outcome: dict | _Failure = run_trial(scenario, config_data, seed)
+        outcome: dict | _Failure = run_trial(scenario, config_data, seed, record_to)
     except Exception as exc:  # any exception of a trial: reported with its index and seed by run_sweep
         outcome = _Failure(" ".join(f"{type(exc).__name__}: {exc}".split()), traceback.format_exc())
     return outcome, time.perf_counter() - t0

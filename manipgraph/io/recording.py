@@ -12,7 +12,8 @@ caller gives stamps, so the viewer's time slider scrubs through the sequence.
 
 :class:`NullRecording` has the same methods and does nothing: code logs
 unconditionally and a run without ``--record`` pays one no-op call per
-logged item.
+logged item; where computing what is logged costs something itself (a
+marginal covariance, forward kinematics), the caller checks ``enabled`` first.
 
 :func:`serve` hosts rerun's own web viewer (bundled in the ``rerun-sdk``
 wheel, so it works offline) for a recording on localhost.
@@ -144,6 +145,7 @@ class Recording:
     """
 
     FLUSH_ROWS = 20_000
+    enabled = True  # callers skip computing what only a recording shows when this is False (NullRecording)
 
     def __init__(self, path: str | Path, *, name: str = "trial", plots: Sequence[str] = ()):
         rr = _rerun()
@@ -314,6 +316,7 @@ class NullRecording:
     """The recording that is off: every method of :class:`Recording`, doing nothing."""
 
     path = None
+    enabled = False
 
     def step(self, index: int, t: float | None = None) -> None:
         pass

@@ -57,9 +57,10 @@ def mean_offset(W_T_C: gtsam.Pose3, p_C: np.ndarray, centers_W: np.ndarray) -> f
     return float(np.mean(np.linalg.norm(se3.transform_points(W_T_C, p_C) - centers_W, axis=1)))
 
 
-def run_trial(config: CalibrationConfig, seed: int) -> dict:
-    """One trial: the scene, every cube seen and touched, both methods at every number of touched cubes."""
-    trial = harness.Trial(config, seed)
+def run_trial(config: CalibrationConfig, seed: int, record=None) -> dict:
+    """One trial: the scene, every cube seen and touched, both methods at every number of touched cubes;
+    ``record``: the trial's 3-D recorder, None for none."""
+    trial = harness.Trial(config, seed, record)
     scene = world.sample_scene(config, trial)
     n = config.scene.n_cubes
     views = [world.see(config, scene, i, trial) for i in range(n)]

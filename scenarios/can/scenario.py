@@ -34,9 +34,10 @@ _COLORS = {"image": "tab:blue", "seed_icp": "tab:red", "seed_icp_height_filter":
            "graph": "tab:green", "graph_two_gelsight": "tab:purple"}
 
 
-def run_trial(config: CanConfig, seed: int) -> dict:
-    """One draw of the 16 parameters, every configured method on it; JSON-safe."""
-    trial = harness.Trial(config, seed)
+def run_trial(config: CanConfig, seed: int, record=None) -> dict:
+    """One draw of the 16 parameters, every configured method on it; JSON-safe.  ``record``: the trial's 3-D
+    recorder, None for none."""
+    trial = harness.Trial(config, seed, record)
     setup = world.draw(config, trial)
     two = "graph_two_gelsight" in config.methods
     obs = world.observe(config, setup, trial, h=setup.h, pads=2 if two else 1)

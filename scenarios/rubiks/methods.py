@@ -77,15 +77,19 @@ class Tracker(Protocol):
     holding gripper's thesis frame) and ``wants_scan(event)`` (whether to sweep the ToF sensor before this
     regrasp).  Events: ``start`` (picked up), ``at_home`` (holder's joint reading at its home pose), ``scan``
     (the sweep, only when asked for), ``grasped`` (a turn or a transfer completed), ``finish`` (end of run).
-    ``step_ms`` holds the method's own update times.
+    ``step_ms`` holds the method's own update times.  For the recording (:mod:`.scene`): ``covariance()``
+    (6×6 body-frame covariance of the cube pose, None where the method has none) and ``used_beams`` (which
+    beams of the last sweep the method kept, None for all or when it did not scan).
     """
 
     name: str
     step_ms: list[float]
+    used_beams: np.ndarray | None
 
     def W_T_B(self, arm: Arm) -> gtsam.Pose3: ...
     def W_T_O(self) -> gtsam.Pose3: ...
     def H_T_O(self) -> gtsam.Pose3: ...
+    def covariance(self) -> np.ndarray | None: ...
     def wants_scan(self, event: int) -> bool: ...
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None: ...
     def at_home(self, event: int, q_holder: np.ndarray) -> None: ...
@@ -98,6 +102,7 @@ class Baseline:
     """Dead reckoning: the cube is where the last grasp was meant to put it (thesis baseline)."""
 
     name = "baseline"
+    used_beams = None  # every beam of a sweep counts (the pre-touch reset reads them all)
 
     def __init__(self, config: RubiksConfig):
         self.config = config
@@ -126,6 +131,10 @@ class Baseline:
 
     def H_T_O(self) -> gtsam.Pose3:
         return self.H_T_O_hat
+
+    def covariance(self) -> None:
+        """Dead reckoning and the reset claim no uncertainty."""
+        return None
 
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
         if isinstance(step, Transfer):
@@ -204,6 +213,7 @@ class GraphTracker:
         self.holder: Arm = "left"
         self._G_T_O_pred = gtsam.Pose3()
         self._x = self._g_holder = 0
+        self.used_beams: np.ndarray | None = None
 
     # ---------------------------------------------------------------- answers
     def W_T_B(self, arm: Arm) -> gtsam.Pose3:
@@ -214,6 +224,10 @@ class GraphTracker:
 
     def H_T_O(self) -> gtsam.Pose3:
         return self._value(self._g_holder).compose(G_T_H).between(self._value(self._x))
+
+    def covariance(self) -> np.ndarray | None:
+        """iSAM2's marginal covariance of the current cube pose (None before its first update)."""
+        return self._est.covariance(self._x) if self._est is not None and self._x in self._est else None
 
     def wants_scan(self, event: int) -> bool:
         return True
@@ -250,7 +264,8 @@ class GraphTracker:
         B_T_G, noise = kinematic_noise(ca.arm, sweep.q_arm_read, self._sigma_q)
         self._kinematic(sweep.arm, g, B_T_G, noise)
         W_T_S = self._base[sweep.arm].compose(B_T_G)
-        beams = gate_beams(sweep.beams, W_T_S.between(self._values[self._x]), self.config)
+        self.used_beams = gate(sweep.beams, W_T_S.between(self._values[self._x]), self.config)
+        beams = _kept(sweep.beams, self.used_beams)
         if beams is not None:
             gc = self.config.graph
             self._factors.append(proximity_range(g, self._x, beams, cube_model(), mount=gtsam.Pose3(),
@@ -325,7 +340,12 @@ def _in_gripper(sigmas_H) -> np.ndarray:
 
 
 def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> ProximityBeams | None:
-    """The beams whose residual at the predicted pose ``S_T_O`` is within ``graph.gate`` (None if none is):
+    """The beams that pass :func:`gate` (None if none does)."""
+    return _kept(beams, gate(beams, S_T_O, config))
+
+
+def gate(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> np.ndarray:
+    """Which beams have a residual at the predicted pose ``S_T_O`` within ``graph.gate``:
     a returned beam's hit-point distance to the surface, and how deep any free-space sample lies inside;
     of the beams that returned nothing only those passing within the gate of the cube are kept."""
     gc = config.graph
@@ -344,7 +364,10 @@ def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) 
     t = np.linspace(0.0, 1.0, _CLEARANCE_SAMPLES)[None, :, None] * beams.max_range
     along = beams.origin_S[:, None, :] + t * beams.direction_S[:, None, :]
     clearance = model.sdf(se3.transform_points(O_T_S, along.reshape(-1, 3))).reshape(n, -1).min(axis=1)
-    keep &= beams.returned | (clearance <= gc.gate)
+    return keep & (beams.returned | (clearance <= gc.gate))
+
+
+def _kept(beams: ProximityBeams, keep: np.ndarray) -> ProximityBeams | None:
     if not keep.any():
         return None
     return ProximityBeams(origin_S=beams.origin_S[keep], direction_S=beams.direction_S[keep],

@@ -23,7 +23,7 @@ import numpy as np
 
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
-from manipgraph.scenarios.rubiks import fsm, sensing
+from manipgraph.scenarios.rubiks import fsm, scene, sensing
 from manipgraph.scenarios.rubiks.config import METHODS, RubiksConfig
 from manipgraph.scenarios.rubiks.control import command, holding_q, nominal_q, target_frame
 from manipgraph.scenarios.rubiks.cube import face_sequence
@@ -49,16 +49,18 @@ def rmsd_xz(H_T_O_est, H_T_O_true) -> float:
     return float(np.sqrt((d[0] ** 2 + d[2] ** 2) / 2.0))
 
 
-def run_trial(config: RubiksConfig, seed: int) -> dict:
-    """One trial: the face sequence, then every configured method on it.
+def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
+    """One trial: the face sequence, then every configured method on it; ``record``: the trial's 3-D
+    recorder (:mod:`.scene` says what it shows), None for none.
 
     ``graph_batch`` smooths ``graph_online``'s own run (run here first when it is not configured)."""
-    scramble, moves = face_sequence(harness.Trial(config, seed).rng(0, _SEQUENCE), solver=config.solver,
+    trial = harness.Trial(config, seed, record)
+    scramble, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver,
                                     min_turns=config.min_turns, max_turns=config.max_turns)
     online: dict = {}
 
     def closed_loop(tracker: Tracker) -> dict:
-        record, truths = simulate(config, seed, moves, tracker)
+        record, truths = simulate(trial, moves, tracker)
         online[tracker.name] = (tracker, truths, record)
         return record
 
@@ -73,10 +75,10 @@ def run_trial(config: RubiksConfig, seed: int) -> dict:
             "methods": harness.run_methods(config.methods, runs)}
 
 
-def simulate(config: RubiksConfig, seed: int, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
+def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
     """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
+    config = trial.config
     mount, standoff = config.scan.mount, config.scan.standoff
-    trial = harness.Trial(config, seed)
     world = World(config, trial)
     start, steps = fsm.plan(moves)
     world.pickup(start.holder, start.grasp_point, trial.rng(0, PICKUP))
@@ -88,20 +90,25 @@ def simulate(config: RubiksConfig, seed: int, moves: list[str], tracker: Tracker
         holder = world.holder
         free = fsm.other(holder)
         tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
+        scan = None
         if tracker.wants_scan(k):
             key = spec_key(None)
             q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                         tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
-            tracker.scan(k, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
+            scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
+            tracker.scan(k, scan[1])
         truths[k] = world.H_T_O
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
+        if trial.record.enabled:
+            scene.log_event(trial.record, tracker, world, k, kinds[-1], rmsd[-1], scan)
         key = spec_key(step)
         q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                     tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
         outcome = world.close(free, q, grasp_frame(step, holder), trial.rng(k, GRASP_EXEC))
         if not outcome.ok:
             failure = {"event": k, "kind": kinds[-1], "offset_m": [float(v) for v in outcome.offset]}
+            scene.log_failure(trial.record, tracker, failure)
             break
         tracker.grasped(k, step, sensing.read(world, q, trial.rng(k, GRASP_READING)), grasp_frame(step, holder))
         if isinstance(step, fsm.Turn):
@@ -182,4 +189,5 @@ SCENARIO = Scenario(
         Column("p95_step_ms", "p95 step (ms)", 1.0, "{:.2f}"),
     ),
     demo_trials=10,
+    plots=scene.PLOTS,
 )

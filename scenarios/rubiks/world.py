@@ -52,6 +52,7 @@ class World:
         scan_mount(self.cell.left, config.scan.mount)
         self.holder: Arm = "left"
         self.H_T_O = gtsam.Pose3()
+        self._home: dict[Arm, gtsam.Pose3] = {}
 
     # ---------------------------------------------------------------- kinematics
     def arm(self, name: Arm):
@@ -61,9 +62,15 @@ class World:
         """True gripper pose of ``arm`` at joint values ``q`` (true base)."""
         return self.W_T_B[arm].compose(self.arm(arm).arm.fk(q))
 
+    def W_T_G_home(self, arm: Arm) -> gtsam.Pose3:
+        """True pose of ``arm``'s gripper at its holding home (fixed for the trial: computed once per arm)."""
+        if arm not in self._home:
+            self._home[arm] = self.W_T_G(arm, holding_q(arm))
+        return self._home[arm]
+
     def W_T_O(self) -> gtsam.Pose3:
         """True cube pose: held by ``holder`` at its home pose."""
-        return self.W_T_G(self.holder, holding_q(self.holder)).compose(G_T_H).compose(self.H_T_O)
+        return self.W_T_G_home(self.holder).compose(G_T_H).compose(self.H_T_O)
 
     # ---------------------------------------------------------------- events
     def pickup(self, holder: Arm, grasp_point: int, rng: np.random.Generator) -> None:

@@ -1,0 +1,61 @@
+"""What a rubiks trial shows in its 3-D recording (:mod:`manipgraph.io.recording`): one step per grasp event.
+
+Per method ``M`` (each runs its own closed loop, so each has its own truth):
+
+* ``world/M/truth`` — the cube at its true pose (grey), ``world/M/estimate`` — at the method's estimate
+  (coloured), with iSAM2's 3σ position ellipsoid for ``graph_online``;
+* ``world/M/holder`` — the holding gripper's frame, ``world/M/scanner`` and ``world/M/tof`` — the scanning
+  gripper's frame and its ToF sweep (true poses), beams coloured by what the method kept;
+* plots ``rmsd_xz/M`` (the trial's per-event error, thesis ch. 3.5.3), ``position_error/M`` (m, world
+  frame), ``rotation_error/M`` (rad) and ``nees/M`` (6-DoF, where the method has a covariance);
+* events: every regrasp and turn, the beams the gate rejected, and a failed grasp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from manipgraph import metrics
+from manipgraph.estimators.consistency import nees, pose_error
+from manipgraph.io.recording import GREY
+from manipgraph.scenarios.rubiks.frames import cube_model
+from manipgraph.scenarios.rubiks.methods import Tracker
+from manipgraph.scenarios.rubiks.sensing import Sweep
+from manipgraph.scenarios.rubiks.world import World
+
+PLOTS = ("rmsd_xz", "position_error", "rotation_error", "nees")
+COLORS = {"baseline": (235, 130, 30, 255), "pretouch_reset": (160, 80, 210, 255), "graph_online": (40, 110, 230, 255)}
+
+
+def log_event(record, tracker: Tracker, world: World, event: int, kind: str, rmsd: float,
+              scan: tuple[np.ndarray, Sweep] | None) -> None:
+    """Grasp event ``event`` of ``tracker``'s run: poses, the sweep ``scan`` (the scanning arm's commanded
+    joints, the sweep) if one was made, the errors, and the event's kind (``turn`` or the transfer's reason)."""
+    m = tracker.name
+    record.step(event)
+    W_T_O, W_T_O_hat, cov = world.W_T_O(), tracker.W_T_O(), tracker.covariance()
+    record.object_pose(f"{m}/truth", cube_model(), W_T_O, color=GREY)
+    record.object_pose(f"{m}/estimate", cube_model(), W_T_O_hat, covariance=cov, color=COLORS.get(m, GREY))
+    record.frame(f"{m}/holder", world.W_T_G_home(world.holder))
+    if scan is not None:
+        q, sweep = scan
+        W_T_S = world.W_T_G(sweep.arm, q)
+        record.frame(f"{m}/scanner", W_T_S)
+        record.proximity(f"{m}/tof", W_T_S, sweep.beams, used=tracker.used_beams)
+        if tracker.used_beams is not None and not tracker.used_beams.all():
+            record.event(f"{m} event {event}: the gate rejected {int((~tracker.used_beams).sum())} of "
+                         f"{len(tracker.used_beams)} beams", level="WARN")
+    record.scalar(f"rmsd_xz/{m}", rmsd)
+    record.scalar(f"position_error/{m}", metrics.position_error(W_T_O, W_T_O_hat))
+    record.scalar(f"rotation_error/{m}", metrics.rotation_error(W_T_O, W_T_O_hat))
+    if cov is not None:
+        record.scalar(f"nees/{m}", nees(pose_error(W_T_O_hat, W_T_O), cov))
+    record.event(f"{m} event {event}: {'face turn' if kind == 'turn' else f'regrasp ({kind})'}")
+
+
+def log_failure(record, tracker: Tracker, failure: dict) -> None:
+    """The grasp that missed the cube by more than the tolerance (the solve stops there)."""
+    offset = ", ".join(f"{1e3 * v:.1f}" for v in failure["offset_m"])
+    record.event(f"{tracker.name} event {failure['event']}: {failure['kind']} grasp failed, in-hand x, z offset "
+                 f"({offset}) mm", level="ERROR")
+
