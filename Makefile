@@ -9,7 +9,7 @@ DEBS    := libusb-1.0-0 libgl1 libegl1 chromium
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT     ?= bench.json
 
-.PHONY: setup demo test test-all lint bench bench-quick bench-json clean
+.PHONY: setup demo test test-all test-browser lint bench bench-quick bench-json clean
 
 setup: $(STAMP)
 
@@ -31,6 +31,10 @@ test: setup
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m ''
+
+# The web viewer in headless Chromium (minutes; screenshots in test-artifacts/).
+test-browser: setup
+	$(BIN)/python -m pytest -q -m browser
 
 lint: setup
 	$(BIN)/ruff check .

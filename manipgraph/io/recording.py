@@ -35,10 +35,13 @@ served, so ``import manipgraph`` stays light.
 
 from __future__ import annotations
 
+import ctypes
 import importlib.util
 import os
+import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 import urllib.error
@@ -431,7 +434,7 @@ def serve(path: str | Path, *, host: str = "127.0.0.1", web_port: int | None = N
            "--web-viewer-port", str(web_port), "--hide-welcome-screen", str(path)]
     log = tempfile.TemporaryFile()  # not a pipe: a viewer that runs for hours must never block on a full one
     process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                               env={**os.environ, "RUST_LOG": "warn"})
+                               env={**os.environ, "RUST_LOG": "warn"}, preexec_fn=_die_with_parent)
     source = urllib.parse.quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
     viewer = Viewer(f"http://{host}:{web_port}/?url={source}", process, log)
     deadline = time.monotonic() + timeout
@@ -447,6 +450,13 @@ def serve(path: str | Path, *, host: str = "127.0.0.1", web_port: int | None = N
             viewer.close()
             raise ConfigError(f"the rerun viewer did not answer on {host}:{web_port} within {timeout:.0f} s")
         time.sleep(0.1)
+
+
+def _die_with_parent() -> None:
+    """In the viewer's process, before it starts: end when the process that served it ends, however it ends
+    (Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)``; elsewhere :meth:`Viewer.close` is the only way)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
 
 
 def _free_port(host: str) -> int:

@@ -14,23 +14,7 @@ from manipgraph.io import recording
 from manipgraph.io.recording import BEAM_COLORS, NullRecording, Recording, position_ellipsoid, serve
 from manipgraph.objects.primitives import Box
 from manipgraph.records import ProximityBeams
-
-
-def read_rrd(path) -> dict[str, dict[str, list]]:
-    """Every entity of a recording as ``{entity: {column: [values in row order]}}``, through rerun's RrdReader
-    (the time-indexed rows; static rows under the key ``"static"`` of their column lists)."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, dict[str, list]] = {}
-    for chunk in RrdReader(path).stream():
-        table = chunk.to_record_batch()
-        cols = out.setdefault(chunk.entity_path, {})
-        for name in table.schema.names:
-            if name.startswith("rerun."):
-                continue
-            key = f"static:{name}" if chunk.is_static else name
-            cols.setdefault(key, []).extend(table.column(name).to_pylist())
-    return out
+from tests.rrd import read_rrd
 
 
 def test_null_recording_has_every_method_of_recording_with_the_same_signature():
