@@ -28,6 +28,7 @@ import numpy as np
 from manipgraph import se3
 from manipgraph.estimators.consistency import anees_bounds, nees, pose_error
 from manipgraph.frontends.matcher import FeatureMatcher
+from manipgraph.io.recording import GREY, NULL
 from manipgraph.records import CentroidObservation
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.calibration import world
@@ -74,19 +75,51 @@ def run_trial(config: CalibrationConfig, seed: int, record=None) -> dict:
                                                                        axis=1))),
            }
 
+    if trial.record.enabled:
+        log_scene(trial.record, scene, views, touches, order)
+
     def thesis() -> dict:
         touched = np.array([t.centroid.p_W for t in touches])
         W_T_Cs = [seed_translation_svd(scene.W_T_C_believed, seen[order[:k]], touched[order[:k]]) for k in range(n + 1)]
-        return {"offset_m": [mean_offset(T, seen, centers) for T in W_T_Cs]}
+        offsets = [mean_offset(T, seen, centers) for T in W_T_Cs]
+        if trial.record.enabled:
+            for k, (T, offset) in enumerate(zip(W_T_Cs, offsets)):
+                log_camera(trial.record, k, "seed_translation_svd", T, offset)
+        return {"offset_m": offsets}
 
     out["methods"] = harness.run_methods(config.methods, {
         "seed_translation_svd": thesis,
-        "graph": lambda: run_graph(config, scene, views, touches, order)})
+        "graph": lambda: run_graph(config, scene, views, touches, order, trial.record)})
     return out
 
 
-def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, order: list[int]) -> dict:
-    """The graph method at k = 0 … n touched cubes: offsets, NEES, and the extrinsic's rotation error."""
+def log_scene(record, scene: world.Scene, views, touches, order: list[int]) -> None:
+    """The recording's step k (k cubes touched): the true camera and cubes, the depth cloud, the touches so far."""
+    cloud_W = np.concatenate([se3.transform_points(scene.W_T_C, v.p_C) for v in views])
+    touched = np.array([t.centroid.p_W for t in touches])
+    for k in range(len(order) + 1):
+        record.step(k)
+        record.frame("true/camera", scene.W_T_C, axis_length=0.1)
+        for i, W_T_O in enumerate(scene.W_T_O):
+            record.object_pose(f"true/cube_{i}", world.cube_model(), W_T_O, color=GREY)
+        record.points("true/depth_cloud", cloud_W, radius=0.0015)
+        if k:
+            record.points("touched_centroids", touched[order[:k]], radius=0.004)
+            record.event(f"cube {order[k - 1]} touched ({k} of {len(order)})")
+
+
+def log_camera(record, k: int, method: str, W_T_C: gtsam.Pose3, offset: float, cov=None, error=None) -> None:
+    """``method``'s camera extrinsic after ``k`` touched cubes, its offset metric and (graph) NEES."""
+    record.step(k)
+    record.frame(f"{method}/camera", W_T_C, axis_length=0.1)
+    record.scalar(f"offset_m/{method}", offset)
+    if cov is not None:
+        record.scalar(f"nees/{method}", nees(error, cov))
+
+
+def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, order: list[int], recorder=NULL) -> dict:
+    """The graph method at k = 0 … n touched cubes: offsets, NEES, and the extrinsic's rotation error
+    (each logged to the trial's recorder ``recorder`` at step k)."""
     er, gc = config.errors, config.graph
     W_R_C = se3.rotation(scene.W_T_C_believed)
     cube_views = []
@@ -109,6 +142,8 @@ def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, ord
         record["offset_m"].append(mean_offset(W_T_C, centers_C, scene.centers_W))
         record["nees"].append(nees(xi, cov))
         record["rotation_error_rad"].append(float(np.linalg.norm(xi[:3])))
+        if recorder.enabled:
+            log_camera(recorder, k, "graph", W_T_C, record["offset_m"][-1], cov, xi)
     return record
 
 
@@ -182,4 +217,5 @@ SCENARIO = Scenario(
     columns=tuple(Column(f"offset_cm_{k}", f"{k} cubes (cm)", 1.0, "{:.2f}") for k in range(6))
     + (Column("anees", "ANEES", 1.0, "{:.2f}"),),
     demo_trials=10,
+    plots=("offset_m", "nees"),
 )

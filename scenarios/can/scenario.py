@@ -21,7 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from manipgraph.metrics import AXES, per_axis_error
+from manipgraph import se3
+from manipgraph.io.recording import GREY
+from manipgraph.metrics import AXES, per_axis_error, position_error, rotation_error
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.can import methods, world
 from manipgraph.scenarios.can.config import METHODS, CanConfig
@@ -42,18 +44,48 @@ def run_trial(config: CanConfig, seed: int, record=None) -> dict:
     two = "graph_two_gelsight" in config.methods
     obs = world.observe(config, setup, trial, h=setup.h, pads=2 if two else 1)
 
-    def scored(estimate):
-        return lambda: {"error": [float(v) for v in per_axis_error(setup.W_T_O, estimate())]}
+    if trial.record.enabled:
+        log_observations(trial.record, setup, obs)
+
+    def scored(name, estimate):
+        def run() -> dict:
+            W_T_O = estimate()
+            if trial.record.enabled:
+                log_estimate(trial.record, name, setup.W_T_O, W_T_O)
+            return {"error": [float(v) for v in per_axis_error(setup.W_T_O, W_T_O)]}
+        return run
 
     runs = {
-        "image": scored(lambda: methods.image(config, obs)),
-        "seed_icp": scored(lambda: methods.seed_icp(config, obs)),
-        "seed_icp_height_filter": scored(lambda: methods.seed_icp(config, filtered(config, setup, trial))),
-        "graph": scored(lambda: methods.graph(config, obs, pads=1)),
-        "graph_two_gelsight": scored(lambda: methods.graph(config, obs, pads=2)),
+        "image": scored("image", lambda: methods.image(config, obs)),
+        "seed_icp": scored("seed_icp", lambda: methods.seed_icp(config, obs)),
+        "seed_icp_height_filter": scored("seed_icp_height_filter",
+                                         lambda: methods.seed_icp(config, filtered(config, setup, trial))),
+        "graph": scored("graph", lambda: methods.graph(config, obs, pads=1)),
+        "graph_two_gelsight": scored("graph_two_gelsight", lambda: methods.graph(config, obs, pads=2)),
     }
     return {"params": setup.params(), "contact": [t.patch is not None for t in obs.touches],
             "methods": harness.run_methods(config.methods, runs)}
+
+
+def log_observations(record, setup: world.Setup, obs: world.Observations) -> None:
+    """The recording of a can trial (one step): the can at its true pose, the image estimate, each GelSight's
+    frame and its contact patch in the world."""
+    record.step(0)
+    record.object_pose("true/can", world.can_model(), setup.W_T_O, color=GREY)
+    for i, touch in enumerate(obs.touches):
+        record.frame(f"gelsight_{i}", touch.W_T_S, axis_length=0.02)
+        if touch.patch is not None:
+            record.points(f"gelsight_{i}_patch", se3.transform_points(touch.W_T_S, touch.patch.p_S), radius=0.0005)
+        else:
+            record.event(f"gelsight {i}: no pixel in contact", level="WARN")
+
+
+def log_estimate(record, method: str, W_T_O_true, W_T_O) -> None:
+    """``method``'s can pose and its position and rotation errors."""
+    record.step(0)
+    record.object_pose(f"{method}/can", world.can_model(), W_T_O)
+    record.scalar(f"position_error/{method}", position_error(W_T_O_true, W_T_O))
+    record.scalar(f"rotation_error/{method}", rotation_error(W_T_O_true, W_T_O))
 
 
 def filtered(config: CanConfig, setup: world.Setup, trial: harness.Trial) -> world.Observations:
@@ -155,4 +187,5 @@ SCENARIO = Scenario(
         Column("median_ms", "median ms", 1.0, "{:.0f}"),
     ),
     demo_trials=40,
+    plots=("position_error", "rotation_error"),
 )

@@ -1,0 +1,35 @@
+"""Every scenario records through the harness: a recorded can and calibration trial hold their scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from manipgraph.scenarios import registry
+from manipgraph.scenarios.runner import run_trial
+from tests.rrd import read_rrd
+
+
+def _recorded(tmp_path, scenario: str, seed: int = 2, **fields):
+    config = registry.get(scenario).config_cls(**fields).model_dump(mode="json")
+    path = tmp_path / "trial_0.rrd"
+    return run_trial(scenario, config, seed, str(path)), read_rrd(path)
+
+
+def test_a_recorded_can_trial_holds_the_truth_every_estimate_and_the_touches(tmp_path):
+    result, data = _recorded(tmp_path, "can", methods=("image",))
+    assert {"/world/true/can", "/world/true/can/mesh", "/world/gelsight_0"} <= set(data)
+    for m, rec in result["methods"].items():
+        assert f"/world/{m}/can" in data
+        error = data[f"/plots/position_error/{m}"]["Scalars:scalars"][0][0]
+        assert error == pytest.approx(float(np.linalg.norm(rec["error"][:3])), rel=1e-9)
+
+
+def test_a_recorded_calibration_trial_has_one_step_per_touched_cube(tmp_path):
+    result, data = _recorded(tmp_path, "calibration")
+    n = len(result["order"])
+    for m, rec in result["methods"].items():
+        assert data[f"/world/{m}/camera"]["step"] == list(range(n + 1))
+        assert [v[0] for v in data[f"/plots/offset_m/{m}"]["Scalars:scalars"]] == rec["offset_m"]
+    assert [v[0] for v in data["/plots/nees/graph"]["Scalars:scalars"]] == result["methods"]["graph"]["nees"]
+    assert len(data["/world/touched_centroids"]["Points3D:positions"][-1]) == n
