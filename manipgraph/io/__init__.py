@@ -1,1 +1,5 @@
-"""Reading and writing what manipgraph consumes and produces (recordings, logs), below every estimator layer."""
+"""Reading and writing data the field's tools use: rig files, ROS bags / MCAP (:mod:`.bag`), TUM trajectories,
+rerun recordings of trials (:mod:`.recording`).
+
+Submodules are imported explicitly (``from manipgraph.io import bag``); this package imports nothing itself.
+"""
