@@ -44,13 +44,14 @@ def objects_of(config: PretouchConfig) -> tuple[str, ...]:
     return TABLE_5_1 if config.protocol == "regions" else CHAPTER_4
 
 
-def run_trial(config: PretouchConfig, seed: int) -> dict:
+def run_trial(config: PretouchConfig, seed: int, record=None) -> dict:
     """Every object of the protocol in its own world, every configured method on all of them; JSON-safe.
+    ``record``: the trial's 3-D recorder, None for none (this scenario logs nothing to it yet).
 
     ``methods`` holds per proposal method (``line`` for chapter 4) the per-object records; ``objects`` the
     uncorrected (Kinect-only) error per object and, for the first object, its height image (mm) for the figure.
     """
-    trial = harness.Trial(config, seed)
+    trial = harness.Trial(config, seed, record)
     worlds = [world.build(config, name, trial.rng("world", i)) for i, name in enumerate(objects_of(config))]
     if config.protocol == "regions":
         runs = {p: (lambda p=p: {"objects": {w.name: regions_object(config, trial, w, i, p)

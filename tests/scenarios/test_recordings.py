@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,11 @@ def _recorded(tmp_path, scenario: str, seed: int = 2, **fields):
     config = registry.get(scenario).config_cls(**fields).model_dump(mode="json")
     path = tmp_path / "trial_0.rrd"
     return run_trial(scenario, config, seed, str(path)), read_rrd(path)
+
+
+def test_every_scenario_takes_the_recorder():
+    for name in registry.names():
+        assert "record" in inspect.signature(registry.get(name).run_trial).parameters, name
 
 
 def test_a_recorded_can_trial_holds_the_truth_every_estimate_and_the_touches(tmp_path):
