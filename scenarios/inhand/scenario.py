@@ -28,8 +28,9 @@ THESIS_SUCCESS = 32 / 45  # Fig. 9a
 THESIS_SECONDS = 167.0  # per case, §VII
 
 
-def run_trial(config: InHandConfig, seed: int) -> dict:
-    trial = harness.Trial(config, seed)
+def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
+    """One in-hand trial; ``record``: the trial's 3-D recorder, None for none (nothing is logged to it yet)."""
+    trial = harness.Trial(config, seed, record)
     ho = world.observe(trial)
     model = harness.model(world.FAMILIES[config.series][0])
 
