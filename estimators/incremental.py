@@ -3,15 +3,14 @@
 One :meth:`IncrementalTracker.update` per manipulation step or sensor frame.
 
 **Validation.**  Every factor is checked in Python before it reaches
-``ISAM2.update``, once: its keys exist or are inserted by the step; a Python
-factor (``gtsam.CustomFactor``) is linearised at the step's linearisation
-point — the wrapper of :func:`manipgraph.factors.base.custom_factor` raises
-on a residual of the wrong shape or with NaN/inf, and the whitened Jacobian
-is checked here for one column per tangent dimension and finiteness (raw
-CustomFactors included) — and a built-in factor's error must be finite
-there.  A factor that fails is rejected and reported
-(:class:`~manipgraph.estimators.estimate.Rejection`) while the step goes on
-without it.
+``ISAM2.update``, once, by the estimators' one bad-factor policy
+(:mod:`manipgraph.estimators.contract`): its keys exist or are inserted by
+the step, its values have the type it expects, a Python factor
+(``gtsam.CustomFactor``) linearises at the step's linearisation point to a
+finite whitened system with one Jacobian column per tangent dimension, a
+built-in factor's error is finite there.  A factor that fails is rejected
+and reported (:class:`~manipgraph.estimators.estimate.Rejection`) while the
+step goes on without it, or raises with ``on_bad_factor="raise"``.
 
 **Python factors are linearised by the tracker** (``linearize_python="tracker"``).
 pybind11 hands a CustomFactor's callback a *copy* of the Values it is
@@ -25,8 +24,11 @@ linearisation, evaluated on a Values that holds only its own keys — which
 iSAM2 moves to first order in C++.  After every update the tracker looks at
 the Python factors on the variables iSAM2 just re-eliminated or relinearised
 (``ISAM2Result.getMarkedKeys``); those whose variables have moved by more
-than ``relinearize_threshold`` from where they were linearised are linearised
-again at the current estimate and swapped in with the next update (every
+than ``relinearize_sigma`` of the factor's own σ from where they were
+linearised (:func:`~manipgraph.estimators.contract.whitened_shift`: the move
+weighed by the information the factor carries, per variable and direction —
+a tactile patch that resolves 20 µm is relinearised after a few µm, a loose
+factor after millimetres) are linearised again at the current estimate and swapped in with the next update (every
 ``python_relinearize_skip`` updates; iSAM2 checks its built-in factors every
 ``relinearize_skip``).  :meth:`refine` swaps at once and iterates.
 ``linearize_python="isam2"`` leaves the CustomFactors inside iSAM2 (plain
@@ -68,13 +70,20 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from manipgraph.errors import ConfigError, EstimationError, ManipgraphError
+from manipgraph.errors import ConfigError
+from manipgraph.estimators.contract import (
+    RELINEARIZE_SIGMA,
+    UPDATE_ERRORS,
+    Admission,
+    BadFactorPolicy,
+    calculate_estimate,
+    check_step,
+    whitened_shift,
+)
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
-from manipgraph.factors.base import Factor
-from manipgraph.graph import Step, key_name, value_at, value_kind
-
-_EVALUATION_ERRORS = (ManipgraphError, RuntimeError, ValueError, ArithmeticError)
+from manipgraph.factor import Factor
+from manipgraph.graph import Step, value_at, value_kind
 
 
 @dataclass
@@ -84,6 +93,7 @@ class _Held:
     factor: Factor
     inserted: gtsam.NonlinearFactor  # the factor itself, or its linearisation (a LinearContainerFactor)
     linpoint: tuple | None = None  # values of its keys where ``inserted`` was linearised; None: iSAM2 linearises it
+    A: np.ndarray | None = None  # whitened Jacobian of that linearisation
     slot: int = -1  # index among iSAM2's factors
 
 
@@ -110,17 +120,6 @@ class _Points:
         return self._sets[keys]
 
 
-def _moved(a, b, threshold: tuple[float, float]) -> bool:
-    """Whether the change from value ``a`` to ``b`` exceeds ``(rotation, translation)`` thresholds in any tangent
-    component (rotation components of a Pose3 / Rot3 against the first, all others against the second)."""
-    if isinstance(a, gtsam.Pose3):  # plain floats: a dozen numpy calls per check cost more than the update
-        w0, w1, w2, v0, v1, v2 = a.localCoordinates(b).tolist()
-        return max(abs(w0), abs(w1), abs(w2)) > threshold[0] or max(abs(v0), abs(v1), abs(v2)) > threshold[1]
-    if isinstance(a, gtsam.Rot3):
-        return max(map(abs, a.localCoordinates(b).tolist())) > threshold[0]
-    return bool(np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)).max() > threshold[1])
-
-
 def _threshold_pair(value) -> np.ndarray:
     """``relinearize_threshold`` as ``[rotation, translation]``."""
     try:
@@ -138,13 +137,12 @@ class IncrementalTracker:
 
     def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
-                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker"):
-        """``relinearize_threshold`` is one value for every tangent component or a ``(rotation rad, translation m)``
-        pair.  The default relinearises a Python factor once its variables have turned by 0.05 rad or moved by
-        1 cm — for points within 20 cm of the origin a rotation is then no stricter than a translation (the
-        scalar 0.01 would relinearise for a 0.3 mm displacement of a point 3 cm away: on the rubiks-like
-        workload ×2.7 the Python evaluations per step, for an online estimate within 0.32 instead of 0.07
-        marginal σ of the batch optimum); built-in factors, relinearised in C++, use the smaller of the two.
+                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
+                 relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject"):
+        """``relinearize_sigma`` (default 0.1) is how far, in σ of what a Python factor observes, its variables
+        may move before the tracker linearises it again (module docstring); 0 relinearises every factor iSAM2
+        marked.  ``relinearize_threshold`` is iSAM2's own for the built-in factors (one value for every tangent
+        component or a ``(rotation rad, translation m)`` pair, of which iSAM2 takes the smaller).
         ``relinearize_skip`` is the number of updates between iSAM2's own relinearisation checks
         (``ISAM2Params.relinearizeSkip``; GTSAM's default 10, as in the iSAM2 paper's experiments): a check
         relinearises every built-in factor on a variable beyond the threshold and re-eliminates the tree from
@@ -152,14 +150,17 @@ class IncrementalTracker:
         workload.  ``python_relinearize_skip`` is the same period for the tracker's check of its linearised
         Python factors (default every update: it looks only at the variables iSAM2 just touched, and a
         check that waits 10 updates gathers them into one step that costs ×4 a plain one).
-        ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact Gauss–Newton
-        (then :meth:`refine` converges to the batch solution).  ``partial_relinearization_check`` (default on) looks for
+        ``relinearize_sigma`` / ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact
+        Gauss–Newton (then :meth:`refine` converges to the batch solution; with the defaults it ends within
+        ~0.01 σ of it, the wildfire threshold's partial back-substitution).  ``partial_relinearization_check`` (default on) looks for
         variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
         (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
         every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
         one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
         (threshold 0: every clique) picks up."""
         threshold = _threshold_pair(relinearize_threshold)
+        if not (isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):
+            raise ConfigError(f"relinearize_sigma: must be a number ≥ 0, got {relinearize_sigma!r}")
         for name, skip in (("relinearize_skip", relinearize_skip), ("python_relinearize_skip", python_relinearize_skip)):
             if isinstance(skip, bool) or not (isinstance(skip, int) and skip >= 1):
                 raise ConfigError(f"{name}: must be an int ≥ 1, got {skip!r}")
@@ -172,18 +173,19 @@ class IncrementalTracker:
         gn = gtsam.ISAM2GaussNewtonParams()
         gn.setWildfireThreshold(wildfire_threshold)
         self._params.setOptimizationParams(gn)
-        self._threshold, self._skip = (float(threshold[0]), float(threshold[1])), python_relinearize_skip
+        self._sigma, self._skip = float(relinearize_sigma), python_relinearize_skip
         self._proxy = linearize_python == "tracker"
         self._isam = gtsam.ISAM2(self._params)
         self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order
         self._next_id = 0
         self._by_key: dict[int, set[int]] = {}  # key → ids of the held linearised Python factors on it
-        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple]] = {}  # relinearised, for the next update
+        self._swaps: dict[int, tuple[gtsam.NonlinearFactor, tuple, np.ndarray]] = {}  # relinearised, for the next update
         self._drops: set[int] = set()  # failed to relinearise: removed with the next update
         self._marked: set[int] = set()  # keys iSAM2 marked since the last relinearisation check
         self._initial = gtsam.Values()  # initial value of every inserted variable
         self._kinds: dict[int, str] = {}
-        self.rejected: list[Rejection] = []
+        self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
+        self.rejected: list[Rejection] = self._admission.rejected
         self.unobserved: list[Unobserved] = []
         self.rebuilds = 0
         self._step = 0
@@ -193,10 +195,10 @@ class IncrementalTracker:
     # ------------------------------------------------------------------ interface
     def update(self, step: Step) -> Estimate:
         """Validate and add one step's factors and new variables; returns the current estimate."""
+        step = check_step(step, "IncrementalTracker.update")
+        Admission.new_values(step, self._initial.exists)
         new_values = gtsam.Values()
         for key, value in step.values.items():
-            if self._initial.exists(key):
-                raise EstimationError(f"{key_name(key)} is already a variable of the tracker; a step inserts only new variables")
             new_values.insert(key, value)
         pending = {k: value_kind(v) for k, v in step.values.items()}
         points = _Points(lambda k: step.values[k] if k in step.values else self._estimate_of(k))
@@ -215,10 +217,11 @@ class IncrementalTracker:
         return self.estimate()
 
     def refine(self, iterations: int = 10, tol: float = 1e-10) -> Estimate:
-        """Relinearise everything and iterate until the update changes no variable by more than ``tol``."""
+        """Relinearise every Python factor that moved by more than ``tol`` σ (whitened) and every built-in one,
+        and iterate until the update changes no variable by more than ``tol``."""
         for _ in range(iterations):
             estimate = self._isam.calculateEstimate()
-            stale = self._relinearize(self._proxies(), (max(self._threshold[0], tol), max(self._threshold[1], tol)), estimate)
+            stale = self._relinearize(self._proxies(), tol, estimate)
             self._run_update([], gtsam.Values(), force_relinearize=True)
             delta = np.asarray(self._isam.getDelta().vector())
             if not stale and (delta.size == 0 or float(np.max(np.abs(delta))) < tol):
@@ -238,7 +241,7 @@ class IncrementalTracker:
                                                  "linearize_python": "tracker" if self._proxy else "isam2"})
 
         return Estimate(kinds, kinds,
-                        value=lambda k: getattr(isam, f"calculateEstimate{kinds[k]}")(k),
+                        value=lambda k: calculate_estimate(isam, k, kinds[k]),
                         covariance=lambda k: isam.marginalCovariance(k),
                         joint=lambda keys: isam.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix(),
                         report=report, fresh=lambda: self._revision == revision)
@@ -246,46 +249,29 @@ class IncrementalTracker:
     # ------------------------------------------------------------------ validation
     def _estimate_of(self, key: int):
         """The current estimate of one tracked variable (O(1): never the whole estimate)."""
-        return getattr(self._isam, f"calculateEstimate{self._kinds[key]}")(key)
+        return calculate_estimate(self._isam, key, self._kinds[key])
 
     def _admit(self, f: Factor, points: _Points, new: dict) -> _Held | None:
         """The factor ready for iSAM2, or None (rejected, with the reason recorded); ``points`` holds the
         step's new values and the current estimate of the tracked keys."""
-        missing = [k for k in f.keys if k not in new and k not in self._kinds]
-        if missing:
-            return self._reject(f, f"{key_name(missing[0])} is neither a tracked variable nor inserted by this step")
+        reason = Admission.unknown_key(f, lambda k: k in new or k in self._kinds)
+        if reason is not None:
+            return self._reject(f, reason)
         point = points.of(f.keys)
+        kinds = {k: value_kind(new[k]) if k in new else self._kinds[k] for k in f.keys}
         if not isinstance(f.factor, gtsam.CustomFactor):
-            try:
-                err = f.factor.error(point)
-            except _EVALUATION_ERRORS as exc:
-                return self._reject(f, f"evaluation failed: {exc}")
-            if not np.isfinite(err):
-                return self._reject(f, "non-finite error at the linearisation point (a measurement holds NaN or inf)")
-            return _Held(f, f.factor)
-        linear, reason = self._linearize(f, point)
+            reason = Admission.evaluate(f, point, kinds)
+            return self._reject(f, reason) if reason is not None else _Held(f, f.factor)
+        linear, reason = Admission.linearize(f, point)  # evaluated once: its residual and Jacobian are checked
         if reason is not None:
             return self._reject(f, reason)
         if self._proxy:
-            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys))
+            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys),
+                         linear.jacobian()[0])
         return _Held(f, f.factor)
 
-    def _linearize(self, f: Factor, point: gtsam.Values) -> tuple[gtsam.GaussianFactor | None, str | None]:
-        """A Python factor's whitened linearisation at ``point`` (its own keys only), checked; else the reason."""
-        try:
-            linear = f.factor.linearize(point)
-        except _EVALUATION_ERRORS as exc:
-            return None, f"evaluation failed: {exc}"
-        A, b = linear.jacobian()
-        cols = point.dim()  # ``point`` holds exactly the factor's keys
-        if A.shape != (f.factor.dim(), cols):
-            return None, f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {cols})"
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-            return None, "non-finite Jacobian or residual at the linearisation point"
-        return linear, None
-
     def _reject(self, f: Factor, reason: str) -> None:
-        self.rejected.append(Rejection(self._step, f.family, f.keys, reason))
+        self._admission.verdict(self._step, f, reason)
 
     # ------------------------------------------------------------------ iSAM2
     def _add(self, accepted: list[_Held], new_values: gtsam.Values, kinds: dict[int, str]) -> None:
@@ -293,18 +279,18 @@ class IncrementalTracker:
             try:
                 self._run_update(accepted, new_values)
                 break
-            except (RuntimeError, ValueError, ArithmeticError) as exc:
+            except UPDATE_ERRORS as exc:
                 self._rebuild()
                 accepted = self._recover(exc, accepted, new_values, kinds, attempt)
         else:  # three rebuilds did not get the step in: the tracker keeps its pre-step state
-            self.rejected += [Rejection(self._step, h.factor.family, h.factor.keys, "iSAM2 kept failing on this step")
-                              for h in accepted]
+            for h in accepted:
+                self._reject(h.factor, "iSAM2 kept failing on this step")
             return
         self._initial.insert(new_values)
         self._kinds.update(kinds)
         self._revision += 1
         if self._proxy and self._updates % self._skip == 0:
-            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._threshold)
+            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._sigma)
             self._marked.clear()
 
     def _run_update(self, accepted: list[_Held], new_values: gtsam.Values, *, force_relinearize: bool = False) -> None:
@@ -314,7 +300,7 @@ class IncrementalTracker:
         graph = gtsam.NonlinearFactorGraph()
         for h in accepted:
             graph.add(h.inserted)
-        for _, (factor, _) in swaps:
+        for _, (factor, _, _) in swaps:
             graph.add(factor)
         remove = [self._held[i].slot for i, _ in swaps] + [self._held[i].slot for i in self._drops]
         result = self._isam.update(graph, new_values, remove, None, None, None, force_relinearize)
@@ -322,8 +308,8 @@ class IncrementalTracker:
         for h, slot in zip(accepted, slots):
             h.slot = slot
             self._hold(h)
-        for (i, (factor, point)), slot in zip(swaps, slots[len(accepted):]):
-            self._held[i].inserted, self._held[i].linpoint, self._held[i].slot = factor, point, slot
+        for (i, (factor, point, A)), slot in zip(swaps, slots[len(accepted):]):
+            self._held[i].inserted, self._held[i].linpoint, self._held[i].A, self._held[i].slot = factor, point, A, slot
         for i in self._drops:
             self._release(i)
         self._swaps.clear()
@@ -347,25 +333,25 @@ class IncrementalTracker:
     def _proxies(self) -> set[int]:
         return {i for i, h in self._held.items() if h.linpoint is not None}
 
-    def _relinearize(self, ids, threshold: tuple[float, float], estimate: gtsam.Values | None = None) -> int:
+    def _relinearize(self, ids, sigma: float, estimate: gtsam.Values | None = None) -> int:
         """Queue a fresh linearisation of each linearised Python factor in ``ids`` whose variables have moved by
-        more than ``threshold`` (see :func:`_moved`) since it was linearised; returns how many."""
+        more than ``sigma`` of its own σ since it was linearised (:func:`whitened_shift`); returns how many."""
         points = _Points(self._estimate_of if estimate is None else lambda k: value_at(estimate, k, self._kinds[k]))
         queued = 0
         for i in ids:
             h = self._held[i]
-            linpoint = self._swaps[i][1] if i in self._swaps else h.linpoint
-            if not any(_moved(a, points.value(k), threshold) for k, a in zip(h.factor.keys, linpoint)):
-                continue
+            linpoint, A = self._swaps[i][1:] if i in self._swaps else (h.linpoint, h.A)
+            if sigma > 0 and whitened_shift(A, linpoint, tuple(points.value(k) for k in h.factor.keys)) <= sigma:
+                continue  # (sigma 0: every factor iSAM2 marked is linearised again — exact Gauss–Newton)
             point = points.of(h.factor.keys)
-            linear, reason = self._linearize(h.factor, point)
+            linear, reason = Admission.linearize(h.factor, point)
             if reason is None:
-                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys))
+                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in h.factor.keys),
+                                  linear.jacobian()[0])
             else:
                 self._swaps.pop(i, None)
                 self._drops.add(i)
-                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
-                                               f"relinearisation failed, factor removed: {reason}"))
+                self._reject(h.factor, f"relinearisation failed, factor removed: {reason}")
             queued += 1
         return queued
 
@@ -397,9 +383,8 @@ class IncrementalTracker:
             try:
                 h.factor.factor.linearize(theta)
                 keep.append(h)
-            except _EVALUATION_ERRORS as fexc:
-                self.rejected.append(Rejection(self._step, h.factor.family, h.factor.keys,
-                                               f"GTSAM raised inside update: {fexc}"))
+            except UPDATE_ERRORS as fexc:
+                self._reject(h.factor, f"GTSAM raised inside update: {fexc}")
         if len(keep) == len(accepted) and attempt == 2:
             raise translate(exc, f"iSAM2 update at step {self._step}") from None
         return keep
@@ -408,8 +393,8 @@ class IncrementalTracker:
         """A fresh iSAM2 from the kept factors and initial values (the old object is corrupt)."""
         self.rebuilds += 1
         self._isam = gtsam.ISAM2(self._params)
-        for i, (factor, point) in self._swaps.items():
-            self._held[i].inserted, self._held[i].linpoint = factor, point
+        for i, (factor, point, A) in self._swaps.items():
+            self._held[i].inserted, self._held[i].linpoint, self._held[i].A = factor, point, A
         for i in self._drops:
             self._release(i)
         self._swaps.clear()

@@ -1,5 +1,5 @@
 """Reading and writing data the field's tools use: rig files, ROS bags / MCAP (:mod:`.bag`), TUM trajectories,
-rerun recordings of trials (:mod:`.recording`).
+g2o / TORO pose graphs (:mod:`.g2o`), rerun recordings of trials (:mod:`.recording`).
 
 Submodules are imported explicitly (``from manipgraph.io import bag``); this package imports nothing itself.
 """
