@@ -10,7 +10,8 @@ steps before each size.  Rows:
   1,000 steps (growth; ratio < 1: slower than at 1,000); at 100 steps against a warm-started batch LM
   re-solve of the whole graph (re-solves timed for the last 3 steps only);
 * ``raw gtsam.ISAM2`` — GTSAM's ISAM2 (default parameters) fed the same steps' built-in factors only (the
-  Python factors need the tracker: inside ISAM2 each evaluation copies every variable), the pure-GTSAM share;
+  Python factors need the tracker: inside ISAM2 each evaluation copies every variable) and a loose prior every
+  50 steps, the pure-GTSAM share;
 * ``online tracker`` — :class:`FixedLagTracker` (incremental backend, lag 5 s, C(0) persistent: the
   bounded-latency tracker with the whole history smoothable on demand) at the same sizes, against the iSAM2
   tracker at the same size; ``online tracker smooth()`` — the full-history batch solve on demand at 1,000 steps;
@@ -57,6 +58,7 @@ FILTER_STEPS = 200
 WINDOW = 50
 BATCH_SAMPLES = 3
 OUTLIER_FRACTION = 0.05
+RAW_PRIOR_EVERY = 50
 MS = 1e3
 DATA = os.path.join(os.path.dirname(gtsam.__file__), "Data")
 
@@ -78,13 +80,20 @@ def _batch_resolve(steps, n: int) -> float:
 
 
 def raw_isam2_latencies(steps) -> np.ndarray:
-    """Seconds per ``gtsam.ISAM2.update`` (default parameters) with each step's built-in factors."""
+    """Seconds per ``gtsam.ISAM2.update`` (default parameters) with each step's built-in factors, plus a loose
+    prior (1 rad / 1 m) on every ``RAW_PRIOR_EVERY``-th new pose: without the Python factors the object chain is
+    held by the regrasp factors alone and becomes numerically indeterminate after ~8,000 steps."""
     isam, out = gtsam.ISAM2(gtsam.ISAM2Params()), []
-    for s in steps:
+    loose = gtsam.noiseModel.Isotropic.Sigma(6, 1.0)
+    for t, s in enumerate(steps):
         graph = gtsam.NonlinearFactorGraph()
         for f in s.factors:
             if not isinstance(f.factor, gtsam.CustomFactor):
                 graph.add(f.factor)
+        if t % RAW_PRIOR_EVERY == 0:
+            for k, v in s.values.items():
+                if isinstance(v, gtsam.Pose3):
+                    graph.add(gtsam.PriorFactorPose3(k, v, loose))
         used = {k for i in range(graph.size()) for k in graph.at(i).keys()}
         values = gtsam.Values()
         for k, v in s.values.items():
@@ -155,7 +164,8 @@ def tracking_rows(sizes=SIZES) -> list[dict]:
                             f"isam2 median @ {n} steps", ref_n, lower_is_better=True))
     short = steps[:FILTER_STEPS]
     ref200 = MS * float(np.median(isam[:FILTER_STEPS]))  # (fewer steps when quick: the problem is shorter)
-    for label, est in (("EKF", FilterBaseline("ekf", persistent=[C(0)])), ("UKF", FilterBaseline("ukf", persistent=[C(0)]))):
+    for label, kind in (("EKF", "ekf"), ("UKF", "ukf")):
+        est = FilterBaseline(kind, persistent=[C(0)])
         rows.append(row(f"{label} per-step median @ {FILTER_STEPS} steps",
                         MS * float(np.median(step_latencies(est, short))), "ms", f"isam2 median @ {FILTER_STEPS} steps",
                         ref200, lower_is_better=True))
@@ -203,7 +213,8 @@ def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict
     rows.append({**row(f"{label} gnc, {round(100 * OUTLIER_FRACTION)} % outliers", ours_s, "s",
                        "gtsam GncLMOptimizer (same known inliers)", gtsam_s, lower_is_better=True),
                  "injected": len(injected), "flagged_injected": len(flagged & injected_set),
-                 "true_rejected": len(flagged - injected_set), "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
+                 "true_rejected": len(flagged - injected_set),
+                 "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
                  "gtsam_true_rejected": len(gtsam_flagged - injected_set),
                  "clean_error_at_solution": clean.error(robust.values()),
                  "gtsam_clean_error_at_solution": float(nl.error(theirs)), "clean_final_error": ours})
