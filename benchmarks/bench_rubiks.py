@@ -57,10 +57,11 @@ def rubiks_stream(seed: int = STREAM_SEED, overrides: Sequence[str] = ()):
     """The iSAM2 steps of one ``graph_online`` trial (default config unless ``overrides``; plain Step objects,
     rebuilt in this process)."""
     config = build_config(RubiksConfig, {"methods": ["graph_online"]}, overrides)
-    _, moves = face_sequence(Trial(config, seed).rng(0, _SEQUENCE), solver=config.solver, min_turns=config.min_turns,
+    trial = Trial(config, seed)
+    _, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver, min_turns=config.min_turns,
                              max_turns=config.max_turns)
     tracker = GraphTracker(config)
-    simulate(config, seed, moves, tracker)
+    simulate(trial, moves, tracker)
     return tracker.steps, config
 
 
