@@ -21,6 +21,7 @@ the joint (count, NaN, limits); unknown links raise
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import gtsam
@@ -140,6 +141,14 @@ class RobotModel:
         with torch.no_grad():
             T = self._chain.forward_kinematics_tensor(self._all(Q))[idx]
         return T.cpu().numpy()
+
+    def fk_links(self, q: ArrayLike, links: Sequence[str], *, check_limits: bool = True) -> dict[str, np.ndarray]:
+        """``B_T_L`` (B, 4, 4) of every link in ``links`` from one batched FK (one pass over the tree for all)."""
+        idx = {link: self._chain.frame_to_idx[self._check_link(link)] for link in links}
+        Q = self.check_joints(q, check_limits=check_limits)
+        with torch.no_grad():
+            T = self._chain.forward_kinematics_tensor(self._all(Q))
+        return {link: T[i].cpu().numpy() for link, i in idx.items()}
 
     def fk_batch(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> list[gtsam.Pose3]:
         """``B_T_L`` as Pose3 for each of B configurations."""

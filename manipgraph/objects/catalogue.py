@@ -8,6 +8,10 @@ name                   geometry (frame O)
 ``tomato_soup_can``    cylinder r 30 mm, h 100 mm, axis z, centred (seed 003)
 ``cup``                wall r 36–40 mm, h 100 mm, 6 mm floor, open top, C handle of three bars on +x
 ``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z (seed 000/002)
+``vial``               cylinder r 11 mm, h 50 mm, solid, axis z (seed 002 transparent proxy)
+``beaker``             wall r 28–30 mm, h 80 mm, 3 mm floor, open top, axis z (seed 002)
+``glass``              handle-less cup: wall r 24–26 mm, h 90 mm, 5 mm floor, open top, axis z (seed 002)
+``flask``              bottle: body r 30 mm × 70 mm, neck r 10 mm × 40 mm on top (overlapping 5 mm), axis z (seed 002)
 ``two_cubes_handle``   two 40 mm cubes at x = ±60 mm joined by a 15 × 15 mm square bar (seed 000)
 ``mug``                pybullet_data ``objects/mug.obj`` (metres), handle capped by repair
 ``duck``               pybullet_data ``duck.obj`` × 0.05 (≈ 83 × 77 × 58 mm)
@@ -62,6 +66,19 @@ def _test_tube() -> ObjectModel:
                  symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
 
 
+def _open_vessel(name: str, r_in: float, r_out: float, height: float, floor: float) -> ObjectModel:
+    """A wall ``Tube(r_in, r_out, height)`` closed at −z by a floor disc reaching 1 mm into the wall."""
+    return Union([(Tube(r_in, r_out, height), _at()),
+                  (Cylinder(r_in + mm(1.0), floor), _at(z=(floor - height) / 2.0))], name=name,
+                 symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
+def _flask() -> ObjectModel:
+    body, neck = Cylinder(mm(30.0), mm(70.0)), Cylinder(mm(10.0), mm(40.0))
+    return Union([(body, _at(z=mm(-20.0))), (neck, _at(z=mm(30.0)))], name="flask",
+                 symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
 def _two_cubes_handle() -> ObjectModel:
     cube, bar = Box(mm(40.0)), Box(mm([90.0, 15.0, 15.0]))  # bar reaches 5 mm into each cube
     symmetry = Symmetry.from_generators([axis_angle([1, 0, 0], np.pi / 2), axis_angle([0, 0, 1], np.pi)],
@@ -83,6 +100,10 @@ _BUILDERS: dict[str, Callable[[], ObjectModel]] = {
     "tomato_soup_can": lambda: Cylinder(mm(30.0), mm(100.0), name="tomato_soup_can", symmetry=Symmetry.cylinder()),
     "cup": _cup,
     "test_tube": _test_tube,
+    "vial": lambda: Cylinder(mm(11.0), mm(50.0), name="vial", symmetry=Symmetry.cylinder()),
+    "beaker": lambda: _open_vessel("beaker", mm(28.0), mm(30.0), mm(80.0), mm(3.0)),
+    "glass": lambda: _open_vessel("glass", mm(24.0), mm(26.0), mm(90.0), mm(5.0)),
+    "flask": _flask,
     "two_cubes_handle": _two_cubes_handle,
     "mug": lambda: _pybullet_mesh("objects/mug.obj", "mug", 1.0, repair=True),
     "duck": lambda: _pybullet_mesh("duck.obj", "duck", 0.05, repair=False),

@@ -313,7 +313,8 @@ def test_primitive_with_non_si_dimension_is_refused():
 # ---------------------------------------------------------------- catalogue
 EXPECTED_EXTENT_MM = {
     "rubiks_cube": [57, 57, 57], "calibration_cube": [25, 25, 25], "tomato_soup_can": [60, 60, 100],
-    "cup": [104, 80, 100], "test_tube": [16, 16, 98], "two_cubes_handle": [160, 40, 40],
+    "cup": [104, 80, 100], "test_tube": [16, 16, 98], "vial": [22, 22, 50], "beaker": [60, 60, 80],
+    "glass": [52, 52, 90], "flask": [60, 60, 105], "two_cubes_handle": [160, 40, 40],
     "mug": [82, 121.6, 100], "duck": [82.7, 77.0, 57.6], "bunny": [92.6, 144.3, 197.5],
 }
 
