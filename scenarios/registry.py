@@ -25,6 +25,7 @@ _SCENARIOS = {
     "rubiks": "manipgraph.scenarios.rubiks.scenario:SCENARIO",
     "can": "manipgraph.scenarios.can.scenario:SCENARIO",
     "calibration": "manipgraph.scenarios.calibration.scenario:SCENARIO",
+    "transparent": "manipgraph.scenarios.transparent.scenario:SCENARIO",
 }
 
 

@@ -14,8 +14,8 @@ from manipgraph.scenarios.config import MethodList, ScenarioConfig
 from manipgraph.units import deg, mm
 
 METHODS = ("icp", "silref", "graph", "graph_multistart")
-ABLATIONS = ("silref_silhouette", "silref_cue", "graph_silhouette", "graph_cue")
-Method = Literal["icp", "silref", "graph", "graph_multistart", "silref_silhouette", "silref_cue",
+ABLATIONS = ("graph_one_view", "silref_silhouette", "silref_cue", "graph_silhouette", "graph_cue")
+Method = Literal["icp", "silref", "graph", "graph_multistart", "graph_one_view", "silref_silhouette", "silref_cue",
                  "graph_silhouette", "graph_cue"]
 OBJECTS = ("test_tube", "vial", "beaker", "glass", "flask")
 
@@ -34,6 +34,12 @@ class CameraConfig(ScenarioConfig):
     table_elevation_min: float = Field(deg(25.0), gt=0.0, le=deg(85.0), description=(
         "rad (keypose): lowest elevation of the arm camera above the table (KeyPose's views look down)"))
     table_elevation_max: float = Field(deg(65.0), gt=0.0, le=deg(85.0), description="rad (keypose): highest")
+    views: int = Field(2, ge=1, le=8, description=(
+        "images of the same instant (TBot: two static cameras; KeyPose: arm-camera views); SilRef and ICP refine "
+        "on the first, as the paper scores every image alone; the graph fuses them all"))
+    view_separation_min: float = Field(deg(60.0), ge=0.0, le=deg(180.0), description=(
+        "rad: azimuth between consecutive views, at least"))
+    view_separation_max: float = Field(deg(120.0), ge=0.0, le=deg(180.0), description="rad: at most")
     aim_sigma: float = Field(0.01, ge=0.0, le=0.05, description="m: the camera aims at the object centre ± this")
     background_gap: float = Field(0.3, gt=0.0, le=3.0, description=(
         "m (tbot): a background wall this far behind the object, facing the camera (what the depth camera sees "
@@ -66,11 +72,11 @@ class TactileConfig(ScenarioConfig):
     gripper: Literal["four_finger", "parallel"] = Field("four_finger", description=(
         "four_finger: the 13-pad hand; parallel: two jaws, coplanar contacts (SilRef eq. 3)"))
     contact_tol: float = Field(mm(2.0), gt=0.0, le=mm(10.0), description="m: a pad this near the surface touches")
-    contact_sigma: float = Field(mm(2.0), gt=0.0, le=mm(20.0), description=(
+    contact_sigma: float = Field(mm(3.0), gt=0.0, le=mm(20.0), description=(
         "m: per-contact noise (pad resolution, joint encoders), per axis"))
-    bias_translation: float = Field(mm(4.0), ge=0.0, le=mm(30.0), description=(
+    bias_translation: float = Field(mm(6.0), ge=0.0, le=mm(30.0), description=(
         "m: per-scene kinematic bias of the hand in the camera frame (arm calibration), per axis σ"))
-    bias_rotation: float = Field(deg(2.0), ge=0.0, le=deg(20.0), description="rad: its rotation, per axis σ")
+    bias_rotation: float = Field(deg(3.0), ge=0.0, le=deg(20.0), description="rad: its rotation, per axis σ")
     tilt_max: float = Field(deg(6.0), ge=0.0, le=deg(30.0), description="rad: object axis off the hand axis")
     offset_max: float = Field(mm(4.0), ge=0.0, le=mm(20.0), description="m: object axis off the palm centre")
     palm_gap_max: float = Field(mm(4.0), ge=0.0, le=mm(30.0), description="m: the object's bottom above the palm")
@@ -80,8 +86,8 @@ class DepthConfig(ScenarioConfig):
     """Transparent depth (:class:`manipgraph.sim.transparent.TransparentDepth`) and the ICP baseline."""
 
     edge_px: int = Field(2, ge=1, le=10, description="px: band inside the silhouette edge where returns occur")
-    p_edge: float = Field(0.3, ge=0.0, le=1.0, description="probability that a band pixel returns the object")
-    edge_bias: float = Field(mm(10.0), ge=0.0, le=0.1, description="m: mean extra range of those returns")
+    p_edge: float = Field(0.15, ge=0.0, le=1.0, description="probability that a band pixel returns the object")
+    edge_bias: float = Field(mm(20.0), ge=0.0, le=0.1, description="m: mean extra range of those returns")
     sigma: float = Field(mm(2.0), ge=0.0, le=0.02, description="m: range noise of every return")
     icp_max_distance: float = Field(0.02, gt=0.0, le=0.5, description="m: open3d ICP correspondence distance")
     icp_iterations: int = Field(50, ge=1, le=1000, description="open3d ICP iterations")
@@ -100,8 +106,8 @@ class SilrefConfig(ScenarioConfig):
 class GraphConfig(ScenarioConfig):
     """The factor graph (silhouette + tactile contact or supporting surface + the hand's kinematic prior)."""
 
-    samples: int = Field(400, ge=50, le=20000, description="model surface samples of the silhouette factor")
-    ray_budget: int = Field(400, ge=20, le=100000, description=(
+    samples: int = Field(300, ge=50, le=20000, description="model surface samples of the silhouette factor")
+    ray_budget: int = Field(250, ge=20, le=100000, description=(
         "at most about this many rays: the mask is thinned with the smallest stride that fits (both methods)"))
     sigma_silhouette: float = Field(mm(2.0), gt=0.0, le=0.05, description=(
         "m: RMS ray–point distance of a detected silhouette (about a pixel at the working distance)"))
@@ -111,6 +117,8 @@ class GraphConfig(ScenarioConfig):
         "fraction of the object size: σ of the start's translation as a prior on X"))
     solver: Literal["lm", "gauss_newton", "dogleg"] = Field("lm", description="batch solver")
     max_iterations: int = Field(30, ge=1, le=1000, description="solver iterations")
+    relative_tol: float = Field(1e-4, gt=0.0, lt=1.0, description=(
+        "relative decrease of the error that ends the solve (the silhouette's correspondences switch below it)"))
     starts: int = Field(3, ge=1, le=8, description=(
         "graph_multistart: the start, its flip about the hand/table axis and about the view axis"))
 

@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import gtsam
@@ -36,7 +37,6 @@ from manipgraph.factors.support import supporting_surface
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.frontends.camera import depth_to_points
 from manipgraph.graph import Graph
-from manipgraph.records import ContactPoints
 from manipgraph.scenarios.transparent.config import TransparentConfig
 from manipgraph.scenarios.transparent.world import Scene
 
@@ -51,6 +51,7 @@ class Outcome:
     W_T_O: gtsam.Pose3
     ran: bool = True
     error: float = float("nan")  # the graph's whitened error at the solution (multistart picks by it)
+    covariance: np.ndarray | None = None  # the graph's 6×6 marginal of X (body frame, [ω; v])
 
 
 # ----------------------------------------------------------------------------------------- ICP baseline
@@ -84,6 +85,24 @@ def silref(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silho
     """SilRef (eqs. 1–4) by Adam from ``start``; returns the final iterate."""
     if silhouette and scene.detection is None:
         return Outcome(start, ran=False)
+    with _torch_threads(1):
+        return _silref(config, scene, start, silhouette, cue)
+
+
+@contextmanager
+def _torch_threads(n: int):
+    """Torch's intra-op threads set to ``n`` for the block: SilRef's tensors are a few hundred rows, and on this
+    shared 2-core machine torch's default thread pool made every iteration ~20× slower (measured: 0.36 s
+    against 16 ms per Adam iteration)."""
+    saved = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)
+
+
+def _silref(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, silhouette: bool, cue: bool) -> Outcome:
     cfg = config.silref
     model = scene.model
     points_O, normals_O = model.surface_samples(cfg.points, seed=1)
@@ -91,7 +110,7 @@ def silref(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silho
     C_T_start = scene.W_T_C.between(start)
     q = torch.tensor(C_T_start.rotation().toQuaternion().coeffs()[[3, 0, 1, 2]], requires_grad=True)  # w x y z
     t = torch.tensor(se3.translation(C_T_start), requires_grad=True)
-    rays = torch.as_tensor(scene.rays.d_C) if silhouette else None
+    rays = torch.tensor(scene.rays.d_C) if silhouette else None
     cue_loss = _cue(config, scene) if cue else None
     opt = torch.optim.Adam([q, t], lr=cfg.lr)
     for _ in range(cfg.iterations):
@@ -137,7 +156,7 @@ def _cue(config: TransparentConfig, scene: Scene):
             return h if crit < 0 else h / beta
 
         return surface
-    T_C = se3.transform_points(C_T_W.compose(scene.W_T_G_reported), scene.contacts_G)
+    T_C = se3.transform_points(C_T_W.compose(scene.W_T_G_reported), scene.contacts.p_S)
     T = torch.as_tensor(T_C)
     centred = T_C - T_C.mean(axis=0)
     eigval, eigvec = np.linalg.eigh(centred.T @ centred / len(T_C))
@@ -171,17 +190,20 @@ def _quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
 
 # ----------------------------------------------------------------------------------------- factor graph
 def build_graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silhouette: bool = True,
-                cue: bool = True) -> Graph:
-    """Silhouette + (contacts on the hand's pose with its kinematic prior | the table) + the start as a prior."""
+                cue: bool = True, views: int | None = None) -> Graph:
+    """Silhouettes of the first ``views`` views (all by default; a missed detection adds none) + (contacts on
+    the hand's pose with its kinematic prior | the table) + the start as a prior."""
     g = config.graph
     graph = Graph(scene.model)
     graph.insert(X(0), start)
     graph.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Diagonal.Sigmas(
         np.array([g.prior_rotation] * 3 + [g.prior_translation * scene.size] * 3))))
-    if silhouette:
-        graph.insert(C(0), scene.W_T_C)
-        graph.add(gtsam.PriorFactorPose3(C(0), scene.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, CAMERA_SIGMA)))
-        graph.add(silhouette_factor(C(0), X(0), scene.rays, scene.model, n_samples=g.samples, seed=1))
+    for k, view in enumerate(scene.views[:views] if silhouette else ()):
+        if view.rays is None:
+            continue
+        graph.insert(C(k), view.W_T_C)
+        graph.add(gtsam.PriorFactorPose3(C(k), view.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, CAMERA_SIGMA)))
+        graph.add(silhouette_factor(C(k), X(0), view.rays, scene.model, n_samples=g.samples, seed=1))
     if cue and scene.plane_W is not None:
         graph.add(supporting_surface(X(0), scene.plane_W, scene.model, sigma=g.sigma_surface,
                                      beta=config.silref.beta))
@@ -190,23 +212,23 @@ def build_graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, 
         graph.insert(G(0), scene.W_T_G_reported)
         graph.add(gtsam.PriorFactorPose3(G(0), scene.W_T_G_reported, gtsam.noiseModel.Diagonal.Sigmas(
             np.array([t.bias_rotation] * 3 + [t.bias_translation] * 3))))
-        graph.add(tactile_contact(G(0), X(0), ContactPoints(scene.contacts_G, t.contact_sigma), scene.model,
+        graph.add(tactile_contact(G(0), X(0), scene.contacts, scene.model,
                                   mount=gtsam.Pose3()))
     return graph
 
 
 def graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silhouette: bool = True,
-          cue: bool = True) -> Outcome:
-    """One solve of :func:`build_graph` from ``start``."""
-    if silhouette and scene.detection is None:
+          cue: bool = True, views: int | None = None) -> Outcome:
+    """One solve of :func:`build_graph` from ``start`` (the start kept when no view detected the object)."""
+    if silhouette and all(v.detection is None for v in scene.views[:views]):
         return Outcome(start, ran=False)
     g = config.graph
     try:
-        est = BatchSmoother(g.solver, max_iterations=g.max_iterations).solve(
-            build_graph(config, scene, start, silhouette=silhouette, cue=cue))
+        est = BatchSmoother(g.solver, max_iterations=g.max_iterations, relative_tol=g.relative_tol).solve(
+            build_graph(config, scene, start, silhouette=silhouette, cue=cue, views=views))
     except EstimationError:
         return Outcome(start, ran=False)
-    return Outcome(est.pose(X(0)), error=float(est.report().solver["final_error"]))
+    return Outcome(est.pose(X(0)), error=float(est.report().solver["final_error"]), covariance=est.covariance(X(0)))
 
 
 def alternatives(scene: Scene, start: gtsam.Pose3, n: int) -> list[gtsam.Pose3]:

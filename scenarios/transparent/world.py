@@ -18,12 +18,13 @@ from functools import cache
 import gtsam
 import numpy as np
 
-from manipgraph import objects, se3
+from manipgraph import se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.objects import ObjectModel
-from manipgraph.records import Plane, SilhouetteMask, SilhouetteRays
+from manipgraph.records import ContactPoints, Plane, SilhouetteMask, SilhouetteRays
 from manipgraph.robots.hands import four_finger_contacts, four_finger_hand
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.transparent.config import TransparentConfig
 from manipgraph.sim import transparent as sim
 from manipgraph.sim.raycast import Raycaster
@@ -40,30 +41,74 @@ def hand():
     return h, four_finger_contacts(h)
 
 
-@cache
-def raycaster(name: str) -> Raycaster:
-    return Raycaster(objects.get(name))
+@dataclass(frozen=True)
+class CameraView:
+    """One calibrated camera's image: its pose, what it renders, the detector's mask and the mask's rays."""
+
+    W_T_C: gtsam.Pose3
+    view: sim.View
+    detection: SilhouetteMask | None  # None: the detector missed the object
+    rays: SilhouetteRays | None
+
+    def __post_init__(self):
+        if self.detection is None:
+            return
+        if not isinstance(self.detection, SilhouetteMask):
+            raise MeasurementError(f"detection must be a manipgraph.records.SilhouetteMask (validated), "
+                                   f"got {type(self.detection).__name__}")
+        shape = self.view.visible.mask.shape
+        if self.detection.mask.shape != shape:
+            raise MeasurementError(f"detection: mask of shape {self.detection.mask.shape} for a camera image of "
+                                   f"shape {shape} (height, width); detect on the camera's own image")
 
 
 @dataclass(frozen=True)
 class Scene:
-    """What one trial simulates: truth, the camera, the detection, the geometric cue and the starts."""
+    """What one trial simulates: truth, the cameras' images, the geometric cue and the starts.
+
+    ``views[0]`` is the image SilRef and ICP refine on (the paper scores every image on its own); the
+    factor graph fuses every view of the same instant (TBot: the two static cameras; KeyPose: the arm
+    camera's views).
+    """
 
     object_name: str
     W_T_O: gtsam.Pose3  # truth
-    W_T_C: gtsam.Pose3  # known camera
-    view: sim.View
-    detection: SilhouetteMask | None  # None: the detector missed the object
-    rays: SilhouetteRays | None
-    contacts_G: np.ndarray | None  # (N, 3) measured contacts in the hand frame (TBot)
+    views: tuple[CameraView, ...]
+    contacts: ContactPoints | None  # measured contacts in the hand frame G (TBot)
     W_T_G_reported: gtsam.Pose3 | None  # the hand as the kinematics report it (TBot)
     plane_W: Plane | None  # the table (KeyPose)
     starts: tuple[gtsam.Pose3, ...]
     start_labels: tuple[tuple[float, float], ...]  # (rotation rad, translation fraction) per start
 
+    def __post_init__(self):
+        if not self.views or not all(isinstance(v, CameraView) for v in self.views):
+            raise MeasurementError("views: a scene needs at least one CameraView")
+        if self.contacts is not None and not isinstance(self.contacts, ContactPoints):
+            raise MeasurementError(f"contacts must be a manipgraph.records.ContactPoints (validated: finite, "
+                                   f"(N, 3) metres), got {type(self.contacts).__name__}")
+        tactile = self.contacts is not None
+        if tactile != (self.W_T_G_reported is not None) or tactile == (self.plane_W is not None):
+            raise MeasurementError("a scene has contacts with the reported hand pose (tbot) or a table plane (keypose)")
+
+    @property
+    def W_T_C(self) -> gtsam.Pose3:
+        return self.views[0].W_T_C
+
+    @property
+    def view(self) -> sim.View:
+        return self.views[0].view
+
+    @property
+    def detection(self) -> SilhouetteMask | None:
+        return self.views[0].detection
+
+    @property
+    def rays(self) -> SilhouetteRays | None:
+        return self.views[0].rays
+
     @property
     def model(self) -> ObjectModel:
-        return objects.get(self.object_name)
+        return harness.model(self.object_name)
 
     @property
     def size(self) -> float:
@@ -74,33 +119,39 @@ def build(config: TransparentConfig, rng: Streams) -> Scene:
     """The scene of one trial; ``rng(name)`` gives the trial's independent stream for each purpose."""
     draw = rng("scene")
     name = config.objects[int(draw.integers(len(config.objects)))]
-    model = objects.get(name)
+    model = harness.model(name)
     if config.scene == "tbot":
         W_T_O, contacts, occluders = _in_hand(config, model, name, draw)
     else:
         W_T_O, contacts, occluders = _on_table(model, draw), None, []
-    W_T_C = _camera(config, model, W_T_O, draw)
-    C_T_W = W_T_C.inverse()
     cam = config.camera
     K = np.array([[cam.focal, 0.0, (cam.width - 1) / 2.0], [0.0, cam.focal, (cam.height - 1) / 2.0],
                   [0.0, 0.0, 1.0]])
-    background = _background_C(config, W_T_C, W_T_O)
-    view = sim.render_view(raycaster(name), C_T_W.compose(W_T_O), K, (cam.height, cam.width),
-                           occluders=[(Raycaster(box), C_T_W.compose(T)) for box, T in occluders],
-                           background_C=background, depth_model=depth_model(config), rng=rng("depth"))
-    detection = detect(config, view, rng("mask"))
-    rays = None if detection is None else thinned_rays(detection, config)
-    contacts_G = W_T_G = plane = None
+    boxes = [Raycaster(box) for box, _ in occluders]
+    views = []
+    azimuth = draw.uniform(-np.pi, np.pi)
+    for k in range(cam.views):
+        if k:
+            azimuth += draw.uniform(cam.view_separation_min, cam.view_separation_max) * draw.choice([-1.0, 1.0])
+        W_T_C = _camera(config, model, W_T_O, azimuth, draw)
+        C_T_W = W_T_C.inverse()
+        view = sim.render_view(harness.raycaster(model), C_T_W.compose(W_T_O), K, (cam.height, cam.width),
+                               occluders=[(r, C_T_W.compose(T)) for r, (_, T) in zip(boxes, occluders)],
+                               background_C=_background_C(config, W_T_C, W_T_O), depth_model=depth_model(config),
+                               rng=rng(f"depth{k}"))
+        detection = detect(config, view, rng(f"mask{k}"))
+        views.append(CameraView(W_T_C, view, detection, None if detection is None else thinned_rays(detection, config)))
+    measured = W_T_G = plane = None
     if config.scene == "tbot":
         t = config.tactile
         noise = rng("kinematics")
-        contacts_G = contacts.p_G + noise.normal(0.0, t.contact_sigma, contacts.p_G.shape)
+        measured = ContactPoints(contacts.p_G + noise.normal(0.0, t.contact_sigma, contacts.p_G.shape), t.contact_sigma)
         W_T_G = se3.expmap(np.concatenate([noise.normal(0.0, t.bias_rotation, 3),
                                            noise.normal(0.0, t.bias_translation, 3)]))
     else:
         plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
     starts, labels = noisy_starts(config, W_T_O, float(model.extent.max()), rng("starts"))
-    return Scene(name, W_T_O, W_T_C, view, detection, rays, contacts_G, W_T_G, plane, starts, labels)
+    return Scene(name, W_T_O, tuple(views), measured, W_T_G, plane, starts, labels)
 
 
 def depth_model(config: TransparentConfig) -> sim.TransparentDepth:
@@ -155,7 +206,7 @@ def _in_hand(config: TransparentConfig, model: ObjectModel, name: str, draw: np.
             if t.gripper == "parallel":
                 bottom = se3.translation(W_T_O)[2] + model.bounds[0, 2]
                 heights = tuple(bottom + f * model.extent[2] for f in PARALLEL_HEIGHTS)
-                return W_T_O, sim.parallel_grasp(raycaster(name), W_T_O, heights), []
+                return W_T_O, sim.parallel_grasp(harness.raycaster(harness.model(name)), W_T_O, heights), []
             h, pads = hand()
             contacts = sim.grasp(h, pads, model, W_T_O, contact_tol=t.contact_tol)
             return W_T_O, contacts, sim.hand_occluders(h, contacts.q)
@@ -171,12 +222,12 @@ def _on_table(model: ObjectModel, draw: np.random.Generator) -> gtsam.Pose3:
                        np.array([*draw.uniform(-0.05, 0.05, 2), -model.bounds[0, 2]]))
 
 
-def _camera(config: TransparentConfig, model: ObjectModel, W_T_O: gtsam.Pose3, draw) -> gtsam.Pose3:
+def _camera(config: TransparentConfig, model: ObjectModel, W_T_O: gtsam.Pose3, azimuth: float, draw) -> gtsam.Pose3:
     c = config.camera
     centre = se3.transform_points(W_T_O, model.bounds.mean(axis=0)[None])[0]
     low, high = ((c.elevation_min, c.elevation_max) if config.scene == "tbot"
                  else (c.table_elevation_min, c.table_elevation_max))
-    azimuth, elevation = draw.uniform(-np.pi, np.pi), draw.uniform(low, high)
+    elevation = draw.uniform(low, high)
     direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
     eye = centre + draw.uniform(c.distance_min, c.distance_max) * direction
     return se3.look_at(eye, centre + draw.normal(0.0, c.aim_sigma, 3), up=(0.0, 0.0, 1.0))

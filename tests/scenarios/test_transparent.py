@@ -1,0 +1,137 @@
+"""The ``transparent`` scenario (SilRef): simulation facts, refinement against the paper's method, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import gtsam
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from manipgraph import se3
+from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.records import ContactPoints, SilhouetteMask
+from manipgraph.scenarios import harness, registry, runner
+from manipgraph.scenarios.config import build_config
+from manipgraph.scenarios.transparent import methods, scenario, world
+from manipgraph.scenarios.transparent.config import TransparentConfig
+from manipgraph.sim import transparent as sim
+
+
+def scene_of(config: TransparentConfig, seed: int) -> world.Scene:
+    return world.build(config, harness.Trial(config, seed).rng)
+
+
+def test_grasp_contacts_lie_on_the_object_and_the_fingers_hide_part_of_it():
+    config = TransparentConfig(masks="exact")
+    s = scene_of(config, 0)
+    h, pads = world.hand()
+    # The measured contacts are the true ones plus noise and the reported hand is biased: the true grasp is exact.
+    contacts = sim.grasp(h, pads, s.model, s.W_T_O, contact_tol=config.tactile.contact_tol)
+    assert np.abs(s.model.sdf(se3.inverse_transform_points(s.W_T_O, contacts.p_G))).max() < 1e-9
+    assert 3 <= len(contacts.pads) <= 13 and len(set(contacts.pads)) == len(contacts.pads)
+    assert s.view.occluded.any() and s.view.visible.mask.sum() < s.view.unoccluded.mask.sum()
+    np.testing.assert_array_equal(s.detection.mask, s.view.visible.mask)  # exact masks: what the camera sees
+
+
+def test_transparent_depth_sees_through_the_object_except_near_its_edge():
+    from manipgraph.sim.camera import render_depth
+
+    config = TransparentConfig(masks="exact", depth={"sigma": 0.0, "edge_bias": 0.0})
+    s = scene_of(config, 1)
+    mask = s.view.visible.mask
+    opaque = render_depth(harness.raycaster(s.model), s.W_T_C.between(s.W_T_O), s.detection.K, mask.shape)[mask]
+    returned = np.abs(s.view.depth[mask] - opaque) < 1e-6
+    assert 0.0 < returned.mean() < 0.25  # a few returns of the glass itself: what ICP gets ...
+    inner = ndimage.binary_erosion(mask, iterations=config.depth.edge_px, border_value=1)[mask]
+    assert not np.any(returned & inner)  # ... only in the band along the silhouette's edge
+    assert np.all(s.view.depth[mask][~returned] > opaque[~returned])  # elsewhere: what lies behind the glass
+
+
+@pytest.mark.parametrize("grow", [2, -2])
+def test_a_dilated_mask_reads_the_object_closer_and_an_eroded_one_farther(grow):
+    """SilRef §IV-D2: with the silhouette alone, a dilated mask pulls the estimate toward the camera."""
+    from manipgraph.sim.masks import corrupt_mask
+
+    config = TransparentConfig(scene="keypose", masks="exact")
+    shifts = []
+    for seed in range(3):
+        s = scene_of(config, seed)
+        mask = corrupt_mask(s.view.visible, np.random.default_rng(0), grow_px=grow)
+        view = dataclasses.replace(s.views[0], detection=mask, rays=world.thinned_rays(mask, config))
+        est = methods.graph(config, dataclasses.replace(s, views=(view,)), s.W_T_O, cue=False).W_T_O
+        shifts.append(s.W_T_C.between(est).translation()[2] - s.W_T_C.between(s.W_T_O).translation()[2])
+    assert np.all(np.sign(shifts) == -np.sign(grow)), shifts
+    assert np.all(np.abs(shifts) > 0.001)
+
+
+def test_graph_beats_silref_at_one_centimetre_on_the_same_runs():
+    config = TransparentConfig(methods=("silref", "graph"))
+    results = [scenario.run_trial(config, seed) for seed in range(2)]
+    summary = scenario.summarize(results)
+    assert summary["graph"]["runs"] == summary["silref"]["runs"] == 18
+    assert summary["graph"]["adds_pct_1cm"] >= summary["silref"]["adds_pct_1cm"] + 15.0, summary
+    assert summary["graph"]["adds_pct_2cm"] >= summary["silref"]["adds_pct_2cm"]
+
+
+def test_coplanar_parallel_grasp_contacts():
+    config = TransparentConfig(tactile={"gripper": "parallel"})
+    s = scene_of(config, 2)
+    p = s.contacts.p_S
+    centred = p - p.mean(axis=0)
+    assert np.linalg.svd(centred, compute_uv=False)[2] < 3 * config.tactile.contact_sigma * np.sqrt(len(p))
+
+
+def test_every_run_has_nine_starts_at_the_papers_magnitudes():
+    config = TransparentConfig()
+    s = scene_of(config, 3)
+    assert len(s.starts) == 9
+    for start, (angle, frac) in zip(s.starts, s.start_labels):
+        delta = s.W_T_O.between(start)
+        assert se3.rotation_angle(se3.rotation(delta)) == pytest.approx(angle, abs=1e-9)
+        move = np.linalg.norm(se3.translation(start) - se3.translation(s.W_T_O))
+        assert move == pytest.approx(frac * s.size, abs=1e-9)
+
+
+def test_bad_input_is_refused_with_named_errors():
+    config = TransparentConfig(masks="exact")
+    s = scene_of(config, 0)
+    with pytest.raises(MeasurementError, match="no pixel is set"):
+        SilhouetteMask(np.zeros_like(s.view.visible.mask), s.view.visible.K)
+    small = SilhouetteMask(s.view.visible.mask[:-8], s.view.visible.K)
+    with pytest.raises(MeasurementError, match="detection: mask of shape"):
+        dataclasses.replace(s.views[0], detection=small)
+    p = s.contacts.p_S.copy()
+    p[0, 1] = np.nan
+    with pytest.raises(MeasurementError, match="p_S"):
+        ContactPoints(p, 0.002)
+    with pytest.raises(MeasurementError, match="ContactPoints"):
+        dataclasses.replace(s, contacts=p)
+    with pytest.raises(ConfigError, match="masks"):
+        build_config(TransparentConfig, {}, ["masks=sam"])
+    with pytest.raises(ConfigError, match="unknown config key 'graph.sigma'"):
+        build_config(TransparentConfig, {}, ["graph.sigma=0.1"])
+
+
+def test_sweep_writes_the_keys_the_checks_read(tmp_path):
+    assert registry.get("transparent") is scenario.SCENARIO
+    runner.run_sweep("transparent", trials=1, out=tmp_path, workers=1, progress=False,
+                     overrides=["scene=keypose", "methods=icp,graph", "masks=yolo", "mask.yolo_miss_rate=0"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for m in ("icp", "graph"):
+        row = summary["methods"][m]
+        assert {"adds_pct_1cm", "adds_pct_2cm", "adds_pct_5cm", "median_ms", "runs"} <= set(row)
+        assert row["runs"] == 9
+    assert (tmp_path / "adds_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_graph_multistart_keeps_the_lowest_error():
+    config = TransparentConfig(scene="keypose")
+    s = scene_of(config, 4)
+    starts = methods.alternatives(s, s.starts[8], 3)
+    assert len(starts) == 3 and not starts[1].equals(starts[0], 1e-6)
+    best = methods.graph_multistart(config, s, s.starts[8])
+    assert best.error <= min(methods.graph(config, s, x).error for x in starts) + 1e-9
+    assert isinstance(best.W_T_O, gtsam.Pose3)
