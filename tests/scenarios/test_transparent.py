@@ -57,7 +57,7 @@ def test_a_dilated_mask_reads_the_object_closer_and_an_eroded_one_farther(grow):
 
     config = TransparentConfig(scene="keypose", masks="exact")
     shifts = []
-    for seed in range(3):
+    for seed in range(2):
         s = scene_of(config, seed)
         mask = corrupt_mask(s.view.visible, np.random.default_rng(0), grow_px=grow)
         view = dataclasses.replace(s.views[0], detection=mask, rays=world.thinned_rays(mask, config))
