@@ -32,6 +32,7 @@ from gtsam.symbol_shorthand import C, G, X
 from manipgraph import se3
 from manipgraph.errors import EstimationError
 from manipgraph.estimators import BatchSmoother
+from manipgraph.factors.base import noise_model
 from manipgraph.factors.silhouette import silhouette as silhouette_factor
 from manipgraph.factors.support import supporting_surface
 from manipgraph.factors.tactile_contact import tactile_contact
@@ -196,13 +197,13 @@ def build_graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, 
     g = config.graph
     graph = Graph(scene.model)
     graph.insert(X(0), start)
-    graph.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([g.prior_rotation] * 3 + [g.prior_translation * scene.size] * 3))))
+    graph.add(gtsam.PriorFactorPose3(X(0), start, noise_model(
+        sigmas=[g.prior_rotation] * 3 + [g.prior_translation * scene.size] * 3, field="graph.prior_*")))
     for k, view in enumerate(scene.views[:views] if silhouette else ()):
         if view.rays is None:
             continue
         graph.insert(C(k), view.W_T_C)
-        graph.add(gtsam.PriorFactorPose3(C(k), view.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, CAMERA_SIGMA)))
+        graph.add(gtsam.PriorFactorPose3(C(k), view.W_T_C, noise_model(sigmas=[CAMERA_SIGMA], dim=6)))
         graph.add(silhouette_factor(C(k), X(0), view.rays, scene.model, n_samples=g.samples, seed=1))
     if cue and scene.plane_W is not None:
         graph.add(supporting_surface(X(0), scene.plane_W, scene.model, sigma=g.sigma_surface,
@@ -210,8 +211,8 @@ def build_graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, 
     elif cue:
         t = config.tactile
         graph.insert(G(0), scene.W_T_G_reported)
-        graph.add(gtsam.PriorFactorPose3(G(0), scene.W_T_G_reported, gtsam.noiseModel.Diagonal.Sigmas(
-            np.array([t.bias_rotation] * 3 + [t.bias_translation] * 3))))
+        graph.add(gtsam.PriorFactorPose3(G(0), scene.W_T_G_reported, noise_model(
+            sigmas=[t.bias_rotation] * 3 + [t.bias_translation] * 3, field="tactile.bias_*")))
         graph.add(tactile_contact(G(0), X(0), scene.contacts, scene.model,
                                   mount=gtsam.Pose3()))
     return graph
