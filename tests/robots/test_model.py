@@ -105,6 +105,16 @@ def test_batch_equals_single_calls(arm, rng):
         np.testing.assert_allclose(J_b[k], J, atol=1e-14)
 
 
+def test_fk_links_equals_one_fk_per_link(rng):
+    hand = four_finger_hand()
+    Q = np.stack([hand.random_configuration(rng) for _ in range(5)])
+    links = ["palm", "f0_proximal", "f2_distal", "f3_middle"]
+    together = hand.fk_links(Q, links)
+    assert list(together) == links
+    for link in links:
+        np.testing.assert_allclose(together[link], hand.fk_matrices(Q, link), atol=1e-12)
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_gpu_matches_cpu(arm, rng):
     Q = np.stack([random_q(arm, rng) for _ in range(64)])
