@@ -5,6 +5,8 @@
 * :mod:`~manipgraph.sim.masks` — binarisation noise (:func:`corrupt_mask`);
 * :mod:`~manipgraph.sim.tactile` — GelSight depth images (:func:`render_tactile_depth`);
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
+* :mod:`~manipgraph.sim.transparent` — SilRef's data: hand grasps and their contacts, finger occlusion,
+  transparent depth, SAM2- and YOLO-like masks;
 * :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
 
 Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;

@@ -151,5 +151,5 @@ SCENARIO = Scenario(
         Column("median_ms", "median ms/run", 1.0, "{:.0f}"),
         Column("runs", "runs", 1.0, "{:.0f}"),
     ),
-    demo_trials=3,
+    demo_trials=2,
 )
