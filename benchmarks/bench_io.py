@@ -1,0 +1,107 @@
+"""Streaming through recordings: messages per second through the bag reader and through ``track``, and the
+reader's peak memory on a short against a ten-times-longer recording.
+
+The recording is the ``can`` scenario's export (``scenarios/can/export.py``): per step the head camera's
+detection, the GelSight pad's pose and its 60 × 80 64FC1 depth image, and the true pose (4 messages, ~39 kB).
+To keep the benchmark within minutes on a small machine each step repeats one rendered trial at its own stamp
+(ray casting a trial costs ~0.3 s and is the simulator's cost, not the reader's).
+
+* reader: ``BagReader`` over ``SHORT`` and ``LONG`` steps — messages/s (baseline: rosbags' own
+  ``AnyReader`` deserialising the same messages) and Python peak memory (tracemalloc) at both lengths; the
+  ratio long/short must stay ≤ 1.5 (streaming: memory does not grow with the bag's length).
+* track: ``track`` (iSAM2 per step, then the batch smoother) over ``TRACK`` steps, messages/s against the
+  reader alone on the same bag; its peak memory at ``TRACK / 2`` and ``TRACK`` steps is the estimator's own
+  state, which grows with the graph (Python allocations only: GTSAM's C++ memory is not traced).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+from benchmarks._timing import row
+from manipgraph.io import rig as rig_file
+from manipgraph.io.bag import BagReader, BagWriter
+from manipgraph.scenarios.can import export, world
+from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.tracking.pipeline import track
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT, LONG, TRACK = 500, 5000, 100
+SEED = 7
+
+
+def _recording(path: Path, steps: int) -> Path:
+    config = CanConfig()
+    setup, obs = export.simulate(config, SEED)
+    with BagWriter(path) as bag:
+        bag.transforms(export.WORLD_FRAME, {export.CAMERA_FRAME: world.W_T_C})
+        for t in range(steps):
+            export.write_trial(bag, config, setup, obs, t * export.DT)
+    return path
+
+
+def _read(path: Path, rig) -> tuple[int, float]:
+    """(messages, seconds) of one pass of the reader."""
+    t0 = time.perf_counter()
+    reader = BagReader(path, rig)
+    for _ in reader:
+        pass
+    return reader.messages_read, time.perf_counter() - t0
+
+
+def _peak(fn) -> float:
+    """Python peak memory (MB) while ``fn()`` runs (a separate pass: tracemalloc slows Python several-fold)."""
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
+    return peak
+
+
+def _rosbags(path: Path) -> tuple[int, float]:
+    from rosbags.highlevel import AnyReader
+
+    t0 = time.perf_counter()
+    n = 0
+    with AnyReader([path]) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            n += 1
+    return n, time.perf_counter() - t0
+
+
+def run(quick: bool = False) -> list[dict]:
+    short, long, n_track = (5, 50, 4) if quick else (SHORT, LONG, TRACK)
+    rig = rig_file.load(ROOT / "examples" / "rigs" / "can.yaml")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_io_"))
+    try:
+        rows = []
+        bags = {n: _recording(tmp / f"can{n}", n) for n in (short, long, n_track // 2, n_track)}
+        _read(bags[short], rig)  # warm-up: imports, typestore
+        peaks = {}
+        for n in (short, long):
+            messages, seconds = _read(bags[n], rig)
+            base_messages, base_seconds = _rosbags(bags[n])
+            rows.append(row(f"io: BagReader over {n} steps ({messages} messages)", messages / seconds, "msg/s",
+                            "rosbags AnyReader + deserialize, same bag", base_messages / base_seconds,
+                            lower_is_better=False))
+            peaks[n] = _peak(lambda n=n: _read(bags[n], rig))
+        rows.append(row(f"io: BagReader peak memory at {long} steps", peaks[long], "MB",
+                        f"same at {short} steps (streaming: ratio ≥ 1/1.5)", peaks[short], lower_is_better=True))
+        t0 = time.perf_counter()
+        result = track(bags[n_track], rig, tmp / "out")
+        seconds = time.perf_counter() - t0
+        read_messages, read_seconds = _read(bags[n_track], rig)
+        rows.append(row(f"io: track over {n_track} steps (iSAM2 + batch)", result.messages / seconds, "msg/s",
+                        "BagReader alone, same bag", read_messages / read_seconds, lower_is_better=False))
+        track_peaks = {n: _peak(lambda n=n: track(bags[n], rig, tmp / f"out{n}")) for n in (n_track // 2, n_track)}
+        rows.append(row(f"io: track peak memory (Python) at {n_track} steps", track_peaks[n_track], "MB",
+                        f"same at {n_track // 2} steps (estimator state grows with the graph)",
+                        track_peaks[n_track // 2], lower_is_better=True))
+        return rows
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
