@@ -133,12 +133,19 @@ def build(config: TransparentConfig, rng: Streams) -> Scene:
     for k in range(cam.views):
         if k:
             azimuth += draw.uniform(cam.view_separation_min, cam.view_separation_max) * draw.choice([-1.0, 1.0])
-        W_T_C = _camera(config, model, W_T_O, azimuth, draw)
-        C_T_W = W_T_C.inverse()
-        view = sim.render_view(harness.raycaster(model), C_T_W.compose(W_T_O), K, (cam.height, cam.width),
-                               occluders=[(r, C_T_W.compose(T)) for r, (_, T) in zip(boxes, occluders)],
-                               background_C=_background_C(config, W_T_C, W_T_O), depth_model=depth_model(config),
-                               rng=rng(f"depth{k}"))
+        for _ in range(_PLACEMENT_TRIES):  # a viewpoint from which the hand hides the whole object is drawn again
+            W_T_C = _camera(config, model, W_T_O, azimuth, draw)
+            C_T_W = W_T_C.inverse()
+            try:
+                view = sim.render_view(harness.raycaster(model), C_T_W.compose(W_T_O), K, (cam.height, cam.width),
+                                       occluders=[(r, C_T_W.compose(T)) for r, (_, T) in zip(boxes, occluders)],
+                                       background_C=_background_C(config, W_T_C, W_T_O),
+                                       depth_model=depth_model(config), rng=rng(f"depth{k}"))
+                break
+            except MeasurementError:
+                continue
+        else:
+            raise MeasurementError(f"transparent: no camera of {_PLACEMENT_TRIES} sees the object; check camera.*")
         detection = detect(config, view, rng(f"mask{k}"))
         views.append(CameraView(W_T_C, view, detection, None if detection is None else thinned_rays(detection, config)))
     measured = W_T_G = plane = None
