@@ -40,6 +40,7 @@ import gtsam
 import numpy as np
 
 from manipgraph import kernels, se3
+from manipgraph import validate as V
 from manipgraph.errors import FactorError
 from manipgraph.factor import check_key
 
@@ -76,8 +77,7 @@ class SensorChain:
     def __init__(self, family: str, G_key, X_key, mount):
         keys = [check_key(G_key, "G_key", family), check_key(X_key, "X_key", family)]
         if isinstance(mount, gtsam.Pose3):
-            if not np.all(np.isfinite(mount.matrix())):
-                raise FactorError(f"{family}: mount contains NaN or inf")
+            V.pose(mount, f"{family}: mount", error=FactorError, quantity=V.LOCAL_LENGTH)
             self.G_T_S: gtsam.Pose3 | None = mount
             self._Ad_SG_T = np.ascontiguousarray(se3.adjoint(mount.inverse()).T)
         elif isinstance(mount, (int, np.integer)) and not isinstance(mount, (bool, np.bool_)):

@@ -1,7 +1,13 @@
 """The ``manipgraph`` command line: a thin typer layer over library functions.
 
-Known errors (:class:`manipgraph.errors.ManipgraphError`) print as one line and
-exit with status 1; anything else is a bug and prints its traceback.
+The error path, one place for every command:
+
+* known errors (:class:`manipgraph.errors.ManipgraphError`) print as one line and exit with status 1;
+* usage errors (a mistyped option, a non-integer value, a missing argument) print click's usage message and
+  exit with its status (2) — typer raises its own vendored copies of click's exceptions, so both are caught;
+* an interrupt (Ctrl-C) prints ``interrupted: N trials saved; re-run to resume`` and exits with 130 (128 +
+  SIGINT, as a shell reports it), so ``manipgraph run … && next`` stops;
+* anything else is a bug and prints its traceback.
 """
 
 from __future__ import annotations
@@ -10,7 +16,7 @@ import sys
 
 import typer
 
-from manipgraph.errors import ManipgraphError
+from manipgraph.errors import Interrupted, ManipgraphError
 
 app = typer.Typer(
     name="manipgraph",
@@ -70,6 +76,42 @@ def demo(
     Example: manipgraph demo
     """
     _sweep("rubiks", None, 0, "runs/rubiks-demo", [], workers, None)
+
+
+@app.command("train-matcher")
+def train_matcher(
+    out: str = typer.Option(None, "--out", "-o", help="weights file (default: the package's shipped weights)"),
+    objects_: int = typer.Option(60, "--objects", help="random primitive stacks rendered"),
+    grasps: int = typer.Option(10, "--grasps", help="random grasps per stack"),
+    epochs: int = typer.Option(8, "--epochs", help="training epochs of each autoencoder"),
+    seed: int = typer.Option(0, "--seed", help="seed of the objects, grasps, noise and weights"),
+) -> None:
+    """Train the template matcher's autoencoders on random primitive stacks (the in-hand RGB+GelSight paper, §IV).
+
+    Deterministic from --seed; the defaults reproduce the shipped weights.
+    Example: manipgraph train-matcher --out /tmp/encoders.pt
+    """
+    import time
+    from importlib import resources
+    from pathlib import Path
+
+    from manipgraph.console import console
+    from manipgraph.frontends.template import WEIGHTS, save_encoders
+    from manipgraph.sim.templates import robotiq_rig, train_encoders
+
+    con = console()
+    t0 = time.perf_counter()
+
+    def progress(stage: str, i: int, total: int, loss: float) -> None:
+        extra = "" if loss != loss else f"  loss {loss:.4g}"
+        con.print(f"{stage}: {i}/{total}{extra}  ({time.perf_counter() - t0:.0f} s)")
+
+    encoders, meta = train_encoders(robotiq_rig(), n_objects=objects_, grasps_per_object=grasps, epochs=epochs,
+                                    seed=seed, progress=progress)
+    meta["train_s"] = round(time.perf_counter() - t0, 1)
+    path = Path(out) if out else Path(str(resources.files("manipgraph.frontends") / WEIGHTS))
+    save_encoders(encoders, path, meta)
+    con.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) in {meta['train_s']} s: {meta}")
 
 
 @app.command()
@@ -171,18 +213,32 @@ def _sweep(scenario: str, trials: int | None, seed: int, out: str | None, sets: 
 
 
 def main() -> None:
-    """Console entry point: one-line messages for known errors."""
+    """Console entry point: one-line messages for known errors, click's usage messages, exit 130 on interrupt."""
     try:
-        app(standalone_mode=False)
+        status = app(standalone_mode=False)  # typer returns 130 for a Ctrl-C it caught (an int, not an exception)
+    except Interrupted as exc:
+        typer.echo(str(exc), err=True)
+        sys.exit(130)
     except ManipgraphError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(1)
-    except typer.Abort:
+    except _CLICK_ERRORS as exc:  # usage errors carry their own message and exit code
+        exc.show()
+        sys.exit(exc.exit_code)
+    except typer.Abort:  # end of input at a prompt
         sys.exit(1)
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
+    if isinstance(status, int) and status:
+        if status == 130:
+            typer.echo("interrupted", err=True)
+        sys.exit(status)
 
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+
+def _click_errors() -> tuple[type[Exception], ...]:
+    """click's ClickException and typer's vendored copy of it (typer ≥ 0.16 raises the copy)."""
+    import click
+
+    vendored = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+    return (click.ClickException, vendored)
+
+
+_CLICK_ERRORS = _click_errors()

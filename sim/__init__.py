@@ -7,7 +7,8 @@
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
 * :mod:`~manipgraph.sim.transparent` — SilRef's data: hand grasps and their contacts, finger occlusion,
   transparent depth, SAM2- and YOLO-like masks;
-* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
+* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload;
+* :mod:`~manipgraph.sim.templates` — the in-hand rig, template banks and encoder training (imported on its own).
 
 Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;
 ``tests/test_layers.py`` enforces that.

@@ -12,6 +12,9 @@ from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
 from manipgraph.factors.base import custom_factor, noise_model
 from manipgraph.sim.workload import tracking_problem
 
+# Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
+CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)
+
 
 @pytest.fixture(scope="module")
 def problem():
@@ -20,7 +23,7 @@ def problem():
 
 @pytest.fixture(scope="module")
 def batch(problem):
-    return BatchSmoother(check_observability=False).solve(problem.graph())
+    return BatchSmoother(**CONVERGED).solve(problem.graph())
 
 
 @pytest.mark.parametrize("backend,tol", [("batch", 0.02), ("incremental", 0.15)])
@@ -48,7 +51,7 @@ def test_late_factor_is_rejected(problem):
     late = problem.steps[1].factors[0]  # regrasp x0 → x1, long marginalised
     tracker.update(Step([late] + list(problem.steps[8].factors), problem.steps[8].values, problem.steps[8].stamp))
     (r,) = tracker.rejected
-    assert r.family == "regrasp" and "left the 2.0 s window" in r.reason
+    assert r.family == "regrasp" and "x0 has been marginalised (it left the 2.0 s window)" in r.reason
 
 
 def test_configuration_is_validated(problem):
@@ -72,7 +75,7 @@ def test_incremental_failure_falls_back_to_batch(problem, batch, raising_calls, 
             raise FactorError("flaky: sensor driver went away")
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
-    tracker = FixedLagTracker(4.0, persistent=[C(0)])
+    tracker = FixedLagTracker(4.0, persistent=[C(0)], linearize_python="smoother")
     for t, step in enumerate(problem.steps):
         if t == 6:
             bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
@@ -88,3 +91,14 @@ def test_incremental_failure_falls_back_to_batch(problem, batch, raising_calls, 
     sigma = np.sqrt(np.diag(batch.covariance(last)))
     assert np.all(np.abs(se3.local(batch.pose(last), est.pose(last))) < 0.05 * sigma)
     assert np.allclose(np.sqrt(np.diag(est.covariance(last))), sigma, rtol=0.02)
+
+
+def test_whole_history_stays_smoothable(problem, batch):
+    """smooth() solves every accepted factor of the sequence, marginalised ones included: the batch optimum."""
+    tracker = FixedLagTracker(2.0, persistent=[C(0)])
+    for step in problem.steps:
+        tracker.update(step)
+    assert X(0) not in tracker.estimate()
+    full = tracker.smooth(BatchSmoother(**CONVERGED))
+    assert max(np.abs(se3.local(batch.pose(k), full.pose(k))).max() for k in problem.object_keys) < 1e-6
+    assert full.report().residuals["tactile_contact"].factors == 2 * len(problem.steps)
