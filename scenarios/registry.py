@@ -28,6 +28,7 @@ _SCENARIOS = {
     "calibration": "manipgraph.scenarios.calibration.scenario:SCENARIO",
     "inhand": "manipgraph.scenarios.inhand.scenario:SCENARIO",
     "pretouch": "manipgraph.scenarios.pretouch.scenario:SCENARIO",
+    "transparent": "manipgraph.scenarios.transparent.scenario:SCENARIO",
 }
 
 
