@@ -30,9 +30,9 @@ def run() -> list[dict]:
     for name in ("mug", "tomato_soup_can"):
         model = get(name)
         kind = "grid" if isinstance(model, MeshModel) else "analytic"
-        # The grid is built on first access (cached on the shared model, which records grid_build_seconds):
-        # build it here, so that the timed queries below measure lookups only.
-        grid = model.grid if kind == "grid" else None
+        # Built here, never read from the disk cache (build_grid records grid_build_seconds), so that the
+        # build is measured and the timed queries below measure lookups only.
+        grid = model.build_grid() if kind == "grid" else None
         lo, hi = model.bounds
         p = np.random.default_rng(0).uniform(lo - 0.02, hi + 0.02, (N_FAST, 3))
         rate = N_FAST / _best_time(lambda model=model, p=p: model.sdf_and_gradient(p))

@@ -4,6 +4,16 @@ import numpy as np
 import pytest
 
 
+@pytest.fixture(scope="session", autouse=True)
+def sdf_cache(tmp_path_factory):
+    """SDF grids cached in a fresh directory per test session: tests never read or fill the user's cache."""
+    mp = pytest.MonkeyPatch()
+    path = tmp_path_factory.mktemp("sdf_cache")
+    mp.setenv("MANIPGRAPH_SDF_CACHE", str(path))
+    yield path
+    mp.undo()
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A seeded generator: every test is reproducible."""

@@ -28,6 +28,15 @@ Signed distance
     the exact gradient of that interpolant.  Outside the grid the value is the
     distance to the grid box plus the value at the clamped point.
 
+    The grid is cached on disk (:func:`sdf_cache_dir`: ``$MANIPGRAPH_SDF_CACHE``,
+    default ``~/.cache/manipgraph/sdf``; ``off`` disables it), keyed by the
+    SHA-256 of the mesh's vertices and faces (metres, after loading), the
+    resolution and the cache format version, so a second load of the same
+    object reads the grid instead of spending 2–25 s rebuilding it; an edited
+    mesh or another resolution gets another key.  A cache file that cannot be
+    read is rebuilt and overwritten; writes go through a temporary file and an
+    atomic rename, so concurrent processes never read half a grid.
+
     Accuracy: trilinear interpolation is exact on planes and loses most on the
     medial axis inside the object (a ridge of the distance field), where the
     error reaches h/2 for a sheet-like ridge and up to h/√2 at a line-like one;
@@ -38,14 +47,20 @@ Signed distance
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 import time
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from functools import cached_property
 from pathlib import Path
 
+import gtsam
 import numpy as np
 import open3d as o3d
 import trimesh
+from numpy.typing import ArrayLike
 from trimesh.graph import connected_components
 from trimesh.grouping import group_rows
 
@@ -60,6 +75,17 @@ MAX_GRID_NODES = 20_000_000
 _UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
 _PLAUSIBLE = (2e-3, 2.0)  # largest extent of a manipulated object, metres
 _SIGN_RAYS = 3  # rays in the majority vote of the inside test
+_MIN_FILL = 1e-4  # least volume / bounding-box volume of a solid (a 0.1 mm sheet across a 1 m box has 1e-4)
+CACHE_ENV = "MANIPGRAPH_SDF_CACHE"
+_CACHE_VERSION = 1  # bump when the grid construction changes: old cache files are then never read
+
+
+def sdf_cache_dir() -> Path | None:
+    """Where SDF grids are cached: ``$MANIPGRAPH_SDF_CACHE`` (``off`` disables), else ``~/.cache/manipgraph/sdf``."""
+    value = os.environ.get(CACHE_ENV)
+    if value is not None and value.strip().lower() in ("off", "0", "none", ""):
+        return None
+    return Path(value).expanduser() if value else Path.home() / ".cache" / "manipgraph" / "sdf"
 
 
 class SdfGrid:
@@ -140,15 +166,15 @@ class MeshModel(ObjectModel):
         self.resolution = spacing
         self._face_body = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
         self.grid_build_seconds: float | None = None
+        self.grid_source: str | None = None  # "built" or "cache" once the grid exists
 
     @classmethod
     def load(cls, source: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None,
-             repair: bool = False, symmetry: Symmetry | None = None, scale: float = 1.0,
+             repair: bool = False, symmetry: Symmetry | None = None, scale: float | ArrayLike = 1.0,
              resolution: float | None = None) -> MeshModel:
         if units not in _UNITS:
             raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), got {units!r}")
-        if not (np.isfinite(scale) and scale > 0.0):
-            raise ModelError(f"scale must be a positive finite factor, got {scale!r}")
+        factors = _scale_factors(scale)
         if isinstance(source, trimesh.Trimesh):
             raw, label = source, name or "mesh"
         else:
@@ -159,9 +185,10 @@ class MeshModel(ObjectModel):
         if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
             raise ModelError(f"mesh {label!r} has no faces")
         # Geometry only: rebuilding from vertices and faces welds vertices split by texture seams.
-        mesh = trimesh.Trimesh(np.asarray(raw.vertices, dtype=float) * (_UNITS[units] * scale),
+        mesh = trimesh.Trimesh(np.asarray(raw.vertices, dtype=float) * (_UNITS[units] * factors),
                                np.asarray(raw.faces), process=True)
-        _check_extent(mesh, units, scale, label)
+        _check_extent(mesh, units, float(np.max(factors)), label)
+        _check_volume(mesh, label)
         if not mesh.is_watertight:
             if not repair:
                 open_edges = len(group_rows(mesh.edges_sorted, require_count=1))
@@ -181,10 +208,42 @@ class MeshModel(ObjectModel):
 
     @cached_property
     def grid(self) -> SdfGrid:
-        """The SDF grid, built on first use and kept for the lifetime of the model."""
+        """The SDF grid: read from the disk cache when it holds this mesh at this resolution, else built
+        (:meth:`build_grid`); kept for the lifetime of the model.  ``grid_source`` says which."""
+        path = self.grid_cache_path
+        if path is not None and path.is_file():
+            try:
+                with np.load(path) as data:
+                    grid = SdfGrid(data["origin"], float(data["spacing"]), data["values"])
+                self.grid_source = "cache"
+                return grid
+            except (OSError, ValueError, KeyError, ModelError):
+                pass  # unreadable or stale: rebuilt and overwritten below
+        return self.build_grid()
+
+    @property
+    def grid_cache_path(self) -> Path | None:
+        """The cache file of this mesh's grid (None when the cache is off): the key hashes geometry and resolution."""
+        directory = sdf_cache_dir()
+        if directory is None:
+            return None
+        digest = hashlib.sha256()
+        digest.update(f"v{_CACHE_VERSION} res={self.resolution!r} band={BAND!r}".encode())
+        digest.update(np.ascontiguousarray(self.mesh.vertices, dtype=np.float64).tobytes())
+        digest.update(np.ascontiguousarray(self.mesh.faces, dtype=np.int64).tobytes())
+        return directory / f"{digest.hexdigest()[:32]}.npz"
+
+    def build_grid(self) -> SdfGrid:
+        """Build the grid from the exact SDF (timed in ``grid_build_seconds``), store it in the disk cache and
+        on the model."""
         start = time.perf_counter()
         grid = SdfGrid.build(self.exact_sdf, self.bounds, self.resolution)
         self.grid_build_seconds = time.perf_counter() - start
+        self.grid_source = "built"
+        path = self.grid_cache_path
+        if path is not None:
+            _write_atomic(path, grid)
+        self.__dict__["grid"] = grid
         return grid
 
     @cached_property
@@ -246,6 +305,37 @@ def _cap_boundary_loops(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return trimesh.Trimesh(np.vstack([mesh.vertices, centroids]), np.vstack([mesh.faces, caps]), process=True)
 
 
+def _scale_factors(scale: float | ArrayLike) -> np.ndarray:
+    """(3,) per-axis factors from a scalar or a (3,) ``scale``; each must be finite and > 0 (no mirroring)."""
+    s = np.asarray(scale, dtype=float)
+    if s.shape not in ((), (3,)) or not np.all(np.isfinite(s)) or np.any(s <= 0.0):
+        raise ModelError(f"scale must be a positive finite factor or three of them (x, y, z), got {scale!r}")
+    return np.broadcast_to(s, (3,)).copy()
+
+
+def _check_volume(mesh: trimesh.Trimesh, name: str) -> None:
+    box = float(np.prod(mesh.extents))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        volume = abs(float(mesh.volume))
+    if not (box > 0.0 and volume > _MIN_FILL * box):
+        raise ModelError(f"mesh {name!r} encloses (almost) no volume ({volume:.3g} m³ in a bounding box of "
+                         f"extents {np.round(mesh.extents, 6).tolist()} m): a flat or collapsed surface has no "
+                         "inside, so no signed distance; give the solid's closed surface")
+
+
+def _write_atomic(path: Path, grid: SdfGrid) -> None:
+    """Write ``grid`` to ``path`` through a temporary file and a rename (never a half-written cache file);
+    a cache directory that cannot be written is skipped — the grid is still used."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, origin=grid.origin, spacing=grid.spacing, values=grid.values)
+        os.replace(tmp, path)
+    except OSError:
+        return
+
+
 def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) -> None:
     largest = float(np.max(mesh.extents))
     lo, hi = _PLAUSIBLE
@@ -262,13 +352,84 @@ def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) ->
 
 
 def from_mesh(mesh: str | Path | trimesh.Trimesh, *, units: str, name: str | None = None, repair: bool = False,
-              symmetry: Symmetry | None = None, scale: float = 1.0, resolution: float | None = None) -> MeshModel:
+              symmetry: Symmetry | None = None, scale: float | ArrayLike = 1.0,
+              resolution: float | None = None) -> MeshModel:
     """An object model from a triangle mesh file or ``trimesh.Trimesh`` (:meth:`MeshModel.load`).
 
     ``units`` ('m', 'cm' or 'mm') is required: the coordinates are converted to
-    metres and multiplied by ``scale``.  A mesh that is not watertight is refused
+    metres and multiplied by ``scale`` (a factor or (sx, sy, sz)).  A mesh that is not watertight is refused
     unless ``repair=True``.  ``resolution`` is the SDF grid spacing in metres
     (default meets 0.5 mm error in the 2 cm band).
     """
     return MeshModel.load(mesh, units=units, name=name, repair=repair, symmetry=symmetry, scale=scale,
                           resolution=resolution)
+
+
+def from_urdf(path: str | Path, *, geometry: str = "collision", name: str | None = None, repair: bool = False,
+              symmetry: Symmetry | None = None, resolution: float | None = None) -> MeshModel:
+    """An object model from a single-link URDF's ``<collision>`` (default) or ``<visual>`` mesh.
+
+    URDF coordinates are metres by definition; each ``<mesh filename=… scale="sx sy sz">`` is scaled per
+    axis and placed by its ``<origin xyz rpy>`` (fixed-axis roll–pitch–yaw), so the model's frame O is the
+    link frame, as a simulator spawning the URDF places it.  Several meshes of the one link are merged.
+    Mesh file names are resolved relative to the URDF (``package://`` names need a ROS package path:
+    pass the mesh to :func:`from_mesh` instead).  Refused with a :class:`ModelError`: a missing or
+    unparsable file, more than one link with geometry (an articulated object), no mesh geometry.
+    """
+    if geometry not in ("collision", "visual"):
+        raise ModelError(f"geometry must be 'collision' or 'visual', got {geometry!r}")
+    urdf = Path(path)
+    if not urdf.is_file():
+        raise ModelError(f"URDF file {str(urdf)!r} does not exist")
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as exc:
+        raise ModelError(f"URDF {str(urdf)!r} is not valid XML: {exc}") from None
+    links = [link for link in root.iter("link") if link.find(geometry) is not None]
+    if len(links) != 1:
+        raise ModelError(f"URDF {str(urdf)!r}: {len(links)} link(s) have <{geometry}> geometry; an object model "
+                         "needs exactly one (a rigid object; for a robot use manipgraph.robots)")
+    parts = []
+    for element in links[0].findall(geometry):
+        mesh_tag = element.find("geometry/mesh")
+        if mesh_tag is None:
+            continue
+        parts.append(_urdf_mesh(urdf, element, mesh_tag))
+    if not parts:
+        raise ModelError(f"URDF {str(urdf)!r}: link {links[0].get('name')!r} has no <{geometry}><geometry><mesh>; "
+                         "primitive shapes are built directly (manipgraph.objects.Box, Cylinder, Sphere)")
+    merged = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
+    return MeshModel.load(merged, units="m", name=name or links[0].get("name") or urdf.stem, repair=repair,
+                          symmetry=symmetry, resolution=resolution)
+
+
+def _urdf_mesh(urdf: Path, element: ET.Element, mesh_tag: ET.Element) -> trimesh.Trimesh:
+    """One URDF mesh in the link frame: per-axis scale, then the element's origin."""
+    filename = mesh_tag.get("filename", "")
+    if filename.startswith("package://"):
+        raise ModelError(f"URDF {str(urdf)!r}: mesh {filename!r} names a ROS package; resolve it and load the mesh "
+                         "with manipgraph.objects.from_mesh")
+    file = (urdf.parent / filename.removeprefix("file://")).resolve()
+    if not file.is_file():
+        raise ModelError(f"URDF {str(urdf)!r}: mesh file {filename!r} not found (looked at {str(file)!r})")
+    scale = _floats(mesh_tag.get("scale", "1 1 1"), 3, "scale", urdf)
+    origin = element.find("origin")
+    xyz = _floats(origin.get("xyz", "0 0 0"), 3, "origin xyz", urdf) if origin is not None else np.zeros(3)
+    rpy = _floats(origin.get("rpy", "0 0 0"), 3, "origin rpy", urdf) if origin is not None else np.zeros(3)
+    _scale_factors(scale)  # refuses zero, negative (mirroring) or non-finite factors
+    raw = trimesh.load(file, force="mesh", process=False)
+    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
+        raise ModelError(f"URDF {str(urdf)!r}: mesh {filename!r} has no faces")
+    R = gtsam.Rot3.Ypr(rpy[2], rpy[1], rpy[0]).matrix()  # URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)
+    vertices = (np.asarray(raw.vertices, dtype=float) * scale) @ R.T + xyz
+    return trimesh.Trimesh(vertices, np.asarray(raw.faces), process=False)
+
+
+def _floats(text: str, n: int, what: str, urdf: Path) -> np.ndarray:
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (n,) or not np.all(np.isfinite(values)):
+        raise ModelError(f"URDF {str(urdf)!r}: {what} must be {n} finite numbers, got {text!r}")
+    return values

@@ -1,6 +1,7 @@
 """Object models: analytic and grid SDFs, samples, visibility, mesh loading, catalogue."""
 
 import pickle
+from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -371,3 +372,89 @@ def test_unchecked_grid_query_of_a_nan_point_is_nan_not_a_crash(torus):
     d, g = torus.sdf_and_gradient_unchecked(p)
     assert np.isnan(d[:2]).all() and np.isnan(g[:2]).all()
     assert abs(d[2] + mm(8.0)) < mm(0.5)  # on the torus' core circle: the minor radius inside
+
+
+# ------------------------------------------------------------ user objects
+def _random_urdf(index: int) -> Path:
+    import pybullet_data
+
+    return Path(pybullet_data.getDataPath()) / "random_urdfs" / f"{index:03d}" / f"{index:03d}.urdf"
+
+
+def test_per_axis_scale_stretches_each_axis():
+    box = trimesh.creation.box(extents=[10.0, 10.0, 10.0])
+    model = objects.from_mesh(box, units="mm", scale=[2.0, 3.0, 4.0])
+    np.testing.assert_allclose(model.extent, mm([20.0, 30.0, 40.0]))
+    for bad in ([1.0, 2.0], [1.0, -1.0, 1.0], [1.0, np.nan, 1.0], 0.0):
+        with pytest.raises(ModelError, match="scale must be"):
+            objects.from_mesh(box, units="mm", scale=bad)
+
+
+def test_zero_volume_meshes_are_refused():
+    flat = trimesh.creation.box(extents=[40.0, 30.0, 0.0])
+    coplanar = trimesh.Trimesh(np.array([[0, 0, 0], [40, 0, 40], [0, 30, 0], [10, 10, 10.0]]),
+                               np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]]))
+    assert coplanar.is_watertight  # closed, yet flat: only the volume test catches it
+    for mesh in (flat, coplanar):
+        with pytest.raises(ModelError, match="no volume"):
+            objects.from_mesh(mesh, units="mm")
+
+
+def test_from_urdf_applies_the_mesh_scale_and_matches_from_mesh():
+    urdf = _random_urdf(7)
+    model = objects.from_urdf(urdf)
+    direct = objects.from_mesh(urdf.with_suffix(".obj"), units="m", scale=[0.015] * 3)
+    np.testing.assert_allclose(model.bounds, direct.bounds, atol=1e-12)
+    assert model.name == "random_obj_007"
+    assert 0.02 < float(np.max(model.extent)) < 0.2  # the file's units × 0.015: a hand-sized shape
+
+
+def test_from_urdf_applies_origin_and_per_axis_scale(tmp_path):
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    box.export(tmp_path / "unit.obj")
+    (tmp_path / "o.urdf").write_text(
+        '<robot name="r"><link name="thing"><collision><origin xyz="0.1 0 0" rpy="0 0 1.5707963267948966"/>'
+        '<geometry><mesh filename="unit.obj" scale="0.02 0.04 0.06"/></geometry></collision></link></robot>')
+    model = objects.from_urdf(tmp_path / "o.urdf")
+    # scaled to 20 × 40 × 60 mm, then turned 90° about z: x and y extents swap; centre moved to x = 0.1 m
+    np.testing.assert_allclose(model.extent, [0.04, 0.02, 0.06], atol=1e-9)
+    np.testing.assert_allclose(model.bounds.mean(axis=0), [0.1, 0.0, 0.0], atol=1e-9)
+
+
+def test_from_urdf_bad_files_are_model_errors(tmp_path):
+    with pytest.raises(ModelError, match="does not exist"):
+        objects.from_urdf(tmp_path / "none.urdf")
+    (tmp_path / "two.urdf").write_text(
+        '<robot name="r"><link name="a"><visual><geometry><box size="1 1 1"/></geometry></visual></link>'
+        '<link name="b"><visual><geometry><box size="1 1 1"/></geometry></visual></link></robot>')
+    with pytest.raises(ModelError, match="2 link"):
+        objects.from_urdf(tmp_path / "two.urdf", geometry="visual")
+    (tmp_path / "box.urdf").write_text(
+        '<robot name="r"><link name="a"><collision><geometry><box size="1 1 1"/></geometry></collision></link></robot>')
+    with pytest.raises(ModelError, match="no <collision><geometry><mesh>"):
+        objects.from_urdf(tmp_path / "box.urdf")
+    (tmp_path / "missing.urdf").write_text(
+        '<robot name="r"><link name="a"><collision><geometry><mesh filename="gone.obj"/></geometry></collision>'
+        '</link></robot>')
+    with pytest.raises(ModelError, match="not found"):
+        objects.from_urdf(tmp_path / "missing.urdf")
+
+
+def test_sdf_grid_second_load_reads_the_disk_cache_and_equals_the_first(tmp_path, monkeypatch):
+    monkeypatch.setenv("MANIPGRAPH_SDF_CACHE", str(tmp_path / "cache"))
+    urdf = _random_urdf(3)
+    first = objects.from_urdf(urdf, resolution=2e-3)
+    grid = first.grid
+    assert first.grid_source == "built" and first.grid_cache_path.is_file()
+    second = objects.from_urdf(urdf, resolution=2e-3)
+    again = second.grid
+    assert second.grid_source == "cache" and second.grid_build_seconds is None
+    np.testing.assert_array_equal(again.values, grid.values)
+    np.testing.assert_array_equal(again.origin, grid.origin)
+    assert again.spacing == grid.spacing
+    other = objects.from_urdf(urdf, resolution=3e-3)  # another resolution: another key
+    assert other.grid_cache_path != first.grid_cache_path
+    stretched = objects.from_mesh(urdf.with_suffix(".obj"), units="m", scale=[0.015, 0.015, 0.016], resolution=2e-3)
+    assert stretched.grid_cache_path != first.grid_cache_path  # other geometry: another key
+    monkeypatch.setenv("MANIPGRAPH_SDF_CACHE", "off")
+    assert objects.from_urdf(urdf, resolution=2e-3).grid_cache_path is None
