@@ -22,11 +22,16 @@ Pipeline
        (step 4), and the threshold is recomputed until it stops shrinking.
     3. The Hessian of the point-to-surface residual ``rᵢ = d(M_T_O⁻¹ pᵢ)`` (the
        model's exact SDF, not the sampled normals, so symmetric directions come
-       out exactly null) over the inliers::
+       out exactly null for a primitive) over the inliers::
 
            Jᵢ = ∇dᵢᵀ [[p_Oᵢ]×, −I]      H = Σ JᵢᵀJᵢ / σ²      (body frame of O, [ω; v])
 
-       σ is the larger of the sensor noise and the inlier RMS residual.  The
+       σ is the larger of the sensor noise and the inlier RMS residual.  A
+       continuous symmetry the model *declares* (``model.symmetry.axis``: a
+       mesh of a can, whose tessellation leaves the turn about its axis weakly
+       but falsely observed) is projected out of the Hessian — the rotation
+       ``[a; 0]`` about the axis through O — so it is unobserved exactly as
+       for the primitive.  The
        covariance is always this point-to-surface one, whatever ICP variant
        iterated: point-to-point residuals would report sliding along a surface
        as observed.
@@ -203,6 +208,10 @@ class IcpRegistration:
         self.require_full_rank = require_full_rank
         self.refine_iterations = int(refine_iterations)
         self.length = characteristic_length(model)
+        axis = model.symmetry.axis
+        # the declared continuous symmetry's direction [a; 0]: projected out of every Hessian (module docstring, 3.)
+        turn = np.zeros(6) if axis is None else np.concatenate([axis, np.zeros(3)])
+        self._keep = np.eye(6) - np.outer(turn, turn)
         self.target = model_cloud(model, n_model_points, seed)
         self.sample_spacing = float(np.sqrt(model.mesh.area / n_model_points))
         self._criteria = o3d.pipelines.registration.ICPConvergenceCriteria(1e-6, 1e-6, int(max_iterations))
@@ -321,7 +330,7 @@ class IcpRegistration:
             M_T_O, (d, J, inliers, cost) = candidate, terms
         Ji = J[inliers]
         sigma_eff = max(sigma, float(np.sqrt(np.mean(d[inliers] ** 2)))) if inliers.any() else sigma
-        information = Ji.T @ Ji / sigma_eff ** 2
+        information = self._keep @ (Ji.T @ Ji) @ self._keep / sigma_eff ** 2
         return M_T_O, inliers, 0.5 * (information + information.T), d
 
     def _terms(self, M_T_O: gtsam.Pose3, p_M: np.ndarray, threshold: float):
@@ -337,7 +346,7 @@ class IcpRegistration:
     def _split(self, H: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
         """Scaled eigen-decomposition: ((λ_obs, V_obs), V_unobs), columns in the scaled tangent."""
         S = self._scale()
-        lam, V = np.linalg.eigh(S @ H @ S)
+        lam, V = np.linalg.eigh(S @ self._keep @ H @ self._keep @ S)  # _keep commutes with S (isotropic ω block)
         lam_max = max(float(lam[-1]), 0.0)
         observed = lam > self.degeneracy_ratio * lam_max if lam_max > 0 else np.zeros(6, dtype=bool)
         return (lam[observed], V[:, observed]), V[:, ~observed]

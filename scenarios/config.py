@@ -15,19 +15,26 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Iterable
-from typing import Annotated, Any, TypeVar
+from functools import cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
 
 from pydantic import (
     AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Field,
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_validator,
 )
 
-from manipgraph.errors import ConfigError
+from manipgraph.errors import ConfigError, ModelError
+
+if TYPE_CHECKING:
+    from manipgraph.objects import ObjectModel
 
 C = TypeVar("C", bound="ScenarioConfig")
 
@@ -60,6 +67,85 @@ def ordered(lo: str, hi: str) -> Any:
         return v
 
     return field_validator(hi)(check)
+
+
+_MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".dae")
+_SYMMETRIES = Literal["none", "cube", "cylinder_z", "cylinder_z_flip"]
+
+
+class ObjectSpec(ScenarioConfig):
+    """The manipulated object of a scenario: a built-in catalogue ``name`` or a mesh / URDF ``path``.
+
+    On the command line ``--set object=duck`` names a catalogue object and ``--set object=/p/thing.urdf``
+    a URDF (its coordinates are metres by definition); a mesh file needs its ``units``:
+    ``--set object.path=/p/thing.obj --set object.units=mm --set object.scale=[1,1,2]``.
+    """
+
+    name: str | None = Field(None, description="a built-in object (manipgraph.objects.names())")
+    path: str | None = Field(None, description="a mesh file (.obj, .stl, .ply, …) or a single-link .urdf")
+    units: Literal["m", "cm", "mm"] | None = Field(None, description=(
+        "unit of a mesh file's coordinates (required for a mesh; a URDF is metres)"))
+    scale: float | tuple[float, float, float] = Field(1.0, description=(
+        "factor, or (sx, sy, sz), applied after the unit conversion (a URDF's <mesh scale> is applied too)"))
+    repair: bool = Field(False, description="close holes of a mesh that is not watertight (objects.from_mesh)")
+    resolution: float | None = Field(None, gt=0, le=0.02, description="m: SDF grid spacing (default 1 mm)")
+    symmetry: _SYMMETRIES | None = Field(None, description=(
+        "declared symmetry of a mesh/URDF object: none, cube (24 rotations), cylinder_z (continuous about z), "
+        "cylinder_z_flip (and the 180° flip); a catalogue object's own symmetry is used"))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_string(cls, v: Any) -> Any:
+        if not isinstance(v, str):
+            return v
+        if v.lower().endswith((".urdf", *_MESH_SUFFIXES)):
+            return {"path": v}
+        return {"name": v}
+
+    @model_validator(mode="after")
+    def _one_source(self) -> ObjectSpec:
+        if (self.name is None) == (self.path is None):
+            raise ValueError("give exactly one of object.name (a catalogue object) and object.path (a mesh or URDF)")
+        if self.name is not None:
+            from manipgraph import objects
+
+            if self.name not in objects.names():
+                raise ValueError(f"unknown object {self.name!r}; built-in objects are {', '.join(objects.names())} "
+                                 "(or give object.path, a mesh or URDF file)")
+            extra = [k for k in ("units", "resolution", "symmetry") if getattr(self, k) is not None]
+            if extra or self.scale != 1.0 or self.repair:
+                raise ValueError(f"object.name={self.name!r} is a catalogue object; "
+                                 f"{', '.join(extra) or 'scale/repair'} apply only to object.path")
+        elif self.path.lower().endswith(".urdf"):
+            if self.units not in (None, "m") or self.scale != 1.0:
+                raise ValueError("a URDF's coordinates are metres and its <mesh scale> is applied: "
+                                 "leave object.units and object.scale unset")
+        elif self.units is None:
+            raise ValueError(f"object.units is required for the mesh {self.path!r} ('m', 'cm' or 'mm')")
+        return self
+
+    def load(self) -> ObjectModel:
+        """The object model (built once per process and spec); a load failure is a :class:`ConfigError`."""
+        return _load_object(self)
+
+
+@cache
+def _load_object(spec: ObjectSpec) -> ObjectModel:
+    from manipgraph import objects
+
+    try:
+        if spec.name is not None:
+            return objects.get(spec.name)
+        symmetry = {None: None, "none": None, "cube": objects.Symmetry.cube(),
+                    "cylinder_z": objects.Symmetry.cylinder(flip=False),
+                    "cylinder_z_flip": objects.Symmetry.cylinder()}[spec.symmetry]
+        path = Path(spec.path).expanduser()
+        if path.suffix.lower() == ".urdf":
+            return objects.from_urdf(path, repair=spec.repair, symmetry=symmetry, resolution=spec.resolution)
+        return objects.from_mesh(path, units=spec.units, scale=spec.scale, repair=spec.repair, symmetry=symmetry,
+                                 resolution=spec.resolution)
+    except ModelError as exc:
+        raise ConfigError(f"config key 'object': {exc}") from None
 
 
 M = TypeVar("M")

@@ -13,5 +13,5 @@ from manipgraph.objects.primitives import Box, Capsule, Cylinder, Primitive, Sph
 from manipgraph.objects.symmetry import Symmetry, axis_angle
 
 __all__ = ["Box", "Capsule", "Cylinder", "MeshModel", "ObjectModel", "Primitive", "SdfGrid", "Sphere",
-           "Symmetry", "Tube", "Union", "as_points", "axis_angle", "catalogue", "from_mesh", "from_urdf", "get", "names",
-           "raycasting_scene", "sdf_cache_dir"]
+           "Symmetry", "Tube", "Union", "as_points", "axis_angle", "catalogue", "from_mesh", "from_urdf", "get",
+           "names", "raycasting_scene", "sdf_cache_dir"]

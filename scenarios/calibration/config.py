@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from manipgraph.scenarios.config import MethodList, ScenarioConfig
+from manipgraph.scenarios.config import MethodList, ObjectSpec, ScenarioConfig
 from manipgraph.units import deg, mm
 
 METHODS = ("seed_translation_svd", "graph")
@@ -76,6 +76,9 @@ class CalibrationConfig(ScenarioConfig):
     """Camera extrinsic corrected by touch (RGB-D/proximity thesis, §4.1, Algorithm 1, Table 4.1)."""
 
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
+    object: ObjectSpec = Field(ObjectSpec(name="calibration_cube"), description=(
+        "the touched cubes: a cube centred in O with symmetry=cube declared (catalogue cube, or a mesh/URDF); "
+        "errors.contact_offset_max ≤ half its edge"))
     scene: SceneConfig = SceneConfig()
     errors: ErrorModel = ErrorModel()
     graph: GraphConfig = GraphConfig()

@@ -38,6 +38,7 @@ from manipgraph.scenarios.calibration.methods import (
     seed_translation_svd,
     visible_area_centroid,
 )
+from manipgraph.scenarios.config import ObjectSpec
 from manipgraph.scenarios.registry import Column, Scenario
 
 # RGB-D/proximity thesis, Table 4.1: average centroid offset (cm) after verifying 0–5 cube centroids.
@@ -46,9 +47,9 @@ NEES_DOF = 6
 
 
 @lru_cache(maxsize=2)
-def matcher(runs: int, iterations: int) -> FeatureMatcher:
+def matcher(spec: ObjectSpec, runs: int, iterations: int) -> FeatureMatcher:
     """The FPFH + RANSAC + ICP matcher of the calibration cube (built once per process)."""
-    return FeatureMatcher(world.cube_model(), n_runs=runs, ransac_iterations=iterations, seed=0)
+    return FeatureMatcher(world.cube_model(spec), n_runs=runs, ransac_iterations=iterations, seed=0)
 
 
 def mean_offset(W_T_C: gtsam.Pose3, p_C: np.ndarray, centers_W: np.ndarray) -> float:
@@ -87,11 +88,11 @@ def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, ord
     for v in views:
         sigma = er.depth_sigma_1m * float(v.centroid.p_C[2]) ** 2
         centroid = CentroidObservation(p_C=visible_area_centroid(v.p_C), covariance=v.centroid.covariance)
-        detection = orientation_detection(matcher(gc.matcher_runs, gc.matcher_iterations), v.p_C, max(sigma, 1e-4),
-                                          W_R_C, gc.orientation_gate)
+        detection = orientation_detection(matcher(config.object, gc.matcher_runs, gc.matcher_iterations), v.p_C,
+                                          max(sigma, 1e-4), W_R_C, gc.orientation_gate)
         cube_views.append(CubeView(centroid, detection))
     graph = GraphCalibration(scene.W_T_C_believed, world.extrinsic_prior_covariance(config, scene.W_T_C_believed),
-                             cube_views, world.cube_model(), half_edge=world.half_edge(),
+                             cube_views, world.cube_model(config.object), half_edge=world.half_edge(config.object),
                              yaw_sigma=er.placement_yaw_sigma, table_sigma=gc.table_sigma, arm_sigma=er.arm_sigma,
                              contact_sigma=max(er.encoder_sigma, 1e-5), n_samples=gc.n_samples)
     centers_C = graph.centers_C()

@@ -36,16 +36,16 @@ from functools import lru_cache
 import gtsam
 import numpy as np
 
-from manipgraph import objects, se3
+from manipgraph import se3
 from manipgraph.errors import ConfigError
 from manipgraph.frontends.camera import depth_to_points
 from manipgraph.records import CentroidObservation, TouchedCentroid
 from manipgraph.robots.hands import BAXTER_CLOSED_GAP, baxter_gripper, baxter_ir_array
 from manipgraph.scenarios.calibration.config import CalibrationConfig
+from manipgraph.scenarios.config import ObjectSpec
 from manipgraph.sim.camera import render_depth
 from manipgraph.sim.raycast import Raycaster
 
-CUBE = "calibration_cube"
 IMAGE_W, IMAGE_H = 640, 480  # Asus Xtion depth image
 TIP_STANDOFF = 0.0045  # m: ε_table of Algorithm 1: sensors 6/14 then sit at the cube centre's height
 S6, S7, S14, S15 = 6, 7, 14, 15  # Algorithm 1's sensor indices into baxter_ir_array
@@ -59,14 +59,22 @@ def stream(seed: int, purpose: int, index: int = 0) -> np.random.Generator:
     return np.random.default_rng([int(seed), int(purpose), int(index)])
 
 
-@lru_cache(maxsize=1)
-def cube_model():
-    return objects.get(CUBE)
+@lru_cache(maxsize=4)
+def cube_model(spec: ObjectSpec):
+    """The cube of ``config.object``, refused unless it is a cube centred in O with the cube's symmetry
+    declared: Algorithm 1 centres the fingers on a cube's faces and the matcher's orientation is a cube's."""
+    model = spec.load()
+    lo, hi = model.bounds
+    if not (np.allclose(hi, hi[0], rtol=0.01) and np.allclose(-lo, hi, atol=0.01 * hi[0])) or len(
+            model.symmetry) != 24:
+        raise ConfigError(f"config key 'object': the calibration experiment touches cubes centred in O with the "
+                          f"24 rotations of a cube declared; {model!r} is not one (a mesh needs symmetry=cube)")
+    return model
 
 
-@lru_cache(maxsize=1)
-def raycaster() -> Raycaster:
-    return Raycaster(cube_model())
+@lru_cache(maxsize=4)
+def raycaster(spec: ObjectSpec) -> Raycaster:
+    return Raycaster(cube_model(spec))
 
 
 @lru_cache(maxsize=1)
@@ -76,8 +84,8 @@ def gripper():
     return model, tuple(baxter_ir_array(model))
 
 
-def half_edge() -> float:
-    return 0.5 * float(cube_model().extent[0])
+def half_edge(spec: ObjectSpec) -> float:
+    return 0.5 * float(cube_model(spec).extent[0])
 
 
 @dataclass(frozen=True)
@@ -121,7 +129,7 @@ def sample_scene(config: CalibrationConfig, seed: int) -> Scene:
     """Cube layout, the true camera and its mis-calibrated belief for trial ``seed``."""
     sc, er = config.scene, config.errors
     rng = stream(seed, SCENE)
-    h = half_edge()
+    h = half_edge(config.object)
     center = np.asarray(sc.area_center, dtype=float)
     xy: list[np.ndarray] = []
     for _ in range(10000):
@@ -186,7 +194,7 @@ def see(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> View:
     K, n = intrinsics_window(config, center_C)
     z = float(center_C[2])
     sigma = config.errors.depth_sigma_1m * z ** 2
-    depth = render_depth(raycaster(), C_T_O, K, (n, n), sigma=sigma, rng=stream(seed, CLOUD, i))
+    depth = render_depth(raycaster(config.object), C_T_O, K, (n, n), sigma=sigma, rng=stream(seed, CLOUD, i))
     p_C = depth_to_points(depth, K)
     com = p_C.mean(axis=0)
     ray = com / np.linalg.norm(com)
@@ -205,7 +213,7 @@ def touch(config: CalibrationConfig, scene: Scene, i: int, seed: int) -> Touch:
     er = config.errors
     rng = stream(seed, TOUCH, i)
     _, mounts = gripper()
-    h = half_edge()
+    h = half_edge(config.object)
     cube = se3.translation(scene.W_T_O[i]).copy()  # moves when a closing pushes it
     q = np.array([h - BAXTER_CLOSED_GAP / 2.0])  # each finger's opening when both touch the cube
     step = er.centering_step

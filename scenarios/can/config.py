@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
+from manipgraph.scenarios.config import MethodList, ObjectSpec, ScenarioConfig, ordered
 
 METHODS = ("image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight")
 Method = Literal["image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight"]
@@ -86,6 +86,10 @@ class CanConfig(ScenarioConfig):
     """Tomato-soup can pose from an image estimate and a GelSight patch (Tiago GelSight thesis, §4.3)."""
 
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
+    object: ObjectSpec = Field(ObjectSpec(name="tomato_soup_can"), description=(
+        "the can: a cylinder about z, declared so (catalogue object, or a mesh/URDF with symmetry=cylinder_z or "
+        "cylinder_z_flip) whose radius puts the pad depths placement.depth_min … depth_max 0–5 mm into it "
+        "(eq. 4.6's d is in absolute metres)"))
     workspace_center: tuple[float, float, float] = Field((0.6, 0.0, 0.8), description=(
         "m: centre of the box the true can position is drawn from (robot base frame)"))
     workspace_half_extent: float = Field(0.1, ge=0, le=1.0, description="m: half-size of that box per axis")

@@ -38,7 +38,8 @@ from manipgraph.factors import tactile_patch, vision_pose
 from manipgraph.graph import Graph
 from manipgraph.records import PoseDetection, TactilePatch
 from manipgraph.scenarios.can.config import CanConfig
-from manipgraph.scenarios.can.world import W_T_C, Observations, can_model
+from manipgraph.scenarios.can.world import W_T_C, Observations, can_model, can_radius
+from manipgraph.scenarios.config import ObjectSpec
 
 CAMERA_SIGMA = 1e-6  # m / rad: the camera extrinsic is known (the thesis neglects its error)
 LATERAL_HEIGHT = 1.0  # m: height of the lateral-surface model of the first solve (no cap within reach)
@@ -68,10 +69,10 @@ def image(config: CanConfig, obs: Observations) -> gtsam.Pose3:
 
 
 @lru_cache(maxsize=2)
-def _can_cloud(n_points: int):
+def _can_cloud(spec: ObjectSpec, n_points: int):
     from manipgraph.frontends.icp import model_cloud
 
-    return model_cloud(can_model(), n_points, seed=0)
+    return model_cloud(can_model(spec), n_points, seed=0)
 
 
 def seed_icp(config: CanConfig, obs: Observations) -> gtsam.Pose3:
@@ -86,19 +87,20 @@ def seed_icp(config: CanConfig, obs: Observations) -> gtsam.Pose3:
     reg = o3d.pipelines.registration
     s = config.seed_icp
     result = reg.registration_icp(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_I)),
-                                  _can_cloud(s.model_points), s.max_correspondence_distance, np.eye(4),
+                                  _can_cloud(config.object, s.model_points), s.max_correspondence_distance, np.eye(4),
                                   reg.TransformationEstimationPointToPoint(),
                                   reg.ICPConvergenceCriteria(1e-6, 1e-6, s.max_iterations))
     I_T_icp = se3.from_matrix(result.transformation)  # moves the sensor cloud onto the image can
     return obs.W_T_I.compose(I_T_icp.inverse())
 
 
-@lru_cache(maxsize=1)
-def lateral_surface():
+@lru_cache(maxsize=4)
+def lateral_surface(spec: ObjectSpec):
     """The can's lateral surface alone: a cylinder of the can's radius, far taller than the can."""
     from manipgraph.objects import Cylinder
 
-    return Cylinder(can_model().radius, LATERAL_HEIGHT, name="tomato_soup_can_lateral")
+    model = can_model(spec)
+    return Cylinder(can_radius(model), LATERAL_HEIGHT, name=f"{model.name}_lateral")
 
 
 def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
@@ -112,8 +114,8 @@ def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
     included) adds what the rim says about the height.
     """
     smoother = BatchSmoother(config.graph.solver, max_iterations=config.graph.max_iterations)
-    start = smoother.solve(build_graph(config, obs, pads, lateral_surface())).values()
-    return smoother.solve(build_graph(config, obs, pads, can_model()), initial=start).pose(X(0))
+    start = smoother.solve(build_graph(config, obs, pads, lateral_surface(config.object))).values()
+    return smoother.solve(build_graph(config, obs, pads, can_model(config.object)), initial=start).pose(X(0))
 
 
 def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph:

@@ -42,12 +42,13 @@ import gtsam
 import numpy as np
 
 from manipgraph import se3
-from manipgraph.errors import MeasurementError
+from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.records import TactilePatch
 from manipgraph.robots.sensors import GELSIGHT
 from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.scenarios.config import ObjectSpec
 
-CAN = "tomato_soup_can"
+_MAX_INDENTATION = 0.005  # m: deepest pad indentation d − r the placement may ask of a user's can
 PAD = GELSIGHT
 # Head camera of the robot (base frame).  The image error is drawn directly (eq. 4.4), so the camera
 # pose only names the frame the detection is expressed in; the thesis neglects its own error.
@@ -57,18 +58,39 @@ W_T_C = se3.look_at((0.0, 0.0, 1.4), (0.6, 0.0, 0.8), up=(0.0, 0.0, 1.0))
 _SETUP, _SECOND_SUPPORT, _DEPTH_NOISE = 0, 1, 2
 
 
-@lru_cache(maxsize=1)
-def can_model():
-    from manipgraph import objects
+@lru_cache(maxsize=4)
+def can_model(spec: ObjectSpec):
+    """The can of ``config.object``, refused unless it is a cylinder about z the pads can reach (eq. 4.6)."""
+    model = spec.load()
+    axis = model.symmetry.axis
+    lo, hi = model.bounds
+    if axis is None or abs(abs(float(axis[2])) - 1.0) > 1e-9 or not np.allclose(-lo[:2], hi[:2], atol=1e-4) \
+            or abs(hi[0] - hi[1]) > 1e-4:
+        raise ConfigError(f"config key 'object': the can experiment places pads on a cylinder about z centred "
+                          f"in O (eq. 4.6); {model!r} is not declared so (give symmetry=cylinder_z for a mesh)")
+    return model
 
-    return objects.get(CAN)
+
+def can_radius(model) -> float:
+    """Radius of the can (a primitive's own, a mesh's half x extent)."""
+    return float(getattr(model, "radius", 0.5 * model.extent[0]))
 
 
-@lru_cache(maxsize=1)
-def raycaster():
+def check_reach(config: CanConfig) -> None:
+    """Refuse a can whose radius the placement's absolute pad depths d (eq. 4.6) miss or crush."""
+    r = can_radius(can_model(config.object))
+    p = config.placement
+    if not (0.0 <= p.depth_min - r and p.depth_max - r <= _MAX_INDENTATION):
+        raise ConfigError(f"config key 'object': can radius {r * 1e3:.1f} mm; placement.depth_min … depth_max "
+                          f"({p.depth_min * 1e3:g} … {p.depth_max * 1e3:g} mm) must lie 0–{_MAX_INDENTATION * 1e3:g} "
+                          "mm beyond it (d − r is the pad's indentation)")
+
+
+@lru_cache(maxsize=4)
+def raycaster(spec: ObjectSpec):
     from manipgraph.sim.raycast import Raycaster
 
-    return Raycaster(can_model())
+    return Raycaster(can_model(spec))
 
 
 def thesis_transform(X: np.ndarray, Theta: np.ndarray) -> gtsam.Pose3:
@@ -159,12 +181,13 @@ def observe(config: CanConfig, setup: Setup, seed: int, *, h: float, pads: int, 
 
     ``variant`` names the depth-noise streams, so a re-planned grasp (the height filter) gets its own.
     """
-    model = can_model()
+    check_reach(config)
+    radius = can_radius(can_model(config.object))
     W_T_I = setup.W_T_O.compose(thesis_transform(setup.image_error[:3], setup.image_error[3:]))
-    SS_T_S = pad_on_can(model.radius, setup.alpha, setup.delta, h, setup.d)
+    SS_T_S = pad_on_can(radius, setup.alpha, setup.delta, h, setup.d)
     placements = [(SS_T_S, setup.support_error)]
     if pads == 2:
-        placements.append((opposite_pad(SS_T_S, model.radius, setup.d), setup.second_support_error))
+        placements.append((opposite_pad(SS_T_S, radius, setup.d), setup.second_support_error))
     touches = []
     for i, (SS_T_Si, error) in enumerate(placements):
         W_T_SS = setup.W_T_O.compose(thesis_transform(error[:3], error[3:]))
@@ -180,8 +203,8 @@ def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generat
 
     g = config.gelsight
     rows, cols = PAD.image_shape
-    image = render_tactile_depth(raycaster(), S_T_O, (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
-                                 PAD.max_depth, sigma=g.depth_sigma, rng=rng)
+    image = render_tactile_depth(raycaster(config.object), S_T_O, (rows // g.stride, cols // g.stride),
+                                 PAD.pixel_pitch * g.stride, PAD.max_depth, sigma=g.depth_sigma, rng=rng)
     try:
         return depth_image_to_patch(image, g.depth_sigma)
     except MeasurementError:  # fewer than 3 pixels in contact

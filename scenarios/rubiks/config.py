@@ -2,6 +2,10 @@
 
 The defaults are the calibration to the pre-touch Rubik's cube thesis, Table
 3.1 (see ``docs/scenarios/rubiks.md`` for why each value was chosen).
+
+There is no ``object`` key: the experiment solves a Rubik's cube, so the object is
+the 57 mm cube by definition (its faces, sub-cubes and Kociemba moves are the
+state being estimated); the other scenarios take a user object.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from manipgraph import metrics, se3
+from manipgraph import metrics, objects, se3
 from manipgraph.errors import MeasurementError
 from manipgraph.objects import Symmetry, axis_angle, get
 from manipgraph.units import deg, mm
@@ -110,3 +110,16 @@ def test_bad_metric_inputs_name_the_argument(T_true):
         metrics.rmsd(np.zeros(3))
     with pytest.raises(MeasurementError, match="points_O"):
         metrics.add(np.zeros((4, 2)), T_true, T_true)
+
+
+def test_a_declared_mesh_symmetry_is_honoured_as_for_the_primitive():
+    import trimesh
+
+    mesh = objects.from_mesh(trimesh.creation.cylinder(radius=30.0, height=100.0), units="mm",
+                             symmetry=Symmetry.cylinder())
+    T = se3.pose(axis_angle([0.2, 0.4, -0.6], 1.1), [0.3, 0.1, 0.7])
+    spun = se3.pose(se3.rotation(T) @ axis_angle([0, 0, 1], 1.3), se3.translation(T))
+    for model in (mesh, objects.get("tomato_soup_can")):
+        assert metrics.rotation_error(T, spun, model.symmetry) == pytest.approx(0.0, abs=1e-7)
+        assert np.allclose(metrics.per_axis_error(T, spun, model.symmetry), 0.0, atol=1e-7)
+    assert metrics.rotation_error(T, spun) == pytest.approx(1.3)

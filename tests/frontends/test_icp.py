@@ -224,3 +224,23 @@ def test_tof_edge_scan_registers_with_its_own_noise(cube, cube_raycaster, rng):
     assert result.fitness > 0.95
     # Two faces leave the slide along their common edge (x of O) unobserved.
     assert result.unobserved.shape[0] == 1 and _angle_deg(result.unobserved[0], np.eye(6)[3]) < 10.0
+
+
+@pytest.mark.parametrize("declared", [False, True])
+def test_a_declared_mesh_symmetry_leaves_its_turn_unobserved_as_for_the_primitive(declared, rng):
+    import trimesh
+
+    from manipgraph import objects
+    from manipgraph.objects import Symmetry
+    from manipgraph.sim.raycast import Raycaster
+
+    mesh = trimesh.creation.cylinder(radius=30.0, height=100.0, sections=48)
+    model = objects.from_mesh(mesh, units="mm", name="mesh_can", symmetry=Symmetry.cylinder() if declared else None)
+    truth = can_pad_pose(phi=0.7, height=0.02, alpha=0.4)
+    patch = _patch(Raycaster(model), truth, rng)
+    result = IcpRegistration(model).register(patch.p_S, _init(truth, rng), patch.sigma)
+    yaw = np.eye(6)[2]
+    turn_unobserved = any(_angle_deg(u, yaw) < 1.0 for u in result.unobserved)
+    assert turn_unobserved == declared  # the facets alone make the turn look observed
+    if declared:
+        assert abs(result.information[2] @ result.information[2]) < 1e-20  # projected out exactly

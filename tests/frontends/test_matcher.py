@@ -9,6 +9,7 @@ from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
 from manipgraph.frontends.camera import depth_to_points
 from manipgraph.frontends.matcher import FeatureMatcher
+from manipgraph.objects import Symmetry, axis_angle
 from manipgraph.sim.camera import render_depth
 from manipgraph.sim.raycast import Raycaster
 
@@ -92,3 +93,14 @@ def test_bad_inputs_are_refused(calibration_cube):
         matcher.match(p_C * 1e3, NOISE)
     with pytest.raises(EstimationError):
         matcher.match(np.random.default_rng(0).uniform(-0.1, 0.1, (400, 3)) + [0, 0, 0.5], NOISE)
+
+
+def test_a_declared_mesh_symmetry_makes_symmetric_poses_one_hypothesis_class():
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=[40.0, 40.0, 40.0])
+    T = se3.pose(axis_angle([0.3, -0.5, 0.8], 0.9), [0.1, 0.0, 0.5])
+    turned = se3.pose(se3.rotation(T) @ axis_angle([0, 1, 0], np.pi / 2), se3.translation(T))
+    declared = FeatureMatcher(objects.from_mesh(mesh, units="mm", symmetry=Symmetry.cube()), n_runs=1)
+    plain = FeatureMatcher(objects.from_mesh(mesh, units="mm"), n_runs=1)
+    assert declared.equivalent(T, turned) and not plain.equivalent(T, turned)

@@ -49,7 +49,7 @@ def test_seen_centroid_is_biased_toward_the_visible_faces():
 
 def test_visible_area_centroid_matches_the_visible_surface_model_better_than_the_plain_com():
     config = CalibrationConfig.model_validate({"errors": {"depth_sigma_1m": 1e-9}})
-    model = VisibleSurface(world.cube_model(), 20000, 0, "truth")
+    model = VisibleSurface(world.cube_model(CalibrationConfig().object), 20000, 0, "truth")
     plain, area = [], []
     for seed in range(2):
         scene = world.sample_scene(config, seed)
@@ -111,14 +111,14 @@ def test_orientation_detection_resolves_the_cube_symmetry_with_the_believed_came
     scene = world.sample_scene(config, 2)
     for i in range(2):
         view = world.see(config, scene, i, 2)
-        det = orientation_detection(matcher(1, 5000), view.p_C, 0.0016, se3.rotation(scene.W_T_C_believed),
+        det = orientation_detection(matcher(config.object, 1, 5000), view.p_C, 0.0016, se3.rotation(scene.W_T_C_believed),
                                     np.radians(20.0))
         R_true = se3.rotation(scene.W_T_C.between(scene.W_T_O[i]))
         assert se3.rotation_angle(R_true.T @ se3.rotation(det.C_T_O)) < np.radians(5.0)
         assert np.all(np.diag(det.covariance)[3:] >= 0.99)  # the position is left to the centroid
     # a believed camera 90° off about the optical axis puts every equivalent far from the robot axes: no match
     turned = se3.rotation(scene.W_T_C_believed) @ se3.rotation(gtsam.Pose3(gtsam.Rot3.Rz(np.radians(45)), np.zeros(3)))
-    assert orientation_detection(matcher(1, 5000), view.p_C, 0.0016, turned, np.radians(20.0)) is None
+    assert orientation_detection(matcher(config.object, 1, 5000), view.p_C, 0.0016, turned, np.radians(20.0)) is None
 
 
 # ----------------------------------------------------------------------------- the thesis's update
@@ -199,3 +199,18 @@ def test_config_rejects_unknown_methods_and_impossible_layouts():
     config = build_config(CalibrationConfig, {}, ["scene.n_cubes=8", "scene.area_half=0.05"])
     with pytest.raises(ConfigError, match="area_half"):
         world.sample_scene(config, 0)
+
+
+def test_a_user_mesh_cube_is_seen_and_touched_like_the_catalogue_cube(tmp_path):
+    import trimesh
+
+    trimesh.creation.box(extents=[25.0, 25.0, 25.0]).export(tmp_path / "cube.obj")
+    config = build_config(CalibrationConfig, {}, [f"object.path={tmp_path / 'cube.obj'}", "object.units=mm",
+                                                  "object.symmetry=cube"])
+    scene = world.sample_scene(config, 0)
+    own, ref = world.see(config, scene, 0, 0), world.see(CalibrationConfig(), scene, 0, 0)
+    np.testing.assert_allclose(own.centroid.p_C, ref.centroid.p_C, atol=2e-4)
+    np.testing.assert_allclose(world.touch(config, scene, 0, 0).centroid.p_W,
+                               world.touch(CalibrationConfig(), scene, 0, 0).centroid.p_W, atol=1e-9)
+    with pytest.raises(ConfigError, match="24 rotations of a cube"):
+        world.sample_scene(build_config(CalibrationConfig, {}, ["object=tomato_soup_can"]), 0)

@@ -56,7 +56,7 @@ def test_gelsight_patch_lies_on_the_support_can_and_its_pad():
     touch = world.observe(NOISELESS, s, 0, h=s.h, pads=1).touches[0]
     p_W = se3.transform_points(touch.W_T_S, touch.patch.p_S)
     W_T_SS = W_T_O.compose(world.thesis_transform(s.support_error[:3], s.support_error[3:]))
-    can = world.can_model()
+    can = world.can_model(CanConfig().object)
     assert np.abs(can.sdf(se3.inverse_transform_points(W_T_SS, p_W))).max() < 1e-6  # the yellow can's surface
     # ... which is the true can seen from the true pad pose: the support error is all proprioception's.
     O_T_S = world.pad_on_can(R, s.alpha, s.delta, s.h, s.d)
@@ -99,7 +99,7 @@ def test_graph_does_not_snap_a_rim_patch_onto_the_cap():
     obs = world.observe(config, s, 3, h=s.h, pads=1)
     icp = per_axis_error(W_T_O, methods.seed_icp(config, obs))
     one_solve = per_axis_error(W_T_O, BatchSmoother("dogleg").solve(
-        methods.build_graph(config, obs, 1, world.can_model())).pose(X(0)))
+        methods.build_graph(config, obs, 1, world.can_model(CanConfig().object))).pose(X(0)))
     assert np.abs(icp[3:5]).max() > 0.5 and np.abs(one_solve[3:5]).max() > 0.5  # both turn the can over
     e = per_axis_error(W_T_O, methods.graph(config, obs))
     assert np.abs(e[:2]).max() < 5e-4 and np.abs(e[3:5]).max() < 0.03
@@ -180,3 +180,21 @@ def test_config_readings_and_refusals():
         build_config(CanConfig, {}, ["methods=image,icp"])
     with pytest.raises(ConfigError, match="unknown config key 'gelsight.pitch'"):
         build_config(CanConfig, {}, ["gelsight.pitch=1e-4"])
+
+
+def test_a_user_mesh_can_runs_the_experiment_and_a_non_cylinder_is_refused(tmp_path):
+    import trimesh
+
+    trimesh.creation.cylinder(radius=30.0, height=100.0, sections=128).export(tmp_path / "can.stl")
+    config = build_config(CanConfig, {}, [f"object.path={tmp_path / 'can.stl'}", "object.units=mm",
+                                          "object.symmetry=cylinder_z_flip"])
+    s = setup(image_error=(0.002, -0.001, 0.001, 0.03, -0.02, 0.02), alpha=0.4, delta=0.9, h=0.01, d=0.0312)
+    obs = world.observe(config, s, 0, h=s.h, pads=2)
+    assert all(t.patch is not None and len(t.patch.p_S) > 500 for t in obs.touches)
+    e = per_axis_error(W_T_O, methods.graph(config, obs, pads=2))
+    image = per_axis_error(W_T_O, obs.W_T_I)
+    assert np.linalg.norm(e[:2]) < 0.5 * np.linalg.norm(image[:2])  # the patches fix the lateral position
+    for bad, match in ((["object=duck"], "not declared so"),
+                       (["object=tomato_soup_can", "placement.depth_min=0.029"], "must lie 0–5 mm beyond")):
+        with pytest.raises(ConfigError, match=match):
+            world.observe(build_config(CanConfig, {}, bad), s, 0, h=s.h, pads=1)

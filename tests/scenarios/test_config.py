@@ -82,3 +82,33 @@ def test_digest_changes_with_any_value_and_the_seed():
 def test_known_keys_are_dotted():
     keys = known_keys(RubiksConfig)
     assert "errors.tof_sigma" in keys and "scan.readings" in keys and "methods" in keys
+
+
+# ------------------------------------------------------------------ object
+def test_object_spec_from_a_string_a_name_or_a_path():
+    from manipgraph.scenarios.config import ObjectSpec
+
+    assert ObjectSpec.model_validate("duck").name == "duck"
+    assert ObjectSpec.model_validate("/data/thing.urdf").path == "/data/thing.urdf"
+    cfg = build_config(CanConfig, {}, ["object.path=/data/can.stl", "object.units=mm", "object.scale=[1, 1, 2]",
+                                       "object.symmetry=cylinder_z"])
+    assert cfg.object.scale == (1.0, 1.0, 2.0) and cfg.object.name is None
+    assert "object.path" in known_keys(CanConfig)
+
+
+@pytest.mark.parametrize(("items", "match"), [
+    (["object=/data/can.obj"], "object.units is required"),
+    (["object=sofa"], "unknown object 'sofa'"),
+    (["object.name=duck", "object.units=mm"], "apply only to object.path"),
+    (["object.path=/x.urdf", "object.scale=2"], "URDF's coordinates are metres"),
+    (["object.path=/x.obj", "object.name=duck", "object.units=m"], "exactly one"),
+])
+def test_object_spec_mistakes_are_config_errors_naming_the_key(items, match):
+    with pytest.raises(ConfigError, match=match):
+        build_config(CanConfig, {}, items)
+
+
+def test_object_spec_load_failure_is_a_config_error(tmp_path):
+    cfg = build_config(CanConfig, {}, [f"object.path={tmp_path / 'nope.obj'}", "object.units=mm"])
+    with pytest.raises(ConfigError, match="config key 'object'.*does not exist"):
+        cfg.object.load()
