@@ -15,9 +15,22 @@ axis of a can) are **one hypothesis class**, not competing answers: two poses
 are equivalent when ``M_T_O₁ · (S, 0) ≈ M_T_O₂`` for some symmetry ``S``
 (rotation within ``rotation_tolerance``, translation within
 ``translation_tolerance``; symmetry axes pass through O's origin so the
-translations agree).  Classes are ranked by the ICP fitness of their best
-member (ties: lower inlier RMSE); ``support`` counts the runs that fell in
-the class.
+translations agree).  Classes are ranked by their best member's ``score``
+(ties: lower inlier RMSE); ``support`` counts the runs that fell in the class.
+
+Score
+    ICP's fitness (the inlier fraction) is 1.000 for a pose and its 180° flip
+    alike whenever the flipped surface passes within the loose inlier
+    threshold of the points, so the score asks two sharper questions of each
+    point ``p`` (in O at the hypothesis): is it *on* the surface at the sensor's
+    accuracy, ``exp(−d(p)² / 2σ²)`` with the exact SDF ``d`` (the Gaussian
+    likelihood ratio of the point against a miss; 1/√2 on average at the true
+    pose), and would the model at that pose *show* it to the viewpoint
+    (front-facing and not hidden by another part, :meth:`ObjectModel.visible`
+    at the point's surface projection)?  ``score`` is the mean of their
+    product: a flip that puts the points on back faces, or on a surface that is
+    a few σ away, scores low even where its fitness is 1; where the geometry
+    cannot tell the two apart (a symmetric object) nor can the score.
 """
 
 from __future__ import annotations
@@ -35,6 +48,8 @@ from manipgraph.frontends.icp import IcpRegistration, PoseMeasurement, character
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.symmetry import Symmetry
 from manipgraph.units import deg
+
+_LIFT = 1e-3  # m: beyond the grid SDF's projection error (≤ 0.5 mm), far below any occluding part's thickness
 
 
 @dataclass(frozen=True)
@@ -122,10 +137,21 @@ class FeatureMatcher:
             raise EstimationError(f"FeatureMatcher: none of {self.n_runs} RANSAC run(s) on {self.model.name} survived "
                                   "ICP refinement; the cloud may not show the object (check units, cropping, "
                                   "voxel_size)")
-        hypotheses = [PoseHypothesis(measurement=best, score=best.fitness, support=n, symmetry=self.model.symmetry)
-                      for best, n in classes]
+        viewpoint = np.asarray(viewpoint_M, dtype=float)
+        hypotheses = [PoseHypothesis(measurement=best, score=self.score(points, best.M_T_O, sigma, viewpoint),
+                                     support=n, symmetry=self.model.symmetry) for best, n in classes]
         hypotheses.sort(key=lambda h: (-h.score, h.measurement.inlier_rmse))
         return hypotheses[:max_hypotheses]
+
+    def score(self, p_M: np.ndarray, M_T_O: gtsam.Pose3, sigma: float, viewpoint_M: np.ndarray) -> float:
+        """Mean over the points of (on the surface at σ) × (shown to the viewpoint) at ``M_T_O`` (module docstring)."""
+        p_O = se3.inverse_transform_points(M_T_O, p_M)
+        d, g = self.model.sdf_and_gradient(p_O)
+        normals = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+        # the surface projection, lifted just off the surface so that its own face never counts as an occluder
+        lifted = p_O - d[:, None] * normals + _LIFT * normals
+        shown = self.model.visible(se3.inverse_transform_points(M_T_O, viewpoint_M[None])[0], lifted, normals)
+        return float(np.mean(np.exp(-0.5 * (d / sigma) ** 2) * shown))
 
     def equivalent(self, A: gtsam.Pose3, B: gtsam.Pose3) -> bool:
         """Whether two poses ``M_T_O`` coincide up to the model's symmetry (within the tolerances)."""

@@ -104,3 +104,25 @@ def test_a_declared_mesh_symmetry_makes_symmetric_poses_one_hypothesis_class():
     declared = FeatureMatcher(objects.from_mesh(mesh, units="mm", symmetry=Symmetry.cube()), n_runs=1)
     plain = FeatureMatcher(objects.from_mesh(mesh, units="mm"), n_runs=1)
     assert declared.equivalent(T, turned) and not plain.equivalent(T, turned)
+
+
+@pytest.mark.parametrize("index", [0, 17])
+def test_score_separates_a_pose_from_its_flip_where_fitness_cannot(index):
+    """Random pybullet shapes seen by a Kinect-class camera (1.5 mm): ICP converges on the 180° flip about
+    O's y axis with fitness 1.000, as at the true pose; the score ranks the true pose first."""
+    from pathlib import Path
+
+    import pybullet_data
+
+    shape = objects.from_urdf(Path(pybullet_data.getDataPath()) / "random_urdfs" / f"{index:03d}" / f"{index:03d}.urdf")
+    C_T_O = se3.pose(gtsam.Rot3.Ypr(0.3, -0.5, 2.0).matrix(), [0.0, 0.0, 0.7])
+    Kk = np.array([[580.0, 0.0, 160.0], [0.0, 580.0, 120.0], [0.0, 0.0, 1.0]])
+    p_C = depth_to_points(render_depth(Raycaster(shape), C_T_O, Kk, SHAPE, sigma=1.5e-3,
+                                       rng=np.random.default_rng(0)), Kk)
+    matcher = FeatureMatcher(shape, n_runs=1, ransac_iterations=100)
+    true = matcher.icp.register(p_C, C_T_O, 1.5e-3)
+    flip = matcher.icp.register(p_C, C_T_O.compose(se3.pose(axis_angle([0, 1, 0], np.pi))), 1.5e-3)
+    assert se3.rotation_angle(se3.rotation(true.M_T_O).T @ se3.rotation(flip.M_T_O)) > np.radians(170.0)
+    assert true.fitness == flip.fitness == 1.0  # the old ranking: a tie
+    origin = np.zeros(3)
+    assert matcher.score(p_C, true.M_T_O, 1.5e-3, origin) > matcher.score(p_C, flip.M_T_O, 1.5e-3, origin) + 0.02
