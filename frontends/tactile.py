@@ -30,11 +30,27 @@ def pad_grid(shape: tuple[int, int], pixel_pitch: float) -> tuple[np.ndarray, np
     return (u - (W - 1) / 2.0) * pixel_pitch, (v - (H - 1) / 2.0) * pixel_pitch
 
 
+def variance_inflation(spacing: float, correlation_length: float) -> float:
+    """``f ≥ 1``: how many grid points of ``spacing`` (metres) share one independent error when the noise has a
+    Gaussian autocorrelation of ``correlation_length`` ℓ (module docstring); 1 for ℓ = 0."""
+    if not (np.isfinite(spacing) and spacing > 0.0):
+        raise MeasurementError(f"spacing must be a positive length in metres, got {spacing!r}")
+    if not (np.isfinite(correlation_length) and correlation_length >= 0.0):
+        raise MeasurementError(f"correlation_length must be a length ≥ 0 m, got {correlation_length!r}")
+    if correlation_length == 0.0:
+        return 1.0
+    reach = int(np.ceil(8.0 * correlation_length / spacing))  # the terms beyond 8ℓ are below 1e-14
+    k = np.arange(-reach, reach + 1)
+    return float(np.sum(np.exp(-0.5 * (k * spacing / correlation_length) ** 2)) ** 2)
+
+
 def depth_image_to_patch(image: TactileDepthImage, sigma: float, *, stride: int = 1, min_depth: float = 0.0
                          ) -> TactilePatch:
-    """Contact points ``p_S`` of a GelSight depth image as a :class:`TactilePatch` (σ in metres, per point).
+    """Contact points ``p_S`` of a GelSight depth image as a :class:`TactilePatch`.
 
-    Raises :class:`MeasurementError` when fewer than 3 pixels are in contact.
+    ``sigma`` is the pixel depth noise (metres); the patch's per-point σ is ``sigma · √f`` with ``f``
+    the :func:`variance_inflation` of the kept pixels' spacing (``stride · pixel_pitch``) under the
+    image's ``correlation_length``.  Raises :class:`MeasurementError` when fewer than 3 pixels are in contact.
     """
     if not isinstance(stride, (int, np.integer)) or stride < 1:
         raise MeasurementError(f"stride must be an int ≥ 1, got {stride!r}")
@@ -47,6 +63,7 @@ def depth_image_to_patch(image: TactileDepthImage, sigma: float, *, stride: int 
         raise MeasurementError(f"depth image ({image.sensor}): only {int(contact.sum())} pixel(s) in contact after "
                                f"stride {stride} (need ≥ 3); the sensor touches nothing — do not build a patch")
     p_S = np.stack([x[::stride, ::stride][contact], y[::stride, ::stride][contact], -depth[contact]], axis=1)
-    return TactilePatch(p_S=p_S, sigma=sigma, sensor=image.sensor, stamp=image.stamp)
+    inflation = variance_inflation(stride * image.pixel_pitch, image.correlation_length)
+    return TactilePatch(p_S=p_S, sigma=sigma * np.sqrt(inflation), sensor=image.sensor, stamp=image.stamp)
 
 

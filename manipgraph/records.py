@@ -202,13 +202,20 @@ class ContactPoints:
 
 @dataclass(frozen=True)
 class TactileDepthImage:
-    """A GelSight-style depth image (metres of indentation per pixel)."""
+    """A GelSight-style depth image (metres of indentation per pixel).
+
+    ``correlation_length`` (metres, 0 = independent pixels) is the length ℓ of the
+    pixel noise's Gaussian autocorrelation ``ρ(r) = exp(−r²/2ℓ²)``: neighbouring
+    GelSight pixels see the same gel and share their error, which sets how many
+    of the points are independent (``docs/tactile-noise.md``).
+    """
 
     depth: np.ndarray
     pixel_pitch: float
     max_depth: float
     sensor: str = "gelsight"
     stamp: float = 0.0
+    correlation_length: float = 0.0
 
     def __post_init__(self):
         d = _array(self.depth, "depth", (-1, -1))
@@ -221,6 +228,11 @@ class TactileDepthImage:
         object.__setattr__(self, "pixel_pitch", _positive(self.pixel_pitch, "pixel_pitch", limit=0.01))
         object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", limit=0.05))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
+        ell = float(self.correlation_length)
+        if not (np.isfinite(ell) and 0.0 <= ell <= 0.01):
+            raise MeasurementError(f"correlation_length: a length in metres in [0, 0.01] (0: independent pixels), "
+                                   f"got {self.correlation_length!r}; convert millimetres with manipgraph.units.mm()")
+        object.__setattr__(self, "correlation_length", ell)
 
 
 @dataclass(frozen=True)

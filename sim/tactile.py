@@ -5,12 +5,20 @@ meshes surface of the can and a group of rays"), hits refined on the SDF by
 :class:`~manipgraph.sim.raycast.Raycaster`.  As in the thesis the gel's
 elastic deformation is not modelled.  The pad frame and pixel layout are those
 of :mod:`manipgraph.frontends.tactile`, which reads the images back into points.
+
+Pixel noise is Gaussian with a Gaussian autocorrelation of length ℓ
+(``correlation_length``; 0: independent pixels): white noise filtered by a
+Gaussian kernel of standard deviation ℓ/√2 (two such kernels convolve to
+autocorrelation ``exp(−r²/2ℓ²)``), rescaled to variance σ² by the kernel's
+own energy — the model :func:`manipgraph.frontends.tactile.variance_inflation`
+accounts for.
 """
 
 from __future__ import annotations
 
 import gtsam
 import numpy as np
+from scipy.ndimage import gaussian_filter
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError
@@ -24,11 +32,13 @@ RAY_CLEARANCE = 0.01
 
 def render_tactile_depth(raycaster: Raycaster, S_T_O: gtsam.Pose3, shape: tuple[int, int], pixel_pitch: float,
                          max_depth: float, *, sigma: float = 0.0, rng: np.random.Generator | None = None,
-                         sensor: str = "gelsight", stamp: float = 0.0) -> TactileDepthImage:
+                         correlation_length: float = 0.0, sensor: str = "gelsight", stamp: float = 0.0
+                         ) -> TactileDepthImage:
     """Simulated GelSight depth image of the model at ``S_T_O`` (pad frame S, see module docstring).
 
     Indentation saturates at ``max_depth``.  ``sigma`` > 0 adds Gaussian depth
-    noise (metres) to the pixels in contact (needs ``rng``).  Raises
+    noise (metres) to the pixels in contact (needs ``rng``), correlated over
+    ``correlation_length`` (metres, stamped on the image).  Raises
     :class:`MeasurementError` when the object reaches behind the ray origins
     (deeper than ``max_depth`` + 1 cm into the pad: a physically impossible pose).
     """
@@ -43,6 +53,32 @@ def render_tactile_depth(raycaster: Raycaster, S_T_O: gtsam.Pose3, shape: tuple[
     t, hit, _ = raycaster.cast(S_T_O, origins_S, directions_S)
     indentation = np.where(hit, -(z0 + np.where(hit, t, 0.0)), 0.0)
     contact = indentation > 0.0
-    indentation = np.clip(add_noise(indentation, contact, sigma, rng), 0.0, max_depth)
+    if correlation_length == 0.0:  # independent pixels: one draw per pixel in contact
+        indentation = add_noise(indentation, contact, sigma, rng)
+    else:
+        noise = correlated_noise(x.shape, pixel_pitch, sigma, correlation_length, rng).ravel()
+        indentation = np.where(contact, indentation + noise, indentation)
+    indentation = np.clip(indentation, 0.0, max_depth)
     return TactileDepthImage(depth=indentation.reshape(x.shape), pixel_pitch=pixel_pitch, max_depth=max_depth,
-                             sensor=sensor, stamp=stamp)
+                             sensor=sensor, stamp=stamp, correlation_length=correlation_length)
+
+
+def correlated_noise(shape: tuple[int, int], pixel_pitch: float, sigma: float, correlation_length: float,
+                     rng: np.random.Generator | None) -> np.ndarray:
+    """An (H, W) Gaussian noise image of standard deviation ``sigma`` and autocorrelation exp(−r²/2ℓ²)."""
+    if not (np.isfinite(sigma) and sigma >= 0.0):
+        raise MeasurementError(f"sigma must be a finite noise level ≥ 0 m, got {sigma!r}")
+    if not (np.isfinite(correlation_length) and correlation_length >= 0.0):
+        raise MeasurementError(f"correlation_length must be a length ≥ 0 m, got {correlation_length!r}")
+    if sigma == 0.0:
+        return np.zeros(shape)
+    if rng is None:
+        raise MeasurementError("sigma > 0 needs rng=np.random.default_rng(seed) (every simulation is seeded)")
+    white = rng.normal(0.0, 1.0, shape)
+    if correlation_length == 0.0:
+        return sigma * white
+    width = correlation_length / (np.sqrt(2.0) * pixel_pitch)  # kernel σ in pixels
+    impulse = np.zeros((2 * int(np.ceil(4 * width)) + 1,) * 2)
+    impulse[impulse.shape[0] // 2, impulse.shape[1] // 2] = 1.0
+    energy = float(np.sum(gaussian_filter(impulse, width, mode="constant") ** 2))
+    return sigma * gaussian_filter(white, width, mode="wrap") / np.sqrt(energy)

@@ -204,3 +204,48 @@ def test_mask_noise_grows_shrinks_and_jags(sphere_mask, rng):
     assert np.all(mosaic[::4, ::4] == mosaic[1::4, 1::4][: mosaic[::4, ::4].shape[0], : mosaic[::4, ::4].shape[1]])
     with pytest.raises(MeasurementError, match="removed every"):
         corrupt_mask(SilhouetteMask(mask=np.eye(5, dtype=bool), K=K), rng, grow_px=-1)
+
+
+# ------------------------------------------------------------- tactile noise
+def test_correlated_pixel_noise_has_its_variance_and_correlation_length():
+    from manipgraph.sim.tactile import correlated_noise
+
+    pitch, ell = 2e-5, 1e-4  # ℓ = 5 pixels
+    field = correlated_noise((400, 400), pitch, 3e-5, ell, np.random.default_rng(0))
+    assert np.std(field) == pytest.approx(3e-5, rel=0.05)
+    lag = 5
+    rho = np.mean(field[:, lag:] * field[:, :-lag]) / np.mean(field ** 2)
+    assert rho == pytest.approx(np.exp(-0.5), abs=0.05)
+
+
+@pytest.mark.parametrize("stride", [1, 4])
+def test_patch_sigma_from_the_noise_model_makes_plane_fits_honest(stride):
+    """A plane fitted to the patch points (offset and two slopes: what a pose sees of a flat contact) varies
+    across 300 noise draws as the patch's σ says, treating the points as independent; the pixel σ alone
+    would claim f times too much information."""
+    from manipgraph.frontends.tactile import variance_inflation
+    from manipgraph.records import TactileDepthImage
+    from manipgraph.sim.tactile import correlated_noise
+
+    pitch, ell, sigma, shape = 2e-5, 1e-4, 2e-5, (120, 160)
+    rng = np.random.default_rng(1)
+    fits = []
+    for _ in range(300):
+        depth = 5e-4 + correlated_noise(shape, pitch, sigma, ell, rng)
+        image = TactileDepthImage(depth=depth, pixel_pitch=pitch, max_depth=1.5e-3, correlation_length=ell)
+        patch = depth_image_to_patch(image, sigma, stride=stride)
+        A = np.column_stack([np.ones(len(patch.p_S)), patch.p_S[:, :2]])
+        fits.append(np.linalg.lstsq(A, patch.p_S[:, 2], rcond=None)[0])
+    f = variance_inflation(stride * pitch, ell)
+    assert patch.sigma == pytest.approx(sigma * np.sqrt(f)) and f > 3.0
+    claimed = patch.sigma ** 2 * np.diag(np.linalg.inv(A.T @ A))
+    ratio = np.var(np.array(fits), axis=0) / claimed
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+
+
+def test_independent_pixels_keep_the_pixel_sigma():
+    from manipgraph.frontends.tactile import variance_inflation
+
+    assert variance_inflation(2e-5, 0.0) == 1.0
+    assert variance_inflation(1e-3, 1e-5) == pytest.approx(1.0)  # ℓ far below the spacing
+    assert variance_inflation(1e-5, 1e-4) == pytest.approx(2 * np.pi * 100, rel=1e-3)  # 2πℓ²/Δ² when ℓ ≫ Δ
