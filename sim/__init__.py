@@ -5,6 +5,7 @@
 * :mod:`~manipgraph.sim.masks` — binarisation noise (:func:`corrupt_mask`);
 * :mod:`~manipgraph.sim.tactile` — GelSight depth images (:func:`render_tactile_depth`);
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
+* :mod:`~manipgraph.sim.scene` — a user's object in a gripper on an arm, seen and touched (:class:`GraspScene`);
 * :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
 
 Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;

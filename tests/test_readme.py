@@ -4,13 +4,27 @@ import re
 from pathlib import Path
 
 
-def test_readme_example_runs():
+def _python_blocks() -> list[str]:
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 1, "the README should hold exactly one python example"
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_examples_are_the_graph_and_the_scene():
+    blocks = _python_blocks()
+    assert len(blocks) == 2, "the README holds two python examples: a graph by hand and the scene simulator"
+    assert len(blocks[1].strip().splitlines()) <= 12  # a user's own object in about ten lines
+
+
+def test_readme_example_runs():
     namespace: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    exec(compile(_python_blocks()[0], "README.md", "exec"), namespace)
     assert "est" in namespace
+
+
+def test_readme_scene_example_runs():
+    namespace: dict = {}
+    exec(compile(_python_blocks()[1], "README.md", "exec"), namespace)
+    assert namespace["frame"].gelsight[0].correlation_length > 0.0
 
 
 def test_readme_cli_overrides_name_real_config_keys():

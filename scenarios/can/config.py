@@ -56,7 +56,10 @@ class GelSightConfig(ScenarioConfig):
     """The simulated GelSight output (pad: :data:`manipgraph.robots.sensors.GELSIGHT`)."""
 
     stride: int = Field(4, ge=1, le=32, description="every stride-th pixel row/column becomes a patch point")
-    depth_sigma: float = Field(2e-5, gt=0, le=1e-3, description="m: depth noise per pixel (and the factors' σ)")
+    depth_sigma: float = Field(2e-5, gt=0, le=1e-3, description="m: depth noise per pixel")
+    correlation_length: float = Field(1e-4, ge=0, le=1e-3, description=(
+        "m: length ℓ of the pixel noise's Gaussian autocorrelation (neighbouring pixels share the gel); the "
+        "patch σ follows from it (docs/tactile-noise.md); 0: independent pixels"))
 
 
 class SeedIcpConfig(ScenarioConfig):
@@ -70,9 +73,9 @@ class SeedIcpConfig(ScenarioConfig):
 class GraphConfig(ScenarioConfig):
     """The factor-graph methods: vision pose + sensor-pose priors + dense tactile patch factors."""
 
-    patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(
-        "m: σ of each patch point in its factor (never below gelsight.depth_sigma): the pixel noise plus what "
-        "a rigid-surface model of the gel leaves out — neighbouring pixels' errors are correlated"))
+    patch_sigma: float | None = Field(None, gt=0, le=5e-3, description=(
+        "m: σ of each patch point in its factor; unset: the sensor model's (the pixel σ × √f of "
+        "gelsight.correlation_length, docs/tactile-noise.md); a value below it is raised to it"))
     point_kernel: Literal["huber", "cauchy", "none"] = Field("huber", description=(
         "per-point IRLS kernel of the tactile patch factor ('none': plain least squares)"))
     point_k: float = Field(1.345, gt=0, description="per-point kernel width (whitened units)")

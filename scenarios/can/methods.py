@@ -145,7 +145,8 @@ def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph
             noise = gtsam.noiseModel.Gaussian.Covariance(sensor_covariance(config, obs.W_T_I, prior))
             graph_.add(gtsam.PriorFactorPose3(key, prior, noise))
         mount = first.between(touch.W_T_S) if shared else gtsam.Pose3()
-        patch = TactilePatch(touch.patch.p_S, max(g.patch_sigma, touch.patch.sigma), touch.patch.sensor)
+        sigma = touch.patch.sigma if g.patch_sigma is None else max(g.patch_sigma, touch.patch.sigma)
+        patch = TactilePatch(touch.patch.p_S, sigma, touch.patch.sensor)
         graph_.add(tactile_patch(key, X(0), patch, model, mount=mount,
                                  point_kernel=None if g.point_kernel == "none" else g.point_kernel,
                                  point_k=g.point_k))

@@ -201,7 +201,8 @@ def gelsight_patch(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generat
     rows, cols = PAD.image_shape
     image = render_tactile_depth(harness.raycaster(can_model(config.object)), S_T_O,
                                  (rows // g.stride, cols // g.stride), PAD.pixel_pitch * g.stride,
-                                 PAD.max_depth, sigma=g.depth_sigma, rng=rng)
+                                 PAD.max_depth, sigma=g.depth_sigma, rng=rng,
+                                 correlation_length=g.correlation_length)
     try:
         return depth_image_to_patch(image, g.depth_sigma)
     except MeasurementError:  # fewer than 3 pixels in contact
