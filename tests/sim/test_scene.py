@@ -1,0 +1,71 @@
+"""The scene simulator: closing until contact, occlusion by the gripper, slips, regrasps, joint noise."""
+
+from pathlib import Path
+
+import numpy as np
+import pybullet_data
+import pytest
+
+from manipgraph import objects, se3
+from manipgraph.errors import MeasurementError, ModelError
+from manipgraph.objects import axis_angle
+from manipgraph.robots import panda, robotiq_2f_85
+from manipgraph.sim.scene import GraspScene
+
+
+@pytest.fixture(scope="module")
+def scene():
+    shape = objects.from_urdf(Path(pybullet_data.getDataPath()) / "random_urdfs" / "000" / "000.urdf")
+    return GraspScene(shape, robotiq_2f_85(), panda(), seed=3)
+
+
+def test_fingers_close_until_both_pads_press_the_squeeze(scene):
+    scene.grasp(se3.pose(axis_angle([0, 0, 1], 0.3), [0.004, 0.0, 0.14]))  # 4 mm off the closing centre
+    pen = scene._penetrations(scene.G_T_O, scene.q_gripper)
+    assert np.allclose(pen, scene.squeeze, atol=2e-5)  # centred: both pads press equally
+    assert abs(se3.translation(scene.G_T_O)[0]) < 1e-3  # slid back onto the closing centre
+    frame = scene.observe()
+    assert frame.event == "grasp" and all(g is not None and (g.depth > 0).sum() > 50 for g in frame.gelsight)
+    np.testing.assert_allclose(frame.W_T_O.matrix(), frame.W_T_G.compose(frame.G_T_O).matrix(), atol=1e-12)
+
+
+def test_the_gripper_occludes_the_object_in_the_camera(scene):
+    scene.grasp(se3.pose(t=[0.0, 0.0, 0.14]))
+    target = se3.translation(scene.W_T_G.compose(scene.G_T_O))
+    finger = se3.translation(scene.W_T_G.compose(scene.pads[0].B_T_S(scene.q_gripper)))
+    behind_finger = se3.look_at(target + 0.6 * (finger - target) / np.linalg.norm(finger - target), target,
+                                up=(0.0, 0.0, 1.0))
+    scene.W_T_C = behind_finger  # looking at the object through one finger
+    seen = (scene.observe().depth > 0).sum()
+    links, scene._link_meshes = scene._link_meshes, {}
+    try:
+        unoccluded = (scene.observe().depth > 0).sum()
+    finally:
+        scene._link_meshes, scene.W_T_C = links, None
+    assert seen < 0.9 * unoccluded  # the finger hides a fifth of the object
+
+
+def test_slip_and_regrasp_move_the_object_in_the_hand(scene):
+    scene.grasp(se3.pose(t=[0.0, 0.0, 0.14]))
+    before = scene.G_T_O
+    scene.slip(0.003, np.radians(3.0))
+    delta = se3.local(before, scene.G_T_O)
+    assert np.degrees(np.linalg.norm(delta[:3])) == pytest.approx(3.0, abs=0.01)
+    assert 1e-3 < np.linalg.norm(delta[3:]) < 4e-3  # the slip, less what the re-centring took back
+    assert scene.observe().event == "slip" and scene.observe().event == "hold"
+    scene.regrasp(se3.pose(axis_angle([1, 0, 0], np.pi / 2), [0.0, 0.0, 0.15]))
+    assert scene.observe().event == "regrasp"
+
+
+def test_joint_readings_carry_their_noise(scene):
+    scene.grasp(se3.pose(t=[0.0, 0.0, 0.14]))
+    errors = np.array([scene.observe().joints.q - scene.q_arm for _ in range(40)])
+    assert np.std(errors) == pytest.approx(scene.joint_sigma, rel=0.2)
+
+
+def test_impossible_grasps_are_refused(scene):
+    with pytest.raises(ModelError, match="does not reach"):
+        scene.grasp(se3.pose(t=[0.0, 0.0, 0.40]))  # far beyond the fingertips
+    fresh = GraspScene(objects.get("calibration_cube"), robotiq_2f_85(), panda(), seed=0)
+    with pytest.raises(MeasurementError, match="grasp"):
+        fresh.observe()
