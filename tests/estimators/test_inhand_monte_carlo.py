@@ -1,0 +1,143 @@
+"""Tracking a user's own object in the hand, Monte Carlo: random pybullet shapes held by a Robotiq 2F-85 on a
+Panda, a Kinect-class camera through the ICP front-end and two GelSight pads, slips and a regrasp, every pose
+started from the carried-forward in-hand pose, the library's default estimators.
+
+The small sequence runs in the default suite; ``-m slow`` runs the study (20 sequences × 25 steps), whose
+numbers are in ``docs/inhand-monte-carlo.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pybullet_data
+import pytest
+from gtsam.symbol_shorthand import C, G, X
+from scipy.stats import chi2
+
+from manipgraph import objects, se3
+from manipgraph.estimators import BatchSmoother, IncrementalTracker
+from manipgraph.estimators.consistency import nees, pose_error
+from manipgraph.factors import grasp_slip, kinematic_pose_factor, noise_model, regrasp, tactile_patch, vision_pose
+from manipgraph.frontends.camera import depth_to_points
+from manipgraph.frontends.icp import IcpRegistration
+from manipgraph.frontends.tactile import depth_image_to_patch
+from manipgraph.graph import Graph, Step
+from manipgraph.objects import axis_angle
+from manipgraph.robots import panda, robotiq_2f_85
+from manipgraph.sim.scene import GraspScene
+
+KINECT_SIGMA = 1.5e-3  # m along the ray at ~0.6 m
+HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand drift between steps while held
+SLIP = [np.radians(4.0)] * 3 + [4e-3] * 3  # a detected slip: up to 4° and 4 mm
+REGRASP = [np.radians(5.0)] * 3 + [5e-3] * 3  # the new grasp about its nominal in-hand pose
+CAMERA = [1e-3] * 3 + [1e-3] * 3  # extrinsic prior (calibrated camera)
+NOMINAL = (se3.pose(t=[0.0, 0.0, 0.14]), se3.pose(axis_angle([1, 0, 0], np.pi / 2), [0.0, 0.0, 0.15]))
+
+
+def _shape(index: int):
+    path = Path(pybullet_data.getDataPath()) / "random_urdfs" / f"{index:03d}" / f"{index:03d}.urdf"
+    return objects.from_urdf(path)
+
+
+def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regrasp_at: int) -> dict:
+    """One sequence: online (default IncrementalTracker) and batch (default BatchSmoother) errors, NEES, cost."""
+    model = _shape(index)
+    arm = panda()
+    scene = GraspScene(model, robotiq_2f_85(), arm, seed=seed)
+    rng = np.random.default_rng([seed, 1])
+    q0 = scene.q_arm.copy()
+    scene.grasp(NOMINAL[0])
+    scene.W_T_C = scene.camera()
+    icp = IcpRegistration(model)
+    tracker, graph = IncrementalTracker(), Graph(model)
+    truth, online, online_cov, cost = [], [], [], []
+    H = NOMINAL[0]  # the carried-forward in-hand pose G⁻¹X
+    for t in range(steps):
+        if t in slips:
+            scene.slip(rng.uniform(2e-3, 4e-3), np.radians(rng.uniform(1.0, 4.0)))
+        elif t == regrasp_at:
+            scene.regrasp(NOMINAL[1])
+        scene.move(q0 + rng.uniform(-0.05, 0.05, arm.n_joints) * (np.arange(arm.n_joints) < 7))
+        frame = scene.observe()
+        kin = kinematic_pose_factor(G(t), arm, frame.joints.q, frame.joints.sigma, link="panda_link8")
+        W_T_G0 = arm.fk(frame.joints.q, "panda_link8")
+        if frame.event == "regrasp":
+            H = NOMINAL[1]
+        W_T_O0 = W_T_G0.compose(H)  # the natural start: the previous in-hand pose carried forward
+        factors = [kin]
+        values = {G(t): W_T_G0, X(t): W_T_O0}
+        if t == 0:
+            factors.append(gtsam.PriorFactorPose3(C(0), scene.W_T_C, noise_model(sigmas=CAMERA)))
+            values[C(0)] = scene.W_T_C
+        p_C = depth_to_points(frame.depth, scene.K)
+        detection = icp.register(p_C, scene.W_T_C.between(W_T_O0), KINECT_SIGMA).as_detection()
+        factors.append(vision_pose(C(0), X(t), detection))
+        for pad, image in zip(scene.pads, frame.gelsight):
+            if image is not None:
+                factors.append(tactile_patch(G(t), X(t), depth_image_to_patch(image, scene.gelsight_sigma), model,
+                                             mount=pad.B_T_S(frame.q_gripper)))
+        if t > 0:
+            if frame.event == "regrasp":
+                factors.append(regrasp(X(t - 1), X(t), sigmas=REGRASP, G_T_O=NOMINAL[1]))
+            else:
+                factors.append(grasp_slip(X(t - 1), X(t), G(t - 1), G(t), sigmas=SLIP if frame.event == "slip"
+                                          else HOLD))
+        step = Step(factors, values)
+        graph.add_step(step)
+        start = time.perf_counter()
+        est = tracker.update(step)
+        cost.append(time.perf_counter() - start)
+        online.append(est.pose(X(t)))
+        online_cov.append(est.covariance(X(t)))
+        truth.append(frame.W_T_O)
+        H = est.pose(G(t)).between(est.pose(X(t)))
+    batch = BatchSmoother().solve(graph)
+    out = {"cost_s": cost}
+    for name, poses, covs in (("online", online, online_cov),
+                              ("batch", [batch.pose(X(t)) for t in range(steps)],
+                               [batch.covariance(X(t)) for t in range(steps)])):
+        err = np.array([pose_error(P, T) for P, T in zip(poses, truth)])
+        out[name] = {"mm": 1e3 * np.linalg.norm(err[:, 3:], axis=1), "deg": np.degrees(np.linalg.norm(err[:, :3], axis=1)),
+                     "nees": np.array([nees(e, S) for e, S in zip(err, covs)])}
+    return out
+
+
+def _summary(runs: list[dict]) -> dict:
+    s = {}
+    for name in ("online", "batch"):
+        mm = np.concatenate([r[name]["mm"] for r in runs])
+        s[name] = {"mean_mm": float(mm.mean()), "max_mm": float(mm.max()),
+                   "mean_deg": float(np.concatenate([r[name]["deg"] for r in runs]).mean()),
+                   "worst_sequence_mm": float(max(r[name]["mm"].mean() for r in runs)),
+                   "anees": float(np.concatenate([r[name]["nees"] for r in runs]).mean()),
+                   "n": int(mm.size)}
+    cost = np.concatenate([r["cost_s"] for r in runs])
+    s["cost_ms"] = {"median": float(1e3 * np.median(cost)), "p95": float(1e3 * np.percentile(cost, 95))}
+    return s
+
+
+def _band(n: int, dof: int = 6) -> tuple[float, float]:
+    return chi2.ppf(0.025, dof * n) / n, chi2.ppf(0.975, dof * n) / n
+
+
+def test_small_sequence_tracks_a_random_shape_through_a_slip_and_a_regrasp():
+    s = _summary([run_sequence(0, 6, seed=0, slips=(2,), regrasp_at=4)])
+    print(s)
+    for name in ("online", "batch"):
+        assert s[name]["mean_mm"] < 0.5 and s[name]["mean_deg"] < 0.5, s
+
+
+@pytest.mark.slow
+def test_monte_carlo_twenty_sequences_of_twenty_five_steps():
+    runs = [run_sequence(k, 25, seed=k, slips=(6, 15), regrasp_at=11) for k in range(20)]
+    s = _summary(runs)
+    print(s)
+    for name in ("online", "batch"):
+        lo, hi = _band(s[name]["n"])
+        assert s[name]["mean_mm"] <= 0.15 and s[name]["mean_deg"] <= 0.15, s
+        assert s[name]["worst_sequence_mm"] <= 0.5, s
+        assert lo <= s[name]["anees"] <= hi, (s, lo, hi)
