@@ -36,10 +36,11 @@ HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand drift between steps while 
 SLIP = [np.radians(4.0)] * 3 + [4e-3] * 3  # a detected slip: up to 4° and 4 mm
 REGRASP = [np.radians(5.0)] * 3 + [5e-3] * 3  # the new grasp about its nominal in-hand pose
 CAMERA = [1e-3] * 3 + [1e-3] * 3  # extrinsic prior (calibrated camera)
-GRASP = se3.pose(t=[0.0, 0.0, 0.14])  # nominal in-hand pose G_T_O: the object centred between the pads
-# regrasps, tried in turn until the open gripper fits around the shape (turned about the closing axis x first)
-REGRASPS = tuple(se3.pose(axis_angle(a, angle), [0.0, 0.0, 0.14]) for a, angle in
-                 (([1, 0, 0], np.pi / 2), ([1, 0, 0], np.pi), ([0, 0, 1], np.pi), ([0, 1, 0], np.pi)))
+# Nominal in-hand poses G_T_O (the object centred between the pads, 14 cm out of the gripper base), tried in
+# turn until the open gripper fits around the shape: the grasp takes the first that fits, the regrasp the next.
+GRASPS = tuple(se3.pose(axis_angle(a, angle), [0.0, 0.0, 0.14]) for a, angle in
+               (([0, 0, 1], 0.0), ([0, 0, 1], np.pi / 2), ([1, 0, 0], np.pi / 2), ([0, 1, 0], np.pi / 2),
+                ([1, 0, 0], np.pi), ([0, 0, 1], np.pi)))
 
 
 def _shape(index: int):
@@ -47,14 +48,17 @@ def _shape(index: int):
     return objects.from_urdf(path)
 
 
-def _regrasp(scene: GraspScene) -> gtsam.Pose3:
-    for G_T_O in REGRASPS:
+def _first_fit(scene: GraspScene, act, skip: gtsam.Pose3 | None = None) -> gtsam.Pose3:
+    """Grasp (``act``: scene.grasp or scene.regrasp) at the first nominal pose that fits, other than ``skip``."""
+    for G_T_O in GRASPS:
+        if skip is not None and G_T_O.equals(skip, 1e-12):
+            continue
         try:
-            scene.regrasp(G_T_O)
+            act(G_T_O)
             return G_T_O
         except ModelError:  # this turn does not fit the open gripper or its pads miss the shape
             continue
-    raise ModelError(f"no regrasp of {scene.model.name} fits the gripper")
+    raise ModelError(f"no grasp of {scene.model.name} fits the gripper")
 
 
 def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regrasp_at: int,
@@ -68,18 +72,18 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
     scene = GraspScene(model, robotiq_2f_85(), arm, seed=seed)
     rng = np.random.default_rng([seed, 1])
     q0 = scene.q_arm.copy()
-    scene.grasp(GRASP)
+    nominal = _first_fit(scene, scene.grasp)
     scene.W_T_C = scene.camera()
     icp = IcpRegistration(model)
     graph = Graph(model)
     truth = []
     online = {name: ([], [], []) for name in trackers}  # poses, covariances, seconds
-    H = nominal = GRASP  # the carried-forward in-hand pose G⁻¹X; the current grasp's nominal one
+    H = nominal  # the carried-forward in-hand pose G⁻¹X
     for t in range(steps):
         if t in slips:
             scene.slip(rng.uniform(2e-3, 4e-3), np.radians(rng.uniform(1.0, 4.0)))
         elif t == regrasp_at:
-            nominal = _regrasp(scene)
+            nominal = _first_fit(scene, scene.regrasp, skip=nominal)
         scene.move(q0 + rng.uniform(-0.05, 0.05, arm.n_joints) * (np.arange(arm.n_joints) < 7))
         frame = scene.observe()
         kin = kinematic_pose_factor(G(t), arm, frame.joints.q, frame.joints.sigma, link="panda_link8")
