@@ -36,11 +36,12 @@ HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand drift between steps while 
 SLIP = [np.radians(4.0)] * 3 + [4e-3] * 3  # a detected slip: up to 4° and 4 mm
 REGRASP = [np.radians(5.0)] * 3 + [5e-3] * 3  # the new grasp about its nominal in-hand pose
 CAMERA = [1e-3] * 3 + [1e-3] * 3  # extrinsic prior (calibrated camera)
-# Nominal in-hand poses G_T_O (the object centred between the pads, 14 cm out of the gripper base), tried in
-# turn until the open gripper fits around the shape: the grasp takes the first that fits, the regrasp the next.
-GRASPS = tuple(se3.pose(axis_angle(a, angle), [0.0, 0.0, 0.14]) for a, angle in
-               (([0, 0, 1], 0.0), ([0, 0, 1], np.pi / 2), ([1, 0, 0], np.pi / 2), ([0, 1, 0], np.pi / 2),
-                ([1, 0, 0], np.pi), ([0, 0, 1], np.pi)))
+# Nominal in-hand poses G_T_O (the object centred between the pads, 14 cm out of the gripper base): the grasp
+# takes the one that puts the shape's thinnest side between the pads (x, the closing axis), so that slips never
+# push it into the open fingers; a regrasp turns it about the closing axis.
+GRASPS = tuple(se3.pose(axis_angle(a, np.pi / 2), [0.0, 0.0, 0.14]) for a in ([0, 0, 1], [1, 0, 0], [0, 1, 0]))
+GRASPS = (se3.pose(t=[0.0, 0.0, 0.14]), *GRASPS)
+TURNS = (np.pi / 2, np.pi, -np.pi / 2)
 
 
 def _shape(index: int):
@@ -48,17 +49,27 @@ def _shape(index: int):
     return objects.from_urdf(path)
 
 
-def _first_fit(scene: GraspScene, act, skip: gtsam.Pose3 | None = None) -> gtsam.Pose3:
-    """Grasp (``act``: scene.grasp or scene.regrasp) at the first nominal pose that fits, other than ``skip``."""
-    for G_T_O in GRASPS:
-        if skip is not None and G_T_O.equals(skip, 1e-12):
-            continue
+def _first_fit(act, poses: list[gtsam.Pose3], name: str) -> gtsam.Pose3:
+    """Grasp (``act``: scene.grasp or scene.regrasp) at the first of ``poses`` that fits the gripper."""
+    for G_T_O in poses:
         try:
             act(G_T_O)
             return G_T_O
-        except ModelError:  # this turn does not fit the open gripper or its pads miss the shape
+        except ModelError:  # this pose does not fit the open gripper or its pads miss the shape
             continue
-    raise ModelError(f"no grasp of {scene.model.name} fits the gripper")
+    raise ModelError(f"no grasp of {name} fits the gripper")
+
+
+def _grasps(model) -> list[gtsam.Pose3]:
+    """The nominal grasps, thinnest side between the pads first."""
+    vertices = np.asarray(model.mesh.vertices)
+    return sorted(GRASPS, key=lambda G_T_O: float(np.ptp(se3.transform_points(G_T_O, vertices)[:, 0])))
+
+
+def _turned(G_T_O: gtsam.Pose3) -> list[gtsam.Pose3]:
+    """Regrasps of ``G_T_O``: turned about the closing axis through the grasp centre."""
+    c = se3.translation(G_T_O)
+    return [se3.pose(axis_angle([1, 0, 0], a) @ se3.rotation(G_T_O), c) for a in TURNS]
 
 
 def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regrasp_at: int,
@@ -72,7 +83,7 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
     scene = GraspScene(model, robotiq_2f_85(), arm, seed=seed)
     rng = np.random.default_rng([seed, 1])
     q0 = scene.q_arm.copy()
-    nominal = _first_fit(scene, scene.grasp)
+    nominal = _first_fit(scene.grasp, _grasps(model), model.name)
     scene.W_T_C = scene.camera()
     icp = IcpRegistration(model)
     graph = Graph(model)
@@ -83,7 +94,7 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
         if t in slips:
             scene.slip(rng.uniform(2e-3, 4e-3), np.radians(rng.uniform(1.0, 4.0)))
         elif t == regrasp_at:
-            nominal = _first_fit(scene, scene.regrasp, skip=nominal)
+            nominal = _first_fit(scene.regrasp, _turned(nominal), model.name)
         scene.move(q0 + rng.uniform(-0.05, 0.05, arm.n_joints) * (np.arange(arm.n_joints) < 7))
         frame = scene.observe()
         kin = kinematic_pose_factor(G(t), arm, frame.joints.q, frame.joints.sigma, link="panda_link8")
