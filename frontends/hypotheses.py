@@ -92,7 +92,7 @@ def choose(factors: Sequence, key: int, starts: Sequence[Candidate], context: gt
            iterations: int = 10) -> Choice:
     """The candidate whose refined pose leaves the least whitened error over ``factors`` (module docstring).
 
-    ``context`` holds the current value of every other variable the factors use (they stay fixed);
+    ``context`` holds the current value of every other variable the factors use (poses; they stay fixed);
     ``key`` is the pose chosen.  Raises :class:`EstimationError` naming a variable without a value.
     """
     if not starts:
@@ -107,7 +107,10 @@ def choose(factors: Sequence, key: int, starts: Sequence[Candidate], context: gt
     for f in tagged:
         graph.add(f.factor)
     for k in others:
-        value = context.atPose3(k)
+        try:
+            value = context.atPose3(k)
+        except RuntimeError:
+            raise EstimationError(f"choose: {key_name(k)} is not a Pose3; only pose neighbours can be held") from None
         held.insert(k, value)
         graph.add(gtsam.NonlinearEqualityPose3(k, value))
     params = gtsam.LevenbergMarquardtParams()
