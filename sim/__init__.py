@@ -6,7 +6,8 @@
 * :mod:`~manipgraph.sim.tactile` — GelSight depth images (:func:`render_tactile_depth`);
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
 * :mod:`~manipgraph.sim.scene` — a user's object in a gripper on an arm, seen and touched (:class:`GraspScene`);
-* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload.
+* :mod:`~manipgraph.sim.workload` — the estimator benchmark workload;
+* :mod:`~manipgraph.sim.templates` — the in-hand rig, template banks and encoder training (imported on its own).
 
 Nothing below this layer (core, factors, front-ends, robots, estimators) imports it;
 ``tests/test_layers.py`` enforces that.
