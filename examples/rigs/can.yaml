@@ -17,7 +17,7 @@ tactile:
     pixel_pitch: 0.000232                # m per pixel: the pad's 0.058 mm pitch on every 4th pixel
     max_depth: 0.0015
     depth_sigma: 2.0e-5
-    patch_sigma: 1.0e-4
+    patch_sigma: 2.271282645931801e-05   # the can scenario's: 20 µm pixels correlated over 0.1 mm on 0.232 mm points (docs/tactile-noise.md)
     point_kernel: huber
     point_k: 1.345
 ground_truth: /ground_truth/object       # geometry_msgs/PoseStamped: the true can pose (simulation only)
