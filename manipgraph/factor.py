@@ -29,8 +29,8 @@ class Factor:
 
 
 def check_key(key, name: str, family: str) -> int:
-    """A GTSAM key (non-negative int, e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
-    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or key < 0:
+    """A GTSAM key (an int in [0, 2⁶⁴), e.g. ``X(0)``) or a :class:`FactorError` naming the argument."""
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)) or not 0 <= key < 2 ** 64:
         raise FactorError(f"{family}: {name} must be a GTSAM key (an int such as gtsam.symbol_shorthand.X(0)), "
                           f"got {key!r}")
     return int(key)

@@ -75,7 +75,7 @@ MAX_GRID_NODES = 20_000_000
 _UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
 _PLAUSIBLE = (2e-3, 2.0)  # largest extent of a manipulated object, metres
 _SIGN_RAYS = 3  # rays in the majority vote of the inside test
-_MIN_FILL = 1e-4  # least volume / bounding-box volume of a solid (a 0.1 mm sheet across a 1 m box has 1e-4)
+_MIN_FILL = 1e-4  # volume / (largest extent)³ below which a closed mesh encloses nothing (a 1 mm plate of 5 cm: 0.02)
 CACHE_ENV = "MANIPGRAPH_SDF_CACHE"
 _CACHE_VERSION = 1  # bump when the grid construction changes: old cache files are then never read
 
@@ -101,7 +101,8 @@ class SdfGrid:
         self.spacing = float(spacing)
         self.shape = np.array(np.shape(values))
         if self.shape.size != 3 or np.any(self.shape < 2):
-            raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, got shape {self.shape.tolist()}")
+            raise ModelError(f"SdfGrid needs a 3-D array with at least 2 nodes per axis, "
+                             f"got shape {self.shape.tolist()}")
         self.values = np.ascontiguousarray(values, dtype=np.float32)
 
     @classmethod
@@ -157,7 +158,14 @@ class MeshModel(ObjectModel):
     def __init__(self, name: str, mesh: trimesh.Trimesh, symmetry: Symmetry | None = None,
                  resolution: float | None = None):
         if not mesh.is_watertight:
-            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; load it with manipgraph.objects.from_mesh(..., repair=True)")
+            raise ModelError(f"MeshModel {name!r} needs a watertight mesh; "
+                             "load it with manipgraph.objects.from_mesh(..., repair=True)")
+        with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by the volume for the centre of mass
+            volume = abs(float(mesh.volume))
+        if volume < _MIN_FILL * float(np.max(mesh.extents)) ** 3:
+            raise ModelError(f"mesh {name!r} is watertight but encloses a volume of {volume:.3g} m³ (≈ zero): a flat, "
+                             "double-sided or self-cancelling surface has no inside, so its SDF sign is undefined; "
+                             "give a solid (closed, single-sided) mesh")
         spacing = DEFAULT_RESOLUTION if resolution is None else float(resolution)
         if not (np.isfinite(spacing) and 0.0 < spacing <= BAND):
             raise ModelError(f"resolution must be a grid spacing in metres in (0, {BAND}], got {resolution!r}")
@@ -173,29 +181,42 @@ class MeshModel(ObjectModel):
              repair: bool = False, symmetry: Symmetry | None = None, scale: float | ArrayLike = 1.0,
              resolution: float | None = None) -> MeshModel:
         if units not in _UNITS:
-            raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), got {units!r}")
+            raise ModelError(f"units must be one of {sorted(_UNITS)} (the unit of the mesh's coordinates), "
+                             f"got {units!r}")
         factors = _scale_factors(scale)
         if isinstance(source, trimesh.Trimesh):
-            raw, label = source, name or "mesh"
+            raw, label, where = source, name or "mesh", "mesh"
         else:
             path = Path(source)
             if not path.is_file():
                 raise ModelError(f"mesh file {str(path)!r} does not exist")
-            raw, label = trimesh.load(path, force="mesh", process=False), name or path.stem
+            label, where = name or path.stem, f"mesh file {str(path)!r}"
+            try:
+                raw = trimesh.load(path, force="mesh", process=False)
+            except Exception as exc:  # trimesh's loaders raise whatever their parser hits (IndexError, ValueError, …)
+                raise ModelError(f"{where} cannot be read as a mesh ({type(exc).__name__}: {exc}); check the file "
+                                 "and its format (the extension picks the parser)") from None
         if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
-            raise ModelError(f"mesh {label!r} has no faces")
+            raise ModelError(f"{where} has no faces (an empty or unparsable file); check the file and its format")
+        vertices = np.asarray(raw.vertices, dtype=float)
+        bad = np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))
+        if bad.size:
+            raise ModelError(f"{where}: {bad.size} vertex/vertices with NaN or "
+                             f"inf coordinates (first {bad[:5].tolist()}); "
+                             "fix them in the file — repair=True cannot, it would drop the faces around them")
         # Geometry only: rebuilding from vertices and faces welds vertices split by texture seams.
-        mesh = trimesh.Trimesh(np.asarray(raw.vertices, dtype=float) * (_UNITS[units] * factors),
+        mesh = trimesh.Trimesh(vertices * (_UNITS[units] * factors),
                                np.asarray(raw.faces), process=True)
         _check_extent(mesh, units, float(np.max(factors)), label)
-        _check_volume(mesh, label)
         if not mesh.is_watertight:
             if not repair:
                 open_edges = len(group_rows(mesh.edges_sorted, require_count=1))
-                raise ModelError(f"mesh {label!r} is not watertight ({open_edges} open edges), so its inside is undefined; "
+                raise ModelError(f"mesh {label!r} is not watertight ({open_edges} open edges), "
+                                 "so its inside is undefined; "
                                  f"pass repair=True (fill holes, cap open boundary loops, fix normals) or fix the file")
             mesh = _repair(mesh, label)
-        trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
+        with np.errstate(invalid="ignore", divide="ignore"):  # a zero-volume mesh (refused next) divides by 0
+            trimesh.repair.fix_normals(mesh, multibody=True)  # orientation only: outward face normals per body
         return cls(label, mesh, symmetry=symmetry, resolution=resolution)
 
     @property
@@ -313,16 +334,6 @@ def _scale_factors(scale: float | ArrayLike) -> np.ndarray:
     return np.broadcast_to(s, (3,)).copy()
 
 
-def _check_volume(mesh: trimesh.Trimesh, name: str) -> None:
-    box = float(np.prod(mesh.extents))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        volume = abs(float(mesh.volume))
-    if not (box > 0.0 and volume > _MIN_FILL * box):
-        raise ModelError(f"mesh {name!r} encloses (almost) no volume ({volume:.3g} m³ in a bounding box of "
-                         f"extents {np.round(mesh.extents, 6).tolist()} m): a flat or collapsed surface has no "
-                         "inside, so no signed distance; give the solid's closed surface")
-
-
 def _write_atomic(path: Path, grid: SdfGrid) -> None:
     """Write ``grid`` to ``path`` through a temporary file and a rename (never a half-written cache file);
     a cache directory that cannot be written is skipped — the grid is still used."""
@@ -347,7 +358,8 @@ def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) ->
     hint = (f"it looks like {words[fits[0]]}; pass units={fits[0]!r}" if fits
             else "check the file's units and pass units= and scale= accordingly")
     raise ModelError(f"mesh {name!r}: largest extent {largest:.4g} m after converting from units={units!r} "
-                     f"(scale {scale:g}) is implausible for a manipulated object (expected {lo * 1e3:g} mm to {hi:g} m); "
+                     f"(scale {scale:g}) is implausible for a manipulated object "
+                     f"(expected {lo * 1e3:g} mm to {hi:g} m); "
                      f"{hint}")
 
 

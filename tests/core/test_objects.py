@@ -307,8 +307,10 @@ def test_visible_validates_each_argument():
 def test_primitive_with_non_si_dimension_is_refused():
     with pytest.raises(ModelError, match="metres"):
         Box(57.0)
-    with pytest.raises(ModelError, match="positive"):
+    with pytest.raises(ModelError, match="radius: must be a finite number > 0"):
         Cylinder(-0.01, 0.1)
+    with pytest.raises(ModelError, match=r"size: magnitude 5.7e-05 m is below .*converted again"):
+        Box(mm(0.057))
 
 
 # ---------------------------------------------------------------- catalogue
@@ -402,7 +404,7 @@ def test_zero_volume_meshes_are_refused():
                                np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]]))
     assert coplanar.is_watertight  # closed, yet flat: only the volume test catches it
     for mesh in (flat, coplanar):
-        with pytest.raises(ModelError, match="no volume"):
+        with pytest.raises(ModelError, match="watertight|volume"):
             objects.from_mesh(mesh, units="mm")
 
 

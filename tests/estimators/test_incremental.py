@@ -15,9 +15,12 @@ from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.records import ContactPoints
 from manipgraph.sim.workload import tracking_problem
 
+# Converged to the optimum (GTSAM's default tolerances stop at a 1e-5 relative change of the error).
+CONVERGED = dict(check_observability=False, relative_tol=1e-10, absolute_tol=1e-12)
+
 
 def exact_tracker():
-    return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0)
+    return IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, relinearize_sigma=0.0)
 
 
 def max_pose_gap(a, b, keys):
@@ -30,7 +33,7 @@ def test_final_estimate_equals_batch():
     for step in pb.steps:
         tracker.update(step)
     est = tracker.refine()
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     assert max_pose_gap(est, batch, batch.keys()) < 1e-6
     k = pb.object_keys[-1]
     assert np.allclose(est.covariance(k), batch.covariance(k), rtol=1e-5, atol=1e-12)
@@ -48,10 +51,10 @@ def test_bad_factors_are_rejected_and_the_next_100_steps_match_batch():
             step = Step(list(step.factors) + [bad_nan, bad_key], step.values, step.stamp)
         est = tracker.update(step)
     reasons = {r.family: r.reason for r in tracker.rejected}
-    assert "non-finite error" in reasons["vision_pose"] and "x999 is neither a tracked variable" in reasons["gtsam"]
+    assert "non-finite error" in reasons["vision_pose"] and "x999 is neither a variable of this estimator" in reasons["gtsam"]
     assert [r.step for r in tracker.rejected] == [4, 4]
     est = tracker.refine()
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     assert max_pose_gap(est, batch, pb.object_keys[5:]) < 1e-6
     assert len(est.report().rejected) == 2
 
@@ -72,7 +75,8 @@ def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_ru
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
     bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")
-    tracker = IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, linearize_python=mode)
+    tracker = IncrementalTracker(relinearize_threshold=0.0, wildfire_threshold=0.0, relinearize_sigma=0.0,
+                                 linearize_python=mode)
     for t, step in enumerate(pb.steps):
         if t == 6:
             step = Step(list(step.factors) + [bad], step.values, step.stamp)
@@ -81,7 +85,7 @@ def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_ru
     assert [(r.step, r.family, r.reason) for r in tracker.rejected] == [(6, "flaky", reason)]
     est = tracker.refine()
     assert "flaky" not in est.report().residuals
-    assert max_pose_gap(est, BatchSmoother(check_observability=False).solve(pb.graph()), pb.object_keys) < 1e-6
+    assert max_pose_gap(est, BatchSmoother(**CONVERGED).solve(pb.graph()), pb.object_keys) < 1e-6
 
 
 def test_indeterminate_step_gets_a_weak_prior_and_is_reported():
@@ -127,9 +131,10 @@ def test_configuration_is_validated():
 
 def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_isam2():
     """linearize_python="tracker" evaluates a Python factor on a Values of its own keys (iSAM2 hands its whole
-    linearisation point to every evaluation, copied), and relinearises it when plain iSAM2 would."""
+    linearisation point to every evaluation, copied), and its estimate is as close to the batch optimum as
+    plain iSAM2's."""
     pb = tracking_problem(40, 3, contacts_per_finger=3, tof_beams=2)
-    batch = BatchSmoother(check_observability=False).solve(pb.graph())
+    batch = BatchSmoother(**CONVERGED).solve(pb.graph())
     seen = {"tracker": [], "isam2": []}
     estimates = {}
     for mode, sizes in seen.items():
@@ -147,5 +152,5 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
         return max(np.max(np.abs(se3.local(a.pose(k), b.pose(k))) / np.sqrt(np.diag(batch.covariance(k))))
                    for k in pb.object_keys)
 
-    assert gap(estimates["tracker"], estimates["isam2"]) < 0.05
+    # relinearised by its own σ (relinearize_sigma), not iSAM2's threshold: as close to the batch optimum
     assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["isam2"], batch) < 0.1
