@@ -7,6 +7,9 @@
 * :mod:`~manipgraph.sim.tof` — ToF proximity beams (:class:`TofSensor`);
 * :mod:`~manipgraph.sim.transparent` — SilRef's data: hand grasps and their contacts, finger occlusion,
   transparent depth, SAM2- and YOLO-like masks;
+* :mod:`~manipgraph.sim.scene` — a user's object in a gripper on an arm, seen and touched (:class:`GraspScene`);
+* :mod:`~manipgraph.sim.scans` — pre-touch scan regions and their ToF perimeter scans;
+* :mod:`~manipgraph.sim.pose_graph` — outlier loop closures for the robust-estimation benchmarks;
 * :mod:`~manipgraph.sim.workload` — the estimator benchmark workload;
 * :mod:`~manipgraph.sim.templates` — the in-hand rig, template banks and encoder training (imported on its own).
 

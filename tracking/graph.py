@@ -120,10 +120,12 @@ def lateral_surface(model):
     from manipgraph.errors import ConfigError
     from manipgraph.objects import Cylinder
 
-    if not isinstance(model, Cylinder):
-        raise ConfigError(f"initial_fit: 'lateral_surface' needs a cylinder object, {model.name!r} is a "
-                          f"{type(model).__name__}; use initial_fit 'none'")
-    return Cylinder(model.radius, LATERAL_HEIGHT, name=f"{model.name}_lateral")
+    axis = model.symmetry.axis
+    if not isinstance(model, Cylinder) and (axis is None or abs(abs(float(axis[2])) - 1.0) > 1e-9):
+        raise ConfigError(f"initial_fit: 'lateral_surface' needs a cylinder object (a primitive, or a mesh declared "
+                          f"continuous about z), {model.name!r} is a {type(model).__name__}; use initial_fit 'none'")
+    radius = model.radius if isinstance(model, Cylinder) else 0.5 * float(model.extent[0])
+    return Cylinder(radius, LATERAL_HEIGHT, name=f"{model.name}_lateral")
 
 
 def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg", max_iterations: int = 50,

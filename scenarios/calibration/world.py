@@ -43,9 +43,9 @@ from manipgraph.records import CentroidObservation, TouchedCentroid
 from manipgraph.robots.hands import BAXTER_CLOSED_GAP, baxter_gripper, baxter_ir_array
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.calibration.config import CalibrationConfig
+from manipgraph.scenarios.config import ObjectSpec
 from manipgraph.sim.camera import render_depth
 
-CUBE = "calibration_cube"
 IMAGE_W, IMAGE_H = 640, 480  # Asus Xtion depth image
 TIP_STANDOFF = 0.0045  # m: ε_table of Algorithm 1: sensors 6/14 then sit at the cube centre's height
 S6, S7, S14, S15 = 6, 7, 14, 15  # Algorithm 1's sensor indices into baxter_ir_array
@@ -54,8 +54,18 @@ S6, S7, S14, S15 = 6, 7, 14, 15  # Algorithm 1's sensor indices into baxter_ir_a
 SCENE, CLOUD, TOUCH, ORDER = 1, 2, 3, 4
 
 
-def cube_model():
-    return harness.model(CUBE)
+@lru_cache(maxsize=4)
+def cube_model(spec: ObjectSpec):
+    """The cube of ``config.object``, refused unless it is a cube centred in O with the cube's symmetry
+    declared: Algorithm 1 centres the fingers on a cube's faces and the matcher's orientation is a cube's."""
+    model = spec.load()
+    lo, hi = model.bounds
+    if not (np.allclose(hi, hi[0], rtol=0.01) and np.allclose(-lo, hi, atol=0.01 * hi[0])) or len(
+            model.symmetry) != 24:
+        raise ConfigError(f"config key 'object': the calibration experiment touches cubes centred in O with the "
+                          f"24 rotations of a cube declared; {model!r} is not one (a mesh needs symmetry=cube)")
+    return model
+
 
 
 @lru_cache(maxsize=1)
@@ -65,8 +75,8 @@ def gripper():
     return model, tuple(baxter_ir_array(model))
 
 
-def half_edge() -> float:
-    return 0.5 * float(cube_model().extent[0])
+def half_edge(spec: ObjectSpec) -> float:
+    return 0.5 * float(cube_model(spec).extent[0])
 
 
 @dataclass(frozen=True)
@@ -110,7 +120,7 @@ def sample_scene(config: CalibrationConfig, trial: harness.Trial) -> Scene:
     """Cube layout, the true camera and its mis-calibrated belief for ``trial``."""
     sc, er = config.scene, config.errors
     rng = trial.rng(SCENE, 0)
-    h = half_edge()
+    h = half_edge(config.object)
     center = np.asarray(sc.area_center, dtype=float)
     xy: list[np.ndarray] = []
     for _ in range(10000):
@@ -175,7 +185,7 @@ def see(config: CalibrationConfig, scene: Scene, i: int, trial: harness.Trial) -
     K, n = intrinsics_window(config, center_C)
     z = float(center_C[2])
     sigma = config.errors.depth_sigma_1m * z ** 2
-    depth = render_depth(harness.raycaster(cube_model()), C_T_O, K, (n, n), sigma=sigma,
+    depth = render_depth(harness.raycaster(cube_model(config.object)), C_T_O, K, (n, n), sigma=sigma,
                          rng=trial.rng(CLOUD, i))
     p_C = depth_to_points(depth, K)
     com = p_C.mean(axis=0)
@@ -195,7 +205,7 @@ def touch(config: CalibrationConfig, scene: Scene, i: int, trial: harness.Trial)
     er = config.errors
     rng = trial.rng(TOUCH, i)
     _, mounts = gripper()
-    h = half_edge()
+    h = half_edge(config.object)
     cube = se3.translation(scene.W_T_O[i]).copy()  # moves when a closing pushes it
     q = np.array([h - BAXTER_CLOSED_GAP / 2.0])  # each finger's opening when both touch the cube
     step = er.centering_step

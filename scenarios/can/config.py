@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
+from manipgraph.scenarios.config import MethodList, ObjectSpec, ScenarioConfig, ordered
 
 METHODS = ("image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight")
 Method = Literal["image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight"]
@@ -56,7 +56,10 @@ class GelSightConfig(ScenarioConfig):
     """The simulated GelSight output (pad: :data:`manipgraph.robots.sensors.GELSIGHT`)."""
 
     stride: int = Field(4, ge=1, le=32, description="every stride-th pixel row/column becomes a patch point")
-    depth_sigma: float = Field(2e-5, gt=0, le=1e-3, description="m: depth noise per pixel (and the factors' σ)")
+    depth_sigma: float = Field(2e-5, gt=0, le=1e-3, description="m: depth noise per pixel")
+    correlation_length: float = Field(1e-4, ge=0, le=1e-3, description=(
+        "m: length ℓ of the pixel noise's Gaussian autocorrelation (neighbouring pixels share the gel); the "
+        "patch σ follows from it (docs/tactile-noise.md); 0: independent pixels"))
 
 
 class SeedIcpConfig(ScenarioConfig):
@@ -70,9 +73,9 @@ class SeedIcpConfig(ScenarioConfig):
 class GraphConfig(ScenarioConfig):
     """The factor-graph methods: vision pose + sensor-pose priors + dense tactile patch factors."""
 
-    patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(
-        "m: σ of each patch point in its factor (never below gelsight.depth_sigma): the pixel noise plus what "
-        "a rigid-surface model of the gel leaves out — neighbouring pixels' errors are correlated"))
+    patch_sigma: float | None = Field(None, gt=0, le=5e-3, description=(
+        "m: σ of each patch point in its factor; unset: the sensor model's (the pixel σ × √f of "
+        "gelsight.correlation_length, docs/tactile-noise.md); a value below it is raised to it"))
     point_kernel: Literal["huber", "cauchy", "none"] = Field("huber", description=(
         "per-point IRLS kernel of the tactile patch factor ('none': plain least squares)"))
     point_k: float = Field(1.345, gt=0, description="per-point kernel width (whitened units)")
@@ -86,6 +89,10 @@ class CanConfig(ScenarioConfig):
     """Tomato-soup can pose from an image estimate and a GelSight patch (Tiago GelSight thesis, §4.3)."""
 
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
+    object: ObjectSpec = Field(ObjectSpec(name="tomato_soup_can"), description=(
+        "the can: a cylinder about z, declared so (catalogue object, or a mesh/URDF with symmetry=cylinder_z or "
+        "cylinder_z_flip) whose radius puts the pad depths placement.depth_min … depth_max 0–5 mm into it "
+        "(eq. 4.6's d is in absolute metres)"))
     workspace_center: tuple[float, float, float] = Field((0.6, 0.0, 0.8), description=(
         "m: centre of the box the true can position is drawn from (robot base frame)"))
     workspace_half_extent: float = Field(0.1, ge=0, le=1.0, description="m: half-size of that box per axis")

@@ -37,6 +37,7 @@ from manipgraph.graph import Graph
 from manipgraph.records import PoseDetection, TactilePatch
 from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.scenarios.can.world import W_T_C, Observations, can_model
+from manipgraph.scenarios.config import ObjectSpec
 from manipgraph.tracking.graph import Observation, Touch, build, smooth
 
 CAMERA_SIGMA = 1e-6  # m / rad: the camera extrinsic is known (the thesis neglects its error)
@@ -66,10 +67,10 @@ def image(config: CanConfig, obs: Observations) -> gtsam.Pose3:
 
 
 @lru_cache(maxsize=2)
-def _can_cloud(n_points: int):
+def _can_cloud(spec: ObjectSpec, n_points: int):
     from manipgraph.frontends.icp import model_cloud
 
-    return model_cloud(can_model(), n_points, seed=0)
+    return model_cloud(can_model(spec), n_points, seed=0)
 
 
 def seed_icp(config: CanConfig, obs: Observations) -> gtsam.Pose3:
@@ -84,7 +85,7 @@ def seed_icp(config: CanConfig, obs: Observations) -> gtsam.Pose3:
     reg = o3d.pipelines.registration
     s = config.seed_icp
     result = reg.registration_icp(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_I)),
-                                  _can_cloud(s.model_points), s.max_correspondence_distance, np.eye(4),
+                                  _can_cloud(config.object, s.model_points), s.max_correspondence_distance, np.eye(4),
                                   reg.TransformationEstimationPointToPoint(),
                                   reg.ICPConvergenceCriteria(1e-6, 1e-6, s.max_iterations))
     I_T_icp = se3.from_matrix(result.transformation)  # moves the sensor cloud onto the image can
@@ -107,7 +108,8 @@ def observation(config: CanConfig, obs: Observations, pads: int, stamp: float = 
             continue
         prior = first if shared else touch.W_T_S
         touches.append(Touch(prior, sensor_covariance(config, obs.W_T_I, prior),
-                             TactilePatch(touch.patch.p_S, max(g.patch_sigma, touch.patch.sigma), touch.patch.sensor),
+                             TactilePatch(touch.patch.p_S, _patch_sigma(g.patch_sigma, touch.patch.sigma),
+                                         touch.patch.sensor),
                              body=0 if shared else i, mount=first.between(touch.W_T_S) if shared else gtsam.Pose3(),
                              point_kernel=None if g.point_kernel == "none" else g.point_kernel, point_k=g.point_k))
     detection = PoseDetection(W_T_C.between(obs.W_T_I),
@@ -125,7 +127,7 @@ def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
     (§4.3.3); the final solve adds what the rim says about the height.  A recording of the trial exported by
     :mod:`.export` and read back by ``manipgraph track`` runs exactly this.
     """
-    return smooth(can_model(), [observation(config, obs, pads)], method=config.graph.solver,
+    return smooth(can_model(config.object), [observation(config, obs, pads)], method=config.graph.solver,
                   max_iterations=config.graph.max_iterations, initial_fit="lateral_surface").pose(X(0))
 
 
@@ -133,3 +135,8 @@ def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph
     """The trial's tracking graph against ``model`` (vision pose, pad-pose priors, one tactile-patch factor
     per pad in contact)."""
     return build(model, [observation(config, obs, pads)])
+
+
+def _patch_sigma(configured: float | None, sensor: float) -> float:
+    """The patch σ of the sensor model (docs/tactile-noise.md), raised to ``graph.patch_sigma`` when one is set."""
+    return sensor if configured is None else max(configured, sensor)
