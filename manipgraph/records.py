@@ -11,7 +11,8 @@ with a message naming the field before it can reach GTSAM:
   a joint angle or rotation σ that looks like degrees, a contact σ of 0.3 m, a
   pose σ of metres or of 1e-15 → a :class:`MeasurementError` naming the conversion
   in :mod:`manipgraph.units` or the mistake;
-* out-of-order timestamps → rejected by :class:`Stream`.
+* out-of-order timestamps → rejected by :func:`stamps_in_order` and by the log readers
+  (:mod:`manipgraph.io.bag`).
 
 Arrays are copied and made read-only, so a record cannot change after it was
 validated.  Frames are in the field names (``p_S``: points in the sensor frame).
@@ -19,8 +20,8 @@ validated.  Frames are in the field names (``p_S``: points in the sensor frame).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -336,42 +337,6 @@ class TouchedCentroid:
 
 Record = (PoseDetection | CentroidObservation | SilhouetteRays | SilhouetteMask | ContactPoints
           | TactileDepthImage | TactilePatch | ProximityBeams | PointCloud | JointReading | TouchedCentroid)
-
-
-@dataclass
-class Stream:
-    """An append-only, time-ordered sequence of records from one source.
-
-    ``append`` rejects a record older than the last one and leaves the stream
-    unchanged, so nothing already stored is lost.
-    """
-
-    source: str
-    _records: list = field(default_factory=list)
-
-    def append(self, record) -> None:
-        stamp = getattr(record, "stamp", None)
-        if stamp is None:
-            raise MeasurementError(f"{self.source}: {type(record).__name__} has no timestamp and cannot join a stream")
-        if self._records and stamp < self._records[-1].stamp:
-            raise MeasurementError(
-                f"{self.source}: timestamp {stamp} s is older than the last record ({self._records[-1].stamp} s); "
-                "records must arrive in time order"
-            )
-        self._records.append(record)
-
-    def extend(self, records: Iterable) -> None:
-        for r in records:
-            self.append(r)
-
-    def __iter__(self) -> Iterator:
-        return iter(self._records)
-
-    def __len__(self) -> int:
-        return len(self._records)
-
-    def __getitem__(self, i):
-        return self._records[i]
 
 
 def _positive(value, name: str, quantity: V.Quantity | None = None) -> float:

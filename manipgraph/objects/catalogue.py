@@ -1,4 +1,4 @@
-"""Built-in objects of the seed experiments, built lazily and cached per process.
+"""Built-in objects of the source experiments, built lazily and cached per process.
 
 =====================  ===========================================================
 name                   geometry (frame O)
@@ -7,7 +7,8 @@ name                   geometry (frame O)
 ``calibration_cube``   25 mm cube, centred (the RGB-D/proximity thesis)
 ``tomato_soup_can``    cylinder r 30 mm, h 100 mm, axis z, centred (the Tiago GelSight thesis)
 ``cup``                wall r 36–40 mm, h 100 mm, 6 mm floor, open top, C handle of three bars on +x
-``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z (in-hand RGB+GelSight paper, SilRef)
+``test_tube``          r 8 mm: cylinder 90 mm long + hemispherical bottom (−z), solid, axis z
+                       (in-hand RGB+GelSight paper, SilRef)
 ``vial``               cylinder r 11 mm, h 50 mm, solid, axis z (a SilRef transparent proxy)
 ``beaker``             wall r 28–30 mm, h 80 mm, 3 mm floor, open top, axis z (SilRef)
 ``glass``              handle-less cup: wall r 24–26 mm, h 90 mm, 5 mm floor, open top, axis z (SilRef)

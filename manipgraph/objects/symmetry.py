@@ -30,7 +30,8 @@ class Symmetry:
             raise ModelError("Symmetry rotations contain NaN or inf")
         gram = np.einsum("kji,kjl->kil", R, R)
         if not np.allclose(gram, np.eye(3), atol=_ORTHO_TOL) or np.any(np.linalg.det(R) < 0):
-            raise ModelError("Symmetry rotations must be proper rotations (RᵀR = I, det = +1); reflections are not allowed")
+            raise ModelError("Symmetry rotations must be proper rotations (RᵀR = I, det = +1); "
+                             "reflections are not allowed")
         if not np.any(np.all(np.isclose(R, np.eye(3), atol=_ORTHO_TOL), axis=(1, 2))):
             raise ModelError("Symmetry rotations must include the identity")
         self.rotations = R

@@ -69,15 +69,6 @@ def test_no_return_beams_are_free_space():
     assert b.returned.tolist() == [True, False]
 
 
-def test_stream_rejects_out_of_order_and_keeps_what_it_had():
-    s = R.Stream("left_tof")
-    s.append(_beams(stamp=0.0))
-    s.append(_beams(stamp=0.1))
-    with pytest.raises(MeasurementError, match=r"left_tof: timestamp 0.05 s is older"):
-        s.append(_beams(stamp=0.05))
-    assert len(s) == 2 and s[-1].stamp == 0.1
-
-
 def test_stamps_in_order():
     assert R.stamps_in_order([0.0, 0.1, 0.1, 0.3]).shape == (4,)
     with pytest.raises(MeasurementError, match="out of order at index 2"):
