@@ -51,12 +51,21 @@ def key_name(key: int) -> str:
 
 
 def as_factor(factor: Factor | gtsam.NonlinearFactor) -> Factor:
-    """A family-tagged factor; a raw GTSAM factor gets the family ``"gtsam"``."""
-    if isinstance(factor, Factor):
-        return factor
+    """A family-tagged factor; a raw GTSAM factor gets the family ``"gtsam"``.
+
+    A factor that names one variable twice (``BetweenFactorPose3(X(0), X(0), …)``) is refused: GTSAM
+    accepts it and silently sums both Jacobian blocks into one column block."""
     if isinstance(factor, gtsam.NonlinearFactor):
-        return Factor("gtsam", factor)
-    raise FactorError(f"expected a manipgraph.factor.Factor or a gtsam.NonlinearFactor, got {type(factor).__name__}")
+        factor = Factor("gtsam", factor)
+    if not isinstance(factor, Factor):
+        raise FactorError(f"expected a manipgraph.factor.Factor or a gtsam.NonlinearFactor, "
+                          f"got {type(factor).__name__}")
+    keys = factor.keys
+    if len(set(keys)) != len(keys):
+        repeated = sorted({key_name(k) for k in keys if keys.count(k) > 1})
+        raise FactorError(f"{factor.family} factor: variable {', '.join(repeated)} appears more than once among its "
+                          f"keys {[key_name(k) for k in keys]}; a factor relates distinct variables")
+    return factor
 
 
 def check_key(key: Any, field: str = "key") -> int:

@@ -65,6 +65,7 @@ from trimesh.graph import connected_components
 from trimesh.grouping import group_rows
 
 from manipgraph import kernels
+from manipgraph import validate as V
 from manipgraph.errors import ModelError
 from manipgraph.objects.model import ObjectModel, as_points, raycasting_scene
 from manipgraph.objects.symmetry import Symmetry
@@ -328,10 +329,16 @@ def _cap_boundary_loops(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 def _scale_factors(scale: float | ArrayLike) -> np.ndarray:
     """(3,) per-axis factors from a scalar or a (3,) ``scale``; each must be finite and > 0 (no mirroring)."""
-    s = np.asarray(scale, dtype=float)
-    if s.shape not in ((), (3,)) or not np.all(np.isfinite(s)) or np.any(s <= 0.0):
-        raise ModelError(f"scale must be a positive finite factor or three of them (x, y, z), got {scale!r}")
-    return np.broadcast_to(s, (3,)).copy()
+    shape = (3,) if np.ndim(scale) == 1 else None
+    try:
+        s = V.array(scale, "scale", shape, error=ModelError) if shape else V.number(scale, "scale", error=ModelError)
+    except ModelError:
+        raise ModelError(f"scale must be a number (a positive finite factor) or three of them (x, y, z), "
+                         f"got {scale!r}") from None
+    if np.any(np.asarray(s) <= 0.0):
+        raise ModelError(f"scale must be a number (a positive finite factor) or three of them (x, y, z), "
+                         f"got {scale!r}")
+    return np.broadcast_to(np.asarray(s, dtype=float), (3,)).copy()
 
 
 def _write_atomic(path: Path, grid: SdfGrid) -> None:

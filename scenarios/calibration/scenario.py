@@ -77,7 +77,7 @@ def run_trial(config: CalibrationConfig, seed: int, record=None) -> dict:
            }
 
     if trial.record.enabled:
-        log_scene(trial.record, scene, views, touches, order)
+        log_scene(trial.record, world.cube_model(config.object), scene, views, touches, order)
 
     def thesis() -> dict:
         touched = np.array([t.centroid.p_W for t in touches])
@@ -94,7 +94,7 @@ def run_trial(config: CalibrationConfig, seed: int, record=None) -> dict:
     return out
 
 
-def log_scene(record, scene: world.Scene, views, touches, order: list[int]) -> None:
+def log_scene(record, cube, scene: world.Scene, views, touches, order: list[int]) -> None:
     """The recording's step k (k cubes touched): the true camera and cubes, the depth cloud, the touches so far."""
     cloud_W = np.concatenate([se3.transform_points(scene.W_T_C, v.p_C) for v in views])
     touched = np.array([t.centroid.p_W for t in touches])
@@ -102,7 +102,7 @@ def log_scene(record, scene: world.Scene, views, touches, order: list[int]) -> N
         record.step(k)
         record.frame("true/camera", scene.W_T_C, axis_length=0.1)
         for i, W_T_O in enumerate(scene.W_T_O):
-            record.object_pose(f"true/cube_{i}", world.cube_model(), W_T_O, color=GREY)
+            record.object_pose(f"true/cube_{i}", cube, W_T_O, color=GREY)
         record.points("true/depth_cloud", cloud_W, radius=0.0015)
         if k:
             record.points("touched_centroids", touched[order[:k]], radius=0.004)

@@ -45,13 +45,13 @@ def run_trial(config: CanConfig, seed: int, record=None) -> dict:
     obs = world.observe(config, setup, trial, h=setup.h, pads=2 if two else 1)
 
     if trial.record.enabled:
-        log_observations(trial.record, setup, obs)
+        log_observations(trial.record, world.can_model(config.object), setup, obs)
 
     def scored(name, estimate):
         def run() -> dict:
             W_T_O = estimate()
             if trial.record.enabled:
-                log_estimate(trial.record, name, setup.W_T_O, W_T_O)
+                log_estimate(trial.record, world.can_model(config.object), name, setup.W_T_O, W_T_O)
             return {"error": [float(v) for v in per_axis_error(setup.W_T_O, W_T_O)]}
         return run
 
@@ -67,11 +67,11 @@ def run_trial(config: CanConfig, seed: int, record=None) -> dict:
             "methods": harness.run_methods(config.methods, runs)}
 
 
-def log_observations(record, setup: world.Setup, obs: world.Observations) -> None:
+def log_observations(record, can, setup: world.Setup, obs: world.Observations) -> None:
     """The recording of a can trial (one step): the can at its true pose, the image estimate, each GelSight's
     frame and its contact patch in the world."""
     record.step(0)
-    record.object_pose("true/can", world.can_model(), setup.W_T_O, color=GREY)
+    record.object_pose("true/can", can, setup.W_T_O, color=GREY)
     for i, touch in enumerate(obs.touches):
         record.frame(f"gelsight_{i}", touch.W_T_S, axis_length=0.02)
         if touch.patch is not None:
@@ -80,10 +80,10 @@ def log_observations(record, setup: world.Setup, obs: world.Observations) -> Non
             record.event(f"gelsight {i}: no pixel in contact", level="WARN")
 
 
-def log_estimate(record, method: str, W_T_O_true, W_T_O) -> None:
+def log_estimate(record, can, method: str, W_T_O_true, W_T_O) -> None:
     """``method``'s can pose and its position and rotation errors."""
     record.step(0)
-    record.object_pose(f"{method}/can", world.can_model(), W_T_O)
+    record.object_pose(f"{method}/can", can, W_T_O)
     record.scalar(f"position_error/{method}", position_error(W_T_O_true, W_T_O))
     record.scalar(f"rotation_error/{method}", rotation_error(W_T_O_true, W_T_O))
 

@@ -45,9 +45,10 @@ def _estimators(config: TransparentConfig, scene: world.Scene):
     }
 
 
-def run_trial(config: TransparentConfig, seed: int) -> dict:
-    """One image; every configured method from the nine starts; JSON-safe."""
-    trial = harness.Trial(config, seed)
+def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
+    """One image; every configured method from the nine starts; JSON-safe.  ``record``: the trial's 3-D
+    recorder, None for none (this scenario logs nothing to it yet)."""
+    trial = harness.Trial(config, seed, record)
     scene = world.build(config, trial.rng)
     points = scene.model.surface_samples(METRIC_POINTS, seed=3)[0]
 

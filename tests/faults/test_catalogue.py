@@ -20,3 +20,14 @@ def test_the_catalogue_is_large_and_its_ids_are_unique():
 def test_fault_is_a_clear_error(fault):
     outcome = classify(fault)
     assert outcome.kind == "clear", f"{outcome.kind}: {outcome.detail}"
+
+
+def test_a_raw_factor_between_a_variable_and_itself_is_refused():
+    import gtsam
+    from gtsam.symbol_shorthand import X
+
+    import manipgraph as mg
+
+    graph = mg.Graph()
+    with pytest.raises(mg.FactorError, match=r"variable x0 appears more than once"):
+        graph.add(gtsam.BetweenFactorPose3(X(0), X(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
