@@ -254,7 +254,8 @@ class RobotModel:
         return q_[None]
 
     def _all(self, Q: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(Q, dtype=torch.float64, device=self.device) @ self._M.T + self._c
+        # A copy: readings arrive as read-only arrays (records freeze theirs), which torch cannot wrap.
+        return torch.tensor(Q, dtype=torch.float64, device=self.device) @ self._M.T + self._c
 
     def _serial_chain(self, link: str) -> tuple[pk.SerialChain, list[int]]:
         if link not in self._serial:
