@@ -143,6 +143,7 @@ def track(
     bag: str = typer.Argument(..., help="ROS 1 .bag file, or ROS 2 bag folder (sqlite3 or MCAP storage)"),
     rig: str = typer.Option(..., "--rig", "-r", help="rig file (YAML or TOML): object, sensors, topics, noise"),
     out: str = typer.Option(..., "--out", "-o", help="output folder: online.tum, smoothed.tum, covariances, report"),
+    record: bool = typer.Option(False, "--record", help="also write track.rrd, the 3-D recording (manipgraph view)"),
 ) -> None:
     """Track the object through a recording: iSAM2 message by message (online), then the batch smoother
     (smoothed); writes TUM trajectories, 6×6 covariances, report.json and, with ground truth, errors.json.
@@ -154,6 +155,10 @@ def track(
       manipgraph track runs/can.bag2 --rig examples/rigs/can.yaml --out runs/can-track
 
       evo_ape tum runs/can-track/ground_truth.tum runs/can-track/smoothed.tum
+
+      manipgraph track runs/can.bag2 --rig examples/rigs/can.yaml --out runs/can-track --record
+
+      manipgraph view runs/can-track/track.rrd
 
     Ctrl-C stops after the current step and writes the online results so far (report.json says interrupted).
     """
@@ -168,7 +173,7 @@ def track(
     try:
         with Progress(console=console(), transient=True) as bar:
             task = bar.add_task("reading", total=None)
-            result = track_bag(bag, spec, out,
+            result = track_bag(bag, spec, out, record=record,
                                progress=lambda done, total: bar.update(task, completed=done, total=total))
     except KeyboardInterrupt:
         typer.echo(f"interrupted: the online estimate of the steps done is in {out} (report.json: interrupted)",

@@ -12,7 +12,11 @@ the whole sequence in batch (offline).  It writes into ``out``:
 * ``report.json`` — the smoothed estimate's χ² per factor family, the online
   rejections, unobserved directions, every message the rig's policy skipped;
 * with a ground-truth topic: ``ground_truth.tum`` and ``errors.json`` (ATE, RPE,
-  mean absolute per-axis error of both estimates).
+  mean absolute per-axis error of both estimates);
+* with ``record=True``: ``track.rrd``, the 3-D recording (:mod:`manipgraph.io.recording`) on a timeline
+  per step and per stamp — the online estimate with its 3σ position ellipsoid, the truth (grey), the camera
+  and pad frames, each patch's points in the world, the position and rotation error per step, skipped
+  messages and rejections as events.
 
 A step is the readings stamped within the rig's ``step_window`` after its first
 one (default 0: one exact header stamp), each topic at most once: the camera's
@@ -35,12 +39,14 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import X
 
+from manipgraph import se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.io import tum
 from manipgraph.io.bag import BagReader, Reading
+from manipgraph.io.recording import GREY, NULL, Recording
 from manipgraph.io.rig import Rig
-from manipgraph.metrics import AXES, ate, per_axis_error, rpe
+from manipgraph.metrics import AXES, ate, per_axis_error, position_error, rotation_error, rpe
 from manipgraph.records import TactilePatch
 from manipgraph.tracking.graph import Observation, OnlineTracker, Touch, smooth
 
@@ -118,11 +124,12 @@ def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observ
             yield obs, truth
 
 
-def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int, int], None] | None = None
-          ) -> TrackResult:
+def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int, int], None] | None = None,
+          record: bool = False) -> TrackResult:
     """Track the object through ``bag`` as ``rig`` describes it; write the files listed in the module docstring.
 
-    ``progress(messages_read, messages_total)`` is called after every step.
+    ``progress(messages_read, messages_total)`` is called after every step; ``record`` also writes
+    ``track.rrd``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -133,6 +140,7 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
                            initial_fit=rig.object.initial_fit)
     seen: list[Observation] = []
     online_cov: list[np.ndarray] = []
+    recording = Recording(out / "track.rrd", name=Path(bag).name, plots=("error",)) if record else NULL
     try:
         for obs, truth in observations(reader, result.skipped):
             estimate = online.update(obs)
@@ -143,10 +151,16 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
             online_cov.append(estimate.covariance(X(t)))
             if truth is not None:
                 result.truth.append(truth)
+            if recording.enabled:
+                _record_step(recording, model, t, obs, result.online[-1], online_cov[-1], truth)
             if progress is not None:
                 progress(reader.messages_read, reader.total)
     except KeyboardInterrupt:
         result.interrupted = True
+    finally:
+        for line in reader.skipped + result.skipped:
+            recording.event(f"skipped: {line}", level="WARN")
+        recording.close()
     result.skipped = reader.skipped + result.skipped
     result.messages = reader.messages_read
     if not seen:
@@ -173,6 +187,22 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
     if result.interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def _record_step(recording: Recording, model, t: int, obs: Observation, W_T_O: gtsam.Pose3, cov: np.ndarray,
+                 truth: gtsam.Pose3 | None) -> None:
+    """Step ``t`` of the 3-D recording: the online estimate, the truth, the sensors and their errors."""
+    recording.step(t, obs.stamp)
+    recording.object_pose("online/object", model, W_T_O, covariance=cov)
+    recording.frame(f"camera_{obs.camera}", obs.W_T_C, axis_length=0.05)
+    for i, touch in enumerate(obs.touches):
+        recording.frame(f"pad_{i}", touch.W_T_S, axis_length=0.02)
+        W_T_P = touch.W_T_S.compose(touch.mount)
+        recording.points(f"pad_{i}_patch", se3.transform_points(W_T_P, touch.patch.p_S), radius=0.0005)
+    if truth is not None:
+        recording.object_pose("truth/object", model, truth, color=GREY)
+        recording.scalar("error/position", position_error(truth, W_T_O))
+        recording.scalar("error/rotation", rotation_error(truth, W_T_O))
 
 
 def _errors(truth: list[gtsam.Pose3], poses: list[gtsam.Pose3]) -> dict:
