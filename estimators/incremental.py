@@ -16,9 +16,9 @@ step goes on without it, or raises with ``on_bad_factor="raise"``.
 pybind11 hands a CustomFactor's callback a *copy* of the Values it is
 evaluated at, and iSAM2 evaluates factors at its whole linearisation point:
 every (re)linearisation of a Python factor inside iSAM2 copies every variable
-of the sequence, and the per-step cost grows with its length (rubiks-like
-workload at 1,000 steps: 13 ms per step against 4 ms with the tracker's
-linearisation, ``benchmarks/bench_estimators.py``).  The tracker therefore gives iSAM2 each
+of the sequence, and the per-step cost grows with its length (the row
+"Python factors by the tracker" of ``benchmarks/bench_estimators.py`` measures the
+difference).  The tracker therefore gives iSAM2 each
 Python factor as a ``gtsam.LinearContainerFactor`` — the factor's whitened
 linearisation, evaluated on a Values that holds only its own keys — which
 iSAM2 moves to first order in C++.  After every update the tracker looks at
@@ -41,14 +41,12 @@ per relinearisation.  What still grows is inside GTSAM 4.3's
 ``ISAM2::update``: the temporary Bayes tree of the re-eliminated top is
 destroyed by a breadth-first walk that also visits every orphaned subtree
 below it (``BayesTree::~BayesTree``, GTSAM PR 1441), i.e. the whole tree, at
-every update (``perf`` at 4,000–5,000 steps of the rubiks-like workload: the
-largest single symbol, 16 % of the process), and a relinearisation of an old
-variable re-eliminates the path from it to the root.  On the rubiks-like
-workload the median step grows from ~1.4 ms at 50 steps to 1.9–2.6 ms at
-5,000, and the relinearising updates (every ``relinearize_skip``-th) from
-~0.5 ms of GTSAM time to ~7 ms with the same ~30 variables re-eliminated
-(``benchmarks/bench_estimators.py``); a pure-GTSAM pose chain shows the same
-growth.  For bounded latency over long
+every update (under ``perf`` the largest single symbol at several thousand
+steps), and a relinearisation of an old variable re-eliminates the path from
+it to the root, so the median step and the relinearising updates (every
+``relinearize_skip``-th) grow with the sequence; a pure-GTSAM pose chain shows
+the same growth (measured in ``benchmarks/bench_estimators.py`` and
+``docs/estimators.md``).  For bounded latency over long
 sequences use :class:`~manipgraph.estimators.fixed_lag.FixedLagTracker`.
 
 **Failures.**  An iSAM2 object is corrupt after an exception inside
@@ -98,8 +96,8 @@ class _Held:
 
 
 class _Points:
-    """Values of a few keys, each small ``gtsam.Values`` built once per key set (an ``insert`` costs ~10 µs:
-    pybind11 tries its overloads in turn)."""
+    """Values of a few keys, each small ``gtsam.Values`` built once per key set (an ``insert`` is slow from
+    Python: pybind11 tries its overloads in turn)."""
 
     def __init__(self, value_of: Callable[[int], object]):
         self._value_of = value_of

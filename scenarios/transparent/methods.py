@@ -92,9 +92,9 @@ def silref(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silho
 
 @contextmanager
 def _torch_threads(n: int):
-    """Torch's intra-op threads set to ``n`` for the block: SilRef's tensors are a few hundred rows, and on this
-    shared 2-core machine torch's default thread pool made every iteration ~20× slower (measured: 0.36 s
-    against 16 ms per Adam iteration)."""
+    """Torch's intra-op threads set to ``n`` for the block: SilRef's tensors are a few hundred rows, and on a
+    small shared machine torch's default thread pool makes every iteration many times slower
+    (``docs/scenarios/transparent.md``)."""
     saved = torch.get_num_threads()
     torch.set_num_threads(n)
     try:
