@@ -49,7 +49,7 @@ def log_event(record, tracker: Tracker, world: World, event: int, kind: str, rms
     record.scalar(f"position_error/{m}", metrics.position_error(W_T_O, W_T_O_hat))
     record.scalar(f"rotation_error/{m}", metrics.rotation_error(W_T_O, W_T_O_hat))
     if cov is not None:
-        record.scalar(f"nees/{m}", nees(pose_error(W_T_O_hat, W_T_O), cov))
+        record.scalar(f"nees/{m}", nees(pose_error(W_T_O, W_T_O_hat), cov))
     record.event(f"{m} event {event}: {'face turn' if kind == 'turn' else f'regrasp ({kind})'}")
 
 

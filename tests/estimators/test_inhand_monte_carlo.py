@@ -152,7 +152,7 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
     runs = [(name, v[0], v[1]) for name, v in online.items()]
     runs.append(("batch", [batch.pose(X(t)) for t in range(steps)], [batch.covariance(X(t)) for t in range(steps)]))
     for name, poses, covs in runs:
-        err = np.array([pose_error(P, T) for P, T in zip(poses, truth)])
+        err = np.array([pose_error(T, P) for P, T in zip(poses, truth)])
         out[name] = {"mm": 1e3 * np.linalg.norm(err[:, 3:], axis=1), "deg": np.degrees(np.linalg.norm(err[:, :3], axis=1)),
                      "nees": np.array([nees(e, S) for e, S in zip(err, covs)])}
     return out
