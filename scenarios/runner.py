@@ -242,6 +242,9 @@ def _execute(scenario: str, config_data: dict, jobs: list[tuple[int, int, str | 
                 proc.terminate()
             for proc in workers_alive:
                 proc.join(timeout=5)
+            # With its workers gone the pool's management thread ends; join it here, or the interpreter's exit
+            # hook joins it later against closed pipes and prints a traceback after the one-line message.
+            pool.shutdown(wait=True)
 
 
 def _worker_init(parent_pid: int) -> None:
