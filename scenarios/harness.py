@@ -9,8 +9,8 @@ every one of them the same shape:
   so methods compared on a trial see the same draws, and its 3-D recorder
   ``trial.record`` (:mod:`manipgraph.io.recording`; the null recorder unless the
   runner records the trial).
-* :func:`model` / :func:`raycaster` — object models and their ray casters built
-  once per process (a worker runs many trials).
+* :func:`raycaster` — an object model's ray caster, built once per process (a worker runs many
+  trials; the models themselves are cached by :func:`manipgraph.objects.get`).
 * :class:`Method` — the call shape of every method of every scenario: a
   zero-argument callable returning a JSON-safe record; :func:`run_methods` runs
   the configured ones in config order and adds the one timing key ``"ms"``.
@@ -27,13 +27,11 @@ import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from manipgraph import objects
 from manipgraph.errors import ConfigError
 from manipgraph.io.recording import NULL, NullRecording, Recording
 from manipgraph.objects import ObjectModel
@@ -65,12 +63,6 @@ class Trial:
         stream and of the order in which streams are drawn, and the same for every method."""
         ids = [zlib.crc32(s.encode()) if isinstance(s, str) else int(s) for s in stream]
         return np.random.default_rng([self.seed, *ids])
-
-
-@lru_cache(maxsize=16)
-def model(name: str) -> ObjectModel:
-    """The catalogue object ``name``, built once per process."""
-    return objects.get(name)
 
 
 _RAYCASTERS: dict[int, tuple[ObjectModel, Raycaster]] = {}

@@ -26,6 +26,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 
+from manipgraph import objects
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.factors import silhouette, tactile_patch
@@ -33,7 +34,6 @@ from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.frontends.template import TemplateMatcher, downsample, load_encoders, pca_encoders
 from manipgraph.graph import Graph
-from manipgraph.scenarios import harness
 from manipgraph.scenarios.inhand import world
 from manipgraph.scenarios.inhand.config import SENSOR_SETS, InHandConfig
 from manipgraph.sim import templates
@@ -46,7 +46,7 @@ def _bank(config_json: str):
     config = InHandConfig.model_validate_json(config_json)
     name, fam = world.FAMILIES[config.series]
     t0 = time.perf_counter()
-    bank = templates.build_bank(harness.model(name), world.config_rig(config), fam, world.grid(config))
+    bank = templates.build_bank(objects.get(name), world.config_rig(config), fam, world.grid(config))
     return bank, time.perf_counter() - t0
 
 
@@ -68,7 +68,7 @@ def _matcher(bank_json: str, encoder: str, sensors: str) -> TemplateMatcher:
     bank, _ = _bank(bank_json)
     enc = load_encoders() if encoder == "learned" else pca_encoders(bank)
     name = world.FAMILIES[config.series][0]
-    return TemplateMatcher(bank, enc, harness.model(name).symmetry, sensors=SENSOR_SETS[sensors])
+    return TemplateMatcher(bank, enc, objects.get(name).symmetry, sensors=SENSOR_SETS[sensors])
 
 
 def matcher(config: InHandConfig) -> TemplateMatcher:
@@ -79,7 +79,7 @@ def matcher(config: InHandConfig) -> TemplateMatcher:
 def _renderer(bank_json: str):
     config = InHandConfig.model_validate_json(bank_json)
     name, fam = world.FAMILIES[config.series]
-    return templates.bank_renderer(harness.model(name), world.config_rig(config), fam)
+    return templates.bank_renderer(objects.get(name), world.config_rig(config), fam)
 
 
 def observation(config: InHandConfig, ho: world.Handover) -> dict:
@@ -102,7 +102,7 @@ def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
 def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.ndarray, int]:
     """``(G_T_O, covariance (6×6, body), index of the winning start)``."""
     hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
-    model = harness.model(world.FAMILIES[config.series][0])
+    model = objects.get(world.FAMILIES[config.series][0])
     return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
                       [h.measurement.covariance for h in hyps] if config.graph.start_prior else None,
                       fallback=hyps[0].measurement.covariance)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from manipgraph import objects
 from manipgraph.estimators.consistency import nees, pose_error
 from manipgraph.metrics import position_error, rotation_error, symmetric_equivalent
 from manipgraph.scenarios import harness
@@ -32,7 +33,7 @@ def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
     """One in-hand trial; ``record``: the trial's 3-D recorder, None for none (nothing is logged to it yet)."""
     trial = harness.Trial(config, seed, record)
     ho = world.observe(trial)
-    model = harness.model(world.FAMILIES[config.series][0])
+    model = objects.get(world.FAMILIES[config.series][0])
 
     def scored(G_T_O, cov=None, start=None) -> dict:
         sym = symmetric_equivalent(ho.G_T_O, G_T_O, model.symmetry)

@@ -32,6 +32,7 @@ import gtsam
 import numpy as np
 from scipy import ndimage
 
+from manipgraph import objects
 from manipgraph.errors import MeasurementError
 from manipgraph.records import SilhouetteMask, TactileDepthImage
 from manipgraph.scenarios import harness
@@ -86,7 +87,7 @@ class Handover:
 
 def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) -> np.ndarray:
     name, fam = FAMILIES[config.series]
-    model, r, h = harness.model(name), config_rig(config), config.handover
+    model, r, h = objects.get(name), config_rig(config), config.handover
     for _ in range(tries):
         p = np.array([rng.uniform(fam.theta_start, fam.theta_start + fam.theta_period), rng.uniform(-h.slide, h.slide),
                       rng.uniform(-h.offset, h.offset), rng.uniform(h.penetration_min, h.penetration_max)])
@@ -107,7 +108,7 @@ def handover(trial: harness.Trial, name: str, fam: templates.GraspFamily, params
     config = trial.config
     r = config_rig(config)
     G_T_O, gap = fam.pose(params, r), fam.gap(params)
-    views = templates.render_views(harness.raycaster(harness.model(name)), r, G_T_O, gap,
+    views = templates.render_views(harness.raycaster(objects.get(name)), r, G_T_O, gap,
                                    cameras=[c.scaled(config.camera.observed_factor) for c in r.cameras])
     masks, seen, dropped = {}, {}, {}
     for k, cam in enumerate(r.cameras):

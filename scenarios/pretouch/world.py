@@ -32,7 +32,7 @@ from functools import lru_cache
 import gtsam
 import numpy as np
 
-from manipgraph import se3
+from manipgraph import objects, se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.icp import PoseMeasurement
 from manipgraph.objects.model import ObjectModel
@@ -43,11 +43,11 @@ from manipgraph.sim.tof import TofSensor
 
 
 def model(name: str) -> ObjectModel:
-    return harness.model(name)
+    return objects.get(name)
 
 
 def raycaster(name: str):
-    return harness.raycaster(harness.model(name))
+    return harness.raycaster(objects.get(name))
 
 
 @lru_cache(maxsize=32)

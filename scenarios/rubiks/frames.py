@@ -24,8 +24,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from manipgraph import se3
-from manipgraph.scenarios import harness
+from manipgraph import objects, se3
 from manipgraph.scenarios.rubiks.cube import FACE_NORMAL_O
 from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn
 from manipgraph.units import mm
@@ -49,7 +48,7 @@ _GRASP_POINTS_O = {
 
 
 def cube_model():
-    return harness.model(CUBE)
+    return objects.get(CUBE)
 
 
 def O_T_H_hold(arm: Arm, grasp_point: int) -> gtsam.Pose3:

@@ -18,7 +18,7 @@ from functools import cache
 import gtsam
 import numpy as np
 
-from manipgraph import se3
+from manipgraph import objects, se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.objects import ObjectModel
@@ -108,7 +108,7 @@ class Scene:
 
     @property
     def model(self) -> ObjectModel:
-        return harness.model(self.object_name)
+        return objects.get(self.object_name)
 
     @property
     def size(self) -> float:
@@ -119,7 +119,7 @@ def build(config: TransparentConfig, rng: Streams) -> Scene:
     """The scene of one trial; ``rng(name)`` gives the trial's independent stream for each purpose."""
     draw = rng("scene")
     name = config.objects[int(draw.integers(len(config.objects)))]
-    model = harness.model(name)
+    model = objects.get(name)
     if config.scene == "tbot":
         W_T_O, contacts, occluders = _in_hand(config, model, name, draw)
     else:
@@ -213,7 +213,7 @@ def _in_hand(config: TransparentConfig, model: ObjectModel, name: str, draw: np.
             if t.gripper == "parallel":
                 bottom = se3.translation(W_T_O)[2] + model.bounds[0, 2]
                 heights = tuple(bottom + f * model.extent[2] for f in PARALLEL_HEIGHTS)
-                return W_T_O, sim.parallel_grasp(harness.raycaster(harness.model(name)), W_T_O, heights), []
+                return W_T_O, sim.parallel_grasp(harness.raycaster(objects.get(name)), W_T_O, heights), []
             h, pads = hand()
             contacts = sim.grasp(h, pads, model, W_T_O, contact_tol=t.contact_tol)
             return W_T_O, contacts, sim.hand_occluders(h, contacts.q)

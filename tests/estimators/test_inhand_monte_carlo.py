@@ -179,7 +179,7 @@ def band(n: int, dof: int = 6) -> tuple[float, float]:
     return chi2.ppf(0.025, dof * n) / n, chi2.ppf(0.975, dof * n) / n
 
 
-def _meets_the_targets(s: dict, name: str, two_sided: bool = True) -> None:
+def assert_meets_the_targets(s: dict, name: str, two_sided: bool = True) -> None:
     lo, hi = band(s[name]["n"])
     assert s[name]["mean_mm"] <= 0.15 and s[name]["mean_deg"] <= 0.15, s[name]
     assert s[name]["worst_sequence_mm"] <= 0.5, s[name]
@@ -195,7 +195,7 @@ def small():
 def test_small_sequence_meets_the_targets(small, name):
     """Six steps of one shape, with a slip and a regrasp: the accuracy targets, and no overconfidence (six NEES
     values of one sequence are too few and too correlated for the band's lower side)."""
-    _meets_the_targets(small, name, two_sided=False)
+    assert_meets_the_targets(small, name, two_sided=False)
 
 
 @pytest.mark.slow
@@ -215,4 +215,4 @@ def test_monte_carlo_twenty_sequences_of_twenty_five_steps():
     s = summary(runs)
     print(s)
     for name in ("online", "batch"):
-        _meets_the_targets(s, name)
+        assert_meets_the_targets(s, name)
