@@ -31,6 +31,7 @@ report's ``solver["fallback"]`` say when and why.
 
 from __future__ import annotations
 
+from collections import ChainMap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -53,6 +54,8 @@ from manipgraph.estimators.estimate import Estimate, Rejection, Report, residual
 from manipgraph.estimators.observability import translate
 from manipgraph.factor import Factor
 from manipgraph.graph import Graph, Step, value_at, value_kind
+
+COMPACT_SLOTS_PER_FACTOR = 50  # slots per live factor of the window before the smoother is rebuilt (_compact)
 
 
 class FixedLagTracker:
@@ -79,6 +82,7 @@ class FixedLagTracker:
             params = gtsam.ISAM2Params()
             params.setRelinearizeThreshold(relinearize_threshold)
             params.relinearizeSkip = 1
+            self._params = params
             self._smoother = gtsam.IncrementalFixedLagSmoother(float(lag), params)
         elif backend == "batch":
             self._smoother = self._batch_smoother(float(lag))
@@ -102,6 +106,7 @@ class FixedLagTracker:
         self._linearised: dict[int, _Proxy] = {}  # slot in the smoother → a Python factor held as its linearisation
         self._step = 0
         self._revision = 0
+        self._slots = 0  # factor slots of the incremental smoother, live or emptied by marginalisation
 
     def update(self, step: Step) -> Estimate:
         step = check_step(step, "FixedLagTracker.update")
@@ -118,7 +123,7 @@ class FixedLagTracker:
         for k in {k for f in step.factors for k in f.keys}:
             if k in self._window and not theta.exists(k):
                 theta.insert(k, calculate_estimate(self._smoother, k, self._kinds[k]))
-        kinds = {**self._kinds, **{k: value_kind(v) for k, v in step.values.items()}}
+        kinds = ChainMap({k: value_kind(v) for k, v in step.values.items()}, self._kinds)  # no copy of the history
         accepted = []
         for f in step.factors:
             reason = Admission.unknown_key(f, theta.exists, lambda k: k in self._kinds,
@@ -144,6 +149,8 @@ class FixedLagTracker:
             self._smoother.update(graph, new, stamps, [slot for slot, _ in swaps])
             if proxied:
                 self._hold(items, [slot for slot, _ in swaps])
+            if self.backend == "incremental":
+                self._slots += graph.size()
         except UPDATE_ERRORS as exc:
             if self.backend != "incremental":
                 raise translate(exc, f"fixed-lag (batch) update at step {self._step}") from None
@@ -159,6 +166,8 @@ class FixedLagTracker:
         self._initial = {k: v for k, v in self._initial.items() if k in self._window}
         self._recent = [f for f in self._recent + accepted if all(k in self._window for k in f.keys)]
         self._linearised = {i: p for i, p in self._linearised.items() if all(k in self._window for k in p.factor.keys)}
+        if self.backend == "incremental" and self._slots > COMPACT_SLOTS_PER_FACTOR * max(len(self._recent), 1):
+            self._compact()
         self._step += 1
         self._revision += 1
         self._last_stamp = float(step.stamp)
@@ -273,6 +282,27 @@ class FixedLagTracker:
             if k in used:
                 new.insert(k, v)
         return graph, new, self._stamps(step, used)
+
+    def _compact(self) -> None:
+        """Rebuild the incremental smoother from the factors it still holds.
+
+        iSAM2 never reuses the slot of a factor it has marginalised away, and parts of its update walk every
+        slot, so without this a step's cost grows with the length of the sequence (measured in
+        docs/estimators.md).  The held factors — the window's own and the
+        linear priors that marginalisation left on it — are inserted into a fresh smoother at the old one's
+        linearisation point with the old stamps: the same linear system, so the same estimate, in a compact
+        slot array.  Each rebuild eliminates one window; it runs once the slots outnumber the window's
+        factors ``COMPACT_SLOTS_PER_FACTOR`` to one, so its cost per step stays bounded."""
+        held, graph, slots = self._smoother.getFactors(), gtsam.NonlinearFactorGraph(), []
+        for i in range(held.size()):
+            if held.exists(i):
+                graph.add(held.at(i))
+                slots.append(i)
+        fresh = gtsam.IncrementalFixedLagSmoother(self.lag, self._params)
+        fresh.update(graph, self._smoother.getLinearizationPoint(), self._smoother.timestamps())
+        moved = dict(zip(slots, fresh.getISAM2Result().getNewFactorsIndices()))
+        self._linearised = {moved[slot]: p for slot, p in self._linearised.items()}
+        self._smoother, self._slots = fresh, graph.size()
 
     @staticmethod
     def _batch_smoother(lag: float) -> gtsam.BatchFixedLagSmoother:

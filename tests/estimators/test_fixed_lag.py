@@ -102,3 +102,25 @@ def test_whole_history_stays_smoothable(problem, batch):
     full = tracker.smooth(BatchSmoother(**CONVERGED))
     assert max(np.abs(se3.local(batch.pose(k), full.pose(k))).max() for k in problem.object_keys) < 1e-6
     assert full.report().residuals["tactile_contact"].factors == 2 * len(problem.steps)
+
+
+def test_compaction_keeps_the_estimate(monkeypatch):
+    """The incremental smoother is rebuilt from the factors it holds once marginalisation has emptied most of its
+    slots (the rebuild keeps a step's cost flat over long sequences); the rebuilt smoother holds the same linear
+    system, so every step's estimate and marginal covariance equal those of a tracker that never compacts."""
+    from manipgraph.estimators import fixed_lag
+
+    problem = tracking_problem(400, seed=1, contacts_per_finger=3, tof_beams=3, vision_every=None)
+    compacting = FixedLagTracker(5.0, persistent=[C(0)])
+    monkeypatch.setattr(fixed_lag, "COMPACT_SLOTS_PER_FACTOR", 10**9)
+    plain = FixedLagTracker(5.0, persistent=[C(0)])
+    monkeypatch.undo()
+    rebuilds = 0
+    for step, newest in zip(problem.steps, problem.object_keys):
+        before = compacting._smoother
+        a, b = compacting.update(step), plain.update(step)
+        rebuilds += compacting._smoother is not before
+        sigma = np.sqrt(np.diag(b.covariance(newest)))
+        assert np.all(np.abs(se3.local(b.pose(newest), a.pose(newest))) < 1e-6 * sigma)
+        assert np.allclose(a.covariance(newest), b.covariance(newest), rtol=1e-6, atol=1e-15)
+    assert rebuilds >= 2
