@@ -91,8 +91,9 @@ def run_methods(names: Sequence[str], methods: Mapping[str, Method]) -> dict[str
 
 
 def timeless(result: Record) -> Record:
-    """A trial's result without the methods' wall times: what must be equal when a trial is re-run."""
-    return {**result, "methods": {m: {k: v for k, v in rec.items() if k != MS}
+    """A trial's result without the methods' wall times (``ms`` and every ``*_ms`` field of a method's
+    record): what must be equal when a trial is re-run."""
+    return {**result, "methods": {m: {k: v for k, v in rec.items() if k != MS and not k.endswith("_ms")}
                                   for m, rec in result["methods"].items()}}
 
 

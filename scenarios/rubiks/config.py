@@ -65,6 +65,24 @@ class GraphConfig(ScenarioConfig):
     gate: float = Field(0.016, gt=0, le=0.05, description=(
         "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
+    scan: Literal["every_regrasp", "info"] = Field("every_regrasp", description=(
+        "when and where graph_online scans: 'every_regrasp' sweeps across the +z_H edge before every regrasp "
+        "(the thesis's procedure); 'info' scans only while the predicted risk that the next grasp misses "
+        "exceeds scan_risk, with the sweep (of scan_shifts) whose predicted beams shrink that risk most"))
+    scan_risk: float = Field(1e-4, gt=0, lt=1, description=(
+        "info: predicted probability that the next grasp's x or z offset exceeds the tolerance (estimate "
+        "error and execution error) above which graph_online scans (again) before it"))
+    max_scans: int = Field(3, ge=1, le=10, description="info: most sweeps before one regrasp")
+    scan_shifts: tuple[float, ...] = Field((-0.006, -0.003, 0.0, 0.003, 0.006), min_length=1, description=(
+        "m: info's candidate sweeps, each the thesis's sweep moved this far along the holder's z_H "
+        "(a slipped cube's edge may lie outside the centred sweep)"))
+
+    @field_validator("scan_shifts")
+    @classmethod
+    def _shifts_near_the_cube(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not abs(s) <= 0.02 for s in v):
+            raise ValueError(f"each shift must lie within ±0.02 m (a sweep beside the cube sees nothing), got {v}")
+        return v
     relinearize_threshold: float = Field(0.01, ge=0)
     relinearize_skip: int = Field(1, ge=1, le=100, description=(
         "updates between iSAM2's relinearisation checks; a trial is ~60 updates, so checking at every one "

@@ -56,7 +56,7 @@ def target_frame(key: tuple, holder: Arm, free: Arm, mount: str, standoff: float
     """``O_T_G`` the free gripper aims for, for a :func:`spec_key` ``key``."""
     if key[0] == "scan":
         ca = cell_arm(free)
-        return O_T_G_scan(holder, tip_in_G(ca, scan_mount(ca, mount)), standoff)
+        return O_T_G_scan(holder, tip_in_G(ca, scan_mount(ca, mount)), standoff, key[1])
     if key[0] == "take":
         return O_T_H_hold(free, key[1]).compose(H_T_G)
     return O_T_H_turn(key[1], holder).compose(H_T_G)

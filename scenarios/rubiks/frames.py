@@ -66,14 +66,15 @@ def O_T_H_turn(face: str, holder: Arm) -> gtsam.Pose3:
     return se3.pose(np.column_stack([x, y, np.cross(x, y)]), n * SUBCUBE)
 
 
-def O_T_G_scan(holder: Arm, tip_in_G: np.ndarray, standoff: float) -> gtsam.Pose3:
+def O_T_G_scan(holder: Arm, tip_in_G: np.ndarray, standoff: float, shift: float = 0.0) -> gtsam.Pose3:
     """Scan pose of the free gripper (thesis ch. 3.4): its approach normal to the holder's +x_H face, closing
-    along z_H, so the tip module's beam sweeps across the +z_H edge; ``standoff`` is the final reading's range."""
+    along z_H, so the tip module's beam sweeps across the +z_H edge; ``standoff`` is the final reading's
+    range; ``shift`` (m) moves the whole sweep along z_H (0: the thesis's scan, centred on the cube)."""
     R_OH = _R_OH[holder]
     x_H, z_H = R_OH[:, 0], R_OH[:, 2]
     z_G, y_G = -x_H, z_H
     R_OG = np.column_stack([np.cross(y_G, z_G), y_G, z_G])
-    return se3.pose(R_OG, x_H * (HALF + standoff + tip_in_G[2]))
+    return se3.pose(R_OG, x_H * (HALF + standoff + tip_in_G[2]) + shift * z_H)
 
 
 def grasp_frame(step: Transfer | Turn, holder: Arm) -> gtsam.Pose3:
@@ -83,10 +84,11 @@ def grasp_frame(step: Transfer | Turn, holder: Arm) -> gtsam.Pose3:
     return O_T_H_turn(step.face, holder)
 
 
-def spec_key(step: Transfer | Turn | None) -> tuple:
-    """Hashable name of what the free gripper aims for: the scan (``None``), a turn or a take-over."""
+def spec_key(step: Transfer | Turn | None, shift: float = 0.0) -> tuple:
+    """Hashable name of what the free gripper aims for: the scan moved by ``shift`` (m) along z_H (``None``),
+    a turn or a take-over."""
     if step is None:
-        return ("scan",)
+        return ("scan", float(shift))
     return ("take", step.grasp_point) if isinstance(step, Transfer) else ("turn", step.face)
 
 

@@ -16,7 +16,8 @@ gripper's commands are computed from those answers.
   factors when a gripper closes on it; a proximity-range factor per scan with
   every beam that passes a validation gate at the predicted pose, under a
   robust kernel.  ``graph_batch`` smooths the same factors offline after the
-  run (:func:`smooth`).
+  run (:func:`smooth`).  With ``graph.scan="info"`` it chooses when and where
+  to scan from its own covariance (:meth:`GraphTracker.next_scan`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from typing import Protocol
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, X
+from scipy.special import erfc
 
 from manipgraph import se3
 from manipgraph.factors.base import Factor, noise_model
@@ -37,16 +39,26 @@ from manipgraph.factors.proximity import free_space_samples, proximity_range
 from manipgraph.frontends.proximity_model import beam_ends
 from manipgraph.graph import Graph, Step
 from manipgraph.records import ProximityBeams
+from manipgraph.scenarios import harness
 from manipgraph.scenarios.rubiks.config import RubiksConfig
-from manipgraph.scenarios.rubiks.control import calibration_pivot, cell_arm, holding_q
-from manipgraph.scenarios.rubiks.frames import G_T_H, HALF, cube_model
-from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn
-from manipgraph.scenarios.rubiks.sensing import Sweep
+from manipgraph.scenarios.rubiks.control import (
+    beam_geometry,
+    calibration_pivot,
+    cell_arm,
+    holding_q,
+    scan_mount,
+    target_frame,
+)
+from manipgraph.scenarios.rubiks.frames import G_T_H, HALF, cube_model, grasp_frame, spec_key
+from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn, other
+from manipgraph.scenarios.rubiks.sensing import Sweep, sweep_fingers, tof_sensor
 
 ARM_INDEX = {"left": 0, "right": 1}
 _TIGHT = 1e-4  # m / rad: what stays put while a gripper carries the cube home
 _CLEARANCE_SAMPLES = 25  # points per beam when checking how close a no-return beam passes the cube
 _LOOSE, _LOOSE_ROT = 0.1, 1.0  # m, rad: directions a factor leaves to the others
+_WORTH_A_SWEEP = 0.5  # info: a sweep is made only if predicted to leave at most this fraction of the risk
+_NEAR_BEST = 1.25  # info: sweeps whose predicted risk is within this factor of the best count as equally good
 
 
 def incremental_tracker(config: RubiksConfig):
@@ -74,9 +86,10 @@ class Tracker(Protocol):
     """What the closed-loop simulation asks of every method, at every grasp event ``event``.
 
     Answers: ``W_T_B(arm)`` (believed arm base), ``W_T_O()`` (cube in the world), ``H_T_O()`` (cube in the
-    holding gripper's thesis frame) and ``wants_scan(event)`` (whether to sweep the ToF sensor before this
-    regrasp).  Events: ``start`` (picked up), ``at_home`` (holder's joint reading at its home pose), ``scan``
-    (the sweep, only when asked for), ``grasped`` (a turn or a transfer completed), ``finish`` (end of run).
+    holding gripper's thesis frame) and ``next_scan(event, step)`` (the :func:`~.frames.spec_key` of the next
+    ToF sweep to make before regrasp ``step``, None for no more; asked again after every sweep).  Events:
+    ``start`` (picked up), ``at_home`` (holder's joint reading at its home pose), ``scan`` (each sweep asked
+    for), ``grasped`` (a turn or a transfer completed), ``finish`` (end of run).
     ``step_ms`` holds the method's own update times.  For the recording (:mod:`.scene`): ``covariance()``
     (6×6 body-frame covariance of the cube pose, None where the method has none) and ``used_beams`` (which
     beams of the last sweep the method kept, None for all or when it did not scan).
@@ -90,7 +103,7 @@ class Tracker(Protocol):
     def W_T_O(self) -> gtsam.Pose3: ...
     def H_T_O(self) -> gtsam.Pose3: ...
     def covariance(self) -> np.ndarray | None: ...
-    def wants_scan(self, event: int) -> bool: ...
+    def next_scan(self, event: int, step: Transfer | Turn) -> tuple | None: ...
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None: ...
     def at_home(self, event: int, q_holder: np.ndarray) -> None: ...
     def scan(self, event: int, sweep: Sweep) -> None: ...
@@ -120,11 +133,11 @@ class Baseline:
     def at_home(self, event: int, q_holder: np.ndarray) -> None:
         self.W_T_G_holder = self.W_T_B(self.holder).compose(cell_arm(self.holder).arm.fk(q_holder))
 
-    def wants_scan(self, event: int) -> bool:
-        return False  # the thesis's baseline never scans
+    def next_scan(self, event: int, step: Transfer | Turn) -> tuple | None:
+        return None  # the thesis's baseline never scans
 
     def scan(self, event: int, sweep: Sweep) -> None:
-        """Never asked for (:meth:`wants_scan` is False); dead reckoning would ignore a sweep."""
+        """Never asked for (:meth:`next_scan` is None); dead reckoning would ignore a sweep."""
 
     def W_T_O(self) -> gtsam.Pose3:
         return self.W_T_G_holder.compose(G_T_H).compose(self.H_T_O_hat)
@@ -165,14 +178,18 @@ def detect_edge(beams: ProximityBeams, H_T_S: gtsam.Pose3, threshold: float) -> 
 class PretouchReset(Baseline):
     """Scan before every regrasp and reset the in-hand x and z to what this one scan says (thesis ch. 3.4).
 
-    The sweep comes from the +z_H side of the cube (see :func:`world.O_T_G_scan`), so the edge it
+    The sweep comes from the +z_H side of the cube (see :func:`.frames.O_T_G_scan`), so the edge it
     finds is the +z_H edge: ``z = z_edge − a/2``; the final beam hits the +x_H face: ``x = x_face − a/2``.
     """
 
     name = "pretouch_reset"
 
-    def wants_scan(self, event: int) -> bool:
-        return True  # the thesis scans before every regrasp
+    def __init__(self, config: RubiksConfig):
+        super().__init__(config)
+        self._scanned: set[int] = set()
+
+    def next_scan(self, event: int, step: Transfer | Turn) -> tuple | None:
+        return _once(self._scanned, event)  # the thesis scans once before every regrasp
 
     def scan(self, event: int, sweep: Sweep) -> None:
         W_T_S = self.W_T_B(sweep.arm).compose(cell_arm(sweep.arm).arm.fk(sweep.q_arm_read))
@@ -214,6 +231,9 @@ class GraphTracker:
         self._G_T_O_pred = gtsam.Pose3()
         self._x = self._g_holder = 0
         self.used_beams: np.ndarray | None = None
+        self._scanned: set[int] = set()  # events scanned ("every_regrasp")
+        self._scans: dict[int, int] = {}  # event → sweeps made ("info")
+        self._risk_before: dict[int, float] = {}  # event → predicted miss risk before its last sweep ("info")
 
     # ---------------------------------------------------------------- answers
     def W_T_B(self, arm: Arm) -> gtsam.Pose3:
@@ -229,8 +249,41 @@ class GraphTracker:
         """iSAM2's marginal covariance of the current cube pose (None before its first update)."""
         return self._est.covariance(self._x) if self._est is not None and self._x in self._est else None
 
-    def wants_scan(self, event: int) -> bool:
-        return True
+    def next_scan(self, event: int, step: Transfer | Turn) -> tuple | None:
+        """``graph.scan="every_regrasp"``: one sweep across the +z_H edge before every regrasp (the thesis).
+
+        ``"info"``: the risk that the grasp of ``step`` misses — the estimate's error of the cube relative to
+        the free arm's base, carried to that grasp's x and z (:func:`offset_map`), plus the execution error
+        (:func:`grasp_miss_risk`) — is read from the current joint marginal.  While it exceeds
+        ``graph.scan_risk`` (and fewer than ``graph.max_scans`` sweeps were made), the tracker makes the
+        sweep of ``graph.scan_shifts`` whose prediction (:meth:`_after_scan`) leaves the smallest risk (of
+        those within ``_NEAR_BEST`` of it, the one nearest the thesis's centred sweep).  A sweep is not made
+        when it is predicted not to halve the risk, nor after a sweep of the same event that did not halve
+        it: what is left is an error the sweep cannot see (the base along the holder's pinch axis, which is
+        the turning grasp's z)."""
+        gc = self.config.graph
+        if gc.scan == "every_regrasp":
+            return _once(self._scanned, event)
+        if self._scans.get(event, 0) >= gc.max_scans:
+            return None
+        if self._factors:
+            self._update()
+        free = other(self.holder)
+        b = B(ARM_INDEX[free])
+        L = offset_map(self._value(self._x), self._value(b), grasp_frame(step, self.holder))
+        S = self._est.joint_covariance([self._x, b])
+        risk = grasp_miss_risk(L @ S @ L.T, self.config)
+        before = self._risk_before.get(event)
+        if risk <= gc.scan_risk or (before is not None and risk > _WORTH_A_SWEEP * before):
+            return None  # safe enough, or the last sweep did not help and another would not either
+        after = {shift: grasp_miss_risk(L @ self._after_scan(free, shift, S) @ L.T, self.config)
+                 for shift in gc.scan_shifts}
+        best = min(after.values())
+        if best > _WORTH_A_SWEEP * risk:
+            return None
+        self._scans[event] = self._scans.get(event, 0) + 1
+        self._risk_before[event] = risk
+        return spec_key(None, min((abs(v), v) for v, r in after.items() if r <= _NEAR_BEST * best)[1])
 
     # ---------------------------------------------------------------- events
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None:
@@ -264,13 +317,10 @@ class GraphTracker:
         B_T_G, noise = kinematic_noise(ca.arm, sweep.q_arm_read, self._sigma_q)
         self._kinematic(sweep.arm, g, B_T_G, noise)
         W_T_S = self._base[sweep.arm].compose(B_T_G)
-        self.used_beams = gate(sweep.beams, W_T_S.between(self._values[self._x]), self.config)
+        self.used_beams = gate(sweep.beams, W_T_S.between(self._value(self._x)), self.config)
         beams = _kept(sweep.beams, self.used_beams)
         if beams is not None:
-            gc = self.config.graph
-            self._factors.append(proximity_range(g, self._x, beams, cube_model(), mount=gtsam.Pose3(),
-                                                 free_samples=gc.free_samples, robust=gc.robust,
-                                                 robust_k=gc.robust_k))
+            self._factors.append(self._proximity(g, beams))
         self._update()
 
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
@@ -308,6 +358,47 @@ class GraphTracker:
             self._update()
 
     # ---------------------------------------------------------------- internals
+    def _after_scan(self, free: Arm, shift: float, S_XB: np.ndarray) -> np.ndarray:
+        """Predicted joint covariance of (cube, free arm's base) after the sweep moved by ``shift`` along z_H.
+
+        Statistical linearisation (the cubature rule of Arasaratnam & Haykin, "Cubature Kalman filters",
+        IEEE TAC 2009): the 2n cubature points of the current joint marginal ``S_XB`` each place the cube and
+        the base; the free gripper goes where the command under the *believed* base puts it; the noise-free
+        sweep of each point is cast (:meth:`~manipgraph.sim.tof.TofSensor.expected`), and the readings'
+        covariance with the state gives the Kalman update.  A linearisation at the estimate alone would see
+        only the range to the face: whether a beam finds the edge is a step in the reading, with zero
+        derivative almost everywhere, and it is what a sweep learns about z.  The scanning pose's kinematic
+        noise (~0.1 mm at the tool) is left out."""
+        sc, err = self.config.scan, self.config.errors
+        ca = cell_arm(free)
+        O_T_G = target_frame(spec_key(None, shift), self.holder, free, sc.mount, sc.standoff)
+        o_G, d_G = beam_geometry(ca, scan_mount(ca, sc.mount), sweep_fingers(free, sc))
+        X_hat, B_hat = self._value(self._x), self._value(B(ARM_INDEX[free]))
+        B_T_G = B_hat.between(X_hat.compose(O_T_G))
+        n = S_XB.shape[0]
+        points = np.sqrt(n) * np.linalg.cholesky(S_XB)  # columns: the cubature directions
+        points = np.hstack([points, -points]).T  # (2n, 12), equal weights
+        origins, directions = [], []
+        for xi in points:
+            O_T_G_i = X_hat.compose(gtsam.Pose3.Expmap(xi[:6])).between(
+                B_hat.compose(gtsam.Pose3.Expmap(xi[6:])).compose(B_T_G))
+            origins.append(se3.transform_points(O_T_G_i, o_G))
+            d_O = d_G @ O_T_G_i.rotation().matrix().T
+            directions.append(d_O / np.linalg.norm(d_O, axis=1, keepdims=True))  # estimates' rotations drift ~1e-6
+        sweep = tof_sensor(err).expected(harness.raycaster(cube_model()), gtsam.Pose3(), np.concatenate(origins),
+                                         np.concatenate(directions), colour="black")
+        z = sweep.range.reshape(len(points), -1)
+        dz = z - z.mean(axis=0)
+        P_zz = dz.T @ dz / len(points) + err.tof_sigma ** 2 * np.eye(z.shape[1])
+        P_xz = points.T @ dz / len(points)
+        return S_XB - P_xz @ np.linalg.solve(P_zz, P_xz.T)
+
+    def _proximity(self, g: int, beams: ProximityBeams) -> Factor:
+        """The sweep's proximity factor between scanning pose ``g`` and the current cube variable."""
+        gc = self.config.graph
+        return proximity_range(g, self._x, beams, cube_model(), mount=gtsam.Pose3(), free_samples=gc.free_samples,
+                               robust=gc.robust, robust_k=gc.robust_k)
+
     def _kinematic(self, arm: Arm, g: int, B_T_G: gtsam.Pose3, noise) -> None:
         self._values[g] = self._base[arm].compose(B_T_G)
         self._factors.append(kinematic_base_factor(g, B(ARM_INDEX[arm]), B_T_G, noise))
@@ -332,6 +423,33 @@ class GraphTracker:
         self.steps.append(step)
         self._factors, self._values = [], {}
         self._base = {arm: self._est.pose(B(i)) for arm, i in ARM_INDEX.items()}
+
+
+def _once(done: set[int], event: int) -> tuple | None:
+    """The thesis's scan (across the +z_H edge) the first time ``event`` asks, None after."""
+    if event in done:
+        return None
+    done.add(event)
+    return spec_key(None)
+
+
+def offset_map(W_T_O_hat: gtsam.Pose3, W_T_B_hat: gtsam.Pose3, O_T_H_next: gtsam.Pose3) -> np.ndarray:
+    """2×12 map from the errors ``[ξ_O; ξ_B]`` (body frame, GTSAM's [ω; v]) of the cube and of the free arm's
+    base estimates to the x, z offset of the next grasp (:func:`.frames.xz_offset`).
+
+    The free gripper is commanded to ``Ô·O_T_H`` under the believed base ``B̂`` and lands at ``B·B̂⁻¹·Ô·O_T_H``;
+    with ``O = Ô·Exp(ξ_O)`` and ``B = B̂·Exp(ξ_B)`` the cube sits in that grasp at
+    ``H⁻¹·Exp(ξ_O − Ad(Ô⁻¹B̂)·ξ_B)``, whose translation moves by the linear part ``v`` in H's axes."""
+    J = np.hstack([np.eye(6), -W_T_O_hat.between(W_T_B_hat).AdjointMap()])[3:]
+    return (O_T_H_next.rotation().matrix().T @ J)[[0, 2]]
+
+
+def grasp_miss_risk(offset_cov: np.ndarray, config: RubiksConfig) -> float:
+    """Probability (union bound over x and z) that a grasp misses by more than ``config.tolerance`` when its
+    offset is the estimate's error (covariance ``offset_cov``, 2×2) plus the execution error
+    (``errors.regrasp_sigma`` per axis)."""
+    sigma = np.sqrt(np.diag(offset_cov) + config.errors.regrasp_sigma ** 2)
+    return float(np.sum(erfc(config.tolerance / (np.sqrt(2.0) * sigma))))
 
 
 def _in_gripper(sigmas_H) -> np.ndarray:

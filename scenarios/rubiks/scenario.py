@@ -84,19 +84,24 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
     world.pickup(start.holder, start.grasp_point, trial.rng(0, PICKUP))
     tracker.start(start.holder, O_T_H_hold(start.holder, start.grasp_point))
     holder_gp = start.grasp_point
-    kinds, rmsd, truths = [], [], {}
-    turns, failure = 0, None
+    kinds, rmsd, truths, choice_ms = [], [], {}, []
+    turns, failure, scans = 0, None, 0
     for k, step in enumerate(steps, start=1):
         holder = world.holder
         free = fsm.other(holder)
         tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
-        scan = None
-        if tracker.wants_scan(k):
-            key = spec_key(None)
+        scan, n = None, 0
+        t0 = time.perf_counter()
+        while (key := tracker.next_scan(k, step)) is not None:
+            choice_ms.append(1e3 * (time.perf_counter() - t0))
             q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                         tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
-            scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
+            scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF, *([n] if n else []))))
+            n += 1
             tracker.scan(k, scan[1])
+            t0 = time.perf_counter()
+        scans += n
+        choice_ms.append(1e3 * (time.perf_counter() - t0))
         truths[k] = world.H_T_O
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
@@ -119,7 +124,8 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
             holder_gp = step.grasp_point
     tracker.finish()
     record = {"solved": failure is None, "turns_completed": turns, "events": len(rmsd), "kinds": kinds,
-              "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms]}
+              "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms],
+              "scans": scans, "choice_ms": round(float(np.median(choice_ms)), 4) if choice_ms else 0.0}
     return record, truths
 
 
@@ -147,11 +153,14 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
             "median_rmsd_m": float(np.median(rmsd)) if rmsd.size else float("nan"),
             "p95_rmsd_m": float(np.percentile(rmsd, 95)) if rmsd.size else float("nan"),
             "rmsd_over_tolerance": float(np.mean(rmsd > results[0]["tolerance_m"])) if rmsd.size else float("nan"),
+            "mean_scans": float(np.mean([r.get("scans", 0) for r in recs])),
+            "scans_per_regrasp": float(sum(r.get("scans", 0) for r in recs) / max(sum(r["events"] for r in recs), 1)),
         }
         if m.startswith("graph"):
             steps = np.concatenate([np.asarray(r["step_ms"], dtype=float) for r in recs])
             row["median_step_ms"] = float(np.median(steps))
             row["p95_step_ms"] = float(np.percentile(steps, 95))
+            row["median_choice_ms"] = float(np.median([r.get("choice_ms", 0.0) for r in recs]))
         out[m] = row
     return out
 
@@ -185,6 +194,7 @@ SCENARIO = Scenario(
         Column("mean_turns_required", "of", 1.0, "{:.1f}"),
         Column("median_rmsd_m", "median RMSD (cm)", 100.0, "{:.2f}"),
         Column("p95_rmsd_m", "p95 RMSD (cm)", 100.0, "{:.2f}"),
+        Column("scans_per_regrasp", "scans / regrasp", 1.0, "{:.2f}"),
         Column("median_step_ms", "median step (ms)", 1.0, "{:.2f}"),
         Column("p95_step_ms", "p95 step (ms)", 1.0, "{:.2f}"),
     ),

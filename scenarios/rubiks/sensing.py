@@ -34,6 +34,17 @@ def read(world: World, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if world.err.encoder_sigma > 0 else np.array(q, dtype=float)
 
 
+def tof_sensor(err) -> TofSensor:
+    """The fingertip ToF module's range model under the trial's error model ``err``."""
+    return TofSensor(sigma=err.tof_sigma, sigma_outside=3.0 * err.tof_sigma)
+
+
+def sweep_fingers(arm: Arm, scan) -> np.ndarray:
+    """Finger joint values of the closing sweep's readings (open → closed) for scan config ``scan``."""
+    ca = cell_arm(arm)
+    return np.linspace(ca.gripper.upper[0], ca.gripper.lower[0], scan.readings)
+
+
 def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -> Sweep:
     """The closing sweep of ``arm``'s fingertip ToF module at arm joints ``q_arm`` (thesis ch. 3.4)."""
     cfg, err = world.config.scan, world.err
@@ -41,13 +52,12 @@ def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -
     ca = cell_arm(arm)
     mount = scan_mount(ca, cfg.mount)
     lower, upper = ca.gripper.lower[0], ca.gripper.upper[0]
-    finger = np.linspace(upper, lower, cfg.readings)  # open → closed
+    finger = sweep_fingers(arm, cfg)
     finger_read = np.clip(read(world, finger, read_rng), lower, upper)
     o_true, d_true = beam_geometry(ca, mount, finger)
     o_read, d_read = beam_geometry(ca, mount, finger_read)
     G_T_O = world.W_T_G(arm, q_arm).between(world.W_T_O())
-    sim = TofSensor(sigma=err.tof_sigma, sigma_outside=3.0 * err.tof_sigma).simulate(
-        harness.raycaster(cube_model()), G_T_O, o_true, d_true, tof_rng, colour="black")
+    sim = tof_sensor(err).simulate(harness.raycaster(cube_model()), G_T_O, o_true, d_true, tof_rng, colour="black")
     rng_m, returned = sim.range.copy(), sim.returned.copy()
     if fault_rng.random() < err.missed_edge_rate and returned.any():
         first = int(np.argmax(returned))

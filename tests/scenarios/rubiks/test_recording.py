@@ -25,15 +25,10 @@ def recorded(tmp_path_factory):
     return config, result, read_rrd(path)
 
 
-def _untimed(result: dict) -> dict:
-    """A result without its wall times (the methods' ``ms`` and the trackers' ``step_ms``)."""
-    return {**result, "methods": {m: {k: v for k, v in rec.items() if k not in (harness.MS, "step_ms")}
-                                  for m, rec in result["methods"].items()}}
-
 
 def test_recording_does_not_change_the_trial(recorded):
     config, result, _ = recorded
-    assert _untimed(run_trial("rubiks", config, SEED)) == _untimed(result)
+    assert harness.timeless(run_trial("rubiks", config, SEED)) == harness.timeless(result)
 
 
 def test_entity_paths_are_those_of_every_method(recorded):

@@ -23,7 +23,7 @@ def _scan(config, offset_xz, holder="left", gp=0, seed=0):
     t = se3.translation(world.H_T_O) + np.array([offset_xz[0], 0.0, offset_xz[1]])
     world.H_T_O = gtsam.Pose3(world.H_T_O.rotation(), t)
     free = "right" if holder == "left" else "left"
-    q = control.nominal_q(free, holder, gp, ("scan",), config.scan.mount, config.scan.standoff)
+    q = control.nominal_q(free, holder, gp, ("scan", 0.0), config.scan.mount, config.scan.standoff)
     sweep = sensing.sweep(world, free, q, np.random.default_rng(seed))
     H_T_S = world.W_T_G(holder, control.holding_q(holder)).compose(frames.G_T_H).between(world.W_T_G(free, q))
     return world, sweep, H_T_S
@@ -61,7 +61,7 @@ def test_gate_drops_a_spurious_reading_and_keeps_the_consistent_ones():
     config = RubiksConfig(errors=QUIET)
     world, sweep, _ = _scan(config, (0.0, 0.0))
     beams = sweep.beams
-    q = control.nominal_q("right", "left", 0, ("scan",), config.scan.mount, config.scan.standoff)
+    q = control.nominal_q("right", "left", 0, ("scan", 0.0), config.scan.mount, config.scan.standoff)
     S_T_O = world.W_T_G("right", q).between(world.W_T_O())
     clean = gate_beams(beams, S_T_O, config)
     assert clean.returned.sum() == beams.returned.sum()  # every true hit passes the gate
