@@ -14,12 +14,23 @@ name                   geometry (frame O)
 ``glass``              handle-less cup: wall r 24–26 mm, h 90 mm, 5 mm floor, open top, axis z (SilRef)
 ``flask``              bottle: body r 30 mm × 70 mm, neck r 10 mm × 40 mm on top (overlapping 5 mm), axis z (SilRef)
 ``two_cubes_handle``   two 40 mm cubes at x = ±60 mm joined by a 15 × 15 mm square bar (the in-hand RGB+GelSight paper)
+``crystal_tube``       r 7.5 mm: cylinder 100 mm + hemispherical bottom (−z), a rim r 9 mm × 3 mm at the top, axis z
+``plastic_bolt``       M10 proxy: shank r 5 mm, z −25…25 mm, round head r 8.5 mm × 7 mm on top (z 24…31 mm), axis z
+``bearing_shaft``      shaft r 6 mm, z −40…40 mm, with a journal r 4 mm × 12 mm at the bottom (z −51…−39 mm), axis z
+``metal_fixture``      plate 60 × 30 × 6 mm (thickness along z), a 12 × 10 × 6 mm tab on its +x end at y 5…15 mm
 ``mug``                pybullet_data ``objects/mug.obj`` (metres), handle capped by repair
 ``duck``               pybullet_data ``duck.obj`` × 0.05 (≈ 83 × 77 × 58 mm)
 ``bunny``              pybullet_data ``bunny.obj`` × 0.1 (file ≈ 2 units tall → ≈ 0.20 m)
 household objects      the pre-touch thesis's chapters 4–5 (``air_freshener`` … ``soda_bottle``): see
                        :mod:`manipgraph.objects.household` for their sizes
 =====================  ===========================================================
+
+The last four, with ``test_tube``, are the proxies of the in-hand RGB+GelSight
+paper's Table 1 objects (translucent and crystal test tubes, plastic bolt,
+stainless bearing shaft, nickel-plated fixture), which it shows but does not
+measure: sizes of common lab ware and hardware that fit the 2F-85's pads, each
+with one feature that tells its ends apart (hemispherical bottom, rim, head,
+journal, tab), so that a flipped estimate is an error, as in the paper.
 
 Seed 000 gives no dimensions for its 3D-printed two-cube object; the ones above
 are chosen to fit the Robotiq 2F-85 (85 mm stroke) with the bar in the grasp.
@@ -91,6 +102,28 @@ def _two_cubes_handle() -> ObjectModel:
                  symmetry=symmetry)
 
 
+def _crystal_tube() -> ObjectModel:
+    r, length = mm(7.5), mm(100.0)
+    return Union([(Cylinder(r, length), _at()), (Sphere(r), _at(z=-length / 2.0)),
+                  (Cylinder(mm(9.0), mm(3.0)), _at(z=mm(48.5)))], name="crystal_tube",
+                 symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
+def _plastic_bolt() -> ObjectModel:
+    return Union([(Cylinder(mm(5.0), mm(50.0)), _at()), (Cylinder(mm(8.5), mm(7.0)), _at(z=mm(27.5)))],
+                 name="plastic_bolt", symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
+def _bearing_shaft() -> ObjectModel:
+    return Union([(Cylinder(mm(6.0), mm(80.0)), _at()), (Cylinder(mm(4.0), mm(12.0)), _at(z=mm(-45.0)))],
+                 name="bearing_shaft", symmetry=Symmetry.cylinder((0.0, 0.0, 1.0), flip=False))
+
+
+def _metal_fixture() -> ObjectModel:
+    return Union([(Box(mm([60.0, 30.0, 6.0])), _at()), (Box(mm([12.0, 10.0, 6.0])), _at(x=mm(35.0), y=mm(10.0)))],
+                 name="metal_fixture", symmetry=Symmetry.none())
+
+
 def _pybullet_mesh(relative: str, name: str, scale: float, repair: bool) -> ObjectModel:
     import pybullet_data
 
@@ -109,6 +142,10 @@ _BUILDERS: dict[str, Callable[[], ObjectModel]] = {
     "glass": lambda: _open_vessel("glass", mm(24.0), mm(26.0), mm(90.0), mm(5.0)),
     "flask": _flask,
     "two_cubes_handle": _two_cubes_handle,
+    "crystal_tube": _crystal_tube,
+    "plastic_bolt": _plastic_bolt,
+    "bearing_shaft": _bearing_shaft,
+    "metal_fixture": _metal_fixture,
     "mug": lambda: _pybullet_mesh("objects/mug.obj", "mug", 1.0, repair=True),
     "duck": lambda: _pybullet_mesh("duck.obj", "duck", 0.05, repair=False),
     "bunny": lambda: _pybullet_mesh("bunny.obj", "bunny", 0.1, repair=False),

@@ -22,6 +22,8 @@ SENSOR_SETS = {"GS12+Cam12": ("palm_camera_1", "palm_camera_2", "gelsight_left",
                "GS12": ("gelsight_left", "gelsight_right"),
                "GS12+Cam1": ("palm_camera_1", "gelsight_left", "gelsight_right"),
                "GS12+Cam2": ("palm_camera_2", "gelsight_left", "gelsight_right")}
+#: The objects the scenario can hand over (``world.SUBJECTS``): series A's, then series B's in Table 1 order.
+SUBJECT_NAMES = ("two_cubes_handle", "test_tube", "crystal_tube", "plastic_bolt", "bearing_shaft", "metal_fixture")
 SensorSet = Literal["GS12+Cam12", "Cam12", "GS12", "GS12+Cam1", "GS12+Cam2"]
 
 
@@ -58,6 +60,11 @@ class MaskNoiseConfig(ScenarioConfig):
         "probability per camera that a part of the object is lost (the thesis's Fig. 9 case 6: black background)"))
     dropout_fraction: float = Field(0.5, gt=0, le=1, description=(
         "radius of the lost disc as a fraction of the silhouette's larger half-extent"))
+    refraction_dropout_probability: float = Field(0.3, ge=0, le=1, description=(
+        "the same loss for a glass object (series B's test tubes): refraction hides a part (the paper's Fig. 15b)"))
+    reflection_dropout_probability: float = Field(0.3, ge=0, le=1, description=(
+        "the same loss for a shiny metal object (series B's shaft and fixture): a dominating reflection is taken "
+        "for moving background (the paper's Fig. 15a)"))
 
 
 class GelSightConfig(ScenarioConfig):
@@ -108,8 +115,12 @@ class InHandConfig(ScenarioConfig):
     """In-hand pose after a handover, from palm-camera masks and GelSight depth (the in-hand RGB+GelSight paper)."""
 
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
-    series: Literal["A"] = Field("A", description=(
-        "A: the two-cube object with a handle, random handovers (the thesis's Fig. 9)"))
+    series: Literal["A", "B"] = Field("A", description=(
+        "A: the two-cube object with a handle, random handovers (the thesis's Fig. 9); B: the five objects of its "
+        "Table 1 (translucent and crystal test tubes, plastic bolt, bearing shaft, metal fixture), in turn"))
+    object: Literal["series", *SUBJECT_NAMES] = Field("series", description=(
+        "the object handed over: 'series' = the series' own (series B: its five in turn, by trial seed modulo 5), "
+        "or one of them by catalogue name (a Table 1 column of its own: 15 trials per object)"))
     handover: HandoverConfig = HandoverConfig()
     camera: CameraConfig = CameraConfig()
     mask_noise: MaskNoiseConfig = MaskNoiseConfig()

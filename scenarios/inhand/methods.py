@@ -41,45 +41,42 @@ from manipgraph.sim import templates
 FIXED_SIGMA = 1e-6  # m / rad: camera mounts and the gripper frame are known
 
 
-@lru_cache(maxsize=2)
-def _bank(config_json: str):
-    config = InHandConfig.model_validate_json(config_json)
-    name, fam = world.FAMILIES[config.series]
+@lru_cache(maxsize=8)
+def _bank(config_json: str, name: str):
+    config, sub = InHandConfig.model_validate_json(config_json), world.SUBJECTS[name]
     t0 = time.perf_counter()
-    bank = templates.build_bank(objects.get(name), world.config_rig(config), fam, world.grid(config))
+    bank = templates.build_bank(objects.get(name), world.config_rig(config), sub.family, world.grid(config, sub))
     return bank, time.perf_counter() - t0
 
 
 def _bank_config(config: InHandConfig) -> str:
     """The parts of the config the bank depends on (so ablations and noise settings share one bank)."""
-    keep = {"series": config.series, "camera": config.camera.model_dump(), "gelsight": {
-        "rows": config.gelsight.rows, "cols": config.gelsight.cols},
-        "handover": config.handover.model_dump(), "matcher": config.matcher.model_dump(exclude={"sensors"})}
+    keep = {"camera": config.camera.model_dump(), "gelsight": {"rows": config.gelsight.rows,
+                                                               "cols": config.gelsight.cols},
+            "handover": config.handover.model_dump(), "matcher": config.matcher.model_dump(exclude={"sensors"})}
     return InHandConfig.model_validate(keep).model_dump_json()
 
 
-def bank_and_build_time(config: InHandConfig):
-    return _bank(_bank_config(config))
+def bank_and_build_time(config: InHandConfig, sub: world.Subject):
+    """The template bank of ``sub`` and the seconds its first request in this process took (0.2 s from disk)."""
+    return _bank(_bank_config(config), sub.name)
 
 
-@lru_cache(maxsize=4)
-def _matcher(bank_json: str, encoder: str, sensors: str) -> TemplateMatcher:
-    config = InHandConfig.model_validate_json(bank_json)
-    bank, _ = _bank(bank_json)
+@lru_cache(maxsize=8)
+def _matcher(bank_json: str, name: str, encoder: str, sensors: str) -> TemplateMatcher:
+    bank, _ = _bank(bank_json, name)
     enc = load_encoders() if encoder == "learned" else pca_encoders(bank)
-    name = world.FAMILIES[config.series][0]
     return TemplateMatcher(bank, enc, objects.get(name).symmetry, sensors=SENSOR_SETS[sensors])
 
 
-def matcher(config: InHandConfig) -> TemplateMatcher:
-    return _matcher(_bank_config(config), config.matcher.encoder, config.matcher.sensors)
+def matcher(config: InHandConfig, sub: world.Subject) -> TemplateMatcher:
+    return _matcher(_bank_config(config), sub.name, config.matcher.encoder, config.matcher.sensors)
 
 
-@lru_cache(maxsize=2)
-def _renderer(bank_json: str):
+@lru_cache(maxsize=8)
+def _renderer(bank_json: str, name: str):
     config = InHandConfig.model_validate_json(bank_json)
-    name, fam = world.FAMILIES[config.series]
-    return templates.bank_renderer(objects.get(name), world.config_rig(config), fam)
+    return templates.bank_renderer(objects.get(name), world.config_rig(config), world.SUBJECTS[name].family)
 
 
 def observation(config: InHandConfig, ho: world.Handover) -> dict:
@@ -93,16 +90,17 @@ def observation(config: InHandConfig, ho: world.Handover) -> dict:
 
 def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
     m = config.matcher
-    best = matcher(config).match(observation(config, ho), k=1, refine=_renderer(_bank_config(config)),
-                                 fine_steps=(m.fine_angle, m.fine_length, m.fine_length, m.fine_penetration),
-                                 fine_window=m.fine_window, passes=m.fine_passes)[0]
+    best = matcher(config, ho.subject).match(
+        observation(config, ho), k=1, refine=_renderer(_bank_config(config), ho.subject.name),
+        fine_steps=(m.fine_angle, m.fine_length, m.fine_length, m.fine_penetration),
+        fine_window=m.fine_window, passes=m.fine_passes)[0]
     return best.M_T_O
 
 
 def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.ndarray, int]:
     """``(G_T_O, covariance (6×6, body), index of the winning start)``."""
-    hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
-    model = objects.get(world.FAMILIES[config.series][0])
+    hyps = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
+    model = objects.get(ho.subject.name)
     return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
                       [h.measurement.covariance for h in hyps] if config.graph.start_prior else None,
                       fallback=hyps[0].measurement.covariance)

@@ -6,6 +6,15 @@ reduction; a case succeeds when Δp < 15 mm and Δω < 15° (the thesis: 32 of 4
 The symmetry-reduced figure compares with the nearest of the object's
 symmetric equivalents (:func:`manipgraph.metrics.symmetric_equivalent`).
 ``graph`` also reports the NEES of its error against its marginal covariance.
+
+Series B (``--set series=B``) is the paper's §VII-B: five objects, 15
+handovers each, scored as its Table 1 — the error of the object's bottom tip
+(``world.Subject.tip_O``) after the object is placed upright by the estimate,
+``(Δx, Δy, Δz) = R⁻¹ (T̂ tip − T tip)`` in the object frame of the (symmetry-
+reduced) truth with Δz along the object's long axis and Δx along the closing
+axis; a *flip* is an estimate whose long axis points the other way (the
+paper's ×¹⁻³ rows, left out of its means as they are here); the grasp category
+(I: both cameras see the object, II: one does) and which masks lost a part.
 """
 
 from __future__ import annotations
@@ -14,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from manipgraph import objects
+from manipgraph import objects, se3
 from manipgraph.estimators.consistency import nees, pose_error
 from manipgraph.metrics import position_error, rotation_error, symmetric_equivalent
 from manipgraph.scenarios import harness
@@ -27,20 +36,26 @@ SUCCESS_POSITION = mm(15.0)
 SUCCESS_ROTATION = deg(15.0)
 THESIS_SUCCESS = 32 / 45  # Fig. 9a
 THESIS_SECONDS = 167.0  # per case, §VII
+#: The paper's Table 1: mean |Δx|, |Δy|, |Δz| (mm) over each object's 15 rows less its failed ones
+#: (marked ×: reversed estimates, one light failure), and the number of reversed (flipped) rows.
+THESIS_TABLE1 = {"test_tube": ((6.43, 3.86, 6.00), 1), "crystal_tube": ((4.46, 0.92, 3.54), 2),
+                 "plastic_bolt": ((10.27, 2.27, 2.47), 0), "bearing_shaft": ((4.33, 2.87, 2.87), 0),
+                 "metal_fixture": ((7.36, 7.21, 4.21), 0)}
 
 
 def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
     """One in-hand trial; ``record``: the trial's 3-D recorder, None for none (nothing is logged to it yet)."""
     trial = harness.Trial(config, seed, record)
     ho = world.observe(trial)
-    model = objects.get(world.FAMILIES[config.series][0])
+    sub = ho.subject
+    model = objects.get(sub.name)
 
     def scored(G_T_O, cov=None, start=None) -> dict:
         sym = symmetric_equivalent(ho.G_T_O, G_T_O, model.symmetry)
         row = {"position_error_m": position_error(ho.G_T_O, G_T_O),
                "rotation_error_rad": rotation_error(ho.G_T_O, G_T_O),
                "position_error_symmetric_m": position_error(sym, G_T_O),
-               "rotation_error_symmetric_rad": rotation_error(sym, G_T_O)}
+               "rotation_error_symmetric_rad": rotation_error(sym, G_T_O), **tip_errors(sub, sym, G_T_O)}
         if cov is not None:
             row["nees"] = nees(pose_error(sym, G_T_O), cov)  # against the equivalent the estimate converged to
             row["start"] = int(start)
@@ -48,10 +63,24 @@ def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
 
     runs = {"template": lambda: scored(methods.template(config, ho)),
             "graph": lambda: scored(*methods.graph(config, ho))}
-    return {"params": [float(v) for v in ho.params], "category": ho.category,
+    return {"object": sub.name, "params": [float(v) for v in ho.params], "category": ho.category,
             "dropped": sorted(k for k, v in ho.dropped.items() if v),
-            "bank_build_s": round(methods.bank_and_build_time(config)[1], 3),
+            "bank_build_s": round(methods.bank_and_build_time(config, sub)[1], 3),
             "methods": harness.run_methods(config.methods, runs)}
+
+
+def tip_errors(sub: world.Subject, G_T_true, G_T_est) -> dict:
+    """The paper's Table 1 errors of the bottom tip, (Δx, Δy, Δz) in metres (signed), and whether the estimate
+    is flipped end for end (its long axis reversed)."""
+    fam = sub.family
+    R = se3.rotation(G_T_true)
+    d = se3.transform_points(G_T_est, np.array([sub.tip_O]))[0] - se3.transform_points(G_T_true,
+                                                                                      np.array([sub.tip_O]))[0]
+    axes_O = np.array([fam.normal_O, np.cross(fam.axis_O, fam.normal_O), fam.axis_O], dtype=float)
+    delta = axes_O @ (R.T @ d)
+    a = np.asarray(fam.axis_O, dtype=float)
+    flipped = float((se3.rotation(G_T_est) @ a) @ (R @ a)) < 0.0
+    return {"tip_error_m": [float(v) for v in delta], "flipped": bool(flipped)}
 
 
 def _success(p: np.ndarray, w: np.ndarray) -> float:
@@ -73,7 +102,33 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
             ok = (ps < SUCCESS_POSITION) & (ws < SUCCESS_ROTATION)
             nees_ = harness.values(results, m, "nees")
             row["mean_nees_converged"] = float(np.mean(nees_[ok])) if ok.any() else float("nan")
+        if any(r["object"] != "two_cubes_handle" for r in results):
+            row["objects"] = table1(results, m)
         out[m] = row
+    return out
+
+
+def table1(results: list[dict], method: str) -> dict[str, dict]:
+    """Per object (Table 1 order): trials, flips, categories, mean |Δx|, |Δy|, |Δz| and mean tip distance over
+    the trials not flipped (as the paper's means leave its reversed rows out), and the paper's figures."""
+    out = {}
+    for name in world.SUBJECTS:
+        rows = [r for r in results if r["object"] == name and method in r["methods"]]
+        if not rows:
+            continue
+        flips = np.array([r["methods"][method]["flipped"] for r in rows])
+        tips = np.abs(np.array([r["methods"][method]["tip_error_m"] for r in rows]))[~flips]
+        mean = tips.mean(axis=0) if len(tips) else np.full(3, np.nan)
+        row = {"trials": len(rows), "flips": int(flips.sum()),
+               "category_II": sum(r["category"] == "II" for r in rows),
+               "mean_abs_tip_error_m": [float(v) for v in mean],
+               "mean_tip_distance_m": float(np.linalg.norm(tips, axis=1).mean()) if len(tips) else float("nan")}
+        if name in THESIS_TABLE1:
+            (dx, dy, dz), thesis_flips = THESIS_TABLE1[name]
+            row["thesis_mean_abs_tip_error_m"] = [dx * 1e-3, dy * 1e-3, dz * 1e-3]
+            row["thesis_flips"] = thesis_flips
+            row["below_thesis"] = bool(np.all(mean < np.array([dx, dy, dz]) * 1e-3))
+        out[name] = row
     return out
 
 
@@ -96,7 +151,33 @@ def figures(results: list[dict], out_dir: Path) -> list[Path]:
             ax.set(xlabel="Δp (mm)", ylabel="Δω (°)", title=m)
             ax.legend(fontsize=8)
         fig.suptitle(f"in-hand pose error per case ({len(results)} handovers; thesis: 32/45 inside)")
-    return [path]
+    paths = [path]
+    if any(r["object"] in THESIS_TABLE1 for r in results):
+        paths.append(table1_figure(results, names, Path(out_dir) / "table1.png"))
+    return paths
+
+
+def table1_figure(results: list[dict], names: list[str], path: Path) -> Path:
+    """The paper's Table 1 layout: per object, per trial the grasp category and |Δx|, |Δy|, |Δz| (mm) of each
+    method at the bottom tip; a flipped estimate is shown as ×, as the paper marks its reversed rows."""
+    objs = [n for n in THESIS_TABLE1 if any(r["object"] == n for r in results)]
+    with harness.figure(path, len(objs), 1, figsize=(2.2 + 2.6 * len(names), 0.9 + 0.33 * 16 * len(objs))
+                        ) as (fig, axes):
+        for ax, name in zip(np.ravel(axes), objs):
+            rows = [r for r in results if r["object"] == name]
+            cells = []
+            for i, r in enumerate(rows):
+                line = [str(i + 1), r["category"]]
+                for m in names:
+                    rec = r["methods"][m]
+                    line += (["×", "", ""] if rec["flipped"]
+                             else [f"{abs(v) * 1e3:.1f}" for v in rec["tip_error_m"]])
+                cells.append(line)
+            ax.axis("off")
+            cols = ["ID", "g.c."] + [f"{m} {a}" for m in names for a in ("Δx", "Δy", "Δz")]
+            ax.table(cellText=cells, colLabels=cols, loc="center", fontsize=7)
+            ax.set_title(f"{world.SUBJECTS[name].title} (mm at the bottom tip)", fontsize=9)
+    return path
 
 
 SCENARIO = Scenario(

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import gtsam
 import numpy as np
@@ -40,9 +41,49 @@ from manipgraph.scenarios.inhand.config import InHandConfig
 from manipgraph.sim import templates
 from manipgraph.sim.masks import corrupt_mask
 
-#: Series → (object, its grasp family): the bar of the two-cube object (15 mm square, along O x) between the pads.
-FAMILIES = {"A": ("two_cubes_handle", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.015, np.pi,
-                                                            -np.pi / 2))}
+
+@dataclass(frozen=True)
+class Subject:
+    """An object handed over: catalogue ``name``, its grasp family, the handover's |slide| range (m; ``None``: the
+    config's ``handover.slide``), its bottom tip ``tip_O`` (m, object frame: where the paper's Table 1 measures
+    Δx/Δy/Δz after placing it upright), ``optics`` (which mask drop-out probability applies) and a title."""
+
+    name: str
+    family: templates.GraspFamily
+    slide: float | None
+    tip_O: tuple[float, float, float]
+    optics: Literal["opaque", "refractive", "reflective"]
+    title: str
+
+
+def _long(width: float) -> templates.GraspFamily:
+    """The pads across an object whose long axis is O z: θ over a full turn (its ends differ), the seam at −90°
+    (the long axis along the approach axis, its top end at the palm: a grasp that hits the palm)."""
+    return templates.GraspFamily((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), width, 2.0 * np.pi, -np.pi / 2)
+
+
+#: The objects of the series (the paper's §VII-A 3-D printed object; §VII-B Table 1's five, by their proxies in
+#: :mod:`manipgraph.objects.catalogue`); the two-cube object's bar (15 mm square, along O x) between the pads.
+SUBJECTS = {s.name: s for s in (
+    Subject("two_cubes_handle", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.015, np.pi, -np.pi / 2),
+            None, (-0.08, 0.0, 0.0), "opaque", "two cubes with a handle"),
+    Subject("test_tube", _long(0.016), 0.025, (0.0, 0.0, -0.053), "refractive", "translucent test tube"),
+    Subject("crystal_tube", _long(0.015), 0.025, (0.0, 0.0, -0.0575), "refractive", "crystal test tube"),
+    Subject("plastic_bolt", _long(0.010), 0.015, (0.0, 0.0, -0.025), "opaque", "plastic bolt"),
+    Subject("bearing_shaft", _long(0.012), 0.025, (0.0, 0.0, -0.051), "reflective", "stainless bearing shaft"),
+    Subject("metal_fixture", templates.GraspFamily((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.006, 2.0 * np.pi, -np.pi / 2),
+            0.020, (-0.030, 0.0, 0.0), "reflective", "shiny metal fixture"),
+)}
+#: Series → its objects, in the paper's Table 1 order for B.
+SERIES = {"A": ("two_cubes_handle",),
+          "B": ("test_tube", "crystal_tube", "plastic_bolt", "bearing_shaft", "metal_fixture")}
+
+
+def subject(config: InHandConfig, seed: int) -> Subject:
+    """The object of a trial: ``config.object``, or the series' objects in turn by the trial's seed."""
+    names = SERIES[config.series] if config.object == "series" else (config.object,)
+    return SUBJECTS[names[int(seed) % len(names)]]
+
 
 # Random streams of a trial (harness.Trial.rng): purpose[, sensor index].
 _POSE, _MASK, _DEPTH = "pose", "mask", "depth"
@@ -57,13 +98,18 @@ def config_rig(config: InHandConfig) -> templates.InHandRig:
     return rig(config.camera.template_width, config.gelsight.rows, config.gelsight.cols)
 
 
-def grid(config: InHandConfig) -> templates.TemplateGrid:
+def slide_range(config: InHandConfig, sub: Subject) -> float:
+    return config.handover.slide if sub.slide is None else sub.slide
+
+
+def grid(config: InHandConfig, sub: Subject) -> templates.TemplateGrid:
     """The coarse grid: θ over the family's period, slide and offset over the handover ranges."""
-    m, h, fam = config.matcher, config.handover, FAMILIES[config.series][1]
+    m, h, fam = config.matcher, config.handover, sub.family
+    slide = slide_range(config, sub)
     pens = sorted(m.penetrations)
     pen_step = float(np.min(np.diff(pens))) if len(pens) > 1 else 1.0
     return templates.TemplateGrid(theta=(fam.theta_start, fam.theta_start + fam.theta_period - 1e-9, m.coarse_angle),
-                                  slide=(-h.slide, h.slide + 1e-12, m.coarse_length),
+                                  slide=(-slide, slide + 1e-12, m.coarse_length),
                                   offset=(-h.offset, h.offset + 1e-12, m.coarse_length),
                                   penetration=(pens[0], pens[-1] + 1e-12, pen_step))
 
@@ -72,6 +118,7 @@ def grid(config: InHandConfig) -> templates.TemplateGrid:
 class Handover:
     """One trial's truth and sensor data (observed resolution)."""
 
+    subject: Subject
     params: np.ndarray  # (θ, slide, offset, penetration)
     G_T_O: gtsam.Pose3
     gap: float  # m, the opening the finger joint reads
@@ -85,11 +132,11 @@ class Handover:
         return "I" if all(self.seen.values()) else "II"
 
 
-def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) -> np.ndarray:
-    name, fam = FAMILIES[config.series]
-    model, r, h = objects.get(name), config_rig(config), config.handover
+def draw_pose(config: InHandConfig, sub: Subject, rng: np.random.Generator, tries: int = 200) -> np.ndarray:
+    name, fam = sub.name, sub.family
+    model, r, h, slide = objects.get(name), config_rig(config), config.handover, slide_range(config, sub)
     for _ in range(tries):
-        p = np.array([rng.uniform(fam.theta_start, fam.theta_start + fam.theta_period), rng.uniform(-h.slide, h.slide),
+        p = np.array([rng.uniform(fam.theta_start, fam.theta_start + fam.theta_period), rng.uniform(-slide, slide),
                       rng.uniform(-h.offset, h.offset), rng.uniform(h.penetration_min, h.penetration_max)])
         if templates.fits(model, r, fam.pose(p, r)):
             return p
@@ -97,40 +144,43 @@ def draw_pose(config: InHandConfig, rng: np.random.Generator, tries: int = 200) 
 
 
 def observe(trial: harness.Trial) -> Handover:
-    """The series' object handed over in a random pose, seen by the four sensors."""
-    config = trial.config
-    name, fam = FAMILIES[config.series]
-    return handover(trial, name, fam, draw_pose(config, trial.rng(_POSE)))
+    """The trial's object (:func:`subject`) handed over in a random pose, seen by the four sensors."""
+    sub = subject(trial.config, trial.seed)
+    return handover(trial, sub, draw_pose(trial.config, sub, trial.rng(_POSE)))
 
 
-def handover(trial: harness.Trial, name: str, fam: templates.GraspFamily, params: np.ndarray) -> Handover:
-    """Object ``name`` held at grasp ``params`` of ``fam``: the sensor data with the configured noise."""
+def handover(trial: harness.Trial, sub: Subject, params: np.ndarray) -> Handover:
+    """Object ``sub`` held at grasp ``params`` of its family: the sensor data with the configured noise."""
     config = trial.config
     r = config_rig(config)
-    G_T_O, gap = fam.pose(params, r), fam.gap(params)
-    views = templates.render_views(harness.raycaster(objects.get(name)), r, G_T_O, gap,
+    G_T_O, gap = sub.family.pose(params, r), sub.family.gap(params)
+    views = templates.render_views(harness.raycaster(objects.get(sub.name)), r, G_T_O, gap,
                                    cameras=[c.scaled(config.camera.observed_factor) for c in r.cameras])
     masks, seen, dropped = {}, {}, {}
     for k, cam in enumerate(r.cameras):
         rng = trial.rng(_MASK, k)
         K = cam.scaled(config.camera.observed_factor).K
         seen[cam.name] = bool(views[cam.name].any())
-        masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], K, config, rng)
+        masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], K, config, rng, sub.optics)
     depth = {}
     for k, pad in enumerate(r.pads):
         rng = trial.rng(_DEPTH, k)
         depth[pad.name] = tactile_image(views[pad.name], pad, config, rng)
-    return Handover(params, G_T_O, gap, masks, depth, seen, dropped)
+    return Handover(sub, params, G_T_O, gap, masks, depth, seen, dropped)
 
 
-def noisy_mask(clean: np.ndarray, K: np.ndarray, config: InHandConfig, rng: np.random.Generator
-               ) -> tuple[SilhouetteMask | None, bool]:
-    """The segmented mask of one camera (``None`` when nothing is left) and whether a part was dropped."""
+def noisy_mask(clean: np.ndarray, K: np.ndarray, config: InHandConfig, rng: np.random.Generator,
+               optics: str = "opaque") -> tuple[SilhouetteMask | None, bool]:
+    """The segmented mask of one camera (``None`` when nothing is left) and whether a part was dropped: with the
+    probability of the object's ``optics`` (the paper's Fig. 9 case 6 for any object, Fig. 15's refraction and
+    reflection for glass and shiny metal)."""
     n = config.mask_noise
     if not clean.any():
         return None, False
     m = clean.copy()
-    dropped = bool(rng.random() < n.dropout_probability)
+    p = {"opaque": n.dropout_probability, "refractive": n.refraction_dropout_probability,
+         "reflective": n.reflection_dropout_probability}[optics]
+    dropped = bool(rng.random() < p)
     if dropped:
         v, u = np.nonzero(m)
         i = int(rng.integers(len(v)))

@@ -318,6 +318,8 @@ EXPECTED_EXTENT_MM = {
     "rubiks_cube": [57, 57, 57], "calibration_cube": [25, 25, 25], "tomato_soup_can": [60, 60, 100],
     "cup": [104, 80, 100], "test_tube": [16, 16, 98], "vial": [22, 22, 50], "beaker": [60, 60, 80],
     "glass": [52, 52, 90], "flask": [60, 60, 105], "two_cubes_handle": [160, 40, 40],
+    "crystal_tube": [18, 18, 107.5], "plastic_bolt": [17, 17, 56], "bearing_shaft": [12, 12, 91],
+    "metal_fixture": [71, 30, 6],
     "mug": [82, 121.6, 100], "duck": [82.7, 77.0, 57.6], "bunny": [92.6, 144.3, 197.5],
     # the pre-touch thesis's household objects (manipgraph.objects.household)
     "air_freshener": [66, 66, 183], "clock": [220, 220, 46], "cleanser": [114.5, 60, 222],

@@ -4,15 +4,16 @@ import numpy as np
 import pytest
 
 import manipgraph.objects as objects
+from manipgraph import se3
 from manipgraph.errors import ConfigError
 from manipgraph.metrics import position_error, rotation_error
 from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.config import build_config
 from manipgraph.scenarios.inhand import methods, scenario, world
-from manipgraph.scenarios.inhand.config import InHandConfig
+from manipgraph.scenarios.inhand.config import SUBJECT_NAMES, InHandConfig
 from manipgraph.sim import templates
 
-TUBE = templates.GraspFamily((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), 0.016, 2.0 * np.pi)
+TUBE = world.SUBJECTS["test_tube"]
 SMALL = ["matcher.encoder=pca", "matcher.coarse_angle=0.4", "matcher.coarse_length=0.01",
          "matcher.penetrations=[0.0006]", "matcher.fine_window=2", "graph.hypotheses=2"]
 
@@ -24,9 +25,9 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
-    ho = world.handover(harness.Trial(config, 4), "test_tube", TUBE, params)
-    flipped = TUBE.pose(params * [1, -1, -1, 1] + [np.pi, 0, 0, 0], rig)  # same place, ends swapped
-    rough = TUBE.pose(params + [np.radians(4.0), 0.003, 0.001, 0.0], rig)
+    ho = world.handover(harness.Trial(config, 4), TUBE, params)
+    flipped = TUBE.family.pose(params * [1, -1, -1, 1] + [np.pi, 0, 0, 0], rig)  # same place, ends swapped
+    rough = TUBE.family.pose(params + [np.radians(4.0), 0.003, 0.001, 0.0], rig)
     sym = model.symmetry  # the turn about the tube's own axis is unobservable; the flip is not
     assert rotation_error(ho.G_T_O, flipped, sym) > np.radians(170.0)
     G_T_O, cov, winner = methods.best_start(config, ho, model, rig, [flipped, rough])
@@ -34,6 +35,27 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     assert position_error(ho.G_T_O, G_T_O) < 0.003
     assert rotation_error(ho.G_T_O, G_T_O, sym) < np.radians(3.0)
     assert cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(cov) > 0)
+    tip = scenario.tip_errors(TUBE, ho.G_T_O, flipped)
+    assert tip["flipped"] and abs(tip["tip_error_m"][2]) > 0.09  # the bottom tip lands near the top end
+    assert not scenario.tip_errors(TUBE, ho.G_T_O, G_T_O)["flipped"]
+
+
+def test_series_b_objects_fit_the_hand_and_score_their_tips():
+    """Every Table 1 proxy: its handovers fit the hand, its tip errors vanish at the truth and equal a known
+    offset along the long axis, and series B hands the five over in turn by seed."""
+    config = build_config(InHandConfig, overrides=["series=B"])
+    assert set(world.SUBJECTS) == set(SUBJECT_NAMES) and set(world.SERIES["B"]) == set(scenario.THESIS_TABLE1)
+    assert [world.subject(config, s).name for s in range(5)] == list(world.SERIES["B"])
+    rig = world.config_rig(config)
+    for name in world.SERIES["B"]:
+        sub = world.SUBJECTS[name]
+        params = world.draw_pose(config, sub, np.random.default_rng(1))
+        G_T_O = sub.family.pose(params, rig)
+        assert templates.fits(objects.get(name), rig, G_T_O)
+        zero = scenario.tip_errors(sub, G_T_O, G_T_O)
+        np.testing.assert_allclose(zero["tip_error_m"], 0.0, atol=1e-12)
+        along = G_T_O.compose(se3.pose(t=0.004 * np.asarray(sub.family.axis_O)))  # 4 mm along the long axis
+        np.testing.assert_allclose(scenario.tip_errors(sub, G_T_O, along)["tip_error_m"], [0, 0, 0.004], atol=1e-9)
 
 
 def test_trial_and_summary(tmp_path, monkeypatch):
@@ -59,3 +81,17 @@ def test_config_refuses_typos_and_unknown_sensor_sets():
         build_config(InHandConfig, overrides=["matcher.sensors=GS3"])
     with pytest.raises(ConfigError, match="series"):
         build_config(InHandConfig, overrides=["series=C"])
+    with pytest.raises(ConfigError, match="object"):
+        build_config(InHandConfig, overrides=["object=teapot"])
+
+
+def test_series_b_trial_reports_the_table1_layout(tmp_path, monkeypatch):
+    monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
+    config = build_config(InHandConfig, overrides=[*SMALL, "series=B", "object=test_tube", "methods=graph"])
+    result = scenario.run_trial(config, 0)
+    g = result["methods"]["graph"]
+    assert result["object"] == "test_tube" and not g["flipped"]
+    assert np.linalg.norm(g["tip_error_m"]) < 0.005
+    row = scenario.summarize([result])["graph"]["objects"]["test_tube"]
+    assert row["trials"] == 1 and row["flips"] == 0 and row["below_thesis"]
+    assert [p.name for p in scenario.figures([result], tmp_path)] == ["errors_scatter.png", "table1.png"]
