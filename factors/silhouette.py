@@ -66,7 +66,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from manipgraph import se3
-from manipgraph.errors import ModelError
+from manipgraph.errors import FactorError, ModelError
 from manipgraph.factors.base import Factor, RobustKind, check_record, custom_factor, distinct_keys, noise_model
 from manipgraph.factors.vision import VisibleSurface, camera_in_object
 from manipgraph.objects.model import raycasting_scene
@@ -78,8 +78,16 @@ DEFAULT_SAMPLES = 1000
 
 def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES,
                seed: int = 0, robust: RobustKind | None = None, robust_k: float = 1.345,
-               image: tuple[np.ndarray, tuple[int, int]] | None = None) -> Factor:
+               image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0) -> Factor:
     """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``).
+
+    ``point_weight`` ∈ [0, 1] multiplies the rows of SilRef's second half (its cost by the square), the points
+    that the mask does not explain.  1 is SilRef's loss.  Below 1 the mask is
+    trusted more where it says "object" than where it says "background", as a
+    segmentation that loses parts of the object (the in-hand RGB+GelSight
+    paper's black backgrounds, refraction and reflection) requires: a point
+    outside such a mask may sit in a lost part, while a mask pixel off the
+    object is still a conflict.  0 keeps only the rays.
 
     ``image = (K, (H, W))`` bounds the view: samples that project outside the
     image count as not visible, so an object cut by the image border (a palm
@@ -88,8 +96,10 @@ def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples
     """
     keys = distinct_keys(SILHOUETTE, C_key=C_key, X_key=X_key)
     check_record(rays, SilhouetteRays, SILHOUETTE, "rays")
+    if not (isinstance(point_weight, (int, float)) and 0.0 <= point_weight <= 1.0):
+        raise FactorError(f"{SILHOUETTE}: point_weight must be a number in [0, 1], got {point_weight!r}")
     surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
-    kernel = SilhouetteResidual(rays.d_C, surface, keys, image)
+    kernel = SilhouetteResidual(rays.d_C, surface, keys, image, point_weight=float(point_weight))
     noise = noise_model(sigmas=[rays.sigma], dim=kernel.dim, robust=robust, robust_k=robust_k,
                         field=f"{SILHOUETTE}: rays.sigma")
     return custom_factor(keys, [se3.POSE_DIM, se3.POSE_DIM], noise, kernel.evaluate, SILHOUETTE)
@@ -99,8 +109,9 @@ class SilhouetteResidual:
     """The vectorised residual and Jacobians of :func:`silhouette` (one call per evaluation)."""
 
     def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys,
-                 image: tuple[np.ndarray, tuple[int, int]] | None = None):
+                 image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0):
         self.d_C = np.ascontiguousarray(d_C, dtype=float)
+        self.point_weight = point_weight
         self.image = None
         if image is not None:
             K, shape = image
@@ -156,7 +167,7 @@ class SilhouetteResidual:
         block = np.concatenate([missed, self.n_rays + visible[outside]])
         point = np.concatenate([point_of_ray, outside])
         weight = np.concatenate([np.full(missed.size, 1.0 / np.sqrt(2.0 * self.n_rays)),
-                                 np.full(outside.size, 1.0 / np.sqrt(2.0 * visible.size))])
+                                 np.full(outside.size, self.point_weight / np.sqrt(2.0 * visible.size))])
         B = weight[:, None, None] * self.B[np.concatenate([missed, ray_of_point[outside]])]
         q = q_C[point]
         r = np.zeros((self.dim // 2, 2))

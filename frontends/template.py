@@ -40,6 +40,7 @@ depth").  A wrong image size or an unknown sensor is a
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -153,15 +154,36 @@ class ConvAutoencoder:
     def encode(self, images: np.ndarray) -> np.ndarray:
         import torch
 
-        with torch.no_grad():
+        with torch.no_grad(), _single_thread():
             return self.net.encoder(self._tensor(images)).flatten(1).numpy().astype(float)
 
     def reconstruct(self, images: np.ndarray) -> np.ndarray:
         """Decoded images (N, H, W) (the autoencoder's output, unclipped)."""
         import torch
 
-        with torch.no_grad():
+        with torch.no_grad(), _single_thread():
             return self.net(self._tensor(images))[:, 0].numpy()
+
+
+@contextmanager
+def _single_thread(deterministic: bool | None = None):
+    """Torch on one thread (and, with ``deterministic``, deterministic kernels) inside the block, restored after.
+
+    The images are small (64 × 36): intra-op threads do not pay for them, and
+    on a busy CPU they spin against other processes — one image encoded in
+    ~5 ms on one thread took ~50 ms on two.
+    """
+    import torch
+
+    threads, was = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    if deterministic is not None:
+        torch.use_deterministic_algorithms(deterministic)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(was)
 
 
 def fit_autoencoder(inputs: np.ndarray, targets: np.ndarray, *, seed: int, epochs: int = 8, batch: int = 64,
@@ -179,10 +201,7 @@ def fit_autoencoder(inputs: np.ndarray, targets: np.ndarray, *, seed: int, epoch
     x, y = np.asarray(inputs, dtype=np.float32), np.asarray(targets, dtype=np.float32)
     if x.shape != y.shape or x.ndim != 3 or x.shape[0] == 0:
         raise MeasurementError(f"fit_autoencoder: inputs {x.shape} and targets {y.shape} must be equal (N, H, W)")
-    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(1)
-    torch.use_deterministic_algorithms(True)
-    try:
+    with _single_thread(deterministic=True):
         torch.manual_seed(seed)
         model = ConvAutoencoder(x.shape[1:])
         net = model.net
@@ -204,9 +223,6 @@ def fit_autoencoder(inputs: np.ndarray, targets: np.ndarray, *, seed: int, epoch
                 progress(epoch, total / len(X))
         net.eval()
         return model
-    finally:
-        torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(deterministic)
 
 
 def save_encoders(encoders: Mapping[str, ConvAutoencoder], path: str | Path, meta: Mapping | None = None) -> Path:

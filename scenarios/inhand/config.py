@@ -52,19 +52,20 @@ class CameraConfig(ScenarioConfig):
 class MaskNoiseConfig(ScenarioConfig):
     """The segmentation noise standing in for the thesis's MiDaS + RAFT (its §IV noise kinds), at observed pixels."""
 
-    grow_px: int = Field(2, ge=0, le=6, description=(
+    grow_px: int = Field(6, ge=0, le=6, description=(
         "px: the mask is eroded or dilated by an integer drawn uniformly in [−grow_px, grow_px] "
         "(too much / too little background removed)"))
-    jagged: float = Field(0.3, ge=0, le=1, description="probability of flipping each pixel of the boundary band")
-    dropout_probability: float = Field(0.15, ge=0, le=1, description=(
+    jagged: float = Field(0.5, ge=0, le=1, description="probability of flipping each pixel of the boundary band")
+    dropout_probability: float = Field(1.0, ge=0, le=1, description=(
         "probability per camera that a part of the object is lost (the thesis's Fig. 9 case 6: black background)"))
-    dropout_fraction: float = Field(0.5, gt=0, le=1, description=(
+    dropout_fraction: float = Field(1.0, gt=0, le=1, description=(
         "radius of the lost disc as a fraction of the silhouette's larger half-extent"))
-    refraction_dropout_probability: float = Field(0.3, ge=0, le=1, description=(
-        "the same loss for a glass object (series B's test tubes): refraction hides a part (the paper's Fig. 15b)"))
-    reflection_dropout_probability: float = Field(0.3, ge=0, le=1, description=(
-        "the same loss for a shiny metal object (series B's shaft and fixture): a dominating reflection is taken "
-        "for moving background (the paper's Fig. 15a)"))
+    refraction_dropout_probability: float = Field(0.5, ge=0, le=1, description=(
+        "probability of a second lost disc for a glass object (series B's test tubes): refraction hides a part "
+        "(the paper's Fig. 15b)"))
+    reflection_dropout_probability: float = Field(0.5, ge=0, le=1, description=(
+        "probability of a second lost disc for a shiny metal object (series B's shaft and fixture): a dominating "
+        "reflection is taken for moving background (the paper's Fig. 15a)"))
 
 
 class GelSightConfig(ScenarioConfig):
@@ -73,7 +74,7 @@ class GelSightConfig(ScenarioConfig):
     rows: int = Field(48, ge=8, le=240, multiple_of=4, description="px: depth-image rows (the pad's 13.9 mm)")
     cols: int = Field(64, ge=8, le=320, multiple_of=4, description="px: depth-image columns (the pad's 18.6 mm)")
     depth_sigma: float = Field(2e-5, ge=0, le=1e-3, description="m: depth noise per contact pixel")
-    contact_grow_px: int = Field(0, ge=0, le=10, description=(
+    contact_grow_px: int = Field(8, ge=0, le=10, description=(
         "px: the real gel's contact area is larger than the rigid simulation's (the thesis's Fig. 16): the "
         "observed contact region is dilated by this many pixels at the region's mean depth"))
 
@@ -101,14 +102,20 @@ class GraphConfig(ScenarioConfig):
     hypotheses: int = Field(3, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
     silhouette_sigma: float = Field(mm(1.0), gt=0, le=0.02, description=(
         "m: RMS ray–point distance of a silhouette as a whole (covers the mask noise)"))
+    silhouette_point_weight: float = Field(0.0, ge=0, le=1, description=(
+        "weight of the silhouette loss's visible points outside the mask (SilRef: 1): a segmentation that loses "
+        "parts of the object makes them weak evidence (factors.silhouette point_weight)"))
     silhouette_stride: int = Field(1, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
     silhouette_samples: int = Field(1500, ge=50, le=5000, description="model surface samples of each silhouette factor")
     patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description="m: σ of each tactile-patch point")
+    patch_erode_px: int = Field(8, ge=0, le=20, description=(
+        "px: each pad's contact region is eroded by this much before it becomes patch points — the gel's known "
+        "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
     max_iterations: int = Field(60, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
     start_prior: bool = Field(True, description=(
-        "each start also enters as a front-end pose prior with its template grid cell's covariance "
-        "(uniform over a 5 mm / 5° cell)"))
+        "each start also enters as a front-end pose prior, uniform over ±1 coarse grid step around it "
+        "(the matcher's suppression neighbourhood: ±5 mm / ±5°)"))
 
 
 class InHandConfig(ScenarioConfig):

@@ -12,19 +12,24 @@
   the gripper's kinematics at the measured opening (the grasp geometry: both
   pads' surfaces bound the object from either side), cameras and gripper held
   by tight priors (known mounts), and the start itself as a front-end pose
-  prior with the template grid cell's covariance (``graph.start_prior``).
+  prior with the covariance of its suppression neighbourhood (``graph.start_prior``,
+  :func:`start_covariance`); each pad's contact region is eroded by
+  ``graph.patch_erode_px`` first (the gel reports a larger contact than the
+  rigid one: its boundary pixels are not on the object).
   Solved by Levenberg–Marquardt; the start
   with the smallest whitened error wins; its marginal covariance is reported.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from functools import lru_cache
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, G, X
+from scipy import ndimage
 
 from manipgraph import objects
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
@@ -34,6 +39,7 @@ from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.frontends.template import TemplateMatcher, downsample, load_encoders, pca_encoders
 from manipgraph.graph import Graph
+from manipgraph.records import TactileDepthImage
 from manipgraph.scenarios.inhand import world
 from manipgraph.scenarios.inhand.config import SENSOR_SETS, InHandConfig
 from manipgraph.sim import templates
@@ -102,8 +108,20 @@ def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.nda
     hyps = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
     model = objects.get(ho.subject.name)
     return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
-                      [h.measurement.covariance for h in hyps] if config.graph.start_prior else None,
+                      [start_covariance(h.measurement.covariance) for h in hyps] if config.graph.start_prior else None,
                       fallback=hyps[0].measurement.covariance)
+
+
+def start_covariance(cell: np.ndarray) -> np.ndarray:
+    """The front-end prior of a coarse hypothesis: uniform over ±1 grid step around it, ``(2·step)²/12 = 4 × cell``.
+
+    The matcher's hypothesis covariance is its own grid cell's (``step²/12``),
+    but its non-maximum suppression keeps one hypothesis per ±1-step
+    neighbourhood, and the coarse best of a noisy observation is the cell next
+    to the truth's as often as the truth's own: the truth of a correct
+    hypothesis lies within that neighbourhood, not within its cell.
+    """
+    return 4.0 * np.asarray(cell, dtype=float)
 
 
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
@@ -111,8 +129,15 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
                fallback: np.ndarray | None = None) -> tuple[gtsam.Pose3, np.ndarray, int]:
     """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index.
 
+    Each start is refined with the silhouettes' point weight
+    ``graph.silhouette_point_weight`` (a lost part of a mask does not drag
+    the pose), but the solutions are compared by SilRef's full loss (point
+    weight 1): a lost part costs every hypothesis alike, while a flipped
+    test tube, whose flat top covers every pixel its round bottom does, is
+    told apart only by the visible points the mask does not explain.
+
     With ``covariances``, each start is also a front-end pose prior on ``X(0)``
-    with that covariance (the template grid cell's): the silhouettes alone do
+    with that covariance (:func:`start_covariance`): the silhouettes alone do
     not hold the slide along the bar when a camera sees the bar's end leave
     its image, and LM could otherwise wander 20 mm along it from a 2 mm start.
 
@@ -123,12 +148,13 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     """
     best = None
     for i, start in enumerate(starts):
-        g = build_graph(config, ho, model, rig, start)
-        if covariances is not None:
-            g.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Gaussian.Covariance(covariances[i])))
+        prior = None if covariances is None else covariances[i]
+        g = build_graph(config, ho, model, rig, start, prior)
         try:
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
-            err = g.factor_graph().error(est.values())
+            full = g if config.graph.silhouette_point_weight == 1.0 else build_graph(
+                config, ho, model, rig, start, prior, point_weight=1.0)
+            err = full.factor_graph().error(est.values())
             if best is None or err < best[0]:
                 best = (err, est.pose(X(0)), est.covariance(X(0)), i)
         except (FactorError, EstimationError):
@@ -141,8 +167,11 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
 
 
 def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
-                start: gtsam.Pose3) -> Graph:
+                start: gtsam.Pose3, prior: np.ndarray | None = None, point_weight: float | None = None) -> Graph:
+    """The graph of one start: ``prior`` (6×6) its front-end prior's covariance (None: no prior);
+    ``point_weight`` the silhouettes' (None: ``graph.silhouette_point_weight``)."""
     gc = config.graph
+    point_weight = gc.silhouette_point_weight if point_weight is None else point_weight
     used = set(SENSOR_SETS[config.matcher.sensors])
     g = Graph(model)
     g.insert(X(0), start, meaning="in-hand object pose G_T_O")
@@ -158,14 +187,24 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
         g.add(gtsam.PriorFactorPose3(C(k + 1), view.G_T_C, fixed))
         rays = mask_to_rays(mask, gc.silhouette_sigma, stride=gc.silhouette_stride)
         g.add(silhouette(C(k + 1), X(0), rays, model, n_samples=gc.silhouette_samples,
-                         image=(view.K, view.shape)))
+                         image=(view.K, view.shape), point_weight=point_weight))
     for pad in rig.pads:
         if pad.name not in used:
             continue
         try:
-            patch = depth_image_to_patch(ho.depth[pad.name], gc.patch_sigma, stride=gc.patch_stride)
-        except MeasurementError:  # the pad touches nothing
+            patch = depth_image_to_patch(interior(ho.depth[pad.name], gc.patch_erode_px), gc.patch_sigma,
+                                         stride=gc.patch_stride)
+        except MeasurementError:  # the pad touches nothing (or only a rim narrower than the erosion)
             continue
         g.add(tactile_patch(G(0), X(0), patch, model, mount=pad.G_T_S(ho.gap)))
+    if prior is not None:
+        g.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Gaussian.Covariance(prior)))
     return g
 
+
+def interior(image: TactileDepthImage, erode_px: int) -> TactileDepthImage:
+    """The depth image with its contact region eroded by ``erode_px`` pixels (the rest set to no contact)."""
+    if erode_px == 0:
+        return image
+    keep = ndimage.binary_erosion(image.depth > 0, iterations=erode_px)
+    return dataclasses.replace(image, depth=np.where(keep, image.depth, 0.0))

@@ -1,7 +1,8 @@
 """One handover of the ``inhand`` scenario: the true in-hand pose and what the four sensors show.
 
-The in-hand RGB+GelSight paper, §VII-A: a person hands the object to a Robotiq 2F-85
-in a random pose; the palm cameras give binary masks (after its MiDaS + RAFT
+The in-hand RGB+GelSight paper, §VII-A (series A: its two-cube object) and §VII-B
+(series B: the five objects of its Table 1, by the proxies of :data:`SUBJECTS`): a person hands
+the object to a Robotiq 2F-85 in a random pose; the palm cameras give binary masks (after its MiDaS + RAFT
 segmentation), the fingertip GelSight pads give depth images.  Here:
 
 * the in-hand pose is drawn uniformly on the grasp family of the object
@@ -13,12 +14,17 @@ segmentation), the fingertip GelSight pads give depth images.  Here:
   so no sensor can tell θ from θ + π: the draw and the templates stay in
   [−90°, 90°), as a marked object handed over "this end first" would; the seam
   at ±90° — the bar along the approach axis — is a grasp that hits the palm);
+  series B's objects have ends that differ, so θ covers a full turn;
 * the masks are rendered at the observed resolution and corrupted with the
   thesis's three noise kinds (:func:`manipgraph.sim.masks.corrupt_mask`) plus,
   per camera with ``dropout_probability``, a lost disc of the silhouette (its
-  Fig. 9 case 6); a camera whose mask ends empty reports ``None``;
-* the depth images are rendered with Gaussian depth noise and, optionally, a
-  contact region dilated beyond the rigid simulation's (its Fig. 16).
+  Fig. 9 case 6) and, for glass and shiny metal, a second one (its Fig. 15);
+  a camera whose mask ends empty reports ``None``;
+* the depth images are rendered with Gaussian depth noise and a contact
+  region dilated beyond the rigid simulation's (its Fig. 16).
+
+The noise magnitudes are calibrated so that the paper's method (``template``)
+lands at the paper's 32/45 on series A (``docs/scenarios/inhand.md``).
 
 Grasp category (Table 1): I when both cameras see the object, II when one does.
 """
@@ -171,17 +177,24 @@ def handover(trial: harness.Trial, sub: Subject, params: np.ndarray) -> Handover
 
 def noisy_mask(clean: np.ndarray, K: np.ndarray, config: InHandConfig, rng: np.random.Generator,
                optics: str = "opaque") -> tuple[SilhouetteMask | None, bool]:
-    """The segmented mask of one camera (``None`` when nothing is left) and whether a part was dropped: with the
-    probability of the object's ``optics`` (the paper's Fig. 9 case 6 for any object, Fig. 15's refraction and
-    reflection for glass and shiny metal)."""
+    """The segmented mask of one camera (``None`` when nothing is left) and whether a part was dropped.
+
+    A disc is lost with ``mask_noise.dropout_probability`` for any object (the
+    paper's Fig. 9 case 6), and a second one with the probability of the
+    object's ``optics`` for glass and shiny metal (its Fig. 15: refraction and
+    a dominating reflection taken for background).
+    """
     n = config.mask_noise
     if not clean.any():
         return None, False
     m = clean.copy()
-    p = {"opaque": n.dropout_probability, "refractive": n.refraction_dropout_probability,
-         "reflective": n.reflection_dropout_probability}[optics]
-    dropped = bool(rng.random() < p)
-    if dropped:
+    extra = {"opaque": (), "refractive": (n.refraction_dropout_probability,),
+             "reflective": (n.reflection_dropout_probability,)}[optics]
+    dropped = False
+    for p in (n.dropout_probability, *extra):
+        if rng.random() >= p or not m.any():
+            continue
+        dropped = True
         v, u = np.nonzero(m)
         i = int(rng.integers(len(v)))
         radius = n.dropout_fraction * max(np.ptp(v), np.ptp(u), 1) / 2.0

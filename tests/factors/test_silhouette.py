@@ -119,6 +119,35 @@ def test_silhouette_jacobians(rng, box):
     assert check_jacobians_random(build, n=24, seed=5, step=1e-7) == 24
 
 
+def test_point_weight_discounts_a_lost_part_of_the_mask(rng, box):
+    """A mask that lost half the object: the rays left all hit it, so with point_weight 0 the truth costs nothing,
+    while SilRef's full loss charges the unexplained visible half; at 0.5 a quarter of that."""
+    W_T_C, W_T_O = _view(rng)
+    rays = _rendered_rays(box, W_T_C, W_T_O)
+    kept = rays.d_C[rays.d_C[:, 0] < np.median(rays.d_C[:, 0])]  # the left half of the image's object pixels
+    lost = SilhouetteRays(d_C=kept, sigma=SIGMA)
+    cost = {w: silhouette(C(0), X(0), lost, box, n_samples=2000, point_weight=w).factor.error(_values(W_T_C, W_T_O))
+            for w in (0.0, 0.5, 1.0)}
+    assert cost[0.0] < 1e-9 * cost[1.0] and cost[1.0] > 1.0
+    assert cost[0.5] == pytest.approx(0.25 * cost[1.0], rel=1e-9)
+    with pytest.raises(FactorError, match="point_weight must be a number in \\[0, 1\\]"):
+        silhouette(C(0), X(0), lost, box, point_weight=1.5)
+
+
+def test_silhouette_jacobians_with_a_point_weight(rng, box):
+    def build(rng):
+        W_T_C, W_T_O = _view(rng)
+        truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
+        d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
+        d_C = d_C + rng.normal(0, 0.01, d_C.shape)
+        d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
+        f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
+                       seed=int(rng.integers(1000)), point_weight=float(rng.uniform(0.1, 0.9)))
+        return f.factor, _values(W_T_C, W_T_O)
+
+    assert check_jacobians_random(build, n=6, seed=11, step=1e-7) == 6
+
+
 def test_ray_bases_are_orthonormal_and_perpendicular(rng):
     d = rng.normal(size=(200, 3))
     d[:3] = np.eye(3)  # axis-aligned rays: the helper axis must not be parallel

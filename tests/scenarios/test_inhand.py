@@ -20,8 +20,10 @@ SMALL = ["matcher.encoder=pca", "matcher.coarse_angle=0.4", "matcher.coarse_leng
 
 def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     """The thesis's ×¹ failure: a test tube estimated upside down.  Given the flipped pose first and a rough
-    correct one second, the graph picks the correct one by whitened error and refines it."""
-    config = InHandConfig()
+    correct one second, the graph picks the correct one by whitened error and refines it — when the masks keep
+    the tube's ends (no lost part: a lost end leaves the flip unobservable)."""
+    config = build_config(InHandConfig, overrides=["mask_noise.dropout_probability=0",
+                                                   "mask_noise.refraction_dropout_probability=0"])
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
