@@ -16,14 +16,15 @@ from manipgraph.sim import templates
 TUBE = world.SUBJECTS["test_tube"]
 SMALL = ["matcher.encoder=pca", "matcher.coarse_angle=0.4", "matcher.coarse_length=0.01",
          "matcher.penetrations=[0.0006]", "matcher.fine_window=2", "graph.hypotheses=2"]
+MILD = ["mask_noise.dropout_probability=0", "mask_noise.refraction_dropout_probability=0", "mask_noise.grow_px=2",
+        "gelsight.contact_grow_px=0", "graph.patch_erode_px=0"]
 
 
 def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     """The thesis's ×¹ failure: a test tube estimated upside down.  Given the flipped pose first and a rough
     correct one second, the graph picks the correct one by whitened error and refines it — when the masks keep
     the tube's ends (no lost part: a lost end leaves the flip unobservable)."""
-    config = build_config(InHandConfig, overrides=["mask_noise.dropout_probability=0",
-                                                   "mask_noise.refraction_dropout_probability=0"])
+    config = build_config(InHandConfig, overrides=MILD)
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
@@ -89,7 +90,9 @@ def test_config_refuses_typos_and_unknown_sensor_sets():
 
 def test_series_b_trial_reports_the_table1_layout(tmp_path, monkeypatch):
     monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
-    config = build_config(InHandConfig, overrides=[*SMALL, "series=B", "object=test_tube", "methods=graph"])
+    """One series-B trial, under mild noise (no lost mask part, exact contact areas): its tip errors, the
+    per-object summary against the paper's means, the Table 1 figure."""
+    config = build_config(InHandConfig, overrides=[*SMALL, *MILD, "series=B", "object=test_tube", "methods=graph"])
     result = scenario.run_trial(config, 0)
     g = result["methods"]["graph"]
     assert result["object"] == "test_tube" and not g["flipped"]
