@@ -52,10 +52,10 @@ class CameraConfig(ScenarioConfig):
 class MaskNoiseConfig(ScenarioConfig):
     """The segmentation noise standing in for the thesis's MiDaS + RAFT (its §IV noise kinds), at observed pixels."""
 
-    grow_px: int = Field(6, ge=0, le=6, description=(
+    grow_px: int = Field(4, ge=0, le=6, description=(
         "px: the mask is eroded or dilated by an integer drawn uniformly in [−grow_px, grow_px] "
         "(too much / too little background removed)"))
-    jagged: float = Field(0.5, ge=0, le=1, description="probability of flipping each pixel of the boundary band")
+    jagged: float = Field(0.3, ge=0, le=1, description="probability of flipping each pixel of the boundary band")
     dropout_probability: float = Field(1.0, ge=0, le=1, description=(
         "probability per camera that a part of the object is lost (the thesis's Fig. 9 case 6: black background)"))
     dropout_fraction: float = Field(1.0, gt=0, le=1, description=(
