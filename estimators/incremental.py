@@ -189,7 +189,9 @@ class IncrementalTracker:
         self._admission = Admission(on_bad_factor)  # the bad-factor policy (manipgraph.estimators.contract)
         self.rejected: list[Rejection] = self._admission.rejected
         self.unobserved: list[Unobserved] = []
-        self.rebuilds = 0
+        self.rebuilds = 0  # fresh iSAM2 objects built after a failed update (see Failures above)
+        self.relinearized_variables = 0  # variables iSAM2 relinearised, over all updates
+        self.relinearized_factors = 0  # linearised Python factors the tracker linearised again
         self._step = 0
         self._updates = 0
         self._revision = 0
@@ -240,6 +242,8 @@ class IncrementalTracker:
             values = isam.calculateEstimate()
             return Report(residuals([h.factor for h in self._held.values()], values), tuple(self.unobserved),
                           tuple(self.rejected), {"method": "isam2", "steps": self._step, "rebuilds": self.rebuilds,
+                                                 "relinearized_variables": self.relinearized_variables,
+                                                 "relinearized_factors": self.relinearized_factors,
                                                  "linearize_python": "tracker" if self._proxy else "isam2"})
 
         return Estimate(kinds, kinds,
@@ -317,6 +321,7 @@ class IncrementalTracker:
         self._swaps.clear()
         self._drops.clear()
         self._updates += 1
+        self.relinearized_variables += result.getVariablesRelinearized()
         if self._proxy:
             self._marked.update(result.getMarkedKeys())
 
@@ -355,6 +360,7 @@ class IncrementalTracker:
                 self._drops.add(i)
                 self._reject(h.factor, f"relinearisation failed, factor removed: {reason}")
             queued += 1
+        self.relinearized_factors += queued
         return queued
 
     def _current_point(self, new_values: gtsam.Values) -> gtsam.Values:

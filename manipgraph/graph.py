@@ -311,8 +311,13 @@ class Graph:
 
 
 def whitened_chi2(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> float:
-    """``‖whitened error‖²`` (Gaussian part of a robust model); ``2·error`` for non-noise-model factors."""
-    if hasattr(factor, "whitenedError"):
-        e = np.asarray(factor.whitenedError(values), dtype=float)
-        return float(e @ e)
-    return 2.0 * float(factor.error(values))
+    """``‖whitened error‖²`` at ``values``: the residual whitened by the Gaussian part of a robust model (GTSAM's
+    own ``whitenedError`` also applies the robust weight, which would hide the outlier a χ² is meant to show);
+    ``2·error`` for a factor without a noise model."""
+    if not hasattr(factor, "unwhitenedError"):
+        return 2.0 * float(factor.error(values))
+    noise = factor.noiseModel()
+    if isinstance(noise, gtsam.noiseModel.Robust):
+        noise = noise.noise()
+    e = np.asarray(noise.whiten(np.asarray(factor.unwhitenedError(values), dtype=float)), dtype=float)
+    return float(e @ e)

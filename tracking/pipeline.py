@@ -15,8 +15,10 @@ the whole sequence in batch (offline).  It writes into ``out``:
   mean absolute per-axis error of both estimates);
 * with ``record=True``: ``track.rrd``, the 3-D recording (:mod:`manipgraph.io.recording`) on a timeline
   per step and per stamp — the online estimate with its 3σ position ellipsoid, the truth (grey), the camera
-  and pad frames, each patch's points in the world, the position and rotation error per step, skipped
-  messages and rejections as events.
+  and pad frames, each patch's points in the world, the position and rotation error per step, iSAM2's χ²
+  and degrees of freedom per factor family per step (``chi2/online/<family>``, ``dof/online/<family>``);
+  once the recording ends, the smoothed estimate of every step beside it (``smoothed/object``, its errors,
+  its χ² at the last step); skipped messages, rejections, iSAM2 rebuilds and relinearisations as events.
 
 A step is the readings stamped within the rig's ``step_window`` after its first
 one (default 0: one exact header stamp), each topic at most once: the camera's
@@ -49,6 +51,9 @@ from manipgraph.io.rig import Rig
 from manipgraph.metrics import AXES, ate, per_axis_error, position_error, rotation_error, rpe
 from manipgraph.records import TactilePatch
 from manipgraph.tracking.graph import Observation, OnlineTracker, Touch, smooth
+
+PLOTS = ("error", "chi2", "dof")  # the recording's time-series views
+SMOOTHED = (20, 170, 160, 255)  # the smoothed estimate's colour in the recording
 
 
 @dataclass
@@ -140,50 +145,54 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
                            initial_fit=rig.object.initial_fit)
     seen: list[Observation] = []
     online_cov: list[np.ndarray] = []
-    recording = Recording(out / "track.rrd", name=Path(bag).name, plots=("error",)) if record else NULL
+    recording = Recording(out / "track.rrd", name=Path(bag).name, plots=PLOTS) if record else NULL
     try:
-        for obs, truth in observations(reader, result.skipped):
-            estimate = online.update(obs)
-            t = len(seen)
-            seen.append(obs)
-            result.stamps.append(obs.stamp)
-            result.online.append(estimate.pose(X(t)))
-            online_cov.append(estimate.covariance(X(t)))
-            if truth is not None:
-                result.truth.append(truth)
-            if recording.enabled:
-                _record_step(recording, model, t, obs, result.online[-1], online_cov[-1], truth)
-            if progress is not None:
-                progress(reader.messages_read, reader.total)
-    except KeyboardInterrupt:
-        result.interrupted = True
-    finally:
+        try:
+            for obs, truth in observations(reader, result.skipped):
+                estimate = online.update(obs)
+                t = len(seen)
+                seen.append(obs)
+                result.stamps.append(obs.stamp)
+                result.online.append(estimate.pose(X(t)))
+                online_cov.append(estimate.covariance(X(t)))
+                if truth is not None:
+                    result.truth.append(truth)
+                if recording.enabled:
+                    _record_step(recording, model, t, obs, result.online[-1], online_cov[-1], truth)
+                    recording.report("online", estimate.report())
+                if progress is not None:
+                    progress(reader.messages_read, reader.total)
+        except KeyboardInterrupt:
+            result.interrupted = True
         for line in reader.skipped + result.skipped:
             recording.event(f"skipped: {line}", level="WARN")
+        result.skipped = reader.skipped + result.skipped
+        result.messages = reader.messages_read
+        if not seen:
+            raise MeasurementError(f"bag {bag}: no step with a detection on {[c.topic for c in rig.cameras]}")
+        frame = rig.world_frame
+        tum.write_trajectory(out / "online.tum", result.stamps, result.online, frame=frame)
+        tum.write_covariances(out / "online_cov.npz", result.stamps, online_cov, frame=frame)
+        report = {"interrupted": result.interrupted, "steps": len(seen), "messages": result.messages,
+                  "skipped": result.skipped, "online": _report_dict(online.tracker.estimate().report())}
+        if not result.interrupted:
+            smoothed = smooth(model, seen, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
+                              initial_fit=rig.object.initial_fit)
+            result.smoothed = [smoothed.pose(X(t)) for t in range(len(seen))]
+            if recording.enabled:
+                _record_smoothed(recording, model, seen, smoothed, result.truth)
+            tum.write_trajectory(out / "smoothed.tum", result.stamps, result.smoothed, frame=frame)
+            tum.write_covariances(out / "smoothed_cov.npz", result.stamps,
+                                  [smoothed.covariance(X(t)) for t in range(len(seen))], frame=frame)
+            report["smoothed"] = _report_dict(smoothed.report())
+        if len(result.truth) == len(seen):
+            tum.write_trajectory(out / "ground_truth.tum", result.stamps, result.truth, frame=frame)
+            result.errors = {name: _errors(result.truth, poses)
+                             for name, poses in (("online", result.online), ("smoothed", result.smoothed)) if poses}
+            _write_json(out / "errors.json", result.errors)
+        _write_json(out / "report.json", report)
+    finally:
         recording.close()
-    result.skipped = reader.skipped + result.skipped
-    result.messages = reader.messages_read
-    if not seen:
-        raise MeasurementError(f"bag {bag}: no step with a detection on {[c.topic for c in rig.cameras]}")
-    frame = rig.world_frame
-    tum.write_trajectory(out / "online.tum", result.stamps, result.online, frame=frame)
-    tum.write_covariances(out / "online_cov.npz", result.stamps, online_cov, frame=frame)
-    report = {"interrupted": result.interrupted, "steps": len(seen), "messages": result.messages,
-              "skipped": result.skipped, "online": _report_dict(online.tracker.estimate().report())}
-    if not result.interrupted:
-        smoothed = smooth(model, seen, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
-                          initial_fit=rig.object.initial_fit)
-        result.smoothed = [smoothed.pose(X(t)) for t in range(len(seen))]
-        tum.write_trajectory(out / "smoothed.tum", result.stamps, result.smoothed, frame=frame)
-        tum.write_covariances(out / "smoothed_cov.npz", result.stamps,
-                              [smoothed.covariance(X(t)) for t in range(len(seen))], frame=frame)
-        report["smoothed"] = _report_dict(smoothed.report())
-    if len(result.truth) == len(seen):
-        tum.write_trajectory(out / "ground_truth.tum", result.stamps, result.truth, frame=frame)
-        result.errors = {name: _errors(result.truth, poses)
-                         for name, poses in (("online", result.online), ("smoothed", result.smoothed)) if poses}
-        _write_json(out / "errors.json", result.errors)
-    _write_json(out / "report.json", report)
     if result.interrupted:
         raise KeyboardInterrupt
     return result
@@ -203,6 +212,18 @@ def _record_step(recording: Recording, model, t: int, obs: Observation, W_T_O: g
         recording.object_pose("truth/object", model, truth, color=GREY)
         recording.scalar("error/position", position_error(truth, W_T_O))
         recording.scalar("error/rotation", rotation_error(truth, W_T_O))
+
+
+def _record_smoothed(recording: Recording, model, seen: list[Observation], smoothed, truth: list[gtsam.Pose3]) -> None:
+    """The batch solve of the whole sequence on the recording's timeline, beside the online estimate."""
+    for t, obs in enumerate(seen):
+        recording.step(t, obs.stamp)
+        W_T_O = smoothed.pose(X(t))
+        recording.object_pose("smoothed/object", model, W_T_O, covariance=smoothed.covariance(X(t)), color=SMOOTHED)
+        if len(truth) == len(seen):
+            recording.scalar("error/smoothed/position", position_error(truth[t], W_T_O))
+            recording.scalar("error/smoothed/rotation", rotation_error(truth[t], W_T_O))
+    recording.report("smoothed", smoothed.report())
 
 
 def _errors(truth: list[gtsam.Pose3], poses: list[gtsam.Pose3]) -> dict:

@@ -5,8 +5,8 @@ https://rerun.io) while a trial runs: object meshes at the true and the
 estimated pose with the estimate's 3σ position ellipsoid, gripper and sensor
 frames, camera frusta with their depth image or mask, point sets (contacts,
 tactile patches, clouds), proximity beams coloured by what the estimator made
-of them, scalar time series (errors, NEES, χ²) and text events (regrasp,
-rejection, rebuild).  Everything is logged on the ``step`` timeline (one tick
+of them, scalar time series (errors, NEES, χ² per factor family) and text
+events (regrasp, rejection, iSAM2 rebuild and relinearisation).  Everything is logged on the ``step`` timeline (one tick
 per manipulation step), and on a ``stamp`` timeline (seconds) where the
 caller gives stamps, so the viewer's time slider scrubs through the sequence.
 
@@ -24,7 +24,9 @@ Entity layout (what a reader of the file finds):
   ``world/<name>/mesh`` (static ``Mesh3D``), ``world/<name>/sigma3``
   (``Ellipsoids3D`` in the object frame), ``world/<name>/image`` (``Pinhole``,
   ``DepthImage`` / ``SegmentationImage``); ``world/<name>`` for points and beams;
-* ``plots/<name>`` — ``Scalars``; ``events`` — ``TextLog``.
+* ``plots/<name>`` — ``Scalars``; ``events`` — ``TextLog``;
+* from an estimator's report (:meth:`Recording.report`): ``plots/chi2/<estimator>/<family>`` and
+  ``plots/dof/<estimator>/<family>``.
 
 A name must not lie under a posed name (it would inherit that pose); names are
 ``/``-separated, e.g. ``graph_online/cube``.
@@ -69,6 +71,11 @@ BLUE = (40, 110, 230, 255)  # an estimate, unless the caller colours it
 BEAM_COLORS = {"hit": (40, 200, 80, 255), "free": (60, 140, 255, 255), "none": (230, 60, 60, 255),
                "rejected": (250, 170, 0, 255)}
 SIGMA = 3.0  # the position ellipsoid's radius in standard deviations
+#: counters among an estimator report's ``solver`` facts that become an event when they grow: key → (text, level);
+#: ``{new}`` is the growth since the last report of that estimator, ``{total}`` the count so far
+SOLVER_EVENTS = {"rebuilds": ("iSAM2 rebuilt from the kept factors after a failed update ({total} so far)", "WARN"),
+                 "relinearized_variables": ("iSAM2 relinearised {new} variable(s)", "INFO"),
+                 "relinearized_factors": ("the tracker relinearised {new} Python factor(s)", "INFO")}
 _ELLIPSOID_COLOR = (250, 200, 40, 255)
 
 
@@ -167,6 +174,7 @@ class Recording:
         self._rows: dict[tuple[str, str], _Rows] = {}
         self._buffered = 0
         self._step, self._stamp = 0, None
+        self._counts: dict[tuple[str, str], int] = {}  # (estimator, counter) → value at its last report
         self._open = True
 
     # ---------------------------------------------------------------- time
@@ -263,6 +271,29 @@ class Recording:
         """A text entry in the event log (regrasp, rejection, rebuild, failure)."""
         self._buffer("events", self._rr.TextLog, 1, text=[str(text)], level=[str(level)])
 
+    def report(self, name: str, report) -> None:
+        """Estimator ``name``'s report at this step (a :class:`manipgraph.estimators.estimate.Report`, read through
+        its ``residuals``, ``solver`` and ``rejected``): per factor family its whitened χ² and degrees of freedom
+        (``chi2/<name>/<family>``, ``dof/<name>/<family>``: a family whose χ² stands far above its dof is the
+        sensor that disagrees with the rest), an event for each :data:`SOLVER_EVENTS` counter that has grown since
+        the last report of ``name`` (an iSAM2 rebuild, relinearisations) and one per factor rejected since."""
+        name = _name(name)
+        for family, r in sorted(report.residuals.items()):
+            self.scalar(f"chi2/{name}/{family}", r.chi2)
+            self.scalar(f"dof/{name}/{family}", r.dof)
+        for key, (text, level) in SOLVER_EVENTS.items():
+            total = report.solver.get(key)
+            if total is None:
+                continue
+            seen = self._counts.get((name, key), 0)
+            if total > seen:
+                self.event(f"{name}: " + text.format(new=total - seen, total=total), level)
+            self._counts[(name, key)] = total
+        seen = self._counts.get((name, "rejected"), 0)
+        for rejection in report.rejected[seen:]:
+            self.event(f"{name}: {rejection.message}", "WARN")
+        self._counts[(name, "rejected")] = max(seen, len(report.rejected))
+
     # ---------------------------------------------------------------- file
     def flush(self) -> None:
         """Send every buffered row to the file."""
@@ -349,6 +380,9 @@ class NullRecording:
         pass
 
     def event(self, text: str, level: str = "INFO") -> None:
+        pass
+
+    def report(self, name: str, report) -> None:
         pass
 
     def close(self) -> None:

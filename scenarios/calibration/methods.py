@@ -46,6 +46,7 @@ from gtsam.symbol_shorthand import C, G, X
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
 from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.estimate import Estimate
 from manipgraph.factors.base import noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
 from manipgraph.factors.vision import vision_centroid, vision_pose
@@ -202,6 +203,11 @@ class GraphCalibration:
 
     def solve(self, touches: Mapping[int, Touch]) -> tuple[gtsam.Pose3, np.ndarray]:
         """``(W_T_C, 6×6 body-frame covariance)`` given Algorithm 1's touches of some cubes (index → touch)."""
+        est = self.estimate(touches)
+        return est.pose(C(0)), est.covariance(C(0))
+
+    def estimate(self, touches: Mapping[int, Touch]) -> Estimate:
+        """The whole graph's estimate (``C(0)`` the extrinsic, ``X(i)`` the cubes) given the touches."""
         unknown = sorted(set(touches) - set(range(len(self.views))))
         if unknown:
             raise EstimationError(f"touches: cube indices {unknown} are not among the {len(self.views)} seen cubes")
@@ -222,8 +228,7 @@ class GraphCalibration:
             graph.add(vision_centroid(C(0), X(i), view.centroid, self.model, n_samples=self.n_samples, seed=i))
             if i in touches:
                 self._add_touch(graph, i, touches[i])
-        est = BatchSmoother(SOLVER, check_observability=False).solve(graph)
-        return est.pose(C(0)), est.covariance(C(0))
+        return BatchSmoother(SOLVER, check_observability=False).solve(graph)
 
     def _initial_extrinsic(self, touches: Mapping[int, Touch]) -> gtsam.Pose3:
         """Where the touched solve (Dogleg, :data:`SOLVER`) starts: the no-touch solution (the cubes'

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import C
 
 from manipgraph import se3
 from manipgraph.estimators.consistency import anees_bounds, nees, pose_error
@@ -109,13 +110,17 @@ def log_scene(record, cube, scene: world.Scene, views, touches, order: list[int]
             record.event(f"cube {order[k - 1]} touched ({k} of {len(order)})")
 
 
-def log_camera(record, k: int, method: str, W_T_C: gtsam.Pose3, offset: float, cov=None, error=None) -> None:
-    """``method``'s camera extrinsic after ``k`` touched cubes, its offset metric and (graph) NEES."""
+def log_camera(record, k: int, method: str, W_T_C: gtsam.Pose3, offset: float, cov=None, error=None,
+               report=None) -> None:
+    """``method``'s camera extrinsic after ``k`` touched cubes, its offset metric and (graph) NEES and χ² per
+    factor family (``report``)."""
     record.step(k)
     record.frame(f"{method}/camera", W_T_C, axis_length=0.1)
     record.scalar(f"offset_m/{method}", offset)
     if cov is not None:
         record.scalar(f"nees/{method}", nees(error, cov))
+    if report is not None:
+        record.report(method, report)
 
 
 def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, order: list[int], recorder=NULL) -> dict:
@@ -138,13 +143,14 @@ def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, ord
     record = {"offset_m": [], "nees": [], "rotation_error_rad": [],
               "orientations_kept": sum(v.detection is not None for v in cube_views)}
     for k in range(len(order) + 1):
-        W_T_C, cov = graph.solve({i: touches[i] for i in order[:k]})
+        est = graph.estimate({i: touches[i] for i in order[:k]})
+        W_T_C, cov = est.pose(C(0)), est.covariance(C(0))
         xi = pose_error(scene.W_T_C, W_T_C)
         record["offset_m"].append(mean_offset(W_T_C, centers_C, scene.centers_W))
         record["nees"].append(nees(xi, cov))
         record["rotation_error_rad"].append(float(np.linalg.norm(xi[:3])))
         if recorder.enabled:
-            log_camera(recorder, k, "graph", W_T_C, record["offset_m"][-1], cov, xi)
+            log_camera(recorder, k, "graph", W_T_C, record["offset_m"][-1], cov, xi, est.report())
     return record
 
 
@@ -218,5 +224,5 @@ SCENARIO = Scenario(
     columns=tuple(Column(f"offset_cm_{k}", f"{k} cubes (cm)", 1.0, "{:.2f}") for k in range(6))
     + (Column("anees", "ANEES", 1.0, "{:.2f}"),),
     demo_trials=10,
-    plots=("offset_m", "nees"),
+    plots=("offset_m", "nees", "chi2", "dof"),
 )

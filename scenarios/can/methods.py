@@ -33,6 +33,7 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
+from manipgraph.estimators.estimate import Estimate
 from manipgraph.graph import Graph
 from manipgraph.records import PoseDetection, TactilePatch
 from manipgraph.scenarios.can.config import CanConfig
@@ -118,7 +119,12 @@ def observation(config: CanConfig, obs: Observations, pads: int, stamp: float = 
 
 
 def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
-    """The factor-graph estimate ``W_T_O`` from the image pose and the first ``pads`` GelSight patches.
+    """The factor-graph estimate ``W_T_O`` of :func:`graph_estimate`."""
+    return graph_estimate(config, obs, pads).pose(X(0))
+
+
+def graph_estimate(config: CanConfig, obs: Observations, pads: int = 1) -> Estimate:
+    """The factor-graph estimate from the image pose and the first ``pads`` GelSight patches (``X(0)``: the can).
 
     The tracking graph of :mod:`manipgraph.tracking.graph` on the trial as one step, solved in two stages:
     the patches are first fitted to the can's lateral surface alone, then to the full can, caps included
@@ -128,7 +134,7 @@ def graph(config: CanConfig, obs: Observations, pads: int = 1) -> gtsam.Pose3:
     :mod:`.export` and read back by ``manipgraph track`` runs exactly this.
     """
     return smooth(can_model(config.object), [observation(config, obs, pads)], method=config.graph.solver,
-                  max_iterations=config.graph.max_iterations, initial_fit="lateral_surface").pose(X(0))
+                  max_iterations=config.graph.max_iterations, initial_fit="lateral_surface")
 
 
 def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph:

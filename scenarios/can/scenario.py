@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
 from manipgraph.io.recording import GREY
@@ -48,20 +49,25 @@ def run_trial(config: CanConfig, seed: int, record=None) -> dict:
         log_observations(trial.record, world.can_model(config.object), setup, obs)
 
     def scored(name, estimate):
+        """``estimate() -> (W_T_O, the graph's Estimate or None)`` as a method's record."""
         def run() -> dict:
-            W_T_O = estimate()
+            W_T_O, est = estimate()
             if trial.record.enabled:
-                log_estimate(trial.record, world.can_model(config.object), name, setup.W_T_O, W_T_O)
+                log_estimate(trial.record, world.can_model(config.object), name, setup.W_T_O, W_T_O, est)
             return {"error": [float(v) for v in per_axis_error(setup.W_T_O, W_T_O)]}
         return run
 
+    def graph(pads: int):
+        est = methods.graph_estimate(config, obs, pads)
+        return est.pose(X(0)), est
+
     runs = {
-        "image": scored("image", lambda: methods.image(config, obs)),
-        "seed_icp": scored("seed_icp", lambda: methods.seed_icp(config, obs)),
+        "image": scored("image", lambda: (methods.image(config, obs), None)),
+        "seed_icp": scored("seed_icp", lambda: (methods.seed_icp(config, obs), None)),
         "seed_icp_height_filter": scored("seed_icp_height_filter",
-                                         lambda: methods.seed_icp(config, filtered(config, setup, trial))),
-        "graph": scored("graph", lambda: methods.graph(config, obs, pads=1)),
-        "graph_two_gelsight": scored("graph_two_gelsight", lambda: methods.graph(config, obs, pads=2)),
+                                         lambda: (methods.seed_icp(config, filtered(config, setup, trial)), None)),
+        "graph": scored("graph", lambda: graph(1)),
+        "graph_two_gelsight": scored("graph_two_gelsight", lambda: graph(2)),
     }
     return {"params": setup.params(), "contact": [t.patch is not None for t in obs.touches],
             "methods": harness.run_methods(config.methods, runs)}
@@ -80,12 +86,15 @@ def log_observations(record, can, setup: world.Setup, obs: world.Observations) -
             record.event(f"gelsight {i}: no pixel in contact", level="WARN")
 
 
-def log_estimate(record, can, method: str, W_T_O_true, W_T_O) -> None:
-    """``method``'s can pose and its position and rotation errors."""
+def log_estimate(record, can, method: str, W_T_O_true, W_T_O, estimate=None) -> None:
+    """``method``'s can pose and its position and rotation errors; for a graph method (``estimate``, its
+    :class:`~manipgraph.estimators.estimate.Estimate`) the 3σ ellipsoid and the χ² per factor family."""
     record.step(0)
-    record.object_pose(f"{method}/can", can, W_T_O)
+    record.object_pose(f"{method}/can", can, W_T_O, covariance=None if estimate is None else estimate.covariance(X(0)))
     record.scalar(f"position_error/{method}", position_error(W_T_O_true, W_T_O))
     record.scalar(f"rotation_error/{method}", rotation_error(W_T_O_true, W_T_O))
+    if estimate is not None:
+        record.report(method, estimate.report())
 
 
 def filtered(config: CanConfig, setup: world.Setup, trial: harness.Trial) -> world.Observations:
@@ -187,5 +196,5 @@ SCENARIO = Scenario(
         Column("median_ms", "median ms", 1.0, "{:.0f}"),
     ),
     demo_trials=40,
-    plots=("position_error", "rotation_error"),
+    plots=("position_error", "rotation_error", "chi2", "dof"),
 )

@@ -30,6 +30,7 @@ import numpy as np
 from gtsam.symbol_shorthand import B, G, X
 
 from manipgraph import se3
+from manipgraph.estimators.estimate import Report
 from manipgraph.factors.base import Factor, noise_model
 from manipgraph.factors.kinematic import kinematic_base_factor, kinematic_noise
 from manipgraph.factors.motion import grasp_slip, regrasp
@@ -78,8 +79,9 @@ class Tracker(Protocol):
     regrasp).  Events: ``start`` (picked up), ``at_home`` (holder's joint reading at its home pose), ``scan``
     (the sweep, only when asked for), ``grasped`` (a turn or a transfer completed), ``finish`` (end of run).
     ``step_ms`` holds the method's own update times.  For the recording (:mod:`.scene`): ``covariance()``
-    (6×6 body-frame covariance of the cube pose, None where the method has none) and ``used_beams`` (which
-    beams of the last sweep the method kept, None for all or when it did not scan).
+    (6×6 body-frame covariance of the cube pose, None where the method has none), ``report()`` (the estimator's
+    report — χ² per factor family, solver counters, rejections — None where the method has no factors) and
+    ``used_beams`` (which beams of the last sweep the method kept, None for all or when it did not scan).
     """
 
     name: str
@@ -90,6 +92,7 @@ class Tracker(Protocol):
     def W_T_O(self) -> gtsam.Pose3: ...
     def H_T_O(self) -> gtsam.Pose3: ...
     def covariance(self) -> np.ndarray | None: ...
+    def report(self) -> Report | None: ...
     def wants_scan(self, event: int) -> bool: ...
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None: ...
     def at_home(self, event: int, q_holder: np.ndarray) -> None: ...
@@ -134,6 +137,10 @@ class Baseline:
 
     def covariance(self) -> None:
         """Dead reckoning and the reset claim no uncertainty."""
+        return None
+
+    def report(self) -> None:
+        """Nor do they weigh any measurement."""
         return None
 
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
@@ -228,6 +235,10 @@ class GraphTracker:
     def covariance(self) -> np.ndarray | None:
         """iSAM2's marginal covariance of the current cube pose (None before its first update)."""
         return self._est.covariance(self._x) if self._est is not None and self._x in self._est else None
+
+    def report(self) -> Report | None:
+        """iSAM2's report at its current estimate (None before its first update)."""
+        return self._est.report() if self._est is not None else None
 
     def wants_scan(self, event: int) -> bool:
         return True

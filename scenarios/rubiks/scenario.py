@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from manipgraph.io.recording import NULL
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.scenarios.rubiks import fsm, scene, sensing
@@ -67,7 +68,7 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     def graph_batch() -> dict:
         if "graph_online" not in online:
             closed_loop(GraphTracker(config))
-        return batch_record(*online["graph_online"])
+        return batch_record(*online["graph_online"], trial.record)
 
     runs = {name: (lambda cls=cls: closed_loop(cls(config))) for name, cls in _TRACKERS.items()}
     runs["graph_batch"] = graph_batch
@@ -76,7 +77,8 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
 
 
 def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
-    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
+    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, per event the true in-hand
+    and world poses)."""
     config = trial.config
     mount, standoff = config.scan.mount, config.scan.standoff
     world = World(config, trial)
@@ -97,7 +99,7 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
                         tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
             scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
             tracker.scan(k, scan[1])
-        truths[k] = world.H_T_O
+        truths[k] = (world.H_T_O, world.W_T_O())
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
         if trial.record.enabled:
@@ -123,14 +125,17 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
     return record, truths
 
 
-def batch_record(online: GraphTracker, truths: dict, online_record: dict) -> dict:
-    """``graph_batch``: the online run's factors smoothed offline; errors at the same events."""
+def batch_record(online: GraphTracker, truths: dict, online_record: dict, record=NULL) -> dict:
+    """``graph_batch``: the online run's factors smoothed offline; errors at the same events (logged to the
+    trial's recorder ``record`` beside the online estimate)."""
     t0 = time.perf_counter()
     est = smooth(online)
     solve_ms = 1e3 * (time.perf_counter() - t0)
     rmsd = []
     for k, (x, g) in sorted(online.event_keys.items()):
-        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k]))
+        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k][0]))
+    if record.enabled:
+        scene.log_smoothed(record, est, online.event_keys, truths, rmsd)
     return {**online_record, "rmsd_m": rmsd, "step_ms": [round(solve_ms, 4)]}
 
 

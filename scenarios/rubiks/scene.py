@@ -8,7 +8,13 @@ Per method ``M`` (each runs its own closed loop, so each has its own truth):
   gripper's frame and its ToF sweep (true poses), beams coloured by what the method kept;
 * plots ``rmsd_xz/M`` (the trial's per-event error, thesis ch. 3.5.3), ``position_error/M`` (m, world
   frame), ``rotation_error/M`` (rad) and ``nees/M`` (6-DoF, where the method has a covariance);
-* events: every regrasp and turn, the beams the gate rejected, and a failed grasp.
+  ``chi2/M/<family>`` and ``dof/M/<family>`` where the method weighs factors (``graph_online``: iSAM2's
+  graph so far at its current estimate);
+* ``world/graph_online/smoothed`` — the cube at ``graph_batch``'s smoothed pose of the same event (the
+  whole run's factors, solved after it) with its 3σ ellipsoid; plots ``rmsd_xz/graph_batch``,
+  ``position_error/graph_batch`` and, at the last event, ``chi2/graph_batch/<family>``;
+* events: every regrasp and turn, the beams the gate rejected, a failed grasp, iSAM2 rebuilds and
+  relinearisations, factors the tracker rejected.
 """
 
 from __future__ import annotations
@@ -23,8 +29,9 @@ from manipgraph.scenarios.rubiks.methods import Tracker
 from manipgraph.scenarios.rubiks.sensing import Sweep
 from manipgraph.scenarios.rubiks.world import World
 
-PLOTS = ("rmsd_xz", "position_error", "rotation_error", "nees")
-COLORS = {"baseline": (235, 130, 30, 255), "pretouch_reset": (160, 80, 210, 255), "graph_online": (40, 110, 230, 255)}
+PLOTS = ("rmsd_xz", "position_error", "rotation_error", "nees", "chi2", "dof")
+COLORS = {"baseline": (235, 130, 30, 255), "pretouch_reset": (160, 80, 210, 255), "graph_online": (40, 110, 230, 255),
+          "graph_batch": (20, 170, 160, 255)}
 
 
 def log_event(record, tracker: Tracker, world: World, event: int, kind: str, rmsd: float,
@@ -50,6 +57,9 @@ def log_event(record, tracker: Tracker, world: World, event: int, kind: str, rms
     record.scalar(f"rotation_error/{m}", metrics.rotation_error(W_T_O, W_T_O_hat))
     if cov is not None:
         record.scalar(f"nees/{m}", nees(pose_error(W_T_O, W_T_O_hat), cov))
+    report = tracker.report()
+    if report is not None:
+        record.report(m, report)
     record.event(f"{m} event {event}: {'face turn' if kind == 'turn' else f'regrasp ({kind})'}")
 
 
@@ -59,3 +69,17 @@ def log_failure(record, tracker: Tracker, failure: dict) -> None:
     record.event(f"{tracker.name} event {failure['event']}: {failure['kind']} grasp failed, in-hand x, z offset "
                  f"({offset}) mm", level="ERROR")
 
+
+
+def log_smoothed(record, estimate, event_keys: dict[int, tuple[int, int]], truths: dict, rmsd: list[float]) -> None:
+    """``graph_batch``: the smoothed cube pose at every event of ``graph_online``'s run (``event_keys``: event →
+    (X key, G key); ``truths``: event → (true in-hand pose, true world pose)), its errors, and its report at the
+    last event."""
+    for (k, (x, _)), r in zip(sorted(event_keys.items()), rmsd):
+        record.step(k)
+        W_T_O_hat = estimate.pose(x)
+        record.object_pose("graph_online/smoothed", cube_model(), W_T_O_hat, covariance=estimate.covariance(x),
+                           color=COLORS["graph_batch"])
+        record.scalar("rmsd_xz/graph_batch", r)
+        record.scalar("position_error/graph_batch", metrics.position_error(truths[k][1], W_T_O_hat))
+    record.report("graph_batch", estimate.report())

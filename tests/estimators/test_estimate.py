@@ -1,5 +1,7 @@
-"""Estimate accessors: the in-hand pose H(t) = G(t)⁻¹ X(t) with its covariance from the joint marginal."""
+"""Estimate accessors: the in-hand pose H(t) = G(t)⁻¹ X(t) with its covariance from the joint marginal; the
+whitened χ² per factor family."""
 
+import gtsam
 import numpy as np
 import pytest
 from gtsam.symbol_shorthand import G, X
@@ -7,6 +9,8 @@ from gtsam.symbol_shorthand import G, X
 from manipgraph import se3
 from manipgraph.errors import EstimationError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker
+from manipgraph.estimators.estimate import FamilyResidual, residuals
+from manipgraph.factors.base import Factor, custom_factor, noise_model
 from manipgraph.sim.workload import O_T_G, tracking_problem
 
 
@@ -55,3 +59,37 @@ def test_in_hand_refuses_non_pose_keys(problem):
     est = BatchSmoother().solve(problem.graph())
     with pytest.raises(EstimationError, match="x99 is not a variable"):
         est.in_hand(G(0), X(99))
+
+
+def _chi2_graph(t_measured):
+    """Two families on X(0) = (I, [0.01, -0.02, 0.03]): a pose prior (σ 1 cm, 2 cm, 1 cm in translation) at
+    ``t_measured`` under a Huber kernel, and a Python factor of residual [1, 2] with σ [0.5, 2] plus a built-in
+    between factor of the same family ("probe") that holds exactly."""
+    value = gtsam.Values()
+    value.insert(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([0.01, -0.02, 0.03])))
+    value.insert(X(1), gtsam.Pose3(gtsam.Rot3(), np.array([0.01, -0.02, 0.04])))
+    prior = gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(), np.asarray(t_measured)), noise_model(
+        sigmas=[0.1, 0.1, 0.1, 0.01, 0.02, 0.01], robust="huber", robust_k=0.5))
+    probe = custom_factor([X(0)], [6], noise_model(sigmas=[0.5, 2.0]),
+                          lambda v, want_H: (np.array([1.0, 2.0]), [np.zeros((2, 6))] if want_H else None), "probe")
+    between = Factor("probe", gtsam.BetweenFactorPose3(X(0), X(1), gtsam.Pose3(gtsam.Rot3(), np.array([0, 0, 0.01])),
+                                                        noise_model(sigmas=[0.1], dim=6)))
+    return [Factor("kinematic", prior), probe, between], value
+
+
+def test_chi2_per_family_is_the_hand_computed_whitened_square():
+    factors, values = _chi2_graph([0.0, 0.0, 0.0])
+    r = residuals(factors, values)
+    # prior: the translation error over σ, (1, −1, 3), unweighted by the Huber kernel (its Gaussian part)
+    assert r["kinematic"] == FamilyResidual(factors=1, dof=6, chi2=pytest.approx(1.0 + 1.0 + 9.0, rel=1e-9))
+    # probe: (1/0.5)² + (2/2)² = 5 from the Python factor; the between factor holds exactly
+    assert r["probe"].factors == 2 and r["probe"].dof == 8
+    assert r["probe"].chi2 == pytest.approx(5.0, abs=1e-9)
+
+
+def test_a_corrupted_measurement_raises_its_own_familys_chi2_only():
+    factors, values = _chi2_graph([0.0, 0.0, 0.0])
+    bad, _ = _chi2_graph([0.0, 0.0, 0.08])  # the prior's z read 8 cm off: (0.03 − 0.08) / 0.01 = −5
+    clean, corrupted = residuals(factors, values), residuals(bad, values)
+    assert corrupted["kinematic"].chi2 == pytest.approx(1.0 + 1.0 + 25.0, rel=1e-9)
+    assert corrupted["probe"] == clean["probe"]
