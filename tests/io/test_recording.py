@@ -7,13 +7,17 @@ import inspect
 import gtsam
 import numpy as np
 import pytest
+from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph import se3
 from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.estimators import IncrementalTracker, Step
+from manipgraph.factors import VISION_POSE, tactile_contact, vision_pose
 from manipgraph.io import recording
 from manipgraph.io.recording import BEAM_COLORS, NullRecording, Recording, position_ellipsoid, serve
 from manipgraph.objects.primitives import Box
-from manipgraph.records import ProximityBeams
+from manipgraph.records import ContactPoints, PoseDetection, ProximityBeams
+from manipgraph.sim.workload import SIGMA_VISION, W_T_C_TRUE, tracking_problem
 from tests.rrd import read_rrd
 
 
@@ -84,6 +88,63 @@ def test_flush_in_the_middle_keeps_every_row(tmp_path, monkeypatch):
     rows = read_rrd(tmp_path / "r.rrd")["/plots/x"]
     assert sorted(rows["step"]) == list(range(10))
     assert sorted(v[0] for v in rows["Scalars:scalars"]) == [float(k) for k in range(10)]
+
+
+def _tracked(path, corrupt_step=None):
+    """iSAM2 over a 6-step tracking problem with each step's report recorded, then a step whose new pose a lone
+    flat patch leaves unobserved (iSAM2 raises, the tracker rebuilds).  With ``corrupt_step`` that step's
+    camera detection reads the object 5 cm off (6σ of the vision factor).  Returns the in-process reports."""
+    pb = tracking_problem(6, 2, contacts_per_finger=3, tof_beams=0)
+    tracker, reports = IncrementalTracker(), []
+    W_T_G = pb.truth.atPose3(G(3))
+    p_S = np.array([[0.01, 0.01, 0.0], [-0.01, 0.012, 0.0], [0.0, -0.015, 0.0]])
+    lone = Step([tactile_contact(G(3), X(50), ContactPoints(p_S, 5e-4), pb.model, mount=gtsam.Pose3())],
+                {X(50): W_T_G.compose(gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, -pb.model.extent[2] / 2])))})
+    with Recording(path) as rec:
+        for t, step in enumerate([*pb.steps, lone]):
+            if t == corrupt_step:
+                C_T_O = W_T_C_TRUE.between(pb.truth.atPose3(X(t))).compose(gtsam.Pose3(gtsam.Rot3(), [0.05, 0, 0]))
+                bad = vision_pose(C(0), X(t), PoseDetection(C_T_O, np.diag(SIGMA_VISION ** 2)))
+                step = Step([bad if f.family == VISION_POSE else f for f in step.factors], step.values, step.stamp)
+            rec.step(t)
+            reports.append(tracker.update(step).report())
+            rec.report("isam2", reports[-1])
+    return reports
+
+
+def test_a_report_becomes_chi2_and_dof_per_family_and_solver_events(tmp_path):
+    reports = _tracked(tmp_path / "clean.rrd")
+    data = read_rrd(tmp_path / "clean.rrd")
+    for family in ("calibration", "kinematic", "regrasp", "tactile_contact", "vision_pose"):
+        rows = data[f"/plots/chi2/isam2/{family}"]
+        steps = [t for t, r in enumerate(reports) if family in r.residuals]
+        assert rows["step"] == steps
+        assert [v[0] for v in rows["Scalars:scalars"]] == [reports[t].residuals[family].chi2 for t in steps]
+        assert [v[0] for v in data[f"/plots/dof/isam2/{family}"]["Scalars:scalars"]] == \
+            [reports[t].residuals[family].dof for t in steps]
+    assert reports[-1].solver["rebuilds"] == 1
+    events = dict(zip((e[0] for e in data["/events"]["TextLog:text"]), data["/events"]["step"]))
+    assert events["isam2: iSAM2 rebuilt from the kept factors after a failed update (1 so far)"] == 6
+    assert "/plots/chi2/isam2/weak_prior" in data  # the prior the rebuild gave the unobserved directions
+    relinearised = [text for text in events if text.startswith("isam2: iSAM2 relinearised")]
+    assert len(relinearised) >= 1
+
+
+def test_a_corrupted_measurement_raises_its_familys_logged_chi2(tmp_path):
+    _tracked(tmp_path / "clean.rrd")
+    _tracked(tmp_path / "bad.rrd", corrupt_step=3)
+    clean, bad = read_rrd(tmp_path / "clean.rrd"), read_rrd(tmp_path / "bad.rrd")
+
+    def at(data, family, step):
+        rows = data[f"/plots/chi2/isam2/{family}"]
+        return rows["Scalars:scalars"][rows["step"].index(step)][0]
+
+    # at the end of the sequence (step 5: iSAM2 takes one Gauss–Newton step per update, so at step 3 itself the
+    # contacts, linearised where the step began, still disagree with the pulled estimate too)
+    rise = {f: at(bad, f, 5) - at(clean, f, 5) for f in ("kinematic", "regrasp", "tactile_contact", "vision_pose")}
+    assert rise["vision_pose"] > 15.0  # (5 cm / 8 mm)² ≈ 39, less what the estimate gives way to it
+    assert rise["vision_pose"] > 5 * max(abs(v) for f, v in rise.items() if f != "vision_pose")
+    assert at(bad, "vision_pose", 3) > at(clean, "vision_pose", 3) + 10.0
 
 
 @pytest.mark.parametrize(("call", "error", "match"), [

@@ -70,6 +70,24 @@ def test_steps_and_logged_estimate_errors_equal_the_trials_values(recorded):
         result["methods"][m]["events"]
 
 
+def test_chi2_per_family_and_the_smoothed_poses_are_logged(recorded):
+    _, result, data = recorded
+    events = result["methods"]["graph_online"]["events"]
+    for m in ("graph_online", "graph_batch"):
+        for family in ("kinematic", "grasp_slip", "proximity_range"):
+            assert {f"/plots/chi2/{m}/{family}", f"/plots/dof/{m}/{family}"} <= set(data)
+    # online: one χ² per event (iSAM2 updates with the sweep before it); the dof grow as the graph does
+    dof = [v[0] for v in data["/plots/dof/graph_online/kinematic"]["Scalars:scalars"]]
+    assert len(dof) == events and dof == sorted(dof) and dof[-1] > dof[0]
+    # graph_batch: the smoothed cube at every event beside the online one, its per-event error the trial's
+    assert data["/world/graph_online/smoothed"]["step"] == list(range(1, events + 1))
+    assert "/world/graph_online/smoothed/sigma3" in data
+    logged = [v[0] for v in data["/plots/rmsd_xz/graph_batch"]["Scalars:scalars"]]
+    assert logged == result["methods"]["graph_batch"]["rmsd_m"]
+    assert data["/plots/chi2/graph_batch/kinematic"]["step"] == [events]
+    assert not any(m in ("baseline", "pretouch_reset") for m in {k.split("/")[3] for k in data if "/chi2/" in k})
+
+
 def test_a_sweep_records_the_trials_asked_for_beside_trials_jsonl(tmp_path):
     out = tmp_path / "o"
     run_sweep("rubiks", trials=2, out=out, workers=1, record={1}, progress=False,
