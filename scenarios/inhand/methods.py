@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from functools import lru_cache
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
@@ -29,6 +30,7 @@ from gtsam.symbol_shorthand import C, G, X
 from manipgraph import objects
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.estimate import Report
 from manipgraph.factors import silhouette, tactile_patch
 from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.frontends.tactile import depth_image_to_patch
@@ -99,8 +101,18 @@ def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
     return best.M_T_O
 
 
-def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.ndarray, int]:
-    """``(G_T_O, covariance (6×6, body), index of the winning start)``."""
+class Solution(NamedTuple):
+    """The graph method's answer: the in-hand pose, its 6×6 body-frame covariance, the index of the winning start
+    (−1: every start failed) and the winning solve's report (None then)."""
+
+    G_T_O: gtsam.Pose3
+    covariance: np.ndarray
+    start: int
+    report: Report | None
+
+
+def graph(config: InHandConfig, ho: world.Handover) -> Solution:
+    """The best of the graph solves from the matcher's top-k (:func:`best_start`)."""
     hyps = matcher(config).match(observation(config, ho), k=config.graph.hypotheses)
     model = objects.get(world.FAMILIES[config.series][0])
     return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
@@ -110,8 +122,9 @@ def graph(config: InHandConfig, ho: world.Handover) -> tuple[gtsam.Pose3, np.nda
 
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
                starts: list[gtsam.Pose3], covariances: list[np.ndarray] | None = None,
-               fallback: np.ndarray | None = None) -> tuple[gtsam.Pose3, np.ndarray, int]:
-    """One graph solved from each start; the solution with the smallest whitened error, its covariance, its index.
+               fallback: np.ndarray | None = None) -> Solution:
+    """One graph solved from each start; the solution with the smallest whitened error (its covariance, index
+    and report).
 
     With ``covariances``, each start is also a front-end pose prior on ``X(0)``
     with that covariance (the template grid cell's): the silhouettes alone do
@@ -132,14 +145,14 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
             err = g.factor_graph().error(est.values())
             if best is None or err < best[0]:
-                best = (err, est.pose(X(0)), est.covariance(X(0)), i)
+                best = (err, Solution(est.pose(X(0)), est.covariance(X(0)), i, est.report()))
         except (FactorError, EstimationError):
             continue
     if best is None:
         if fallback is None:
             raise EstimationError(f"inhand graph: the solve failed from all {len(starts)} starts")
-        return starts[0], fallback, -1
-    return best[1:]
+        return Solution(starts[0], fallback, -1, None)
+    return best[1]
 
 
 def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,

@@ -6,16 +6,26 @@ reduction; a case succeeds when Δp < 15 mm and Δω < 15° (the thesis: 32 of 4
 The symmetry-reduced figure compares with the nearest of the object's
 symmetric equivalents (:func:`manipgraph.metrics.symmetric_equivalent`).
 ``graph`` also reports the NEES of its error against its marginal covariance.
+
+A recorded trial (:mod:`manipgraph.io.recording`, one step, world frame = the gripper's G) shows the object
+at its true in-hand pose (grey), the palm cameras with their masks, the GelSight pads' frames with their
+contact patches, the template match and the graph's estimate (with its 3σ ellipsoid), each method's
+errors (``position_error/<method>``, ``rotation_error/<method>``, ``nees/graph``) and the graph's χ² per
+factor family; a dropped mask and a pad without contact are events.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
-from manipgraph import objects
+from manipgraph import objects, se3
+from manipgraph.errors import MeasurementError
 from manipgraph.estimators.consistency import nees, pose_error
+from manipgraph.frontends.tactile import depth_image_to_patch
+from manipgraph.io.recording import GREY
 from manipgraph.metrics import position_error, rotation_error, symmetric_equivalent
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.inhand import methods, world
@@ -27,15 +37,19 @@ SUCCESS_POSITION = mm(15.0)
 SUCCESS_ROTATION = deg(15.0)
 THESIS_SUCCESS = 32 / 45  # Fig. 9a
 THESIS_SECONDS = 167.0  # per case, §VII
+_COLORS = {"template": (235, 130, 30, 255), "graph": (40, 110, 230, 255)}  # in the recording
 
 
 def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
-    """One in-hand trial; ``record``: the trial's 3-D recorder, None for none (nothing is logged to it yet)."""
+    """One in-hand trial; ``record``: the trial's 3-D recorder (the module docstring says what it shows), None for
+    none."""
     trial = harness.Trial(config, seed, record)
     ho = world.observe(trial)
     model = objects.get(world.FAMILIES[config.series][0])
+    if trial.record.enabled:
+        log_handover(trial.record, config, ho, model)
 
-    def scored(G_T_O, cov=None, start=None) -> dict:
+    def scored(name: str, G_T_O, cov=None, start=None, report=None) -> dict:
         sym = symmetric_equivalent(ho.G_T_O, G_T_O, model.symmetry)
         row = {"position_error_m": position_error(ho.G_T_O, G_T_O),
                "rotation_error_rad": rotation_error(ho.G_T_O, G_T_O),
@@ -44,14 +58,50 @@ def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
         if cov is not None:
             row["nees"] = nees(pose_error(sym, G_T_O), cov)  # against the equivalent the estimate converged to
             row["start"] = int(start)
+        if trial.record.enabled:
+            log_estimate(trial.record, model, name, G_T_O, cov, report, row)
         return row
 
-    runs = {"template": lambda: scored(methods.template(config, ho)),
-            "graph": lambda: scored(*methods.graph(config, ho))}
+    runs = {"template": lambda: scored("template", methods.template(config, ho)),
+            "graph": lambda: scored("graph", *methods.graph(config, ho))}
     return {"params": [float(v) for v in ho.params], "category": ho.category,
             "dropped": sorted(k for k, v in ho.dropped.items() if v),
             "bank_build_s": round(methods.bank_and_build_time(config)[1], 3),
             "methods": harness.run_methods(config.methods, runs)}
+
+
+def log_handover(record, config: InHandConfig, ho: world.Handover, model) -> None:
+    """The handover: the true in-hand pose, the palm cameras and their masks, the pads and their patches."""
+    record.step(0)
+    record.object_pose("true/object", model, ho.G_T_O, color=GREY)
+    record.frame("gripper", gtsam.Pose3())
+    rig = world.config_rig(config)
+    for cam in rig.cameras:
+        view, mask = cam.scaled(config.camera.observed_factor), ho.masks[cam.name]
+        record.camera(cam.name, view.G_T_C, view.K, view.shape, mask=None if mask is None else mask.mask)
+        if ho.dropped[cam.name] or mask is None:
+            record.event(f"{cam.name}: {'part of the mask lost' if mask is not None else 'no mask'}", level="WARN")
+    for pad in rig.pads:
+        G_T_S = pad.G_T_S(ho.gap)
+        record.frame(pad.name, G_T_S, axis_length=0.01)
+        try:
+            patch = depth_image_to_patch(ho.depth[pad.name], config.graph.patch_sigma, stride=config.graph.patch_stride)
+        except MeasurementError:
+            record.event(f"{pad.name}: no contact", level="WARN")
+            continue
+        record.points(f"{pad.name}_patch", se3.transform_points(G_T_S, patch.p_S), radius=0.0003)
+
+
+def log_estimate(record, model, method: str, G_T_O, cov, report, row: dict) -> None:
+    """``method``'s in-hand pose (the template match or the graph's, with its ellipsoid), errors and χ²."""
+    record.step(0)
+    record.object_pose(f"{method}/object", model, G_T_O, covariance=cov, color=_COLORS[method])
+    record.scalar(f"position_error/{method}", row["position_error_m"])
+    record.scalar(f"rotation_error/{method}", row["rotation_error_rad"])
+    if "nees" in row:
+        record.scalar(f"nees/{method}", row["nees"])
+    if report is not None:
+        record.report(method, report)
 
 
 def _success(p: np.ndarray, w: np.ndarray) -> float:
@@ -114,4 +164,5 @@ SCENARIO = Scenario(
         Column("median_ms", "median ms", 1.0, "{:.0f}"),
     ),
     demo_trials=6,
+    plots=("position_error", "rotation_error", "nees", "chi2", "dof"),
 )

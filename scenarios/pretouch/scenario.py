@@ -18,6 +18,15 @@ model surface placed at its Kinect pose, the thesis's Kinect Fusion model);
 the ICP fitness (mean squared distance, Table 4.1's score) and whether the
 correct region was matched: the scan points land within ``line.match_tolerance``
 (mean distance) of where the true alignment puts them.
+
+A recorded trial (:mod:`manipgraph.io.recording`, ``regions``) has one step per scan (step 0: the Kinect
+alone); per object ``OBJ`` (each in its own world, all on the table's origin): the object at its true pose
+(grey) and at the Kinect's, the true and the believed camera, the Kinect cloud as the believed camera places
+it; per proposal method ``P`` and scan: the ToF beams coloured by what the graph made of them
+(:data:`manipgraph.io.recording.BEAM_COLORS`: a return as a range row, a beam without one as free space,
+or left out; the beams that reached the table apart, ``tof_table``), the fused graph's object pose with
+its 3σ ellipsoid and its corrected camera, the errors ``error/OBJ/P/<icp|graph|fused>`` and the fused
+graph's χ² per factor family (``chi2/OBJ/P/<family>``); a scan that missed the object is an event.
 """
 
 from __future__ import annotations
@@ -26,16 +35,21 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import C, X
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
+from manipgraph.io.recording import GREY
 from manipgraph.objects.household import CHAPTER_4, TABLE_5_1
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.pretouch import methods, proposals, world
 from manipgraph.scenarios.pretouch.config import ESTIMATORS, PROPOSALS, PretouchConfig
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.sim.scans import Rectangle
+
+_KINECT = (160, 80, 210, 255)  # the Kinect-only object pose in the recording
 
 
 def objects_of(config: PretouchConfig) -> tuple[str, ...]:
@@ -46,13 +60,16 @@ def objects_of(config: PretouchConfig) -> tuple[str, ...]:
 
 def run_trial(config: PretouchConfig, seed: int, record=None) -> dict:
     """Every object of the protocol in its own world, every configured method on all of them; JSON-safe.
-    ``record``: the trial's 3-D recorder, None for none (this scenario logs nothing to it yet).
+    ``record``: the trial's 3-D recorder (the module docstring says what it shows), None for none.
 
     ``methods`` holds per proposal method (``line`` for chapter 4) the per-object records; ``objects`` the
     uncorrected (Kinect-only) error per object and, for the first object, its height image (mm) for the figure.
     """
     trial = harness.Trial(config, seed, record)
     worlds = [world.build(config, name, trial.rng("world", i)) for i, name in enumerate(objects_of(config))]
+    if trial.record.enabled:
+        for w in worlds:
+            log_world(trial.record, w)
     if config.protocol == "regions":
         runs = {p: (lambda p=p: {"objects": {w.name: regions_object(config, trial, w, i, p)
                                              for i, w in enumerate(worlds)}}) for p in PROPOSALS}
@@ -106,6 +123,10 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
                 if key in config.estimators:
                     row[key].append(w.alignment_error(w.W_T_C_nominal))
             row["fused"].append(w.alignment_error(last))
+            if trial.record.enabled:
+                trial.record.step(k + 1)
+                trial.record.event(f"{w.name}, {proposal}: scan {k + 1} missed the object", level="WARN")
+                log_errors(trial.record, f"{w.name}/{proposal}", row)
             continue
         if "icp" in config.estimators:
             t0 = time.perf_counter()
@@ -117,9 +138,47 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
             est = methods.ScanGraph(config, w).single(scan)
             row["graph_ms"].append(_ms(t0))
             row["graph"].append(w.alignment_error(est))
-            last = fused.add(scan).pose(methods.C(0))
+            estimate = fused.add(scan)
+            last = estimate.pose(C(0))
             row["fused"].append(w.alignment_error(last))
+            if trial.record.enabled:
+                log_scan(trial.record, config, w, proposal, k + 1, scan, estimate, row)
     return row
+
+
+def log_world(record, w: world.ObjectWorld) -> None:
+    """Step 0 of object ``w``: its true and Kinect poses, the true and believed camera, the Kinect cloud."""
+    record.step(0)
+    m = world.model(w.name)
+    record.object_pose(f"{w.name}/truth", m, w.W_T_O, color=GREY)
+    record.object_pose(f"{w.name}/kinect", m, w.W_T_O_kinect, color=_KINECT)
+    record.frame(f"{w.name}/camera_true", w.W_T_C, axis_length=0.1)
+    record.frame(f"{w.name}/camera_believed", w.W_T_C_nominal, axis_length=0.1)
+    record.points(f"{w.name}/kinect_cloud", w.K_W[::4], radius=0.001)
+
+
+def log_scan(record, config: PretouchConfig, w: world.ObjectWorld, proposal: str, k: int, scan, estimate,
+             row: dict) -> None:
+    """Scan ``k`` of ``proposal`` on object ``w``: its beams as the graph used them, the fused estimate (object
+    pose with its ellipsoid, the corrected camera), the errors so far and the fused graph's report."""
+    name = f"{w.name}/{proposal}"
+    free = config.graph.free_samples > 0  # no-return beams enter as free space only with free-space samples
+    record.step(k)
+    record.proximity(f"{name}/tof", gtsam.Pose3(), scan.beams, used=scan.beams.returned | free)
+    if scan.table is not None:
+        record.proximity(f"{name}/tof_table", gtsam.Pose3(), scan.table, used=np.full(len(scan.table.range), free))
+    record.object_pose(f"{name}/fused", world.model(w.name), estimate.pose(X(0)),
+                       covariance=estimate.covariance(X(0)))
+    record.frame(f"{name}/camera", estimate.pose(C(0)), axis_length=0.1)
+    log_errors(record, name, row)
+    record.report(name, estimate.report())
+
+
+def log_errors(record, name: str, row: dict) -> None:
+    """The latest error of each estimator of a regions row (``error/<object>/<proposal>/<estimator>``)."""
+    for key in ("icp", "graph", "fused"):
+        if row[key]:
+            record.scalar(f"error/{name}/{key}", row[key][-1])
 
 
 def line_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWorld, index: int) -> dict:
@@ -286,4 +345,5 @@ SCENARIO = Scenario(
         Column("scans_to_5mm", "scans to 0.5 cm", 1.0, "{:.0f}"),
     ),
     demo_trials=1,
+    plots=("error", "chi2", "dof"),
 )

@@ -32,6 +32,7 @@ from gtsam.symbol_shorthand import C, G, X
 from manipgraph import se3
 from manipgraph.errors import EstimationError
 from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.estimate import Report
 from manipgraph.factors.base import noise_model
 from manipgraph.factors.silhouette import silhouette as silhouette_factor
 from manipgraph.factors.support import supporting_surface
@@ -53,6 +54,7 @@ class Outcome:
     ran: bool = True
     error: float = float("nan")  # the graph's whitened error at the solution (multistart picks by it)
     covariance: np.ndarray | None = None  # the graph's 6×6 marginal of X (body frame, [ω; v])
+    report: Report | None = None  # the graph's report (χ² per factor family) at the solution
 
 
 # ----------------------------------------------------------------------------------------- ICP baseline
@@ -229,7 +231,9 @@ def graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silhou
             build_graph(config, scene, start, silhouette=silhouette, cue=cue, views=views))
     except EstimationError:
         return Outcome(start, ran=False)
-    return Outcome(est.pose(X(0)), error=float(est.report().solver["final_error"]), covariance=est.covariance(X(0)))
+    report = est.report()
+    return Outcome(est.pose(X(0)), error=float(report.solver["final_error"]), covariance=est.covariance(X(0)),
+                   report=report)
 
 
 def alternatives(scene: Scene, start: gtsam.Pose3, n: int) -> list[gtsam.Pose3]:

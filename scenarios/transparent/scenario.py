@@ -6,6 +6,12 @@ the scene of :func:`.world.build`, then every configured method from each of the
 percentages.  The metric is ADD-S (:func:`manipgraph.metrics.add_s`, SilRef eq. 5) over 1,000 model surface
 samples; a run whose method could not run (a YOLO miss) keeps its start and is scored there, as SilRef
 scores its undetected images.
+
+A recorded trial (:mod:`manipgraph.io.recording`) has one step per start: the object at its true pose (grey),
+every camera with the detector's mask, the contacts where the reported hand puts them (tbot); per start
+the start itself and each method's refined pose (the graph methods' with their 3σ ellipsoid), the ADD-S of
+each (``adds/<method>``, ``adds/start``), the graph methods' χ² per factor family, and an event where a
+method kept its start.
 """
 
 from __future__ import annotations
@@ -14,9 +20,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
 from manipgraph import metrics, se3
+from manipgraph.io.recording import GREY
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.scenarios.transparent import methods, world
@@ -28,6 +36,7 @@ _ORDER = METHODS + ABLATIONS
 _COLORS = {"icp": "tab:red", "silref": "tab:blue", "graph": "tab:green", "graph_multistart": "tab:olive",
            "silref_silhouette": "tab:cyan", "silref_cue": "tab:purple", "graph_silhouette": "tab:gray",
            "graph_cue": "tab:brown", "graph_one_view": "tab:pink", "start": "k"}
+_START = (250, 170, 0, 255)  # the noisy start in the recording
 
 
 def _estimators(config: TransparentConfig, scene: world.Scene):
@@ -47,7 +56,7 @@ def _estimators(config: TransparentConfig, scene: world.Scene):
 
 def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
     """One image; every configured method from the nine starts; JSON-safe.  ``record``: the trial's 3-D
-    recorder, None for none (this scenario logs nothing to it yet)."""
+    recorder (the module docstring says what it shows), None for none."""
     trial = harness.Trial(config, seed, record)
     scene = world.build(config, trial.rng)
     points = scene.model.surface_samples(METRIC_POINTS, seed=3)[0]
@@ -55,10 +64,13 @@ def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
     def adds(T) -> float:
         return metrics.add_s(points, scene.W_T_O, T)
 
-    def runs(estimate):
+    if trial.record.enabled:
+        log_scene(trial.record, scene, [adds(s) for s in scene.starts])
+
+    def runs(name, estimate):
         def method() -> dict:
             out = {"adds_m": [], "ran": [], "run_ms": [], "nees_t": []}
-            for start in scene.starts:
+            for i, start in enumerate(scene.starts):
                 t0 = time.perf_counter()
                 outcome = estimate(start)
                 out["run_ms"].append(round(1e3 * (time.perf_counter() - t0), 3))
@@ -66,10 +78,12 @@ def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
                 out["ran"].append(outcome.ran)
                 out["nees_t"].append(None if outcome.covariance is None else
                                      position_nees(outcome.W_T_O, outcome.covariance, scene.W_T_O))
+                if trial.record.enabled:
+                    log_run(trial.record, scene.model, name, i, outcome, out["adds_m"][-1])
             return out
         return method
 
-    table = {name: runs(f) for name, f in _estimators(config, scene).items()}
+    table = {name: runs(name, f) for name, f in _estimators(config, scene).items()}
     params = {"object": scene.object_name, "detected": scene.detection is not None,
               "visible_px": int(scene.view.visible.mask.sum()), "occluded_px": int(scene.view.occluded.sum()),
               "rays": 0 if scene.rays is None else len(scene.rays.d_C),
@@ -78,6 +92,48 @@ def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
               "start_translation_frac": [f for _, f in scene.start_labels],
               "start_adds_m": [adds(s) for s in scene.starts]}
     return {"params": params, "methods": harness.run_methods(config.methods, table)}
+
+
+def log_scene(record, scene: world.Scene, start_adds: list[float]) -> None:
+    """The scene at step 0 (truth, cameras with their masks, the contacts or the table) and each start at its
+    step."""
+    record.step(0)
+    record.object_pose("true/object", scene.model, scene.W_T_O, color=GREY)
+    for k, view in enumerate(scene.views):
+        image = view.view.visible
+        record.camera(f"camera_{k}", view.W_T_C, image.K, image.mask.shape,
+                      mask=None if view.detection is None else view.detection.mask)
+        if view.detection is None:
+            record.event(f"camera {k}: the detector missed the object", level="WARN")
+    if scene.contacts is not None:
+        record.frame("hand_reported", scene.W_T_G_reported)
+        record.points("contacts", se3.transform_points(scene.W_T_G_reported, scene.contacts.p_S), radius=0.002)
+    else:
+        record.frame("table", gtsam.Pose3(), axis_length=0.1)
+    for i, (start, (rotation, fraction), e) in enumerate(zip(scene.starts, scene.start_labels, start_adds)):
+        record.step(i)
+        record.object_pose("start/object", scene.model, start, color=_START)
+        record.scalar("adds/start", e)
+        record.event(f"start {i}: {np.degrees(rotation):.0f}° and {fraction:.2f} × the object's size off")
+
+
+def log_run(record, model, method: str, i: int, outcome: methods.Outcome, adds: float) -> None:
+    """``method``'s refinement from start ``i``: its pose (and ellipsoid), ADD-S and χ² per factor family."""
+    record.step(i)
+    record.object_pose(f"{method}/object", model, outcome.W_T_O, covariance=outcome.covariance,
+                       color=to_rgba(_COLORS.get(method, "tab:gray")))
+    record.scalar(f"adds/{method}", adds)
+    if outcome.report is not None:
+        record.report(method, outcome.report)
+    if not outcome.ran:
+        record.event(f"{method}, start {i}: could not run, kept the start", level="WARN")
+
+
+def to_rgba(name: str) -> tuple[int, int, int, int]:
+    """A matplotlib colour name as 8-bit RGBA (the recording and the figures colour a method alike)."""
+    from matplotlib.colors import to_rgba as rgba
+
+    return tuple(int(round(255 * c)) for c in rgba(name))
 
 
 def adds_values(results: Sequence[dict], method: str) -> np.ndarray:
@@ -153,4 +209,5 @@ SCENARIO = Scenario(
         Column("runs", "runs", 1.0, "{:.0f}"),
     ),
     demo_trials=2,
+    plots=("adds", "chi2", "dof"),
 )

@@ -29,7 +29,7 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     rough = TUBE.pose(params + [np.radians(4.0), 0.003, 0.001, 0.0], rig)
     sym = model.symmetry  # the turn about the tube's own axis is unobservable; the flip is not
     assert rotation_error(ho.G_T_O, flipped, sym) > np.radians(170.0)
-    G_T_O, cov, winner = methods.best_start(config, ho, model, rig, [flipped, rough])
+    G_T_O, cov, winner, _ = methods.best_start(config, ho, model, rig, [flipped, rough])
     assert winner == 1
     assert position_error(ho.G_T_O, G_T_O) < 0.003
     assert rotation_error(ho.G_T_O, G_T_O, sym) < np.radians(3.0)
