@@ -164,11 +164,25 @@ def marginals_joint(marginals: gtsam.Marginals, keys: list[int]) -> np.ndarray:
 
 
 def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidual]:
-    """Whitened χ² per family of the family-tagged ``factors`` at ``values``."""
-    acc: dict[str, list] = {}
+    """Whitened χ² per family of the family-tagged ``factors`` at ``values``: each factor's
+    :func:`~manipgraph.graph.whitened_chi2` summed, with the family's residual dimension.
+
+    The factors of a family without a robust kernel are summed by GTSAM in one call (twice the error of a
+    graph of them: for a Gaussian noise model ``error = ½‖whitened error‖²``), so that an online tracker's
+    χ² per step costs little more than its Python factors' own evaluations; a robust factor is whitened
+    by the Gaussian part of its model, one at a time."""
+    groups: dict[str, list[gtsam.NonlinearFactor]] = {}
     for f in factors:
-        a = acc.setdefault(f.family, [0, 0, 0.0])
-        a[0] += 1
-        a[1] += f.factor.dim()
-        a[2] += whitened_chi2(f.factor, values)
-    return {fam: FamilyResidual(*a) for fam, a in acc.items()}
+        groups.setdefault(f.family, []).append(f.factor)
+    out = {}
+    for family, members in groups.items():
+        gaussian = gtsam.NonlinearFactorGraph()
+        chi2 = 0.0
+        for factor in members:
+            if isinstance(getattr(factor, "noiseModel", lambda: None)(), gtsam.noiseModel.Robust):
+                chi2 += whitened_chi2(factor, values)
+            else:
+                gaussian.add(factor)
+        chi2 += 2.0 * float(gaussian.error(values))
+        out[family] = FamilyResidual(len(members), sum(factor.dim() for factor in members), chi2)
+    return out

@@ -53,14 +53,19 @@ class World:
         self.holder: Arm = "left"
         self.H_T_O = gtsam.Pose3()
         self._home: dict[Arm, gtsam.Pose3] = {}
+        self._last_fk: tuple = (None, None)  # (arm, joint bytes) → W_T_G of the last W_T_G call
 
     # ---------------------------------------------------------------- kinematics
     def arm(self, name: Arm):
         return cell_arm(name)
 
     def W_T_G(self, arm: Arm, q: np.ndarray) -> gtsam.Pose3:
-        """True gripper pose of ``arm`` at joint values ``q`` (true base)."""
-        return self.W_T_B[arm].compose(self.arm(arm).arm.fk(q))
+        """True gripper pose of ``arm`` at joint values ``q`` (true base).  The last one is kept: a sweep and the
+        recording of its grasp event ask for the same pose, and forward kinematics costs a millisecond."""
+        key = (arm, np.asarray(q, dtype=float).tobytes())
+        if self._last_fk[0] != key:
+            self._last_fk = (key, self.W_T_B[arm].compose(self.arm(arm).arm.fk(q)))
+        return self._last_fk[1]
 
     def W_T_G_home(self, arm: Arm) -> gtsam.Pose3:
         """True pose of ``arm``'s gripper at its holding home (fixed for the trial: computed once per arm)."""
