@@ -19,13 +19,14 @@ the ICP fitness (mean squared distance, Table 4.1's score) and whether the
 correct region was matched: the scan points land within ``line.match_tolerance``
 (mean distance) of where the true alignment puts them.
 
-A recorded trial (:mod:`manipgraph.io.recording`, ``regions``) has one step per scan (step 0: the Kinect
-alone); per object ``OBJ`` (each in its own world, all on the table's origin): the object at its true pose
-(grey) and at the Kinect's, the true and the believed camera, the Kinect cloud as the believed camera places
-it; per proposal method ``P`` and scan: the ToF beams coloured by what the graph made of them
-(:data:`manipgraph.io.recording.BEAM_COLORS`: a return as a range row, a beam without one as free space,
-or left out; the beams that reached the table apart, ``tof_table``), the fused graph's object pose with
-its 3σ ellipsoid and its corrected camera, the errors ``error/OBJ/P/<icp|graph|fused>`` and the fused
+A recorded trial (:mod:`manipgraph.io.recording`) has one step per scan (step 0: the Kinect alone;
+``line``: its one scan, under the proposal name ``line``); per object ``OBJ`` (each in its own world, all
+on the table's origin): the object at its true pose (grey) and at the Kinect's, the true and the believed
+camera, the Kinect cloud as the believed camera places it; per proposal method ``P`` and scan: the ToF
+beams coloured by what the graph made of them (:data:`manipgraph.io.recording.BEAM_COLORS`: a return as a
+range row, a beam without one as free space, or left out; the beams that reached the table apart,
+``tof_table``), the graph's object pose (``OBJ/P/graph``: for regions the fusion of every scan so far)
+with its 3σ ellipsoid and its corrected camera, the errors ``error/OBJ/P/<icp|graph|fused>`` and that
 graph's χ² per factor family (``chi2/OBJ/P/<family>``); a scan that missed the object is an event.
 """
 
@@ -126,7 +127,7 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
             if trial.record.enabled:
                 trial.record.step(k + 1)
                 trial.record.event(f"{w.name}, {proposal}: scan {k + 1} missed the object", level="WARN")
-                log_errors(trial.record, f"{w.name}/{proposal}", row)
+                log_errors(trial.record, f"{w.name}/{proposal}", latest(row))
             continue
         if "icp" in config.estimators:
             t0 = time.perf_counter()
@@ -142,7 +143,7 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
             last = estimate.pose(C(0))
             row["fused"].append(w.alignment_error(last))
             if trial.record.enabled:
-                log_scan(trial.record, config, w, proposal, k + 1, scan, estimate, row)
+                log_scan(trial.record, config, w, proposal, k + 1, scan, estimate, latest(row))
     return row
 
 
@@ -158,27 +159,32 @@ def log_world(record, w: world.ObjectWorld) -> None:
 
 
 def log_scan(record, config: PretouchConfig, w: world.ObjectWorld, proposal: str, k: int, scan, estimate,
-             row: dict) -> None:
-    """Scan ``k`` of ``proposal`` on object ``w``: its beams as the graph used them, the fused estimate (object
-    pose with its ellipsoid, the corrected camera), the errors so far and the fused graph's report."""
+             errors: dict[str, float]) -> None:
+    """Scan ``k`` of ``proposal`` (``line``: chapter 4's scan) on object ``w``: its beams as the graph used them,
+    the graph's estimate (object pose with its ellipsoid, the corrected camera; for regions the fusion of
+    every scan so far), the estimators' ``errors`` and the graph's report."""
     name = f"{w.name}/{proposal}"
     free = config.graph.free_samples > 0  # no-return beams enter as free space only with free-space samples
     record.step(k)
     record.proximity(f"{name}/tof", gtsam.Pose3(), scan.beams, used=scan.beams.returned | free)
     if scan.table is not None:
         record.proximity(f"{name}/tof_table", gtsam.Pose3(), scan.table, used=np.full(len(scan.table.range), free))
-    record.object_pose(f"{name}/fused", world.model(w.name), estimate.pose(X(0)),
+    record.object_pose(f"{name}/graph", world.model(w.name), estimate.pose(X(0)),
                        covariance=estimate.covariance(X(0)))
     record.frame(f"{name}/camera", estimate.pose(C(0)), axis_length=0.1)
-    log_errors(record, name, row)
+    log_errors(record, name, errors)
     record.report(name, estimate.report())
 
 
-def log_errors(record, name: str, row: dict) -> None:
-    """The latest error of each estimator of a regions row (``error/<object>/<proposal>/<estimator>``)."""
-    for key in ("icp", "graph", "fused"):
-        if row[key]:
-            record.scalar(f"error/{name}/{key}", row[key][-1])
+def latest(row: dict) -> dict[str, float]:
+    """The latest error of each estimator of a regions row."""
+    return {key: row[key][-1] for key in ("icp", "graph", "fused") if row[key]}
+
+
+def log_errors(record, name: str, errors: dict[str, float]) -> None:
+    """``error/<object>/<proposal>/<estimator>``."""
+    for key, value in errors.items():
+        record.scalar(f"error/{name}/{key}", value)
 
 
 def line_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWorld, index: int) -> dict:
@@ -205,9 +211,12 @@ def line_object(config: PretouchConfig, trial: harness.Trial, w: world.ObjectWor
     err = np.linalg.norm(se3.transform_points(T, scan.points_W) - se3.transform_points(truth, scan.points_W), axis=1)
     out.update(fitness_m2=fitness, error_m=float(err.mean()), matched=bool(err.mean() < config.line.match_tolerance))
     t0 = time.perf_counter()
-    est = methods.ScanGraph(config, w).single(scan)
+    estimate = methods.ScanGraph(config, w).solve([scan])
     out["graph_ms"] = _ms(t0)
-    out["graph_error_m"] = w.alignment_error(est)
+    out["graph_error_m"] = w.alignment_error(estimate.pose(C(0)))
+    if trial.record.enabled:
+        log_scan(trial.record, config, w, "line", 1, scan, estimate,
+                 {"icp": out["error_m"], "graph": out["graph_error_m"]})
     return out
 
 

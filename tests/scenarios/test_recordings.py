@@ -99,7 +99,7 @@ def test_a_recorded_pretouch_trial_has_one_step_per_scan(tmp_path):
     result, data = _recorded(tmp_path, "pretouch", seed=7, objects=("wallet",), scans=2, methods=("random",))
     row = result["methods"]["random"]["objects"]["wallet"]
     assert {"/world/wallet/truth/mesh", "/world/wallet/kinect", "/world/wallet/camera_true",
-            "/world/wallet/kinect_cloud", "/world/wallet/random/fused/sigma3", "/world/wallet/random/camera"} <= set(data)
+            "/world/wallet/kinect_cloud", "/world/wallet/random/graph/sigma3", "/world/wallet/random/camera"} <= set(data)
     assert data["/world/wallet/random/tof"]["step"] == [1, 2]
     for key in ("icp", "graph", "fused"):
         assert [v[0] for v in data[f"/plots/error/wallet/random/{key}"]["Scalars:scalars"]] == row[key]
@@ -107,3 +107,12 @@ def test_a_recorded_pretouch_trial_has_one_step_per_scan(tmp_path):
     colors = {int.from_bytes(bytes(BEAM_COLORS[k]), "big"): k for k in BEAM_COLORS}
     assert {colors[c] for c in data["/world/wallet/random/tof"]["LineStrips3D:colors"][0]} == {"hit", "free"}
     assert data["/plots/chi2/wallet/random/proximity_range"]["step"] == [1, 2]
+
+
+def test_a_recorded_pretouch_line_trial_has_its_one_scan(tmp_path):
+    result, data = _recorded(tmp_path, "pretouch", seed=1, protocol="line", objects=("coffee_can",))
+    row = result["methods"]["line"]["objects"]["coffee_can"]
+    assert data["/world/coffee_can/line/tof"]["step"] == [1]
+    assert data["/plots/error/coffee_can/line/graph"]["Scalars:scalars"] == [[row["graph_error_m"]]]
+    assert data["/plots/error/coffee_can/line/icp"]["Scalars:scalars"] == [[row["error_m"]]]
+    assert "/plots/chi2/coffee_can/line/proximity_range" in data
