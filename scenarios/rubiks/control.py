@@ -55,8 +55,7 @@ def calibration_pivot(arm: Arm) -> gtsam.Pose3:
 def target_frame(key: tuple, holder: Arm, free: Arm, mount: str, standoff: float) -> gtsam.Pose3:
     """``O_T_G`` the free gripper aims for, for a :func:`spec_key` ``key``."""
     if key[0] == "scan":
-        ca = cell_arm(free)
-        return O_T_G_scan(holder, tip_in_G(ca, scan_mount(ca, mount)), standoff, key[1])
+        return O_T_G_scan(holder, scan_tip(free, mount), standoff, key[1])
     if key[0] == "take":
         return O_T_H_hold(free, key[1]).compose(H_T_G)
     return O_T_H_turn(key[1], holder).compose(H_T_G)
@@ -100,6 +99,31 @@ def beam_geometry(cell_arm, mount, finger: np.ndarray) -> tuple[np.ndarray, np.n
     G_T_S = cell_arm.G_T_P.matrix() @ P_T_L @ mount.L_T_S.matrix()
     d = G_T_S[:, :3, 2]
     return G_T_S[:, :3, 3].copy(), d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def sweep_fingers(arm: Arm, readings: int) -> np.ndarray:
+    """Finger joint values of the closing sweep's ``readings`` (open → closed)."""
+    ca = cell_arm(arm)
+    return np.linspace(ca.gripper.upper[0], ca.gripper.lower[0], readings)
+
+
+@lru_cache(maxsize=8)
+def sweep_beams(arm: Arm, mount: str, readings: int) -> tuple[np.ndarray, np.ndarray]:
+    """Beam origins and directions in G of ``arm``'s nominal closing sweep (read-only; the fingers' forward
+    kinematics are computed once)."""
+    ca = cell_arm(arm)
+    o, d = beam_geometry(ca, scan_mount(ca, mount), sweep_fingers(arm, readings))
+    o.flags.writeable = d.flags.writeable = False
+    return o, d
+
+
+@lru_cache(maxsize=4)
+def scan_tip(arm: Arm, mount: str) -> np.ndarray:
+    """:func:`tip_in_G` of ``arm``'s ToF module ``mount`` (read-only, computed once)."""
+    ca = cell_arm(arm)
+    tip = tip_in_G(ca, scan_mount(ca, mount))
+    tip.flags.writeable = False
+    return tip
 
 
 def tip_in_G(cell_arm, mount) -> np.ndarray:

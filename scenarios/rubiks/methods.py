@@ -41,17 +41,10 @@ from manipgraph.graph import Graph, Step
 from manipgraph.records import ProximityBeams
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.rubiks.config import RubiksConfig
-from manipgraph.scenarios.rubiks.control import (
-    beam_geometry,
-    calibration_pivot,
-    cell_arm,
-    holding_q,
-    scan_mount,
-    target_frame,
-)
+from manipgraph.scenarios.rubiks.control import calibration_pivot, cell_arm, holding_q, sweep_beams, target_frame
 from manipgraph.scenarios.rubiks.frames import G_T_H, HALF, cube_model, grasp_frame, spec_key
 from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn, other
-from manipgraph.scenarios.rubiks.sensing import Sweep, sweep_fingers, tof_sensor
+from manipgraph.scenarios.rubiks.sensing import Sweep, tof_sensor
 
 ARM_INDEX = {"left": 0, "right": 1}
 _TIGHT = 1e-4  # m / rad: what stays put while a gripper carries the cube home
@@ -370,9 +363,8 @@ class GraphTracker:
         derivative almost everywhere, and it is what a sweep learns about z.  The scanning pose's kinematic
         noise (~0.1 mm at the tool) is left out."""
         sc, err = self.config.scan, self.config.errors
-        ca = cell_arm(free)
         O_T_G = target_frame(spec_key(None, shift), self.holder, free, sc.mount, sc.standoff)
-        o_G, d_G = beam_geometry(ca, scan_mount(ca, sc.mount), sweep_fingers(free, sc))
+        o_G, d_G = sweep_beams(free, sc.mount, sc.readings)
         X_hat, B_hat = self._value(self._x), self._value(B(ARM_INDEX[free]))
         B_T_G = B_hat.between(X_hat.compose(O_T_G))
         n = S_XB.shape[0]

@@ -12,7 +12,7 @@ import numpy as np
 
 from manipgraph.records import ProximityBeams
 from manipgraph.scenarios import harness
-from manipgraph.scenarios.rubiks.control import beam_geometry, cell_arm, scan_mount
+from manipgraph.scenarios.rubiks.control import beam_geometry, cell_arm, scan_mount, sweep_beams, sweep_fingers
 from manipgraph.scenarios.rubiks.frames import cube_model
 from manipgraph.scenarios.rubiks.fsm import Arm
 from manipgraph.scenarios.rubiks.world import World
@@ -39,12 +39,6 @@ def tof_sensor(err) -> TofSensor:
     return TofSensor(sigma=err.tof_sigma, sigma_outside=3.0 * err.tof_sigma)
 
 
-def sweep_fingers(arm: Arm, scan) -> np.ndarray:
-    """Finger joint values of the closing sweep's readings (open → closed) for scan config ``scan``."""
-    ca = cell_arm(arm)
-    return np.linspace(ca.gripper.upper[0], ca.gripper.lower[0], scan.readings)
-
-
 def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -> Sweep:
     """The closing sweep of ``arm``'s fingertip ToF module at arm joints ``q_arm`` (thesis ch. 3.4)."""
     cfg, err = world.config.scan, world.err
@@ -52,9 +46,9 @@ def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -
     ca = cell_arm(arm)
     mount = scan_mount(ca, cfg.mount)
     lower, upper = ca.gripper.lower[0], ca.gripper.upper[0]
-    finger = sweep_fingers(arm, cfg)
+    finger = sweep_fingers(arm, cfg.readings)
     finger_read = np.clip(read(world, finger, read_rng), lower, upper)
-    o_true, d_true = beam_geometry(ca, mount, finger)
+    o_true, d_true = sweep_beams(arm, cfg.mount, cfg.readings)
     o_read, d_read = beam_geometry(ca, mount, finger_read)
     G_T_O = world.W_T_G(arm, q_arm).between(world.W_T_O())
     sim = tof_sensor(err).simulate(harness.raycaster(cube_model()), G_T_O, o_true, d_true, tof_rng, colour="black")
