@@ -13,9 +13,13 @@ with its covariance, contact patch ``p_S``).  Per step ``t`` the graph gets
   patch a dense tactile-patch factor against the object's SDF, with the patch's
   ``mount`` (its pose in the body's frame: identity for a pad on its own body).
 
-Steps are independent (no motion model between ``X(t)`` and ``X(t+1)``): each
-is a re-detection of the object, as in the Tiago GelSight thesis's setup
-(§4.3), where every trial is one image estimate refined by one touch.
+By default steps are independent (no motion model between ``X(t)`` and
+``X(t+1)``): each is a re-detection of the object, as in the Tiago GelSight
+thesis's setup (§4.3), where every trial is one image estimate refined by one
+touch.  A rig's ``motion: {model: constant_pose}`` links consecutive steps by a
+random walk, ``X(t+1) = X(t) · Exp(ξ)``, ξ ~ N(0, Δt · diag(σ_rot² I₃, σ_trans² I₃))
+(:func:`motion_factor`; a Wiener process on the pose, so the allowed change grows
+with the time between the steps).
 
 :func:`smooth` is the batch solve of the whole sequence; with
 ``initial_fit='lateral_surface'`` it first fits every patch to the cylinder's
@@ -37,10 +41,13 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 
+from manipgraph.errors import MeasurementError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker
 from manipgraph.estimators.estimate import Estimate
+from manipgraph.factor import Factor
 from manipgraph.factors import noise_model, tactile_patch, vision_pose
 from manipgraph.graph import Graph, Step
+from manipgraph.io.rig import MotionSpec
 from manipgraph.records import PoseDetection, TactilePatch
 
 InitialFit = Literal["none", "lateral_surface"]
@@ -75,14 +82,30 @@ class Observation:
     camera_sigma: float = 1e-6
 
 
-def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: list[int]) -> Step:
+MOTION = "constant_pose"  # the family of the motion model's factors
+
+
+def motion_factor(t: int, dt: float, motion: MotionSpec) -> Factor:
+    """The random-walk factor between ``X(t-1)`` and ``X(t)`` stamped ``dt`` seconds apart."""
+    if not dt > 0:
+        raise MeasurementError(f"motion: step {t} is stamped {dt:.9f} s after the previous one; a motion model "
+                               "needs increasing step stamps")
+    sig = np.sqrt(dt) * np.array([motion.sigma_rot] * 3 + [motion.sigma_trans] * 3)
+    return Factor(MOTION, gtsam.BetweenFactorPose3(X(t - 1), X(t), gtsam.Pose3(), noise_model(sigmas=sig)))
+
+
+def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: list[int],
+         motion: MotionSpec | None = None, previous: float | None = None) -> Step:
     """The factors and new values of step ``t`` (see the module docstring).
 
     ``cameras_seen`` (camera indices with a variable already) and ``bodies`` (a one-element counter of the ``G``
-    keys used so far) carry the sequence's state; both are updated.
+    keys used so far) carry the sequence's state; both are updated.  With a ``motion`` model other than 'none'
+    and the ``previous`` step's stamp, the step is linked to step ``t − 1``.
     """
     values: dict[int, object] = {}
     factors: list = []
+    if motion is not None and motion.model != "none" and previous is not None:
+        factors.append(motion_factor(t, obs.stamp - previous, motion))
     cam = C(obs.camera)
     if obs.camera not in cameras_seen:
         values[cam] = obs.W_T_C
@@ -104,13 +127,14 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
     return Step(factors, values, stamp=obs.stamp)
 
 
-def build(model, observations: Sequence[Observation]) -> Graph:
+def build(model, observations: Sequence[Observation], motion: MotionSpec | None = None) -> Graph:
     """The graph of a whole sequence against ``model``."""
     graph = Graph(model)
     seen: set[int] = set()
     bodies = [0]
     for t, obs in enumerate(observations):
-        graph.add_step(step(t, obs, model, cameras_seen=seen, bodies=bodies))
+        graph.add_step(step(t, obs, model, cameras_seen=seen, bodies=bodies, motion=motion,
+                            previous=observations[t - 1].stamp if t else None))
     return graph
 
 
@@ -129,7 +153,8 @@ def lateral_surface(model):
 
 
 def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg", max_iterations: int = 50,
-           initial_fit: InitialFit = "none", polish: int = POLISH_ITERATIONS) -> Estimate:
+           initial_fit: InitialFit = "none", polish: int = POLISH_ITERATIONS,
+           motion: MotionSpec | None = None) -> Estimate:
     """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence.
 
     The solve ends with ``polish`` Gauss–Newton iterations from the solver's result.  A trust-region solver
@@ -143,8 +168,8 @@ def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg"
     smoother = BatchSmoother(method, max_iterations=max_iterations)
     start = None
     if initial_fit == "lateral_surface":
-        start = smoother.solve(build(lateral_surface(model), observations)).values()
-    graph = build(model, observations)
+        start = smoother.solve(build(lateral_surface(model), observations, motion)).values()
+    graph = build(model, observations, motion)
     solved = smoother.solve(graph, initial=start)
     if polish == 0:
         return solved
@@ -160,8 +185,10 @@ class OnlineTracker:
     With ``initial_fit`` the step's new variables start from the batch solve of that step alone on the
     lateral surface (as :func:`smooth` starts the whole sequence)."""
 
-    def __init__(self, model, *, method: str = "dogleg", max_iterations: int = 50, initial_fit: InitialFit = "none"):
-        self.model, self.initial_fit = model, initial_fit
+    def __init__(self, model, *, method: str = "dogleg", max_iterations: int = 50, initial_fit: InitialFit = "none",
+                 motion: MotionSpec | None = None):
+        self.model, self.initial_fit, self.motion = model, initial_fit, motion
+        self._previous: float | None = None
         self._fit = BatchSmoother(method, max_iterations=max_iterations)
         self.tracker = IncrementalTracker()
         self._seen: set[int] = set()
@@ -169,7 +196,9 @@ class OnlineTracker:
         self.steps = 0
 
     def update(self, obs: Observation) -> Estimate:
-        s = step(self.steps, obs, self.model, cameras_seen=self._seen, bodies=self._bodies)
+        s = step(self.steps, obs, self.model, cameras_seen=self._seen, bodies=self._bodies, motion=self.motion,
+                 previous=self._previous)
+        self._previous = obs.stamp
         if self.initial_fit == "lateral_surface":
             alone = Graph(lateral_surface(self.model))
             alone.add_step(step(self.steps, obs, lateral_surface(self.model), cameras_seen=set(),

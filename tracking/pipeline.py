@@ -47,8 +47,9 @@ from manipgraph.io.bag import BagReader, Reading
 from manipgraph.io.recording import GREY, NULL, Recording
 from manipgraph.io.rig import Rig
 from manipgraph.metrics import AXES, ate, per_axis_error, position_error, rotation_error, rpe
-from manipgraph.records import TactilePatch
+from manipgraph.records import ProximityBeams, TactilePatch
 from manipgraph.tracking.graph import Observation, OnlineTracker, Touch, smooth
+from manipgraph.tracking.grasps import ArmModel, GraspTracker
 
 
 @dataclass
@@ -105,23 +106,176 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Obs
     return obs, None if truth is None else truth.record.pose
 
 
-def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
-    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations."""
+def groups(reader: BagReader) -> Iterator[list[Reading]]:
+    """The reader's stream in steps: the readings stamped within ``rig.step_window`` of each step's first one."""
     pending: list[Reading] = []
     for reading in reader:
         if pending and reading.stamp < pending[0].stamp:
             raise MeasurementError(f"topic {reading.topic}: stamp {reading.stamp:.9f} s arrives after the step "
                                    f"at {pending[0].stamp:.9f} s; log each message at its header stamp")
         if pending and reading.stamp > pending[0].stamp + reader.rig.step_window:
-            obs, truth = _step_of(reader.rig, pending, skipped)
-            if obs is not None:
-                yield obs, truth
+            yield pending
             pending = []
         pending.append(reading)
     if pending:
-        obs, truth = _step_of(reader.rig, pending, skipped)
+        yield pending
+
+
+def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
+    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations."""
+    for readings in groups(reader):
+        obs, truth = _step_of(reader.rig, readings, skipped)
         if obs is not None:
             yield obs, truth
+
+
+class _DetectionRun:
+    """Detections, tactile patches (and the rig's motion model) per step: :mod:`.graph`."""
+
+    def __init__(self, rig: Rig, model):
+        self.rig, self.model = rig, model
+        self.online = OnlineTracker(model, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
+                                    initial_fit=rig.object.initial_fit, motion=rig.motion)
+        self.seen: list[Observation] = []
+
+    def steps(self, reader: BagReader, skipped: list[str]):
+        for obs, truth in observations(reader, skipped):
+            estimate = self.online.update(obs)
+            t = len(self.seen)
+            self.seen.append(obs)
+            yield obs.stamp, estimate.pose(X(t)), estimate.covariance(X(t)), truth, obs
+
+    def report(self):
+        return self.online.tracker.estimate().report()
+
+    def smooth(self):
+        solver = self.rig.solver
+        est = smooth(self.model, self.seen, method=solver.method, max_iterations=solver.max_iterations,
+                     initial_fit=self.rig.object.initial_fit, motion=self.rig.motion)
+        return est, [X(t) for t in range(len(self.seen))]
+
+
+class _GraspRun:
+    """Grasp events, joint readings and ToF sweeps: :class:`~manipgraph.tracking.grasps.GraspTracker`.  A step
+    is a scan: its stamp is the scan event's, its pose the object's estimate right after the sweep."""
+
+    def __init__(self, rig: Rig, model):
+        self.rig, self.model = rig, model
+        self.arms = {a.name: a for a in rig.arms}
+        self.joints = {a.joints: a.name for a in rig.arms}
+        self.ranges = {r.name: r for r in rig.ranges}
+        self.tof = {a.tof: a.name for a in rig.arms if a.tof is not None}
+        self.tracker: GraspTracker | None = None
+        self.bases: dict[str, Reading] = {}
+        self.keys: list[int] = []
+
+    def _tracker(self, stamp: float) -> GraspTracker:
+        if self.tracker is None:
+            missing = [a for a in self.arms if a not in self.bases]
+            if missing:
+                raise MeasurementError(f"grasp event at {stamp:.9f} s before the base calibration of arms {missing} "
+                                       f"(topics {[self.arms[a].base_topic for a in missing]})")
+            robot = robot_arms(self.rig.robot.model)
+            sigma = {j.name: j.sigma for j in self.rig.joints}
+            self.tracker = GraspTracker(self.model, {
+                name: ArmModel(robot[name], self.bases[name].record.pose, self.bases[name].record.covariance,
+                               sigma[a.joints]) for name, a in self.arms.items()}, self.rig.grasps)
+        return self.tracker
+
+    def _q(self, by: dict, arm: str, stamp: float, event: str) -> np.ndarray:
+        reading = by.get(("joints", self.arms[arm].joints))
+        if reading is None:
+            topic = next(j.topic for j in self.rig.joints if j.name == self.arms[arm].joints)
+            raise MeasurementError(f"grasp event {event!r} at {stamp:.9f} s: no JointState of arm {arm!r} "
+                                   f"({topic}) at its stamp")
+        names = tuple(self.tracker.arms[arm].robot.joint_names)
+        rec = reading.record
+        if tuple(rec.names) != names:
+            raise MeasurementError(f"topic {reading.topic}: joints {list(rec.names)}, the robot's arm {arm!r} has "
+                                   f"{list(names)} (in that order)")
+        return rec.q
+
+    def _planned(self, by: dict, arm: str, stamp: float, event: str) -> gtsam.Pose3:
+        reading = by.get(("planned", "grasps"))
+        if reading is None or reading.frame != self.arms[arm].gripper_frame:
+            raise MeasurementError(f"grasp event {event!r} at {stamp:.9f} s: needs the planned grasp on "
+                                   f"{self.rig.grasps.planned} in frame {self.arms[arm].gripper_frame!r} at its stamp")
+        return reading.record.pose
+
+    def steps(self, reader: BagReader, skipped: list[str]):
+        scan = None  # (arm, joint reading, stamp, beams so far)
+        truth = None
+        for readings in groups(reader):
+            by = {(r.kind, r.sensor): r for r in readings}
+            stamp = readings[0].stamp
+            for r in readings:
+                if r.kind == "base":
+                    self.bases[r.sensor] = r
+                elif r.kind == "ground_truth":
+                    truth = r.record.pose
+            event = by.get(("event", "grasps"))
+            if event is not None and scan is not None:
+                yield self._close(scan, truth)
+                scan, truth = None, None
+            if event is not None:
+                scan = self._event(event.record, by, stamp)
+            for r in readings:
+                if r.kind != "range":
+                    continue
+                if scan is None or self.tof.get(r.sensor) != scan[0]:
+                    skipped.append(f"topic {r.topic} at {r.stamp:.9f} s: a range reading outside a scan of its arm")
+                    continue
+                scan[3].append(r.record)
+        if scan is not None:
+            yield self._close(scan, truth)
+        if self.tracker is not None:
+            self.tracker.finish()
+
+    def _event(self, text: str, by: dict, stamp: float):
+        kind, *args = text.split()
+        arity = {"pickup": 1, "home": 1, "scan": 1, "turn": 0, "transfer": 1}
+        if kind not in arity or len(args) != arity[kind]:
+            raise MeasurementError(f"topic {self.rig.grasps.events} at {stamp:.9f} s: event {text!r} is not one of "
+                                   "'pickup ARM', 'home ARM', 'scan ARM', 'turn', 'transfer ARM'")
+        if args and args[0] not in self.arms:
+            raise MeasurementError(f"grasp event {text!r} at {stamp:.9f} s: unknown arm {args[0]!r}; the rig's arms "
+                                   f"are {list(self.arms)}")
+        tracker = self._tracker(stamp)
+        if kind == "pickup":
+            tracker.start(args[0], self._planned(by, args[0], stamp, text))
+        elif kind == "home":
+            if args[0] != tracker.holder:
+                raise MeasurementError(f"grasp event {text!r} at {stamp:.9f} s: the {tracker.holder} arm holds")
+            self.keys.append(tracker.at_home(self._q(by, args[0], stamp, text))[0])
+        elif kind == "scan":
+            return args[0], self._q(by, args[0], stamp, text), stamp, []
+        elif kind == "turn":
+            tracker.turn()
+        else:
+            tracker.transfer(args[0], self._q(by, args[0], stamp, text), self._planned(by, args[0], stamp, text))
+        return None
+
+    def _close(self, scan, truth):
+        arm, q, stamp, beams = scan
+        tracker = self.tracker
+        tracker.scan(arm, q, _sweep(beams, self.ranges[self.arms[arm].tof].sigma) if beams else None)
+        return stamp, tracker.W_T_O(), tracker.covariance(), truth, None
+
+    def report(self):
+        return self.tracker.tracker.estimate().report()
+
+    def smooth(self):
+        return self.tracker.smooth(), self.keys
+
+
+def _sweep(beams: list[ProximityBeams], sigma: float) -> ProximityBeams:
+    """One sweep's readings as one record (beams in the gripper frame)."""
+    max_range = {b.max_range for b in beams}
+    if len(max_range) != 1:
+        raise MeasurementError(f"sweep: its readings' max_range differ ({sorted(max_range)} m)")
+    return ProximityBeams(np.vstack([b.origin_S for b in beams]), np.vstack([b.direction_S for b in beams]),
+                          np.concatenate([b.range for b in beams]), sigma, max_range.pop(),
+                          returned=np.concatenate([b.returned for b in beams]), sensor=beams[0].sensor)
 
 
 def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int, int], None] | None = None,
@@ -136,23 +290,19 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
     model = rig.object_model()
     reader = BagReader(bag, rig)
     result = TrackResult(out)
-    online = OnlineTracker(model, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
-                           initial_fit=rig.object.initial_fit)
-    seen: list[Observation] = []
+    run = _GraspRun(rig, model) if rig.grasps is not None else _DetectionRun(rig, model)
     online_cov: list[np.ndarray] = []
     recording = Recording(out / "track.rrd", name=Path(bag).name, plots=("error",)) if record else NULL
     try:
-        for obs, truth in observations(reader, result.skipped):
-            estimate = online.update(obs)
-            t = len(seen)
-            seen.append(obs)
-            result.stamps.append(obs.stamp)
-            result.online.append(estimate.pose(X(t)))
-            online_cov.append(estimate.covariance(X(t)))
+        for stamp, pose, cov, truth, obs in run.steps(reader, result.skipped):
+            t = len(result.stamps)
+            result.stamps.append(stamp)
+            result.online.append(pose)
+            online_cov.append(cov)
             if truth is not None:
                 result.truth.append(truth)
             if recording.enabled:
-                _record_step(recording, model, t, obs, result.online[-1], online_cov[-1], truth)
+                _record_step(recording, model, t, stamp, obs, pose, cov, truth)
             if progress is not None:
                 progress(reader.messages_read, reader.total)
     except KeyboardInterrupt:
@@ -163,22 +313,23 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
         recording.close()
     result.skipped = reader.skipped + result.skipped
     result.messages = reader.messages_read
-    if not seen:
-        raise MeasurementError(f"bag {bag}: no step with a detection on {[c.topic for c in rig.cameras]}")
+    if not result.stamps:
+        what = rig.grasps.events if rig.grasps is not None else [c.topic for c in rig.cameras]
+        raise MeasurementError(f"bag {bag}: no step (a detection, or a scan event) on {what}")
     frame = rig.world_frame
+    n = len(result.stamps)
     tum.write_trajectory(out / "online.tum", result.stamps, result.online, frame=frame)
     tum.write_covariances(out / "online_cov.npz", result.stamps, online_cov, frame=frame)
-    report = {"interrupted": result.interrupted, "steps": len(seen), "messages": result.messages,
-              "skipped": result.skipped, "online": _report_dict(online.tracker.estimate().report())}
+    report = {"interrupted": result.interrupted, "steps": n, "messages": result.messages,
+              "skipped": result.skipped, "online": _report_dict(run.report())}
     if not result.interrupted:
-        smoothed = smooth(model, seen, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
-                          initial_fit=rig.object.initial_fit)
-        result.smoothed = [smoothed.pose(X(t)) for t in range(len(seen))]
+        smoothed, keys = run.smooth()
+        result.smoothed = [smoothed.pose(k) for k in keys[:n]]
         tum.write_trajectory(out / "smoothed.tum", result.stamps, result.smoothed, frame=frame)
-        tum.write_covariances(out / "smoothed_cov.npz", result.stamps,
-                              [smoothed.covariance(X(t)) for t in range(len(seen))], frame=frame)
+        tum.write_covariances(out / "smoothed_cov.npz", result.stamps, [smoothed.covariance(k) for k in keys[:n]],
+                              frame=frame)
         report["smoothed"] = _report_dict(smoothed.report())
-    if len(result.truth) == len(seen):
+    if len(result.truth) == n:
         tum.write_trajectory(out / "ground_truth.tum", result.stamps, result.truth, frame=frame)
         result.errors = {name: _errors(result.truth, poses)
                          for name, poses in (("online", result.online), ("smoothed", result.smoothed)) if poses}
@@ -189,13 +340,22 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
     return result
 
 
-def _record_step(recording: Recording, model, t: int, obs: Observation, W_T_O: gtsam.Pose3, cov: np.ndarray,
-                 truth: gtsam.Pose3 | None) -> None:
+def robot_arms(model: str) -> dict:
+    """The arms (name → kinematic model of the gripper pose in the base) of a library robot named by a rig."""
+    from manipgraph.robots.cell import rubiks_cell
+
+    cell = {"rubiks_cell": rubiks_cell}[model]()
+    return {"left": cell.left.arm, "right": cell.right.arm}
+
+
+def _record_step(recording: Recording, model, t: int, stamp: float, obs: Observation | None, W_T_O: gtsam.Pose3,
+                 cov: np.ndarray | None, truth: gtsam.Pose3 | None) -> None:
     """Step ``t`` of the 3-D recording: the online estimate, the truth, the sensors and their errors."""
-    recording.step(t, obs.stamp)
+    recording.step(t, stamp)
     recording.object_pose("online/object", model, W_T_O, covariance=cov)
-    recording.frame(f"camera_{obs.camera}", obs.W_T_C, axis_length=0.05)
-    for i, touch in enumerate(obs.touches):
+    if obs is not None:
+        recording.frame(f"camera_{obs.camera}", obs.W_T_C, axis_length=0.05)
+    for i, touch in enumerate(obs.touches if obs is not None else ()):
         recording.frame(f"pad_{i}", touch.W_T_S, axis_length=0.02)
         W_T_P = touch.W_T_S.compose(touch.mount)
         recording.points(f"pad_{i}_patch", se3.transform_points(W_T_P, touch.patch.p_S), radius=0.0005)

@@ -9,11 +9,15 @@ message                                    record
 ``geometry_msgs/PoseWithCovarianceStamped``  camera topic: :class:`~manipgraph.records.PoseDetection` ``C_T_O``;
                                            pad pose topic: :class:`PoseReading` ``W_T_S`` with covariance
 ``sensor_msgs/Image`` (32FC1, 64FC1)       :class:`~manipgraph.records.TactileDepthImage` (metres)
-``sensor_msgs/Range``                      :class:`~manipgraph.records.ProximityBeams` (one beam along +z)
+``sensor_msgs/Range``                      :class:`~manipgraph.records.ProximityBeams` (one beam along +z of
+                                           its frame, placed in the rig's ``mount_frame``; +inf: no return)
 ``sensor_msgs/JointState``                 :class:`~manipgraph.records.JointReading`
 ``sensor_msgs/PointCloud2``                :class:`~manipgraph.records.PointCloud`
-``geometry_msgs/PoseStamped``              ground truth ``W_T_O`` (:class:`PoseReading`, no covariance)
-``tf2_msgs/TFMessage`` (/tf, /tf_static)   the transform tree; each reading carries ``W_T_F`` of its frame
+``geometry_msgs/PoseStamped``              ground truth ``W_T_O``; planned grasp ``G_T_O`` (:class:`PoseReading`)
+``geometry_msgs/PoseWithCovarianceStamped``  an arm's base calibration ``W_T_B`` (:class:`PoseReading`)
+``std_msgs/String``                        a grasp event (its text; stamped by its log time: no header)
+``tf2_msgs/TFMessage`` (/tf, /tf_static)   the transform tree (:class:`TfTree`: /tf interpolated at a stamp);
+                                           each reading carries ``W_T_F`` of its frame
 =========================================  ===========================================================
 
 Covariances: ROS orders a pose covariance (x, y, z, rx, ry, rz); GTSAM orders its
@@ -36,6 +40,7 @@ reads back as the records it was made from (bit for bit with the 64FC1 encoding)
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +79,13 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
+def _time(ns: int):
+    """Integer nanoseconds as a ``builtin_interfaces/Time``-like (sec, nanosec) pair."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
 def stamp_ns(t: float) -> int:
     """Seconds → integer nanoseconds (the bags' time unit)."""
     return int(round(float(t) * 1e9))
@@ -96,8 +108,9 @@ class PoseReading:
 @dataclass(frozen=True)
 class Reading:
     """One message as a record: its ``topic``, the rig's ``sensor`` name, its ``kind`` (``detection``,
-    ``depth``, ``pad_pose``, ``range``, ``joints``, ``cloud``, ``ground_truth``), the record, and
-    ``W_T_F``: the world pose of the message's frame from TF (``None`` for world-frame messages)."""
+    ``depth``, ``pad_pose``, ``range``, ``joints``, ``cloud``, ``ground_truth``, ``base``, ``event``,
+    ``planned``), the record, ``W_T_F``: the world pose of the message's frame from TF (``None`` for
+    world-frame messages and for ranges placed in their mount frame), and ``frame``: its header.frame_id."""
 
     stamp: float
     topic: str
@@ -105,30 +118,88 @@ class Reading:
     kind: str
     record: object
     W_T_F: gtsam.Pose3 | None = None
+    frame: str = ""
 
 
 class TfTree:
-    """Transforms from /tf_static and /tf: the latest transform of each child frame, chained to the world."""
+    """Transforms from /tf_static and /tf, looked up at a stamp.
 
-    def __init__(self, world: str):
-        self.world = world
-        self._parent: dict[str, tuple[str, gtsam.Pose3]] = {}
+    A static transform holds at every stamp.  A /tf transform is a stamped sample: a lookup between two samples
+    of a frame interpolates on SE(3), ``T(t) = T₀ · Exp(s · Log(T₀⁻¹ T₁))`` with ``s = (t − t₀) / (t₁ − t₀)``
+    (the constant-twist path between them; exact at the samples); a lookup outside the samples takes the nearest
+    one if it lies within ``tolerance`` seconds and is refused otherwise (:class:`~manipgraph.errors.MeasurementError`
+    naming the rig's ``tf_tolerance``).  Lookups come in stamp order, so samples older than the one before the
+    last lookup are dropped: memory stays bounded on a long recording.
+    """
 
-    def add(self, msg) -> None:
+    def __init__(self, world: str, tolerance: float = 0.0):
+        self.world, self.tolerance = world, tolerance
+        self._parent: dict[str, str] = {}
+        self._static: dict[str, gtsam.Pose3] = {}
+        self._samples: dict[str, deque[tuple[float, gtsam.Pose3]]] = {}
+
+    def add(self, msg, *, static: bool = True) -> None:
         for tf in msg.transforms:
             t, q = tf.transform.translation, tf.transform.rotation
-            self._parent[tf.child_frame_id] = (tf.header.frame_id, _pose_of(t, q))
+            child, T = tf.child_frame_id, _pose_of(t, q)
+            self._parent[child] = tf.header.frame_id
+            if static:
+                self._static[child] = T
+                continue
+            samples = self._samples.setdefault(child, deque())
+            stamp = stamp_seconds(tf.header.stamp)
+            if samples and stamp <= samples[-1][0]:
+                raise MeasurementError(f"/tf: transform to {child!r} at {stamp:.9f} s is not newer than the one at "
+                                       f"{samples[-1][0]:.9f} s; /tf samples of a frame must increase in stamp")
+            samples.append((stamp, T))
 
-    def lookup(self, frame: str) -> gtsam.Pose3 | None:
-        """``W_T_frame``, or ``None`` when the frame is not connected to the world frame."""
-        T, seen = gtsam.Pose3(), set()
-        while frame != self.world:
+    def _chain(self, frame: str, parent: str) -> list[str] | None:
+        """The frames from ``frame`` up to (not including) ``parent``; None if ``parent`` is not an ancestor."""
+        chain, seen = [], set()
+        while frame != parent:
             if frame in seen or frame not in self._parent:
                 return None
             seen.add(frame)
-            frame, P_T_F = self._parent[frame]
-            T = P_T_F.compose(T)
+            chain.append(frame)
+            frame = self._parent[frame]
+        return chain
+
+    def covers(self, frame: str, stamp: float, parent: str | None = None) -> bool:
+        """Whether every /tf link from ``parent`` to ``frame`` has a sample at or after ``stamp`` (so a lookup
+        interpolates rather than extrapolates); unknown frames count as covered (the lookup will say so)."""
+        chain = self._chain(frame, self.world if parent is None else parent) or []
+        return all(f in self._static or f not in self._samples or self._samples[f][-1][0] >= stamp for f in chain)
+
+    def lookup(self, frame: str, stamp: float = 0.0, parent: str | None = None) -> gtsam.Pose3 | None:
+        """``parent_T_frame`` at ``stamp`` (``parent``: the world frame), or ``None`` when ``frame`` is not
+        connected to ``parent``; raises when a /tf link would be extrapolated beyond the tolerance."""
+        chain = self._chain(frame, self.world if parent is None else parent)
+        if chain is None:
+            return None
+        T = gtsam.Pose3()
+        for f in chain:
+            T = (self._static[f] if f in self._static else self._at(f, stamp)).compose(T)
         return T
+
+    def _at(self, frame: str, t: float) -> gtsam.Pose3:
+        samples = self._samples[frame]
+        while len(samples) >= 2 and samples[1][0] <= t:
+            samples.popleft()
+        (t0, T0), nxt = samples[0], (samples[1] if len(samples) > 1 else None)
+        if t == t0:
+            return T0
+        if t < t0 or nxt is None:
+            gap = t0 - t if t < t0 else t - t0
+            if gap > self.tolerance:
+                raise MeasurementError(
+                    f"TF: frame {frame!r} at {t:.9f} s lies {gap:.6f} s {'before' if t < t0 else 'after'} its "
+                    f"{'first' if t < t0 else 'last'} /tf sample ({t0:.9f} s), beyond the rig's tf_tolerance "
+                    f"{self.tolerance} s; transforms are interpolated, never extrapolated")
+            return T0
+        t1, T1 = nxt
+        if t == t1:
+            return T1
+        return T0.compose(gtsam.Pose3.Expmap(((t - t0) / (t1 - t0)) * gtsam.Pose3.Logmap(T0.between(T1))))
 
 
 class BagReader:
@@ -158,6 +229,11 @@ class BagReader:
             self._sensors[j.topic] = (j.name, "joints", j)
         for c in rig.clouds:
             self._sensors[c.topic] = (c.name, "cloud", c)
+        for a in rig.arms:
+            self._sensors[a.base_topic] = (a.name, "base", a)
+        if rig.grasps is not None:
+            self._sensors[rig.grasps.events] = ("grasps", "event", rig.grasps)
+            self._sensors[rig.grasps.planned] = ("grasps", "planned", rig.grasps)
         if rig.ground_truth is not None:
             self._sensors[rig.ground_truth] = ("ground_truth", "ground_truth", None)
 
@@ -185,64 +261,92 @@ class BagReader:
                     raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
             wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
             self.total = sum(c.msgcount for c in wanted)
-            tf = TfTree(self.rig.world_frame)
+            tf = TfTree(self.rig.world_frame, self.rig.tf_tolerance)
             last: dict[str, float] = {}
-            for connection, _, raw in reader.messages(connections=wanted):
+            held: deque[tuple[str, object, float]] = deque()  # messages waiting for /tf to reach their stamp
+            for connection, log_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, connection.msgtype)
                 self.messages_read += 1
-                if connection.topic in TF_TOPICS:
-                    tf.add(msg)
-                    continue
-                stamp = stamp_seconds(msg.header.stamp)
                 topic = connection.topic
-                if topic in last and stamp <= last[topic]:
-                    same = stamp == last[topic]
-                    self._defect(policy.duplicate_stamp if same else policy.out_of_order,
-                                 f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} "
-                                 f"the previous one ({last[topic]:.9f} s); messages on a topic must arrive in "
-                                 "strictly increasing stamp order")
-                    continue
-                last[topic] = stamp
-                reading = self._reading(topic, msg, stamp, tf)
+                if topic in TF_TOPICS:
+                    tf.add(msg, static=topic == "/tf_static")
+                else:  # std_msgs/String has no header: its log time is its stamp
+                    stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
+                    if topic in last and stamp <= last[topic]:
+                        same = stamp == last[topic]
+                        self._defect(policy.duplicate_stamp if same else policy.out_of_order,
+                                     f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} "
+                                     f"the previous one ({last[topic]:.9f} s); messages on a topic must arrive in "
+                                     "strictly increasing stamp order")
+                        continue
+                    last[topic] = stamp
+                    held.append((topic, msg, stamp))
+                while held and self._ready(*held[0], tf):
+                    reading = self._reading(*held.popleft(), tf)
+                    if reading is not None:
+                        yield reading
+            while held:  # the recording ended: what still waits for /tf is looked up within the tolerance
+                reading = self._reading(*held.popleft(), tf)
                 if reading is not None:
                     yield reading
+
+    def _frames(self, topic: str, msg) -> tuple[str, str | None] | None:
+        """(frame, parent) a message's record needs from TF (parent None: the world), or None."""
+        _, kind, spec = self._sensors[topic]
+        if kind == "range" and spec.mount_frame is not None:
+            return msg.header.frame_id, spec.mount_frame
+        return (msg.header.frame_id, None) if kind in ("detection", "range", "cloud") else None
+
+    def _ready(self, topic: str, msg, stamp: float, tf: TfTree) -> bool:
+        frames = self._frames(topic, msg)
+        return frames is None or tf.covers(frames[0], stamp, frames[1])
 
     def _reading(self, topic: str, msg, stamp: float, tf: TfTree) -> Reading | None:
         sensor, kind, spec = self._sensors[topic]
         policy = self.rig.policy
-        frame = msg.header.frame_id
-        W_T_F = None
-        if kind in ("detection", "range", "cloud"):
+        frames = self._frames(topic, msg)
+        P_T_F = None
+        if frames is not None:
+            frame, parent = frames
             if kind == "detection" and frame != spec.frame:
                 raise MeasurementError(f"topic {topic}: header.frame_id {frame!r} is not the camera frame "
                                        f"{spec.frame!r} the rig names")
-            W_T_F = tf.lookup(frame)
-            if W_T_F is None:
-                self._defect(policy.missing_frame, f"topic {topic} at {stamp:.9f} s: TF has no transform from "
-                                                   f"{self.rig.world_frame!r} to frame {frame!r}")
+            try:
+                P_T_F = tf.lookup(frame, stamp, parent)
+            except MeasurementError as exc:
+                self._defect(policy.missing_frame, f"topic {topic} at {stamp:.9f} s: {exc}")
                 return None
-        elif frame != self.rig.world_frame and kind in ("pad_pose", "ground_truth"):
-            raise MeasurementError(f"topic {topic}: header.frame_id {frame!r}; this pose must be in the world "
-                                   f"frame {self.rig.world_frame!r}")
+            if P_T_F is None:
+                self._defect(policy.missing_frame, f"topic {topic} at {stamp:.9f} s: TF has no transform from "
+                                                   f"{parent or self.rig.world_frame!r} to frame {frame!r}")
+                return None
+        elif kind in ("pad_pose", "ground_truth", "base") and msg.header.frame_id != self.rig.world_frame:
+            raise MeasurementError(f"topic {topic}: header.frame_id {msg.header.frame_id!r}; this pose must be in "
+                                   f"the world frame {self.rig.world_frame!r}")
         if kind == "depth" and msg.encoding not in _ENCODINGS:
             self._defect(policy.unknown_encoding, f"topic {topic} at {stamp:.9f} s: image encoding {msg.encoding!r} "
                                                   f"is not one of {sorted(_ENCODINGS)} (depth in metres)")
             return None
         try:
-            record = _record(kind, msg, spec, sensor, stamp)
+            mounted = kind == "range" and spec.mount_frame is not None
+            record = _record(kind, msg, spec, sensor, stamp, P_T_F if mounted else None)
         except MeasurementError as exc:
             self._defect(policy.bad_measurement, f"topic {topic} at {stamp:.9f} s: {exc}")
             return None
-        return Reading(stamp, topic, sensor, kind, record, W_T_F)
+        return Reading(stamp, topic, sensor, kind, record, None if mounted else P_T_F,
+                       msg.header.frame_id if hasattr(msg, "header") else "")
 
 
-def _record(kind: str, msg, spec, sensor: str, stamp: float):
+def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 | None = None):
+    """The record of one message; ``M_T_S`` places a range sensor in its mount frame (None: its own frame)."""
+    if kind == "event":
+        return str(msg.data)
     if kind == "detection":
         p = msg.pose
         return PoseDetection(_pose_of(p.pose.position, p.pose.orientation), ros_to_gtsam_covariance(p.covariance),
                              stamp=stamp)
-    if kind in ("pad_pose", "ground_truth"):
-        if kind == "pad_pose":
+    if kind in ("pad_pose", "ground_truth", "planned", "base"):
+        if kind in ("pad_pose", "base"):
             pose = _pose_of(msg.pose.pose.position, msg.pose.pose.orientation)
             cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance), "covariance", 6)
         else:
@@ -260,9 +364,15 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float):
         rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
         depth = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width).astype(float)
         return TactileDepthImage(depth, spec.pixel_pitch, spec.max_depth, sensor=sensor, stamp=stamp)
-    if kind == "range":
-        return ProximityBeams(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.array([float(msg.range)]),
-                              spec.sigma, float(msg.max_range), sensor=sensor, stamp=stamp)
+    if kind == "range":  # +inf: no return (REP 117); the beam is free space up to max_range
+        value, max_range = float(msg.range), float(msg.max_range)
+        returned = bool(np.isfinite(value))
+        if np.isnan(value) or value == -np.inf:
+            raise MeasurementError(f"range: {value} (NaN, or -inf: closer than min_range) cannot place a return")
+        M_T_S = gtsam.Pose3() if M_T_S is None else M_T_S
+        return ProximityBeams(se3.translation(M_T_S)[None, :], M_T_S.rotation().matrix()[:, 2][None, :],
+                              np.array([value if returned else max_range]), spec.sigma, max_range,
+                              returned=np.array([returned]), sensor=sensor, stamp=stamp)
     if kind == "joints":
         return JointReading(tuple(msg.name), np.asarray(msg.position, dtype=float), spec.sigma, stamp=stamp)
     return PointCloud(_cloud_points(msg), sensor=sensor, stamp=stamp)
@@ -388,9 +498,13 @@ class BagWriter:
             header=self._header(stamp, frame), height=d.shape[0], width=d.shape[1], encoding=encoding,
             is_bigendian=0, step=d.shape[1] * d.itemsize, data=np.frombuffer(d.tobytes(), dtype=np.uint8)), stamp)
 
+    def event(self, topic: str, stamp: float, text: str) -> None:
+        """``std_msgs/String`` logged at ``stamp`` (the message has no header)."""
+        self._write(topic, self.types["std_msgs/msg/String"](data=text), stamp)
+
     def range(self, topic: str, frame: str, stamp: float, value: float, max_range: float,
               field_of_view: float = 0.05) -> None:
-        """``Range`` of an infrared (ToF) sensor along +z of ``frame``."""
+        """``Range`` of an infrared (ToF) sensor along +z of ``frame`` (``value`` +inf: no return, REP 117)."""
         msg = self.types["sensor_msgs/msg/Range"](header=self._header(stamp, frame), radiation_type=1,
                                                   field_of_view=field_of_view, min_range=0.0, max_range=max_range,
                                                   range=value)

@@ -86,12 +86,16 @@ class TactileSpec(_Strict):
 
 
 class RangeSpec(_Strict):
-    """A ToF / proximity sensor (``sensor_msgs/Range``): one beam along +z of its frame."""
+    """A ToF / proximity sensor (``sensor_msgs/Range``): one beam along +z of its frame.  A range of +inf is
+    "no return" (REP 117): the beam is free space up to ``max_range``."""
 
     name: str
     topic: str
     frame: str
     sigma: float = Field(..., gt=0, le=0.1, description="m: range noise")
+    mount_frame: str | None = Field(None, description=(
+        "TF frame the beam is expressed in (e.g. the gripper carrying the sensor, whose pose is estimated); "
+        "None: the world"))
 
 
 class JointsSpec(_Strict):
@@ -108,6 +112,63 @@ class CloudSpec(_Strict):
     name: str
     topic: str
     frame: str
+
+
+class RobotSpec(_Strict):
+    """The robot whose kinematics turn joint readings into gripper poses (a model of the library)."""
+
+    model: Literal["rubiks_cell"] = Field(..., description=(
+        "'rubiks_cell': the two-arm cell of the pre-touch Rubik's cube thesis (manipgraph.robots.cell.rubiks_cell: "
+        "two Panda arms 'left' and 'right' with PR2 grippers)"))
+
+
+class ArmSpec(_Strict):
+    """One arm of the robot: its encoders, its base calibration and the sensor on its gripper."""
+
+    name: str = Field(..., description="the arm in the robot model ('left' or 'right' for rubiks_cell)")
+    joints: str = Field(..., description="name of the `joints` entry with this arm's encoder readings")
+    base_topic: str = Field(..., description=(
+        "PoseWithCovarianceStamped in the world frame: the calibrated base pose W_T_B and its covariance, "
+        "published before the first event"))
+    gripper_frame: str = Field(..., description="frame name of the gripper G (planned grasps are stamped in it)")
+    tof: str | None = Field(None, description="name of the `ranges` entry on this gripper (its mount_frame)")
+
+
+class GraspsSpec(_Strict):
+    """An object moved by grasps (pre-touch Rubik's cube thesis, ch. 3): the event stream and the noise of each
+    grasp event.  Every σ is per axis of the gripper frame G ([ω; v]); see :mod:`manipgraph.tracking.grasps`."""
+
+    events: str = Field(..., description=(
+        "std_msgs/String topic: 'pickup ARM', 'home ARM', 'scan ARM', 'turn', 'transfer ARM', stamped by log time"))
+    planned: str = Field(..., description=(
+        "PoseStamped topic: the planned in-hand pose G_T_O of a pickup or transfer, header.frame_id the gripper"))
+    pickup_sigma: float = Field(2e-3, ge=0, le=0.02, description="m: in-hand offset after the pick-up (z, x of G)")
+    turn_slip_sigma: float = Field(2.8e-3, ge=0, le=0.02, description="m: in-hand slip during a face turn (z, x of G)")
+    regrasp_sigma: float = Field(1.8e-3, ge=0, le=0.02, description="m: execution error of a transfer (z, x of G)")
+    regrasp_sigma_rot: float = Field(0.0087, ge=0, le=0.2, description="rad: rotation about the pinch axis y of G")
+    centring_sigma: float = Field(4e-3, ge=0, le=0.05, description=(
+        "m: how far a transfer's pinch may move the object along the closing axis y of G"))
+    pinch_sigma: float = Field(2e-4, ge=0, le=0.005, description=(
+        "m / rad: what the pinch leaves along the closing axis and of the tilt about z, x of G"))
+    gate: float = Field(0.016, gt=0, le=0.05, description=(
+        "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
+    free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
+    robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = "huber"
+    robust_k: float = Field(1.345, gt=0, description="robust kernel width of the proximity factor (whitened)")
+    relinearize_threshold: float = Field(0.01, ge=0, description="iSAM2's relinearisation threshold")
+    relinearize_skip: int = Field(1, ge=1, le=100, description="updates between iSAM2's relinearisation checks")
+
+
+class MotionSpec(_Strict):
+    """How the object moves between two steps of a detection recording (the process model).
+
+    'none': steps are independent re-detections.  'constant_pose': a random walk,
+    ``X(t+1) = X(t) · Exp(ξ)``, ξ ~ N(0, Δt · diag(σ_rot², σ_rot², σ_rot², σ_trans², σ_trans², σ_trans²))
+    in the object's body frame (a Wiener process on the pose: the variance grows with the time between steps)."""
+
+    model: Literal["none", "constant_pose"] = "none"
+    sigma_rot: float = Field(0.05, gt=0, le=10.0, description="rad/√s: rotation process noise density")
+    sigma_trans: float = Field(0.01, gt=0, le=10.0, description="m/√s: translation process noise density")
 
 
 class SolverSpec(_Strict):
@@ -139,7 +200,14 @@ class Rig(_Strict):
     ranges: tuple[RangeSpec, ...] = ()
     joints: tuple[JointsSpec, ...] = ()
     clouds: tuple[CloudSpec, ...] = ()
+    robot: RobotSpec | None = None
+    arms: tuple[ArmSpec, ...] = ()
+    grasps: GraspsSpec | None = None
+    motion: MotionSpec = MotionSpec()
     ground_truth: str | None = Field(None, description="PoseStamped topic of the true object pose W_T_O, if any")
+    tf_tolerance: float = Field(0.0, ge=0.0, le=1.0, description=(
+        "s: how far a lookup may lie outside the stamps of a /tf transform (held at the nearest one); beyond it "
+        "the reading is refused (missing_frame policy); between two stamps transforms are interpolated on SE(3)"))
     step_window: float = Field(0.0, ge=0.0, le=1.0, description=(
         "s: a step gathers the messages stamped within this window after its first one (0: one exact stamp); "
         "a topic may appear once per step"))
@@ -151,11 +219,26 @@ class Rig(_Strict):
     def _distinct(self):
         names = [s.name for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds) for s in group]
         topics = [s.topic for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds)
-                  for s in group] + [t.pose_topic for t in self.tactile]
+                  for s in group] + [t.pose_topic for t in self.tactile] + [a.base_topic for a in self.arms]
         for what, items in (("sensor name", names), ("topic", topics)):
             dup = sorted({n for n in items if items.count(n) > 1})
             if dup:
                 raise ValueError(f"{what}s must be distinct: {dup} appear more than once")
+        if self.grasps is not None:
+            if self.robot is None or not self.arms:
+                raise ValueError("grasps: a grasp-sequence rig needs `robot` and `arms`")
+            if self.cameras or self.tactile:
+                raise ValueError("grasps: a grasp-sequence rig tracks from grasp events, joints and ranges; "
+                                 "its cameras and tactile entries would be ignored: remove them")
+        joints, ranges = {j.name for j in self.joints}, {r.name: r for r in self.ranges}
+        for i, arm in enumerate(self.arms):
+            if arm.joints not in joints:
+                raise ValueError(f"arms.{i}.joints: no joints entry named {arm.joints!r} (have {sorted(joints)})")
+            if arm.tof is not None and (arm.tof not in ranges or ranges[arm.tof].mount_frame != arm.gripper_frame):
+                raise ValueError(f"arms.{i}.tof: needs a ranges entry named {arm.tof!r} with mount_frame "
+                                 f"{arm.gripper_frame!r}")
+        if self.arms and self.robot is None:
+            raise ValueError("arms: name the robot they belong to (`robot`)")
         return self
 
     def topics(self) -> dict[str, str]:
@@ -167,6 +250,10 @@ class Rig(_Strict):
         out |= {r.topic: "sensor_msgs/msg/Range" for r in self.ranges}
         out |= {j.topic: "sensor_msgs/msg/JointState" for j in self.joints}
         out |= {c.topic: "sensor_msgs/msg/PointCloud2" for c in self.clouds}
+        out |= {a.base_topic: "geometry_msgs/msg/PoseWithCovarianceStamped" for a in self.arms}
+        if self.grasps is not None:
+            out[self.grasps.events] = "std_msgs/msg/String"
+            out[self.grasps.planned] = "geometry_msgs/msg/PoseStamped"
         if self.ground_truth is not None:
             out[self.ground_truth] = "geometry_msgs/msg/PoseStamped"
         return out

@@ -21,40 +21,32 @@ gripper's commands are computed from those answers.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Protocol
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, G, X
 
 from manipgraph import se3
-from manipgraph.factors.base import Factor, noise_model
-from manipgraph.factors.kinematic import kinematic_base_factor, kinematic_noise
-from manipgraph.factors.motion import grasp_slip, regrasp
-from manipgraph.factors.proximity import free_space_samples, proximity_range
 from manipgraph.frontends.proximity_model import beam_ends
-from manipgraph.graph import Graph, Step
+from manipgraph.graph import Step
+from manipgraph.io.rig import GraspsSpec
 from manipgraph.records import ProximityBeams
 from manipgraph.scenarios.rubiks.config import RubiksConfig
-from manipgraph.scenarios.rubiks.control import calibration_pivot, cell_arm, holding_q
+from manipgraph.scenarios.rubiks.control import calibration_pivot, cell_arm
 from manipgraph.scenarios.rubiks.frames import G_T_H, HALF, cube_model
 from manipgraph.scenarios.rubiks.fsm import Arm, Transfer, Turn
 from manipgraph.scenarios.rubiks.sensing import Sweep
+from manipgraph.tracking import grasps
+from manipgraph.tracking.grasps import ArmModel, GraspTracker, gate, kept
 
 ARM_INDEX = {"left": 0, "right": 1}
-_TIGHT = 1e-4  # m / rad: what stays put while a gripper carries the cube home
-_CLEARANCE_SAMPLES = 25  # points per beam when checking how close a no-return beam passes the cube
-_LOOSE, _LOOSE_ROT = 0.1, 1.0  # m, rad: directions a factor leaves to the others
+EVENTS, PLANNED = "/grasp/events", "/grasp/planned"  # the recording's grasp-event and planned-grasp topics
 
 
 def incremental_tracker(config: RubiksConfig):
     """The iSAM2 tracker of ``graph_online``, relinearising as ``config.graph`` says (full check: a trial is short)."""
-    from manipgraph.estimators.incremental import IncrementalTracker
-
-    return IncrementalTracker(relinearize_threshold=config.graph.relinearize_threshold,
-                              relinearize_skip=config.graph.relinearize_skip, partial_relinearization_check=False)
+    return grasps.incremental_tracker(grasp_spec(config))
 
 
 def base_covariance(arm: Arm, config: RubiksConfig) -> np.ndarray:
@@ -63,11 +55,6 @@ def base_covariance(arm: Arm, config: RubiksConfig) -> np.ndarray:
     e = config.errors
     sig = np.maximum(np.array([e.calibration_sigma_rot] * 3 + [e.calibration_sigma] * 3), 1e-6)
     return se3.cov_body_to_world(calibration_pivot(arm), np.diag(sig ** 2))
-
-
-def in_hand_covariance(G_T_O: gtsam.Pose3, sigmas_H: np.ndarray) -> np.ndarray:
-    """6×6 covariance in the object frame O of an in-hand disturbance given per axis of the thesis frame H."""
-    return se3.cov_body_to_world(G_T_O.inverse().compose(G_T_H), np.diag(np.asarray(sigmas_H, dtype=float) ** 2))
 
 
 class Tracker(Protocol):
@@ -187,201 +174,87 @@ class PretouchReset(Baseline):
 
 
 class GraphTracker:
-    """iSAM2 over the whole regrasp sequence (``graph_online``); :func:`smooth` gives ``graph_batch``."""
+    """iSAM2 over the whole regrasp sequence (``graph_online``): the shared
+    :class:`~manipgraph.tracking.grasps.GraspTracker` with the cell's arms, answering in the thesis frame H;
+    :func:`smooth` gives ``graph_batch``."""
 
     name = "graph_online"
 
     def __init__(self, config: RubiksConfig):
         self.config = config
-        self.tracker = incremental_tracker(config)
-        self.steps: list[Step] = []
+        arms = {arm: ArmModel(cell_arm(arm).arm, cell_arm(arm).W_T_B, base_covariance(arm, config),
+                              config.errors.encoder_sigma) for arm in ARM_INDEX}
+        self.core = GraspTracker(cube_model(), arms, grasp_spec(config))
         self.event_keys: dict[int, tuple[int, int]] = {}  # event → (X key, holder G key)
-        self.step_ms: list[float] = []
-        self._n_x = self._n_g = 0
-        self._factors: list = []
-        self._values: dict[int, object] = {}
-        self._link = None  # how the next cube variable follows from the last grasp
-        self._est = None
-        self._base = {arm: cell_arm(arm).W_T_B for arm in ARM_INDEX}
-        self._sigma_q = np.full(cell_arm("left").arm.n_joints, max(config.errors.encoder_sigma, 1e-7))
-        self._home_noise = {arm: kinematic_noise(cell_arm(arm).arm, holding_q(arm), self._sigma_q)[1]
-                            for arm in ARM_INDEX}
-        for arm, i in ARM_INDEX.items():
-            self._values[B(i)] = self._base[arm]
-            self._factors.append(gtsam.PriorFactorPose3(B(i), self._base[arm],
-                                                        noise_model(covariance=base_covariance(arm, config))))
-        self.holder: Arm = "left"
-        self._G_T_O_pred = gtsam.Pose3()
-        self._x = self._g_holder = 0
-        self.used_beams: np.ndarray | None = None
+
+    @property
+    def tracker(self):
+        return self.core.tracker
+
+    @property
+    def steps(self) -> list[Step]:
+        return self.core.steps
+
+    @property
+    def step_ms(self) -> list[float]:
+        return self.core.step_ms
+
+    @property
+    def used_beams(self) -> np.ndarray | None:
+        return self.core.used_beams
 
     # ---------------------------------------------------------------- answers
     def W_T_B(self, arm: Arm) -> gtsam.Pose3:
-        return self._base[arm]
+        return self.core.base[arm]
 
     def W_T_O(self) -> gtsam.Pose3:
-        return self._value(self._x)
+        return self.core.W_T_O()
 
     def H_T_O(self) -> gtsam.Pose3:
-        return self._value(self._g_holder).compose(G_T_H).between(self._value(self._x))
+        return self.core.value(self.core.g_holder).compose(G_T_H).between(self.core.W_T_O())
 
     def covariance(self) -> np.ndarray | None:
-        """iSAM2's marginal covariance of the current cube pose (None before its first update)."""
-        return self._est.covariance(self._x) if self._est is not None and self._x in self._est else None
+        return self.core.covariance()
 
     def wants_scan(self, event: int) -> bool:
         return True
 
     # ---------------------------------------------------------------- events
     def start(self, holder: Arm, O_T_H_nominal: gtsam.Pose3) -> None:
-        self.holder = holder
-        self._G_T_O_pred = G_T_H.compose(O_T_H_nominal.inverse())
-        e = self.config.errors
-        sig = [_TIGHT, _TIGHT, _TIGHT, max(e.pickup_sigma, _TIGHT), _TIGHT, max(e.pickup_sigma, _TIGHT)]
-        self._link = ("pickup", in_hand_covariance(self._G_T_O_pred, sig))
+        self.core.start(holder, G_T_H.compose(O_T_H_nominal.inverse()))
 
     def at_home(self, event: int, q_holder: np.ndarray) -> None:
-        ca = cell_arm(self.holder)
-        g = self._new_g()
-        B_T_G = ca.arm.fk(q_holder)
-        self._kinematic(self.holder, g, B_T_G, self._home_noise[self.holder])
-        x = self._new_x(self._base[self.holder].compose(B_T_G).compose(self._G_T_O_pred))
-        kind, *rest = self._link
-        if kind == "pickup":
-            self._factors.append(gtsam.BetweenFactorPose3(g, x, self._G_T_O_pred, noise_model(covariance=rest[0])))
-        elif kind == "slip":
-            x_prev, g_prev, cov = rest
-            self._factors.append(grasp_slip(x_prev, x, g_prev, g, covariance=cov))
-        else:  # carried home by the gripper that took it
-            x_prev, g_prev = rest
-            self._factors.append(grasp_slip(x_prev, x, g_prev, g, sigmas=[_TIGHT] * 6))
-        self._x, self._g_holder = x, g
-        self.event_keys[event] = (x, g)
+        self.event_keys[event] = self.core.at_home(q_holder)
 
     def scan(self, event: int, sweep: Sweep) -> None:
-        ca = cell_arm(sweep.arm)
-        g = self._new_g()
-        B_T_G, noise = kinematic_noise(ca.arm, sweep.q_arm_read, self._sigma_q)
-        self._kinematic(sweep.arm, g, B_T_G, noise)
-        W_T_S = self._base[sweep.arm].compose(B_T_G)
-        self.used_beams = gate(sweep.beams, W_T_S.between(self._values[self._x]), self.config)
-        beams = _kept(sweep.beams, self.used_beams)
-        if beams is not None:
-            gc = self.config.graph
-            self._factors.append(proximity_range(g, self._x, beams, cube_model(), mount=gtsam.Pose3(),
-                                                 free_samples=gc.free_samples, robust=gc.robust,
-                                                 robust_k=gc.robust_k))
-        self._update()
+        self.core.scan(sweep.arm, sweep.q_arm_read, sweep.beams)
 
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
-        e = self.config.errors
         if isinstance(step, Turn):
-            G_T_O = self._value(self._g_holder).between(self._value(self._x))
-            sig = [_TIGHT, _TIGHT, _TIGHT, max(e.turn_slip_sigma, _TIGHT), _TIGHT, max(e.turn_slip_sigma, _TIGHT)]
-            self._link = ("slip", self._x, self._g_holder, in_hand_covariance(G_T_O, sig))
-            self._G_T_O_pred = G_T_O
-            return
-        ca = cell_arm(step.taker)
-        g = self._new_g()
-        B_T_G, noise = kinematic_noise(ca.arm, q_read, self._sigma_q)
-        self._kinematic(step.taker, g, B_T_G, noise)
-        W_T_G = self._base[step.taker].compose(B_T_G)
-        G_T_O_nominal = G_T_H.compose(O_T_H_nominal.inverse())
-        # The pinch moves the cube in the world: x, z by the execution error, y and the tilt by what it centres.
-        centring = 2e-3 + 2 * e.calibration_sigma
-        sig = [0.01, max(e.regrasp_sigma_rot, _TIGHT), 0.01, max(e.regrasp_sigma, _TIGHT), centring,
-               max(e.regrasp_sigma, _TIGHT)]
-        x_new = self._new_x(self._value(self._x))
-        self._factors.append(regrasp(self._x, x_new, covariance=_in_gripper(sig), G_T_O=G_T_O_nominal))
-        # The pinch: centred between the fingers and square to the pads; x, z and the roll about y are free.
-        pinch = [max(e.pinch_sigma, _TIGHT), _LOOSE_ROT, max(e.pinch_sigma, _TIGHT), _LOOSE, max(e.pinch_sigma, _TIGHT),
-                 _LOOSE]
-        pinch_noise = noise_model(covariance=in_hand_covariance(G_T_O_nominal, pinch))
-        self._factors.append(Factor("pinch", gtsam.BetweenFactorPose3(g, x_new, G_T_O_nominal, pinch_noise)))
-        self.holder = step.taker
-        self._link = ("carry", x_new, g)
-        self._G_T_O_pred = W_T_G.between(self._values[x_new])
+            self.core.turn()
+        else:
+            self.core.transfer(step.taker, q_read, G_T_H.compose(O_T_H_nominal.inverse()))
 
     def finish(self) -> None:
-        """Hand the factors of the last grasp to the tracker (so the batch smoother sees everything)."""
-        if self._factors:
-            self._update()
-
-    # ---------------------------------------------------------------- internals
-    def _kinematic(self, arm: Arm, g: int, B_T_G: gtsam.Pose3, noise) -> None:
-        self._values[g] = self._base[arm].compose(B_T_G)
-        self._factors.append(kinematic_base_factor(g, B(ARM_INDEX[arm]), B_T_G, noise))
-
-    def _new_x(self, value: gtsam.Pose3) -> int:
-        self._n_x += 1
-        self._values[X(self._n_x)] = value
-        return X(self._n_x)
-
-    def _new_g(self) -> int:
-        self._n_g += 1
-        return G(self._n_g)
-
-    def _value(self, key: int) -> gtsam.Pose3:
-        return self._est.pose(key) if self._est is not None and key in self._est else self._values[key]
-
-    def _update(self) -> None:
-        step = Step(self._factors, self._values)
-        t0 = time.perf_counter()
-        self._est = self.tracker.update(step)
-        self.step_ms.append(1e3 * (time.perf_counter() - t0))
-        self.steps.append(step)
-        self._factors, self._values = [], {}
-        self._base = {arm: self._est.pose(B(i)) for arm, i in ARM_INDEX.items()}
+        self.core.finish()
 
 
-def _in_gripper(sigmas_H) -> np.ndarray:
-    """Diagonal in-hand disturbance given per H axis, as a covariance in the gripper frame G ([ω; v])."""
-    return se3.cov_body_to_world(G_T_H, np.diag(np.asarray(sigmas_H, dtype=float) ** 2))
+def grasp_spec(config: RubiksConfig) -> GraspsSpec:
+    """The scenario's error model and graph settings as the grasp tracker's parameters (a rig's ``grasps``);
+    the thesis frame's x, z are the gripper frame's z, x, and every σ pair below is symmetric in them."""
+    e, g = config.errors, config.graph
+    return GraspsSpec(events=EVENTS, planned=PLANNED, pickup_sigma=e.pickup_sigma, turn_slip_sigma=e.turn_slip_sigma,
+                      regrasp_sigma=e.regrasp_sigma, regrasp_sigma_rot=e.regrasp_sigma_rot,
+                      centring_sigma=2e-3 + 2 * e.calibration_sigma, pinch_sigma=e.pinch_sigma, gate=g.gate,
+                      free_samples=g.free_samples, robust=g.robust, robust_k=g.robust_k,
+                      relinearize_threshold=g.relinearize_threshold, relinearize_skip=g.relinearize_skip)
 
 
 def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> ProximityBeams | None:
-    """The beams that pass :func:`gate` (None if none does)."""
-    return _kept(beams, gate(beams, S_T_O, config))
-
-
-def gate(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> np.ndarray:
-    """Which beams have a residual at the predicted pose ``S_T_O`` within ``graph.gate``:
-    a returned beam's hit-point distance to the surface, and how deep any free-space sample lies inside;
-    of the beams that returned nothing only those passing within the gate of the cube are kept."""
-    gc = config.graph
-    model = cube_model()
-    O_T_S = S_T_O.inverse()
-    n = len(beams.range)
-    hit_S = beam_ends(beams)
-    residual = np.where(beams.returned, np.abs(model.sdf(se3.transform_points(O_T_S, hit_S))), 0.0)
-    if gc.free_samples:
-        free_S = free_space_samples(beams, gc.free_samples, 3.0 * beams.sigma)
-        depth = -model.sdf(se3.transform_points(O_T_S, free_S)).reshape(n, gc.free_samples)
-        residual = np.maximum(residual, np.maximum(depth.max(axis=1), 0.0))
-    keep = residual <= gc.gate
-    # A beam that returned nothing and passes farther than the gate from the predicted cube cannot become
-    # active within the gate: it adds rows that are zero (hinge slack) and cost, not information.
-    t = np.linspace(0.0, 1.0, _CLEARANCE_SAMPLES)[None, :, None] * beams.max_range
-    along = beams.origin_S[:, None, :] + t * beams.direction_S[:, None, :]
-    clearance = model.sdf(se3.transform_points(O_T_S, along.reshape(-1, 3))).reshape(n, -1).min(axis=1)
-    return keep & (beams.returned | (clearance <= gc.gate))
-
-
-def _kept(beams: ProximityBeams, keep: np.ndarray) -> ProximityBeams | None:
-    if not keep.any():
-        return None
-    return ProximityBeams(origin_S=beams.origin_S[keep], direction_S=beams.direction_S[keep],
-                          range=beams.range[keep], sigma=beams.sigma, max_range=beams.max_range,
-                          returned=beams.returned[keep], sensor=beams.sensor, stamp=beams.stamp)
+    """The beams that pass the grasp tracker's gate at ``S_T_O`` (None if none does)."""
+    return kept(beams, gate(beams, S_T_O, cube_model(), grasp_spec(config)))
 
 
 def smooth(online: GraphTracker):
-    """``graph_batch``: every factor of the online run, optimised jointly (LM) after the run, warm-started
-    from the online solution.  Returns the batch estimate."""
-    from manipgraph.estimators.batch import BatchSmoother
-
-    graph = Graph(cube_model())
-    for step in online.steps:
-        graph.add_step(step)
-    initial = online.tracker.estimate().values(graph.keys())
-    return BatchSmoother("lm", check_observability=False).solve(graph, initial)
+    """``graph_batch``: every factor of the online run, optimised jointly (LM) after the run."""
+    return online.core.smooth()

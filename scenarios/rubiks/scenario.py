@@ -49,14 +49,19 @@ def rmsd_xz(H_T_O_est, H_T_O_true) -> float:
     return float(np.sqrt((d[0] ** 2 + d[2] ** 2) / 2.0))
 
 
+def trial_moves(trial: harness.Trial) -> list[str]:
+    """The face sequence of ``trial`` (its own stream: the same for every method)."""
+    c = trial.config
+    return face_sequence(trial.rng(0, _SEQUENCE), solver=c.solver, min_turns=c.min_turns, max_turns=c.max_turns)[1]
+
+
 def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     """One trial: the face sequence, then every configured method on it; ``record``: the trial's 3-D
     recorder (:mod:`.scene` says what it shows), None for none.
 
     ``graph_batch`` smooths ``graph_online``'s own run (run here first when it is not configured)."""
     trial = harness.Trial(config, seed, record)
-    scramble, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver,
-                                    min_turns=config.min_turns, max_turns=config.max_turns)
+    moves = trial_moves(trial)
     online: dict = {}
 
     def closed_loop(tracker: Tracker) -> dict:

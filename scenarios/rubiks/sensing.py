@@ -28,6 +28,12 @@ class Sweep:
     beams: ProximityBeams
 
 
+def _float32(metres):
+    """Ranges as a ToF driver publishes them: float32 (``sensor_msgs/Range``), so a recording of the trial
+    carries the very readings the trial used."""
+    return np.asarray(metres, dtype=np.float32).astype(float)
+
+
 def read(world: World, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Encoder reading of joint values ``q``."""
     return np.asarray(q, dtype=float) + rng.normal(0.0, world.err.encoder_sigma, np.shape(q)) \
@@ -57,6 +63,6 @@ def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -
     spurious_range = fault_rng.uniform(0.0, sim.max_range, cfg.readings)
     rng_m[spurious] = spurious_range[spurious]
     returned[spurious] = True
-    beams = ProximityBeams(origin_S=o_read, direction_S=d_read, range=rng_m, sigma=err.tof_sigma,
-                           max_range=sim.max_range, returned=returned, sensor=cfg.mount)
+    beams = ProximityBeams(origin_S=o_read, direction_S=d_read, range=_float32(rng_m), sigma=err.tof_sigma,
+                           max_range=float(_float32(sim.max_range)), returned=returned, sensor=cfg.mount)
     return Sweep(arm, read(world, q_arm, read_rng), beams)
