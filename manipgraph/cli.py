@@ -196,9 +196,10 @@ def track(
 
 @app.command()
 def export(
-    scenario: str = typer.Argument(..., help="scenario to export (can)"),
+    scenario: str = typer.Argument(..., help="scenario to export (can, rubiks)"),
     out: str = typer.Option(..., "--out", "-o", help="new bag path (a folder for ros2/mcap, a .bag file for ros1)"),
-    trials: int = typer.Option(1, "--trials", "-n", help="trials, one step each, stamped 0.1 s apart"),
+    trials: int = typer.Option(1, "--trials", "-n", help=(
+        "can: trials, one step each, stamped 0.1 s apart; rubiks: 1 (a recording is one trial's run)")),
     seed: int = typer.Option(0, "--seed", help="sweep seed: trial i uses the seed `run` gives trial i"),
     fmt: str = typer.Option("ros2", "--format", "-f", help="ros2 (sqlite3), mcap or ros1"),
     pads: int = typer.Option(1, "--pads", help="GelSight pads per trial (1 or 2)"),
@@ -211,17 +212,28 @@ def export(
       manipgraph export can --trials 20 --out runs/can.bag2
 
       manipgraph export can --trials 5 --format ros1 --out runs/can.bag
+
+      manipgraph export rubiks --seed 3 --format mcap --out runs/rubiks
     """
     from manipgraph.console import console
     from manipgraph.errors import ConfigError
     from manipgraph.scenarios import registry, runner
     from manipgraph.scenarios.config import build_config
 
-    if scenario != "can":
-        raise ConfigError(f"export: {scenario!r} cannot be exported yet; the can scenario can")
+    if scenario not in ("can", "rubiks"):
+        raise ConfigError(f"export: {scenario!r} cannot be exported yet; the can and rubiks scenarios can")
+    config = build_config(registry.get(scenario).config_cls, overrides=set_)
+    if scenario == "rubiks":
+        from manipgraph.scenarios.rubiks.export import export as export_rubiks
+
+        if trials != 1 or pads != 1:
+            raise ConfigError("export rubiks: one trial per recording (--trials 1) and no --pads")
+        done = export_rubiks(config, runner.trial_seed(seed, 0), out, fmt=fmt)
+        console().print(f"rubiks trial ({len(done.stamps)} scans, {'solved' if done.solved else 'failed'}) "
+                        f"written to {done.path}")
+        return
     from manipgraph.scenarios.can.export import export as export_can
 
-    config = build_config(registry.get(scenario).config_cls, overrides=set_)
     path = export_can(config, [runner.trial_seed(seed, i) for i in range(trials)], out, fmt=fmt, pads=pads)
     console().print(f"{trials} {scenario} trials written to {path}")
 
