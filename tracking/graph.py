@@ -8,7 +8,8 @@ with its covariance, contact patch ``p_S``).  Per step ``t`` the graph gets
 * the object pose ``X(t)``, initialised at ``W_T_C · C_T_O``;
 * the camera extrinsic ``C(k)`` with a prior at its TF pose (first step that
   sees camera ``k`` only: the camera is one variable over the recording);
-* a vision-pose factor ``C(k) → X(t)`` with the detection's covariance;
+* a vision-pose factor ``C(k) → X(t)`` with the detection's covariance (one per camera that sees the step:
+  a depth camera's cloud registered by ICP is one more such view);
 * per pad body ``b``: its pose ``G(·)`` with the proprioceptive prior, and per
   patch a dense tactile-patch factor against the object's SDF, with the patch's
   ``mount`` (its pose in the body's frame: identity for a pad on its own body).
@@ -70,9 +71,20 @@ class Touch:
 
 
 @dataclass(frozen=True)
+class View:
+    """A further pose measurement of the step: ``detection`` ``C_T_O`` by camera ``camera`` at ``W_T_C`` (a
+    depth camera's cloud registered by ICP, say), with the camera prior's σ."""
+
+    camera: int
+    W_T_C: gtsam.Pose3
+    detection: PoseDetection
+    camera_sigma: float = 1e-6
+
+
+@dataclass(frozen=True)
 class Observation:
     """What one step measures: a detection ``C_T_O`` by camera ``camera`` at world pose ``W_T_C`` (a prior of
-    σ ``camera_sigma`` m/rad), and the touches of the step."""
+    σ ``camera_sigma`` m/rad), further ``views`` of other cameras, and the touches of the step."""
 
     stamp: float
     W_T_C: gtsam.Pose3
@@ -80,6 +92,7 @@ class Observation:
     touches: tuple[Touch, ...] = ()
     camera: int = 0
     camera_sigma: float = 1e-6
+    views: tuple[View, ...] = ()
 
 
 MOTION = "constant_pose"  # the family of the motion model's factors
@@ -106,14 +119,14 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
     factors: list = []
     if motion is not None and motion.model != "none" and previous is not None:
         factors.append(motion_factor(t, obs.stamp - previous, motion))
-    cam = C(obs.camera)
-    if obs.camera not in cameras_seen:
-        values[cam] = obs.W_T_C
     values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O)
-    if obs.camera not in cameras_seen:
-        factors.append(gtsam.PriorFactorPose3(cam, obs.W_T_C, noise_model(sigmas=[obs.camera_sigma], dim=6)))
-        cameras_seen.add(obs.camera)
-    factors.append(vision_pose(cam, X(t), obs.detection))
+    for view in (View(obs.camera, obs.W_T_C, obs.detection, obs.camera_sigma), *obs.views):
+        cam = C(view.camera)
+        if view.camera not in cameras_seen:
+            values[cam] = view.W_T_C
+            factors.append(gtsam.PriorFactorPose3(cam, view.W_T_C, noise_model(sigmas=[view.camera_sigma], dim=6)))
+            cameras_seen.add(view.camera)
+        factors.append(vision_pose(cam, X(t), view.detection))
     keys: dict[int, int] = {}
     for touch in obs.touches:
         if touch.body not in keys:

@@ -48,7 +48,7 @@ from manipgraph.io.recording import GREY, NULL, Recording
 from manipgraph.io.rig import Rig
 from manipgraph.metrics import AXES, ate, per_axis_error, position_error, rotation_error, rpe
 from manipgraph.records import ProximityBeams, TactilePatch
-from manipgraph.tracking.graph import Observation, OnlineTracker, Touch, smooth
+from manipgraph.tracking.graph import Observation, OnlineTracker, Touch, View, smooth
 from manipgraph.tracking.grasps import ArmModel, GraspTracker
 
 
@@ -67,8 +67,12 @@ class TrackResult:
     interrupted: bool = False
 
 
-def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Observation | None, gtsam.Pose3 | None]:
-    """One step's readings → an :class:`Observation` (``None`` when it has no detection) and the true pose."""
+def _step_of(rig: Rig, readings: list[Reading], skipped: list[str], prediction: gtsam.Pose3 | None = None,
+             icp: dict | None = None) -> tuple[Observation | None, gtsam.Pose3 | None]:
+    """One step's readings → an :class:`Observation` (``None`` when it has no detection) and the true pose.
+
+    A cloud is registered by ICP (``icp``: rig cloud name → registration) from the step's detection if it has
+    one, else from ``prediction`` (the last estimate)."""
     stamp = readings[0].stamp
     by: dict[tuple[str, str], Reading] = {}
     for r in readings:
@@ -79,12 +83,29 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Obs
         by[(r.sensor, r.kind)] = r
     truth = by.get(("ground_truth", "ground_truth"))
     cams = [(i, by[(c.name, "detection")]) for i, c in enumerate(rig.cameras) if (c.name, "detection") in by]
-    if not cams:
-        skipped.append(f"step at {stamp:.9f} s: no detection from any camera; the step is skipped")
-        return None, None
     if len(cams) > 1:
         raise MeasurementError(f"step at {stamp:.9f} s: detections from {len(cams)} cameras; one per step is tracked")
-    index, det = cams[0]
+    views = []
+    for j, c in enumerate(rig.clouds):
+        cloud = by.get((c.name, "cloud"))
+        if cloud is None:
+            continue
+        start = cams[0][1].W_T_F.compose(cams[0][1].record.C_T_O) if cams else prediction
+        if start is None:
+            skipped.append(f"topic {cloud.topic} at {stamp:.9f} s: a cloud with neither a detection nor an earlier "
+                           "estimate to start ICP from; the cloud is skipped")
+            continue
+        try:
+            fit = icp[c.name].register(cloud.record.p_S, cloud.W_T_F.between(start), c.sigma, stamp=stamp)
+        except MeasurementError as exc:
+            if rig.policy.bad_measurement == "raise":
+                raise MeasurementError(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}") from None
+            skipped.append(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}")
+            continue
+        views.append(View(len(rig.cameras) + j, cloud.W_T_F, fit.as_detection(), c.extrinsic_sigma))
+    if not cams and not views:
+        skipped.append(f"step at {stamp:.9f} s: no detection from any camera or cloud; the step is skipped")
+        return None, None
     touches = []
     for body, t in enumerate(rig.tactile):
         image, pose = by.get((t.name, "depth")), by.get((t.name, "pad_pose"))
@@ -101,8 +122,14 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str]) -> tuple[Obs
                              TactilePatch(patch.p_S, max(t.patch_sigma, patch.sigma), patch.sensor),
                              body=body, point_kernel=None if t.point_kernel == "none" else t.point_kernel,
                              point_k=t.point_k))
-    obs = Observation(stamp, det.W_T_F, det.record, tuple(touches), camera=index,
-                      camera_sigma=rig.cameras[index].extrinsic_sigma)
+    if cams:
+        index, det = cams[0]
+        obs = Observation(stamp, det.W_T_F, det.record, tuple(touches), camera=index,
+                          camera_sigma=rig.cameras[index].extrinsic_sigma, views=tuple(views))
+    else:
+        first, *rest = views
+        obs = Observation(stamp, first.W_T_C, first.detection, tuple(touches), camera=first.camera,
+                          camera_sigma=first.camera_sigma, views=tuple(rest))
     return obs, None if truth is None else truth.record.pose
 
 
@@ -121,10 +148,17 @@ def groups(reader: BagReader) -> Iterator[list[Reading]]:
         yield pending
 
 
-def observations(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
-    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations."""
+def observations(reader: BagReader, skipped: list[str], predict: Callable[[], gtsam.Pose3 | None] = lambda: None
+                 ) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
+    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations; ``predict()``
+    gives the estimate a step's cloud registration starts from when the step has no detection."""
+    from manipgraph.frontends.icp import IcpRegistration
+
+    model = reader.rig.object_model() if reader.rig.clouds else None
+    icp = {c.name: IcpRegistration(model, max_correspondence_distance=c.max_correspondence_distance)
+           for c in reader.rig.clouds}
     for readings in groups(reader):
-        obs, truth = _step_of(reader.rig, readings, skipped)
+        obs, truth = _step_of(reader.rig, readings, skipped, predict(), icp)
         if obs is not None:
             yield obs, truth
 
@@ -139,11 +173,13 @@ class _DetectionRun:
         self.seen: list[Observation] = []
 
     def steps(self, reader: BagReader, skipped: list[str]):
-        for obs, truth in observations(reader, skipped):
+        last: list[gtsam.Pose3 | None] = [None]  # the latest online estimate (a cloud's ICP starts from it)
+        for obs, truth in observations(reader, skipped, lambda: last[0]):
             estimate = self.online.update(obs)
             t = len(self.seen)
             self.seen.append(obs)
-            yield obs.stamp, estimate.pose(X(t)), estimate.covariance(X(t)), truth, obs
+            last[0] = estimate.pose(X(t))
+            yield obs.stamp, last[0], estimate.covariance(X(t)), truth, obs
 
     def report(self):
         return self.online.tracker.estimate().report()

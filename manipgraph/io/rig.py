@@ -107,11 +107,18 @@ class JointsSpec(_Strict):
 
 
 class CloudSpec(_Strict):
-    """A depth camera's point cloud (``sensor_msgs/PointCloud2``, float32/float64 x, y, z in metres)."""
+    """A depth camera's point cloud (``sensor_msgs/PointCloud2``, float32/float64 x, y, z in metres), registered
+    to the object by ICP (:class:`manipgraph.frontends.icp.IcpRegistration`, point-to-plane, with its covariance)
+    from the step's prediction; the result is a pose measurement of the camera frame like a detection."""
 
     name: str
     topic: str
     frame: str
+    sigma: float = Field(2e-3, gt=0, le=0.05, description="m: per-point noise of the cloud")
+    max_correspondence_distance: float = Field(0.01, gt=0, le=0.25, description=(
+        "m: ICP's correspondence radius (how far the prediction may be off)"))
+    extrinsic_sigma: float = Field(1e-6, gt=0, le=1.0, description=(
+        "m and rad: σ of the prior on the depth camera's extrinsic W_T_C taken from TF"))
 
 
 class RobotSpec(_Strict):
