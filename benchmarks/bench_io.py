@@ -12,6 +12,11 @@ To keep the benchmark within minutes on a small machine each step repeats one re
 * track: ``track`` (iSAM2 per step, then the batch smoother) over ``TRACK`` steps, messages/s against the
   reader alone on the same bag; its peak memory at ``TRACK / 2`` and ``TRACK`` steps is the estimator's own
   state, which grows with the graph (Python allocations only: GTSAM's C++ memory is not traced).
+* long track: ``track`` over ``LONG`` steps of a detection recording (:mod:`manipgraph.sim.detections`: one
+  camera's detections of a moving object and the truth, 2 messages a step) with the constant-pose motion model,
+  so the online graph is one chain over the whole recording: messages/s against the reader alone on the same
+  bag, and the time per step against the same recording cut to ``SHORT`` steps (how the estimator's cost
+  grows with the graph).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from manipgraph.io import rig as rig_file
 from manipgraph.io.bag import BagReader, BagWriter
 from manipgraph.scenarios.can import export, world
 from manipgraph.scenarios.can.config import CanConfig
+from manipgraph.sim import detections
 from manipgraph.tracking.pipeline import track
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,6 +108,25 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(row(f"io: track peak memory (Python) at {n_track} steps", track_peaks[n_track], "MB",
                         f"same at {n_track // 2} steps (estimator state grows with the graph)",
                         track_peaks[n_track // 2], lower_is_better=True))
+        rows += _long_track(tmp, short, long)
         return rows
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _long_track(tmp: Path, short: int, long: int) -> list[dict]:
+    """The long-track rows (module docstring)."""
+    rig = rig_file.parse(detections.rig_data(motion={"model": "constant_pose"}))
+    per_step, rates = {}, {}
+    for n in (short, long):
+        bag = detections.write(tmp / f"detections{n}", n)
+        t0 = time.perf_counter()
+        result = track(bag, rig, tmp / f"detections{n}_out")
+        seconds = time.perf_counter() - t0
+        per_step[n] = 1e3 * seconds / len(result.stamps)
+        read_messages, read_seconds = _read(bag, rig)
+        rates[n] = (result.messages / seconds, read_messages / read_seconds)
+    return [row(f"io: track over {long} steps (detections, constant-pose chain; iSAM2 + batch)", rates[long][0],
+                "msg/s", "BagReader alone, same bag", rates[long][1], lower_is_better=False),
+            row(f"io: track time per step at {long} steps", per_step[long], "ms",
+                f"same at {short} steps (the graph grows with the recording)", per_step[short], lower_is_better=True)]

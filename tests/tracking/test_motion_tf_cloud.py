@@ -11,6 +11,7 @@ from manipgraph import se3
 from manipgraph.errors import MeasurementError
 from manipgraph.io import rig as rig_file
 from manipgraph.io.bag import BagReader, BagWriter, TfTree
+from manipgraph.sim import detections
 from manipgraph.tracking.pipeline import track
 
 
@@ -77,33 +78,15 @@ def test_a_range_waits_for_the_next_transform_and_is_placed_between_the_two(tmp_
 
 
 # ------------------------------------------------------------------ detections: the motion model
-CAMERA, WORLD_T_CAMERA = "cam", se3.look_at(eye=[0.0, 0.0, 0.6], target=[0.5, 0.0, 0.0])
-COV = np.diag([0.03 ** 2] * 3 + [0.004 ** 2] * 3)
-
-
-def _truth(n: int, dt: float):
-    return [se3.pose(gtsam.Rot3.Rz(0.02 * k).matrix(), [0.5 + 0.002 * k, 0.001 * k, 0.0]) for k in range(n)], \
-        [k * dt for k in range(n)]
-
-
-def _detections_bag(path, n=30, dt=0.1, seed=0):
-    rng = np.random.default_rng(seed)
-    truth, stamps = _truth(n, dt)
-    with BagWriter(path) as bag:
-        bag.transforms("world", {CAMERA: WORLD_T_CAMERA})
-        for T, t in zip(truth, stamps):
-            bag.pose_with_covariance("/det", CAMERA, t, se3.perturb(WORLD_T_CAMERA.between(T), COV, rng), COV)
-            bag.pose("/truth", "world", t, T)
-    return path
+CAMERA, WORLD_T_CAMERA, COV = detections.CAMERA, detections.W_T_C, detections.COVARIANCE
 
 
 def _detection_rig(**extra):
-    return rig_file.parse({"object": {"name": "rubiks_cube"}, "ground_truth": "/truth",
-                           "cameras": [{"name": "cam", "topic": "/det", "frame": CAMERA}], **extra})
+    return rig_file.parse(detections.rig_data(**extra))
 
 
 def test_the_constant_pose_model_smooths_noisy_detections(tmp_path):
-    path = _detections_bag(tmp_path / "d")
+    path = detections.write(tmp_path / "d", 30)
     alone = track(path, _detection_rig(), tmp_path / "alone")
     walk = track(path, _detection_rig(motion={"model": "constant_pose", "sigma_rot": 0.05, "sigma_trans": 0.01}),
                  tmp_path / "walk")
@@ -125,7 +108,7 @@ def test_two_steps_under_the_random_walk_meet_in_closed_form(tmp_path):
     with BagWriter(path) as bag:
         bag.transforms("world", {CAMERA: WORLD_T_CAMERA})
         for t, T in ((0.0, a), (0.25, b)):
-            bag.pose_with_covariance("/det", CAMERA, t, WORLD_T_CAMERA.between(T), COV)
+            bag.pose_with_covariance(detections.DETECTION, CAMERA, t, WORLD_T_CAMERA.between(T), COV)
     rig = _detection_rig(ground_truth=None, motion={"model": "constant_pose", "sigma_trans": 0.004})
     result = track(path, rig, tmp_path / "out")
     s2, q2 = 0.004 ** 2, 0.25 * 0.004 ** 2
@@ -142,18 +125,18 @@ def _cloud_bag(path, n=3):
 
     K = np.array([[580.0, 0.0, 160.0], [0.0, 580.0, 120.0], [0.0, 0.0, 1.0]])
     cube, rng = objects.get("rubiks_cube"), np.random.default_rng(1)
-    truth, stamps = _truth(n, 0.1)
+    stamps, truth = detections.trajectory(n, 0.1)
     clouds = []
     with BagWriter(path) as bag:
         bag.transforms("world", {CAMERA: WORLD_T_CAMERA})
         for k, (T, t) in enumerate(zip(truth, stamps)):
             C_T_O = WORLD_T_CAMERA.between(T)
             if k == 0:  # one detection starts the track; the clouds carry it on
-                bag.pose_with_covariance("/det", CAMERA, t, se3.perturb(C_T_O, COV, rng), COV)
+                bag.pose_with_covariance(detections.DETECTION, CAMERA, t, se3.perturb(C_T_O, COV, rng), COV)
             p_C = depth_to_points(render_depth(Raycaster(cube), C_T_O, K, (240, 320), sigma=1e-3, rng=rng), K)
             clouds.append(p_C.astype(np.float32).astype(float))
             bag.cloud("/points", CAMERA, t, p_C)
-            bag.pose("/truth", "world", t, T)
+            bag.pose(detections.GROUND_TRUTH, "world", t, T)
     return path, truth, clouds
 
 
