@@ -5,7 +5,11 @@ world frame of the recording's TF tree, and one entry per sensor: its topic,
 the TF frame its readings are expressed in and its measurement model (noise,
 front-end).  It also decides what a reader does with a defect of the recording
 (:class:`Policy`): raise a :class:`~manipgraph.errors.MeasurementError`, or skip
-the message and report it.
+the message and report it.  A rig with ``robot``, ``arms`` and ``grasps``
+describes an object moved by grasps (joint states, ToF ranges in the gripper,
+grasp events: ``examples/rigs/rubiks.yaml``); ``motion`` links the steps of a
+detection rig by a random walk; ``tf_tolerance`` bounds how far a /tf lookup may
+lie outside its samples.
 
 Example (``examples/rigs/can.yaml``)::
 

@@ -66,3 +66,20 @@ def test_a_millimetre_pitch_is_out_of_range(tmp_path):
                     "pixel_pitch = 0.232\nmax_depth = 0.0015\ndepth_sigma = 2e-5\npatch_sigma = 1e-4\n")
     with pytest.raises(ConfigError, match=r"tactile\.0\.pixel_pitch"):
         rig_file.load(path)
+
+
+def test_a_grasp_rig_checks_its_cross_references():
+    data = rig_file.load(RIGS / "rubiks.yaml").model_dump(mode="json", exclude_none=True)
+    with pytest.raises(ConfigError, match=r"arms\.0\.joints: no joints entry named 'left_hand'"):
+        rig_file.parse({**data, "arms": [dict(data["arms"][0], joints="left_hand"), data["arms"][1]]})
+    with pytest.raises(ConfigError, match=r"arms\.1\.tof: needs a ranges entry named 'left_tof' with mount_frame "
+                                          "'right_gripper'"):
+        rig_file.parse({**data, "arms": [data["arms"][0], dict(data["arms"][1], tof="left_tof")]})
+    with pytest.raises(ConfigError, match="grasps: a grasp-sequence rig needs `robot`"):
+        rig_file.parse({k: v for k, v in data.items() if k != "robot"})
+    with pytest.raises(ConfigError, match="cameras and tactile entries would be ignored"):
+        rig_file.parse({**data, "cameras": [{"name": "c", "topic": "/c", "frame": "c"}]})
+    with pytest.raises(ConfigError, match=r"grasps\.pickup_sigma"):
+        rig_file.parse({**data, "grasps": {**data["grasps"], "pickup_sigma": 2.0}})  # mm given as m
+    with pytest.raises(ConfigError, match=r"motion\.model"):
+        rig_file.parse({**_can(), "motion": {"model": "constant_velocity"}})

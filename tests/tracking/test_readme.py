@@ -28,3 +28,4 @@ def test_your_own_data_commands_run(tmp_path):
                               env={"HOME": str(tmp_path), "PATH": str(bin_dir)})
         assert proc.returncode == 0, f"{line}\n{proc.stderr}"
     assert (tmp_path / "runs" / "can-20-track" / "smoothed.tum").exists()
+    assert (tmp_path / "runs" / "rubiks-3-track" / "smoothed.tum").exists()
