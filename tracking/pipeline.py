@@ -244,15 +244,15 @@ class _GraspRun:
         for readings in groups(reader):
             by = {(r.kind, r.sensor): r for r in readings}
             stamp = readings[0].stamp
+            event = by.get(("event", "grasps"))
+            if event is not None and scan is not None:
+                yield self._close(scan, truth)
+                scan, truth = None, None
             for r in readings:
                 if r.kind == "base":
                     self.bases[r.sensor] = r
                 elif r.kind == "ground_truth":
                     truth = r.record.pose
-            event = by.get(("event", "grasps"))
-            if event is not None and scan is not None:
-                yield self._close(scan, truth)
-                scan, truth = None, None
             if event is not None:
                 scan = self._event(event.record, by, stamp)
             for r in readings:

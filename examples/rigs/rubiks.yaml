@@ -33,3 +33,4 @@ grasps:
   robust_k: 1.345
   relinearize_threshold: 0.01
   relinearize_skip: 1
+ground_truth: /ground_truth/cube          # geometry_msgs/PoseStamped: the true cube pose (simulation only)

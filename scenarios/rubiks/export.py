@@ -22,6 +22,7 @@ k + 0.1 + (i+1)·Δ s            ``/tf`` ``ARM_gripper → ARM_tof`` (the readin
 k + 0.8 s (grasp)              ``String`` ``turn`` or ``transfer ARM``; for a
                                transfer the taker's ``JointState`` and the
                                planned ``G_T_O``
+k s (with the home reading)    the true cube pose ``W_T_O`` (``PoseStamped``)   ``/ground_truth/cube``
 =============================  ==============================================  ============================
 
 with Δ = min(1/30 s, 0.6 s / readings) (the thesis's ToF runs at 30 Hz).  ``manipgraph
@@ -50,6 +51,7 @@ from manipgraph.scenarios.rubiks.methods import ARM_INDEX, EVENTS, PLANNED, Grap
 from manipgraph.scenarios.rubiks.sensing import Sweep
 
 WORLD_FRAME = "world"
+GROUND_TRUTH = "/ground_truth/cube"
 PICKUP_AT, SCAN_AT, GRASP_AT, SWEEP = 0.5, 0.1, 0.8, 0.6  # s: offsets within an event's second
 
 
@@ -84,18 +86,20 @@ def rig_data(config: RubiksConfig) -> dict:
         "ranges": [{"name": f"{arm}_tof", "topic": tof(arm)[1], "frame": tof(arm)[0], "mount_frame": gripper_frame(arm),
                     "sigma": e.tof_sigma} for arm in ARM_INDEX],
         "grasps": spec,
+        "ground_truth": GROUND_TRUTH,
     }
 
 
 @dataclass
 class Exported:
     """What :func:`export` wrote and what the scenario estimated in process: per scan its stamp, the online
-    estimate ``W_T_O`` right after it and the batch estimate (``graph_batch``) of the same variable."""
+    estimate ``W_T_O`` right after it, the batch estimate (``graph_batch``) of the same variable and the truth."""
 
     path: Path
     stamps: list[float] = field(default_factory=list)
     online: list[gtsam.Pose3] = field(default_factory=list)
     smoothed: list[gtsam.Pose3] = field(default_factory=list)
+    truth: list[gtsam.Pose3] = field(default_factory=list)
     solved: bool = False
 
 
@@ -162,6 +166,11 @@ class _Recorder:
     def finish(self) -> None:
         self.inner.finish()
 
+    def truth(self, event: int, W_T_O: gtsam.Pose3) -> None:
+        """The true cube pose of ``event`` (held at home until the grasp), stamped as the home reading."""
+        self.bag.pose(GROUND_TRUTH, WORLD_FRAME, float(event), W_T_O)
+        self.out.truth.append(W_T_O)
+
 
 def _beam_frame(origin: np.ndarray, direction: np.ndarray) -> gtsam.Pose3:
     """A sensor frame at ``origin`` whose +z is the unit ``direction`` (a ToF beam; the roll is immaterial)."""
@@ -179,7 +188,7 @@ def export(config: RubiksConfig, seed: int, path: str | Path, *, fmt: Format = "
     trial = harness.Trial(config, seed)
     with BagWriter(path, fmt) as bag:
         recorder = _Recorder(config, bag, out)
-        record, _ = simulate(trial, trial_moves(trial), recorder)
+        record, _ = simulate(trial, trial_moves(trial), recorder, truth=recorder.truth)
     batch = recorder.inner.core.smooth()
     out.smoothed = [batch.pose(x) for _, (x, _) in sorted(recorder.inner.event_keys.items())][: len(out.online)]
     out.solved = bool(record["solved"])

@@ -17,8 +17,10 @@ failed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
 from manipgraph.scenarios import harness
@@ -80,8 +82,12 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
             "methods": harness.run_methods(config.methods, runs)}
 
 
-def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
-    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
+def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker,
+             truth: Callable[[int, gtsam.Pose3], None] | None = None) -> tuple[dict, dict]:
+    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event).
+
+    ``truth(event, W_T_O)`` is told the true cube pose of every event while the holder is at home (its
+    readings and the scan see it there), e.g. to export it."""
     config = trial.config
     mount, standoff = config.scan.mount, config.scan.standoff
     world = World(config, trial)
@@ -95,6 +101,8 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
         holder = world.holder
         free = fsm.other(holder)
         tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
+        if truth is not None:
+            truth(k, world.W_T_O())
         scan = None
         if tracker.wants_scan(k):
             key = spec_key(None)

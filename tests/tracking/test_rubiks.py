@@ -46,6 +46,11 @@ def test_tracked_bag_equals_the_scenario_run(fmt, exported, tmp_path):
     assert max(np.abs(se3.local(a, b)).max() for a, b in zip(ex.online, result.online)) < 1e-9
     assert max(np.abs(se3.local(a, b)).max() for a, b in zip(ex.smoothed, result.smoothed)) < 1e-9
     assert len(result.smoothed) == len(ex.smoothed)
+    # The truth comes back too, and the estimate has the scenario's quality (mm, not a coincidence).
+    # (1e-7: the true pose's rotation comes from a float32 forward-kinematics chain, orthonormal to ~1e-8, and a
+    # quaternion keeps only its rotation part)
+    assert max(np.abs(se3.local(a, b)).max() for a, b in zip(ex.truth, result.truth)) < 1e-7
+    assert result.errors["smoothed"]["ate_m"] < 5e-3 and (tmp_path / "out" / "errors.json").exists()
 
 
 def test_a_noise_slip_moves_the_estimate_and_a_unit_slip_is_refused(exported, tmp_path):
