@@ -16,7 +16,8 @@ To keep the benchmark within minutes on a small machine each step repeats one re
   camera's detections of a moving object and the truth, 2 messages a step) with the constant-pose motion model,
   so the online graph is one chain over the whole recording: messages/s against the reader alone on the same
   bag, and the time per step against the same recording cut to ``SHORT`` steps (how the estimator's cost
-  grows with the graph).
+  grows with the graph), with the camera's extrinsic estimated (one variable every step is tied to) and known
+  (a constant).
 """
 
 from __future__ import annotations
@@ -115,18 +116,28 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def _long_track(tmp: Path, short: int, long: int) -> list[dict]:
-    """The long-track rows (module docstring)."""
-    rig = rig_file.parse(detections.rig_data(motion={"model": "constant_pose"}))
+    """The long-track rows (module docstring), with the camera extrinsic estimated (one variable over the
+    recording) and known (a constant)."""
     per_step, rates = {}, {}
-    for n in (short, long):
-        bag = detections.write(tmp / f"detections{n}", n)
-        t0 = time.perf_counter()
-        result = track(bag, rig, tmp / f"detections{n}_out")
-        seconds = time.perf_counter() - t0
-        per_step[n] = 1e3 * seconds / len(result.stamps)
-        read_messages, read_seconds = _read(bag, rig)
-        rates[n] = (result.messages / seconds, read_messages / read_seconds)
-    return [row(f"io: track over {long} steps (detections, constant-pose chain; iSAM2 + batch)", rates[long][0],
-                "msg/s", "BagReader alone, same bag", rates[long][1], lower_is_better=False),
-            row(f"io: track time per step at {long} steps", per_step[long], "ms",
-                f"same at {short} steps (the graph grows with the recording)", per_step[short], lower_is_better=True)]
+    for extrinsic in ("estimated", "known"):
+        data = detections.rig_data(motion={"model": "constant_pose"})
+        rig = rig_file.parse({**data, "cameras": [{**data["cameras"][0], "extrinsic": extrinsic}]})
+        for n in (short, long):
+            bag = tmp / f"detections{n}"
+            if not bag.exists():
+                detections.write(bag, n)
+            t0 = time.perf_counter()
+            result = track(bag, rig, tmp / f"detections{n}_{extrinsic}")
+            seconds = time.perf_counter() - t0
+            per_step[extrinsic, n] = 1e3 * seconds / len(result.stamps)
+            read_messages, read_seconds = _read(bag, rig)
+            rates[extrinsic, n] = (result.messages / seconds, read_messages / read_seconds)
+    rows = []
+    for extrinsic in ("estimated", "known"):
+        rows += [row(f"io: track over {long} steps (detections, constant-pose chain, extrinsic {extrinsic}; iSAM2 + "
+                     "batch)", rates[extrinsic, long][0], "msg/s", "BagReader alone, same bag",
+                     rates[extrinsic, long][1], lower_is_better=False),
+                 row(f"io: track time per step at {long} steps (extrinsic {extrinsic})", per_step[extrinsic, long],
+                     "ms", f"same at {short} steps (the graph grows with the recording)", per_step[extrinsic, short],
+                     lower_is_better=True)]
+    return rows

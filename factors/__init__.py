@@ -23,7 +23,14 @@ from manipgraph.factors.silhouette import SILHOUETTE, silhouette
 from manipgraph.factors.support import SUPPORTING_SURFACE, supporting_surface
 from manipgraph.factors.tactile_contact import TACTILE_CONTACT, tactile_contact
 from manipgraph.factors.tactile_patch import TACTILE_PATCH, tactile_patch
-from manipgraph.factors.vision import VISION_CENTROID, VISION_POSE, VisibleSurface, vision_centroid, vision_pose
+from manipgraph.factors.vision import (
+    VISION_CENTROID,
+    VISION_POSE,
+    VisibleSurface,
+    vision_centroid,
+    vision_pose,
+    vision_pose_known,
+)
 
 FAMILIES = (VISION_POSE, VISION_CENTROID, SILHOUETTE, CALIBRATION_TOUCH, GRASP_SLIP, REGRASP, TACTILE_CONTACT,
             TACTILE_PATCH, PROXIMITY_RANGE, SUPPORTING_SURFACE, KINEMATIC)
@@ -32,7 +39,8 @@ __all__ = [
     "Factor", "custom_factor", "distinct_keys", "noise_model", "FAMILIES",
     "VISION_POSE", "VISION_CENTROID", "SILHOUETTE", "CALIBRATION_TOUCH", "GRASP_SLIP", "REGRASP", "TACTILE_CONTACT",
     "TACTILE_PATCH", "PROXIMITY_RANGE", "SUPPORTING_SURFACE", "KINEMATIC",
-    "vision_pose", "vision_centroid", "VisibleSurface", "silhouette", "calibration_touch", "grasp_slip", "regrasp",
+    "vision_pose", "vision_pose_known", "vision_centroid", "VisibleSurface", "silhouette", "calibration_touch",
+    "grasp_slip", "regrasp",
     "tactile_contact", "tactile_patch", "proximity_range", "supporting_surface",
     "kinematic_pose_factor", "kinematic_base_factor", "kinematic_calibration_factor", "joint_offset_prior",
     "kinematic_noise",

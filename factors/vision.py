@@ -3,7 +3,10 @@
 **Vision pose** (Tiago GelSight thesis: GDR-Net poses; pre-touch Rubik's cube
 thesis: Kinect detections).  A detection ``C_T_O`` with its 6×6 body-frame
 covariance is exactly GTSAM's ``BetweenFactorPose3(C, X, C_T_O)``:
-``r = Log(C_T_O⁻¹ · W_T_C⁻¹ W_T_O)``.
+``r = Log(C_T_O⁻¹ · W_T_C⁻¹ W_T_O)``.  With the extrinsic known
+(:func:`vision_pose_known`) the same residual is a prior on X at ``W_T_C · C_T_O``
+with the same body-frame covariance: no camera variable, which a long recording
+would otherwise tie every step to.
 
 **Vision centroid** (RGB-D/proximity thesis, §2.4 and §4.1).  An RGB-D
 pipeline publishes the centre of mass of the object's segmented point cloud.
@@ -108,6 +111,17 @@ def vision_pose(C_key: int, X_key: int, detection: PoseDetection, *, robust: Rob
     noise = noise_model(covariance=detection.covariance, dim=se3.POSE_DIM, robust=robust, robust_k=robust_k,
                         field=f"{VISION_POSE}: detection.covariance")
     return Factor(VISION_POSE, gtsam.BetweenFactorPose3(keys[0], keys[1], detection.C_T_O, noise))
+
+
+def vision_pose_known(X_key: int, W_T_C: gtsam.Pose3, detection: PoseDetection, *,
+                      robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
+    """A detection ``C_T_O`` by a camera at the known pose ``W_T_C``: a prior on X at ``W_T_C · C_T_O``."""
+    check_record(detection, PoseDetection, VISION_POSE, "detection")
+    if not isinstance(W_T_C, gtsam.Pose3):
+        raise FactorError(f"{VISION_POSE}: W_T_C must be a gtsam.Pose3, got {type(W_T_C).__name__}")
+    noise = noise_model(covariance=detection.covariance, dim=se3.POSE_DIM, robust=robust, robust_k=robust_k,
+                        field=f"{VISION_POSE}: detection.covariance")
+    return Factor(VISION_POSE, gtsam.PriorFactorPose3(X_key, W_T_C.compose(detection.C_T_O), noise))
 
 
 def vision_centroid(C_key: int, X_key: int, observation: CentroidObservation, model, *,

@@ -7,7 +7,8 @@ with its covariance, contact patch ``p_S``).  Per step ``t`` the graph gets
 
 * the object pose ``X(t)``, initialised at ``W_T_C · C_T_O``;
 * the camera extrinsic ``C(k)`` with a prior at its TF pose (first step that
-  sees camera ``k`` only: the camera is one variable over the recording);
+  sees camera ``k`` only: the camera is one variable over the recording), or
+  none for a camera whose extrinsic is known (its detections are priors on ``X(t)``);
 * a vision-pose factor ``C(k) → X(t)`` with the detection's covariance (one per camera that sees the step:
   a depth camera's cloud registered by ICP is one more such view);
 * per pad body ``b``: its pose ``G(·)`` with the proprioceptive prior, and per
@@ -46,7 +47,7 @@ from manipgraph.errors import MeasurementError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker
 from manipgraph.estimators.estimate import Estimate
 from manipgraph.factor import Factor
-from manipgraph.factors import noise_model, tactile_patch, vision_pose
+from manipgraph.factors import noise_model, tactile_patch, vision_pose, vision_pose_known
 from manipgraph.graph import Graph, Step
 from manipgraph.io.rig import MotionSpec
 from manipgraph.records import PoseDetection, TactilePatch
@@ -73,25 +74,26 @@ class Touch:
 @dataclass(frozen=True)
 class View:
     """A further pose measurement of the step: ``detection`` ``C_T_O`` by camera ``camera`` at ``W_T_C`` (a
-    depth camera's cloud registered by ICP, say), with the camera prior's σ."""
+    depth camera's cloud registered by ICP, say), with the camera prior's σ (None: the extrinsic is known)."""
 
     camera: int
     W_T_C: gtsam.Pose3
     detection: PoseDetection
-    camera_sigma: float = 1e-6
+    camera_sigma: float | None = 1e-6
 
 
 @dataclass(frozen=True)
 class Observation:
     """What one step measures: a detection ``C_T_O`` by camera ``camera`` at world pose ``W_T_C`` (a prior of
-    σ ``camera_sigma`` m/rad), further ``views`` of other cameras, and the touches of the step."""
+    σ ``camera_sigma`` m/rad; None: the extrinsic is known, no camera variable), further ``views`` of other
+    cameras, and the touches of the step."""
 
     stamp: float
     W_T_C: gtsam.Pose3
     detection: PoseDetection
     touches: tuple[Touch, ...] = ()
     camera: int = 0
-    camera_sigma: float = 1e-6
+    camera_sigma: float | None = 1e-6
     views: tuple[View, ...] = ()
 
 
@@ -121,6 +123,9 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
         factors.append(motion_factor(t, obs.stamp - previous, motion))
     values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O)
     for view in (View(obs.camera, obs.W_T_C, obs.detection, obs.camera_sigma), *obs.views):
+        if view.camera_sigma is None:
+            factors.append(vision_pose_known(X(t), view.W_T_C, view.detection))
+            continue
         cam = C(view.camera)
         if view.camera not in cameras_seen:
             values[cam] = view.W_T_C

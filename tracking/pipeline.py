@@ -102,7 +102,8 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str], prediction: 
                 raise MeasurementError(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}") from None
             skipped.append(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}")
             continue
-        views.append(View(len(rig.cameras) + j, cloud.W_T_F, fit.as_detection(), c.extrinsic_sigma))
+        views.append(View(len(rig.cameras) + j, cloud.W_T_F, fit.as_detection(),
+                          None if c.extrinsic == "known" else c.extrinsic_sigma))
     if not cams and not views:
         skipped.append(f"step at {stamp:.9f} s: no detection from any camera or cloud; the step is skipped")
         return None, None
@@ -124,8 +125,9 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str], prediction: 
                              point_k=t.point_k))
     if cams:
         index, det = cams[0]
+        cam = rig.cameras[index]
         obs = Observation(stamp, det.W_T_F, det.record, tuple(touches), camera=index,
-                          camera_sigma=rig.cameras[index].extrinsic_sigma, views=tuple(views))
+                          camera_sigma=None if cam.extrinsic == "known" else cam.extrinsic_sigma, views=tuple(views))
     else:
         first, *rest = views
         obs = Observation(stamp, first.W_T_C, first.detection, tuple(touches), camera=first.camera,

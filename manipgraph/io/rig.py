@@ -68,8 +68,12 @@ class CameraSpec(_Strict):
     name: str
     topic: str
     frame: str = Field(..., description="TF frame of the camera; the detections' header.frame_id must name it")
+    extrinsic: Literal["estimated", "known"] = Field("estimated", description=(
+        "'estimated': the extrinsic W_T_C is one variable over the recording with a prior at its TF pose; "
+        "'known': it is TF's pose, a constant (no camera variable: a long recording's steps are not all tied "
+        "to one variable, which keeps iSAM2's cost per step flat; docs/io.md)"))
     extrinsic_sigma: float = Field(1e-6, gt=0, le=1.0, description=(
-        "m and rad: σ of the prior on the camera extrinsic W_T_C taken from TF"))
+        "m and rad: σ of the prior on the camera extrinsic W_T_C taken from TF (extrinsic 'estimated')"))
 
 
 class TactileSpec(_Strict):
@@ -121,8 +125,9 @@ class CloudSpec(_Strict):
     sigma: float = Field(2e-3, gt=0, le=0.05, description="m: per-point noise of the cloud")
     max_correspondence_distance: float = Field(0.01, gt=0, le=0.25, description=(
         "m: ICP's correspondence radius (how far the prediction may be off)"))
+    extrinsic: Literal["estimated", "known"] = Field("estimated", description="as for a camera")
     extrinsic_sigma: float = Field(1e-6, gt=0, le=1.0, description=(
-        "m and rad: σ of the prior on the depth camera's extrinsic W_T_C taken from TF"))
+        "m and rad: σ of the prior on the depth camera's extrinsic W_T_C taken from TF (extrinsic 'estimated')"))
 
 
 class RobotSpec(_Strict):

@@ -8,7 +8,13 @@ from gtsam.symbol_shorthand import C, X
 import manipgraph as mg
 from manipgraph import se3
 from manipgraph.errors import FactorError, MeasurementError, ModelError
-from manipgraph.factors.vision import VisibleSurface, camera_in_object, vision_centroid, vision_pose
+from manipgraph.factors.vision import (
+    VisibleSurface,
+    camera_in_object,
+    vision_centroid,
+    vision_pose,
+    vision_pose_known,
+)
 from manipgraph.records import CentroidObservation, PoseDetection
 from manipgraph.testing import check_jacobians_random
 
@@ -58,6 +64,23 @@ def test_vision_pose_is_the_exact_between_factor(rng):
     assert f.factor.error(_values(W_T_C, W_T_O)) == pytest.approx(0.0, abs=1e-18)
     assert np.allclose(f.factor.noiseModel().covariance(), det.covariance)
     assert isinstance(vision_pose(C(0), X(0), det, robust="cauchy").factor.noiseModel(), gtsam.noiseModel.Robust)
+
+
+def test_a_known_extrinsic_is_the_between_factor_with_the_camera_held(rng):
+    """Same error and the same X-block of the linearisation as vision_pose with C fixed at W_T_C."""
+    W_T_C, W_T_O = se3.random_pose(rng), se3.random_pose(rng)
+    det = PoseDetection(C_T_O=se3.perturb(W_T_C.between(W_T_O), 1e-4 * np.eye(6), rng),
+                        covariance=_random_spd(rng, 6, 0.01))
+    known, free = vision_pose_known(X(0), W_T_C, det), vision_pose(C(0), X(0), det)
+    assert known.family == "vision_pose" and known.keys == (X(0),)
+    for _ in range(3):
+        values = _values(W_T_C, se3.perturb(W_T_O, 1e-2 * np.eye(6), rng))
+        assert known.factor.error(values) == pytest.approx(free.factor.error(values), rel=1e-9)
+        A_known = known.factor.linearize(values).jacobian()[0]
+        A_free = free.factor.linearize(values).jacobian()[0][:, 6:]  # the X columns
+        assert np.allclose(A_known, A_free, atol=1e-9)
+    with pytest.raises(FactorError, match="W_T_C must be a gtsam.Pose3"):
+        vision_pose_known(X(0), np.eye(4), det)
 
 
 def test_vision_pose_whitened_residual_is_chi2_6(rng):

@@ -99,6 +99,16 @@ def test_the_constant_pose_model_smooths_noisy_detections(tmp_path):
         (tmp_path / "alone" / "report.json").read_text())["smoothed"]["residuals"]
 
 
+def test_a_known_extrinsic_gives_the_estimate_of_a_tightly_held_one(tmp_path):
+    path = detections.write(tmp_path / "d", 10)
+    data = detections.rig_data(motion={"model": "constant_pose"})
+    held = track(path, rig_file.parse(data), tmp_path / "held")
+    known = track(path, rig_file.parse({**data, "cameras": [{**data["cameras"][0], "extrinsic": "known"}]}),
+                  tmp_path / "known")
+    gap = max(np.abs(se3.local(a, b)).max() for a, b in zip(held.smoothed, known.smoothed))
+    assert 0 < gap < 1e-5  # the held camera's prior σ is 1e-6
+
+
 def test_two_steps_under_the_random_walk_meet_in_closed_form(tmp_path):
     """Two detections with covariance Σ each, the walk's Q = Δt·diag(σ²) between: the smoothed pair is the
     information-weighted fusion; in the linear limit each moves toward the other by Σ/(2Σ + Q) of their gap."""
