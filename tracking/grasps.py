@@ -145,6 +145,10 @@ class GraspTracker:
         """iSAM2's marginal covariance of the current object pose (None before its first update)."""
         return self._est.covariance(self.x) if self._est is not None and self.x in self._est else None
 
+    def joint_covariance(self, keys: list[int]) -> np.ndarray:
+        """iSAM2's joint marginal covariance of ``keys`` (call :meth:`flush` first for the latest events)."""
+        return self._est.joint_covariance(keys)
+
     # ---------------------------------------------------------------- events
     def start(self, holder: str, G_T_O_planned: gtsam.Pose3) -> None:
         """The object is picked up by ``holder`` at the planned in-hand pose."""
@@ -177,7 +181,7 @@ class GraspTracker:
         W_T_S = self.base[arm].compose(B_T_G)
         self.used_beams = None
         if beams_G is not None:
-            self.used_beams = gate(beams_G, W_T_S.between(self._values[self.x]), self.model, self.spec)
+            self.used_beams = gate(beams_G, W_T_S.between(self.value(self.x)), self.model, self.spec)
             beams = kept(beams_G, self.used_beams)
             if beams is not None:
                 self._factors.append(proximity_range(g, self.x, beams, self.model, mount=gtsam.Pose3(),
@@ -212,10 +216,14 @@ class GraspTracker:
         self._link = ("carry", x_new, g)
         self._G_T_O_pred = W_T_G.between(self._values[x_new])
 
-    def finish(self) -> None:
-        """Hand the factors of the last events to the tracker (so the batch smoother sees everything)."""
+    def flush(self) -> None:
+        """Hand the factors of the events since the last update to the tracker (one iSAM2 update), if any."""
         if self._factors:
             self._update()
+
+    def finish(self) -> None:
+        """The end of the sequence: the last events' factors reach the tracker (the batch smoother sees all)."""
+        self.flush()
 
     def smooth(self):
         """``graph_batch``: every factor of the online run, optimised jointly (LM) after the run, warm-started

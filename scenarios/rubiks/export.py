@@ -181,8 +181,16 @@ def _beam_frame(origin: np.ndarray, direction: np.ndarray) -> gtsam.Pose3:
 
 
 def export(config: RubiksConfig, seed: int, path: str | Path, *, fmt: Format = "ros2") -> Exported:
-    """Run trial ``seed`` with ``graph_online`` and write its inputs as a recording at ``path``."""
+    """Run trial ``seed`` with ``graph_online`` and write its inputs as a recording at ``path``.
+
+    Only ``graph.scan='every_regrasp'`` runs are exported: with 'info' the tracker also decides from its own
+    covariance when to update and whether to sweep, which a recording of measurements does not carry."""
+    from manipgraph.errors import ConfigError
     from manipgraph.scenarios.rubiks.scenario import simulate, trial_moves
+
+    if config.graph.scan != "every_regrasp":
+        raise ConfigError(f"graph.scan: export records 'every_regrasp' runs, got {config.graph.scan!r} (the 'info' "
+                          "tracker's update and sweep decisions are its own, not measurements)")
 
     out = Exported(Path(path))
     trial = harness.Trial(config, seed)
