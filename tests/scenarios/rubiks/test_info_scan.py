@@ -73,10 +73,11 @@ def test_a_sweep_that_crosses_the_edge_observes_the_edge_direction():
     to the scanning arm only when its beams cross the +z_H edge: the centred sweep does, one moved 20 mm past
     the edge does not (and it learns less of x too: fewer of its beams return)."""
     tracker, _ = _run(RubiksConfig(**SHORT, graph={"scan": "info"}))
-    free = fsm.other(tracker.holder)
+    core = tracker.core  # the shared grasp tracker (manipgraph.tracking.grasps)
+    free = fsm.other(core.holder)
     b = B(methods.ARM_INDEX[free])
-    S = tracker._est.joint_covariance([tracker._x, b])
-    L = methods.offset_map(tracker._value(tracker._x), tracker._value(b), tracker.H_T_O().inverse())
+    S = core.joint_covariance([core.x, b])
+    L = methods.offset_map(core.W_T_O(), core.value(b), tracker.H_T_O().inverse())
     prior = np.sqrt(np.diag(L @ S @ L.T))
     centred = np.sqrt(np.diag(L @ tracker._after_scan(free, 0.0, S) @ L.T))
     past = np.sqrt(np.diag(L @ tracker._after_scan(free, 0.02, S) @ L.T))
