@@ -247,24 +247,59 @@ def scan_path(raycaster: Raycaster, W_T_O: gtsam.Pose3, xy: ArrayLike, height: f
     predicts from an estimate.  An empty path or one whose beams all miss the
     object is a :class:`MeasurementError`: such a scan cannot register anything.
     """
+    xy = _path(xy, height)
+    origins = np.column_stack([xy, np.full(len(xy), height)])
+    if rng is None:
+        return expected_scans(raycaster, W_T_O, [xy], height, tof, table_margin=table_margin, strict=True)[0]
+    beams = tof.simulate(raycaster, W_T_O, origins, np.broadcast_to(DOWN, origins.shape).copy(), rng)
+    return _assemble(xy, height, beams, table_margin)
+
+
+def expected_scans(raycaster: Raycaster, W_T_O: gtsam.Pose3, paths: list[np.ndarray], height: float,
+                   tof: TofSensor, *, table_margin: float = 0.005, strict: bool = False) -> list[Scan | None]:
+    """The expected (noise-free) scans along several paths (each (N_i, 2)) at once: one ray cast for all.
+
+    What a planner predicts from an estimate, for many candidate paths.  A path whose
+    beams all miss the object gives None (``strict``: a :class:`MeasurementError`, as
+    :func:`scan_path`).
+    """
+    paths = [_path(xy, height) for xy in paths]
+    xy_all = np.concatenate(paths)
+    origins = np.column_stack([xy_all, np.full(len(xy_all), height)])
+    directions = np.broadcast_to(DOWN, origins.shape).copy()
+    max_range = float(tof.detection_range["white"])
+    t, hit, _ = raycaster.cast(W_T_O, origins, directions)
+    returned = hit & (t <= max_range)
+    out: list[Scan | None] = []
+    start = 0
+    for xy in paths:
+        sl = slice(start, start + len(xy))
+        start += len(xy)
+        if not returned[sl].any() and not strict:
+            out.append(None)
+            continue
+        beams = ProximityBeams(origin_S=origins[sl], direction_S=directions[sl],
+                               range=np.where(returned[sl], t[sl], max_range), sigma=tof.sigma, max_range=max_range,
+                               returned=returned[sl])
+        out.append(_assemble(xy, height, beams, table_margin))
+    return out
+
+
+def _path(xy: ArrayLike, height: float) -> np.ndarray:
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(xy) == 0:
         raise MeasurementError("scan path is empty (no sample positions)")
     if not (np.isfinite(height) and 0.0 < height):
         raise MeasurementError(f"scan height must be a positive distance above the table in metres, got {height!r}")
-    origins = np.column_stack([xy, np.full(len(xy), height)])
-    directions = np.broadcast_to(DOWN, origins.shape).copy()
-    if rng is None:
-        max_range = float(tof.detection_range["white"])
-        t, hit, _ = raycaster.cast(W_T_O, origins, directions)
-        returned = hit & (t <= max_range)
-        beams = ProximityBeams(origin_S=origins, direction_S=directions, range=np.where(returned, t, max_range),
-                               sigma=tof.sigma, max_range=max_range, returned=returned)
-    else:
-        beams = tof.simulate(raycaster, W_T_O, origins, directions, rng)
+    return xy
+
+
+def _assemble(xy: np.ndarray, height: float, beams: ProximityBeams, table_margin: float) -> Scan:
+    """The scan of readings ``beams``: its table returns (free space down to the table) and hit points."""
     if not beams.returned.any():
         raise MeasurementError(f"all {len(xy)} beams of the scan missed the object: the path does not cross it "
                                "(check the rectangle against the object's bounding rectangle)")
+    origins, directions = beams.origin_S, beams.direction_S
     misses = ~beams.returned
     reach = min(height - table_margin, beams.max_range)
     table = None

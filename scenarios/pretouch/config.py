@@ -64,8 +64,10 @@ class IcpConfig(ScenarioConfig):
     max_correspondence_distance: float = Field(0.03, gt=0, le=0.2, description="m: correspondence threshold")
     median_factor: float = Field(3.0, gt=1, le=20, description=(
         "rejector: correspondences beyond median_factor × the median distance are dropped (PCL's median rejector)"))
-    band: float = Field(0.006, gt=0, le=0.05, description=(
-        "m: Kinect points within this distance of the perimeter (top view) form the target (Algorithm 1, l. 6–8)"))
+    band: float = Field(0.03, gt=0, le=0.1, description=(
+        "m: Kinect points within this distance of the perimeter (top view) form the target (Algorithm 1, l. 6–8); "
+        "as wide as the correspondence threshold, so that the target holds the scan's true correspondences under "
+        "the expected miscalibration (≈ 2 cm of cloud error)"))
     max_iterations: int = Field(50, ge=1, le=1000, description="ICP iterations")
     min_points: int = Field(8, ge=3, le=1000, description="fewer scan or target points: the scan is not matched")
 
@@ -76,6 +78,11 @@ class GraphConfig(ScenarioConfig):
     arm_sigma: float = Field(5e-4, gt=0, le=0.01, description="m: σ of the scanning arm's pose (rad: arm_sigma·2)")
     free_samples: int = Field(4, ge=0, le=20, description="free-space samples per beam")
     max_iterations: int = Field(20, ge=1, le=500, description="Levenberg–Marquardt iterations")
+    starts: int = Field(6, ge=0, le=12, description=(
+        "a solve without a warm start also starts at ±1σ along this many principal directions of the Kinect "
+        "prior's joint covariance of C(0), X(0) and keeps the lowest-cost solution (0: the Kinect pose only)"))
+    accept_cost: float = Field(1.5, gt=0, le=100, description=(
+        "no further start is tried once a solution's cost per object hit (2·error / hits) is below this"))
 
 
 class InfoConfig(ScenarioConfig):
@@ -92,12 +99,10 @@ class LearnedConfig(ScenarioConfig):
 
     train_objects: tuple[str, ...] = Field(TRAINING_OBJECTS, min_length=1, description=(
         "training objects, disjoint from the evaluated ones"))
-    train_rectangles: int = Field(120, ge=10, le=5000, description=(
+    train_rectangles: int = Field(1000, ge=10, le=5000, description=(
         "random rectangles per training object (thesis: 1000)"))
-    train_trials: int = Field(2, ge=1, le=20, description="random offsets per rectangle (Algorithm 1's n_trials)")
-    offset_translation: float = Field(0.025, ge=0, le=0.1, description=(
-        "m: half-range of Algorithm 1's random offsets (spans the expected miscalibration, ≈ 2 cm of cloud error)"))
-    offset_rotation: float = Field(0.05, ge=0, le=0.3, description="rad: half-range of Algorithm 1's rotations")
+    train_trials: int = Field(4, ge=1, le=20, description=(
+        "random offsets per rectangle (Algorithm 1's n_trials), drawn from the kinect.miscalibration_* prior"))
     label_sigma: float = Field(0.0015, gt=0, le=0.01, description="m: Algorithm 1's source noise (0.15 cm)")
     ridge: float = Field(1.0, gt=0, le=1e4, description="ridge penalty on the standardised features")
     candidates: int = Field(200, ge=10, le=5000, description="random rectangles scored per object at test time")

@@ -16,7 +16,13 @@
   ToF record of every scan — range rows of the hits on the model's SDF and
   free-space rows of every beam, the misses down to the table.  It solves
   one scan alone or all scans so far, and gives the object-pose covariance
-  the ``info`` proposal plans with.
+  the ``info`` proposal plans with.  A solve without a warm start is
+  multi-started: the Kinect prior leaves 1–3 cm along its weakest
+  directions, wider than the basin of the scan's SDF residuals on stepped
+  surfaces (the clock's 6 mm rim: from the Kinect pose alone Levenberg–Marquardt
+  settles in a tilted local minimum), so it also starts ±1σ along the prior's
+  principal directions and keeps the lowest-cost solution, stopping once the
+  cost per hit is that of noise (``graph.starts``, ``graph.accept_cost``).
 """
 
 from __future__ import annotations
@@ -95,10 +101,13 @@ class ScanGraph:
     def __init__(self, config: PretouchConfig, world: ObjectWorld):
         self.config, self.world = config, world
         self.model = model(world.name)
-        self.smoother = BatchSmoother("lm", max_iterations=config.graph.max_iterations, check_observability=False)
         self.scans: list[Scan] = []
         self.values: gtsam.Values | None = None
         self._estimate = None
+        self._starts: list[gtsam.Values] | None = None
+
+    def _smoother(self) -> BatchSmoother:
+        return BatchSmoother("lm", max_iterations=self.config.graph.max_iterations, check_observability=False)
 
     def base(self) -> Graph:
         g, w = self.config.graph, self.world
@@ -122,11 +131,40 @@ class ScanGraph:
         return out
 
     def solve(self, scans: list[Scan], initial: gtsam.Values | None = None):
+        """The estimate from ``scans``: warm-started at ``initial``, else multi-started (module docstring)."""
         graph = self.base()
         for scan in scans:
             for f in self.factors(scan):
                 graph.add(f)
-        return self.smoother.solve(graph, initial=initial)
+        if initial is not None or not scans:
+            return self._smoother().solve(graph, initial=initial)
+        hits = max(1, sum(int(s.beams.returned.sum()) for s in scans))
+        best, best_cost = None, np.inf
+        for start in [None, *self.starts()]:
+            estimate = self._smoother().solve(graph, initial=start)
+            cost = 2.0 * estimate.report().solver["final_error"] / hits
+            if cost < best_cost:
+                best, best_cost = estimate, cost
+            if best_cost <= self.config.graph.accept_cost:
+                break
+        return best
+
+    def starts(self) -> list[gtsam.Values]:
+        """±1σ along the ``graph.starts`` principal directions of the Kinect prior's joint covariance of
+        C(0), X(0), largest first (computed once per world)."""
+        if self._starts is None:
+            prior = self._smoother().solve(self.base())
+            values = prior.values()
+            lam, vecs = np.linalg.eigh(prior.joint_covariance([C(0), X(0)]))
+            self._starts = []
+            for k in np.argsort(lam)[::-1][: self.config.graph.starts]:
+                for sign in (1.0, -1.0):
+                    d = sign * np.sqrt(max(lam[k], 0.0)) * vecs[:, k]
+                    start = gtsam.Values(values)
+                    start.update(C(0), values.atPose3(C(0)).retract(d[:6]))
+                    start.update(X(0), values.atPose3(X(0)).retract(d[6:]))
+                    self._starts.append(start)
+        return self._starts
 
     def single(self, scan: Scan) -> gtsam.Pose3:
         """``W_T_Ĉ`` from the Kinect prior and this scan alone."""

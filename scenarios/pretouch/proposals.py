@@ -38,8 +38,10 @@ height image (:class:`manipgraph.sim.scans.TopImage`), best first.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -140,65 +142,122 @@ def narf(config: PretouchConfig, world: world_mod.ObjectWorld, n: int, *, border
 
 
 # ---------------------------------------------------------------------------------------------- learned
+_JUMP = 0.005  # m: a height step this large between neighbouring path samples is an edge
+FEATURES = ("on_fraction", "mean_height", "height_spread", "mean_step", "transitions", "gradient_share",
+            "mean_gradient", "tangent_share", "any_transition", "area_fraction", "aspect",
+            "normal_share_min", "normal_share_mid", "rank_1", "rank_2", "rank_3", "edge_fraction", "curvature",
+            "spread_share")
+
+
+def _shares(v: np.ndarray) -> np.ndarray:
+    """Eigenvalue shares (ascending) of the scatter ``vᵀv`` of rows ``v``; zeros for fewer than two rows."""
+    if len(v) < 2:
+        return np.zeros(v.shape[1])
+    ev = np.linalg.eigvalsh(v.T @ v)
+    return ev / max(float(ev.sum()), 1e-12)
+
+
+def image_derivatives(image: TopImage) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(∂h/∂v, ∂h/∂u, ∇²h)`` of the height image, per pixel."""
+    gy, gx = np.gradient(image.height)
+    return gy, gx, np.gradient(gx, axis=1) + np.gradient(gy, axis=0)
+
+
 def features(image: TopImage, box: np.ndarray, rect: Rectangle, min_height: float,
-             gradient: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Eleven depth features of a rectangle's perimeter in the height image (what a scan along it would meet).
+             derivatives: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Depth features of a rectangle's perimeter in the height image (what a scan along it would meet),
+    in the order of :data:`FEATURES`.
 
     On-object fraction, mean and spread of the heights met, mean absolute height
-    step, on/off transitions per unit length, the two eigenvalue shares of the
+    step, on/off transitions per sample, the smaller eigenvalue share of the
     height-gradient directions met (does the path see surface change in two
-    directions?), the same for the path's direction at the transitions, the
-    area fraction and the aspect ratio.  ``gradient`` is ``np.gradient(image.height)`` when the caller
-    scores many rectangles of one image.
+    directions?), the mean gradient, the same share for the path's direction at
+    the transitions, whether there is any, the area fraction and the aspect
+    ratio; then what decides whether ICP can lock the scan: the two smaller
+    eigenvalue shares of the surface normals met (normal variation), the three
+    smallest eigenvalues (log, relative to the largest) of the point-to-plane
+    information ``Σ [p × n, n]ᵀ[p × n, n]`` of the path's surface points
+    (rotations scaled by the rectangle's size: which motions the geometry
+    fixes), the fraction of samples at a height edge (≥ 5 mm step), the mean
+    absolute curvature (Laplacian of the height) and the smaller share of the
+    on-object samples' planar spread.  ``derivatives`` is
+    :func:`image_derivatives` of the image when the caller scores many rectangles of one image.
     """
     pts = rect.perimeter(1.0)
     hts = image.sample(pts)
     on = hts > min_height
-    gy, gx = np.gradient(image.height) if gradient is None else gradient
+    gy, gx, laplacian = image_derivatives(image) if derivatives is None else derivatives
     q = np.clip(np.floor(pts).astype(int), 0, np.array(image.shape)[::-1] - 1)
     g = np.column_stack([gx[q[:, 1], q[:, 0]], gy[q[:, 1], q[:, 0]]])
     trans = np.flatnonzero(on != np.roll(on, 1))
     tangent = np.roll(pts, -1, axis=0) - pts
-
-    def shares(v: np.ndarray) -> float:
-        if len(v) < 2:
-            return 0.0
-        ev = np.linalg.eigvalsh(v.T @ v)
-        return float(ev[0] / max(ev.sum(), 1e-12))
-
     box_area = (box[2] - box[0]) * (box[3] - box[1])
     scale = max(float(hts.max()), 1e-3)
-    return np.array([
-        on.mean(), hts[on].mean() / scale if on.any() else 0.0, hts[on].std() / scale if on.any() else 0.0,
-        np.abs(np.diff(hts)).mean() / scale, len(trans) / len(pts), shares(g[on]) if on.sum() > 1 else 0.0,
-        np.linalg.norm(g[on], axis=1).mean() if on.any() else 0.0, shares(tangent[trans]),
-        len(trans) > 0, rect.area / box_area, max(rect.w, rect.h) / min(rect.w, rect.h)], dtype=float)
+    base = [on.mean(), hts[on].mean() / scale if on.any() else 0.0, hts[on].std() / scale if on.any() else 0.0,
+            np.abs(np.diff(hts)).mean() / scale, len(trans) / len(pts), _shares(g[on])[0] if on.sum() > 1 else 0.0,
+            np.linalg.norm(g[on], axis=1).mean() if on.any() else 0.0, _shares(tangent[trans])[0],
+            len(trans) > 0, rect.area / box_area, max(rect.w, rect.h) / min(rect.w, rect.h)]
+    # surface normals of the height image (slopes per metre), where the path is on the object
+    slope = g[on] / image.pitch
+    normals = np.column_stack([-slope, np.ones(len(slope))])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    xy = image.to_table(pts[on])
+    p = np.column_stack([xy, hts[on]])
+    p = p - p.mean(axis=0) if len(p) else p
+    length = 0.5 * np.hypot(rect.w, rect.h) * image.pitch
+    rows = np.hstack([np.cross(p, normals) / max(length, 1e-6), normals])
+    rank = np.full(3, -12.0)
+    if len(rows) >= 2:
+        ev = np.linalg.eigvalsh(rows.T @ rows)
+        rank = np.log(np.maximum(ev[:3], 1e-12 * ev[-1]) / max(ev[-1], 1e-12))
+    lap = np.abs(laplacian[q[:, 1], q[:, 0]]) / image.pitch
+    steps = np.abs(np.diff(np.append(hts, hts[0]))) >= _JUMP
+    ns = _shares(normals) if len(normals) > 1 else np.zeros(3)
+    extra = [ns[0], ns[1], *rank, steps.mean(), lap[on].mean() if on.any() else 0.0,
+             _shares(xy - xy.mean(axis=0))[0] if len(xy) > 1 else 0.0]
+    return np.array(base + extra, dtype=float)
+
+
+def offset_poses(config: PretouchConfig, world: world_mod.ObjectWorld, rng: np.random.Generator, n: int
+                 ) -> list[gtsam.Pose3]:
+    """Algorithm 1's random offsets ΔK, drawn from the miscalibration the scans must recover:
+    ``ΔK = W_T_C⁰ · Exp(ξ) · (W_T_C⁰)⁻¹``, ξ ~ N(0, diag(σ_rot², σ_t²)) (``kinect.miscalibration_*``) — the
+    motion that carries the nominally placed cloud onto the true scene under such an extrinsic error."""
+    k = config.kinect
+    out = []
+    for _ in range(n):
+        xi = np.concatenate([rng.normal(0.0, k.miscalibration_rotation, 3),
+                             rng.normal(0.0, k.miscalibration_translation, 3)])
+        out.append(world.W_T_C_nominal.compose(se3.expmap(xi)).compose(world.W_T_C_nominal.inverse()))
+    return out
 
 
 def algorithm1_score(config: PretouchConfig, world: world_mod.ObjectWorld, rect: Rectangle,
                      rng: np.random.Generator) -> float:
-    """Algorithm 1's label: the worst (largest) ICP alignment error over ``train_trials`` random offsets.
+    """Algorithm 1's label: the worst (largest) ICP alignment error over ``learned.train_trials`` random offsets.
 
-    The target is the Kinect cloud near the perimeter (lines 6–8); each trial offsets
-    the cloud by a random rigid motion, takes the offset cloud's points on the
-    perimeter as the source, adds N(0, σ²) and scores the ICP by the mean distance
-    between its alignment of the source and the true one (lines 9–24).
+    The target is the Kinect cloud near the perimeter (lines 6–8, ``icp.band``); each
+    trial offsets the cloud by ΔK (:func:`offset_poses`), simulates the noiseless
+    pre-touch scan of the offset cloud along the perimeter — the beam runs down, so
+    each of the ``tof.samples`` perimeter samples returns the highest point of the
+    offset cloud under it, as the ToF sensor does at test time — adds N(0, σ²) and
+    scores the ICP by the mean distance between its alignment of the source and the
+    true one (lines 9–24).
     """
     lc = config.learned
     target = kinect_region(config, world, rect)
-    K_W = world.K_W
+    uv = rect.perimeter(2.0 * (rect.w + rect.h) / config.tof.samples)
+    image = world.image
     worst = 0.0
-    for _ in range(lc.train_trials):
-        offset = gtsam.Pose3(gtsam.Rot3.RzRyRx(*rng.uniform(-lc.offset_rotation, lc.offset_rotation, 3)),
-                             rng.uniform(-lc.offset_translation, lc.offset_translation, 3))
-        moved = se3.transform_points(offset, K_W)
-        on_band = 0.5 * config.icp.band / world.image.pitch  # "onPerimeter": half the target's band
-        on = rect.distance_to_perimeter(world.image.to_pixels(moved[:, :2])) <= on_band
-        source = moved[on] + rng.normal(0.0, lc.label_sigma, (int(on.sum()), 3))
+    for offset in offset_poses(config, world, rng, lc.train_trials):
+        moved = TopImage.from_points(se3.transform_points(offset, world.K_W), image.origin, image.pitch, image.shape)
+        h = moved.sample(uv)
+        on = h > config.image.min_height
+        source = np.column_stack([image.to_table(uv[on]), h[on]]) + rng.normal(0.0, lc.label_sigma, (int(on.sum()), 3))
         try:
             T, _ = thesis_icp(config, source, target)
         except EstimationError:
-            return float(lc.offset_translation * 4.0)  # nothing to match: as bad as an offset gets
+            return float(4.0 * config.kinect.miscalibration_translation * np.sqrt(3.0))  # nothing to match
         aligned, truth = se3.transform_points(T, source), se3.transform_points(offset.inverse(), source)
         worst = max(worst, float(np.mean(np.linalg.norm(aligned - truth, axis=1))))
     return worst
@@ -237,16 +296,41 @@ def training_set(config: PretouchConfig, seed: int = 0) -> tuple[np.ndarray, np.
     for i, name in enumerate(config.learned.train_objects):
         rng = np.random.default_rng([seed, i])
         w = world_mod.build(config, name, rng)
-        grad = np.gradient(w.image.height)
+        grad = image_derivatives(w.image)
         for rect in random_rectangles(rng, w.box, config.learned.train_rectangles, w.image.shape):
             F.append(features(w.image, w.box, rect, config.image.min_height, grad))
             y.append(algorithm1_score(config, w, rect, rng))
     return np.array(F), np.array(y)
 
 
+#: The scorer shipped with the package, trained by :func:`save_scorer` on the default configuration
+#: (``python -c "from manipgraph.scenarios.pretouch import proposals; proposals.save_scorer()"``).
+SHIPPED = Path(__file__).with_name("learned_scorer.npz")
+
+
+def fingerprint(config: PretouchConfig) -> str:
+    """What the labels and features depend on (the Kinect, ToF, image, ICP and training settings), hashed."""
+    text = config.model_dump_json(include={"kinect", "tof", "image", "icp", "learned"})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def save_scorer(config: PretouchConfig | None = None, path: Path = SHIPPED) -> LearnedScorer:
+    """Train on ``config``'s training objects (default configuration: the shipped scorer) and write it."""
+    config = PretouchConfig() if config is None else config
+    scorer = LearnedScorer.fit(*training_set(config), config.learned.ridge)
+    np.savez(path, mean=scorer.mean, scale=scorer.scale, beta=scorer.beta, n_labels=scorer.n_labels,
+             fingerprint=fingerprint(config))
+    return scorer
+
+
 @lru_cache(maxsize=4)
 def trained_scorer(config: PretouchConfig) -> LearnedScorer:
-    """The scorer trained once per process and configuration (the training objects are never evaluated)."""
+    """The scorer for ``config``: the shipped one when it was trained on the same settings, else trained here
+    once per process (the training objects are never evaluated)."""
+    if SHIPPED.exists():
+        with np.load(SHIPPED) as z:
+            if str(z["fingerprint"]) == fingerprint(config):
+                return LearnedScorer(z["mean"], z["scale"], z["beta"], int(z["n_labels"]))
     F, y = training_set(config)
     return LearnedScorer.fit(F, y, config.learned.ridge)
 
@@ -256,7 +340,7 @@ def learned(config: PretouchConfig, world: world_mod.ObjectWorld, rng: np.random
     """The ``n`` best-scored random candidates, no two overlapping by more than IoU 0.5."""
     scorer = trained_scorer(config)
     cands = random_rectangles(rng, world.box, config.learned.candidates, world.image.shape)
-    grad = np.gradient(world.image.height)
+    grad = image_derivatives(world.image)
     pred = scorer.predict(np.array([features(world.image, world.box, r, config.image.min_height, grad)
                                     for r in cands]))
     chosen: list[Rectangle] = []
@@ -317,30 +401,40 @@ def information_gain(model, hits_W: np.ndarray, free_W: np.ndarray, sigma: float
     evaluated in one pass.  Ī is averaged over :func:`sigma_points` of the
     current estimate; ``Σ = L Lᵀ`` is the current covariance of X(0).
     """
+    return float(information_gains(model, [(hits_W, free_W)], sigma, W_T_O, covariance, mode)[0])
+
+
+def information_gains(model, rows: list[tuple[np.ndarray, np.ndarray]], sigma: float, W_T_O: gtsam.Pose3,
+                      covariance: np.ndarray, mode: str = "unscented") -> np.ndarray:
+    """:func:`information_gain` of several scans' ``(hits_W, free_W)`` at once: one SDF query for all of them
+    at every sigma point, the per-scan information summed by segment."""
     L = np.linalg.cholesky(covariance)
     points = sigma_points(W_T_O, covariance, mode)
-    pts = np.concatenate([hits_W, free_W])
+    pts = np.concatenate([p for hits, free in rows for p in (hits, free)])
+    free = np.concatenate([np.r_[np.zeros(len(h), bool), np.ones(len(f), bool)] for h, f in rows])
+    starts = np.cumsum([0] + [len(h) + len(f) for h, f in rows[:-1]])
     p_O = np.concatenate([se3.inverse_transform_points(pose, pts) for pose in points])
     d, grad = model.sdf_and_gradient(p_O)
-    weight = np.ones((len(points), len(pts)))
-    weight[:, len(hits_W):] = np.where(d.reshape(weight.shape)[:, len(hits_W):] < 0.0, -1.0, 0.0)
-    rows = weight.reshape(-1, 1) * np.hstack([np.cross(grad, p_O), -grad])
-    info = rows.T @ rows / (sigma ** 2 * len(points))
-    return float(np.linalg.slogdet(np.eye(6) + L.T @ info @ L)[1])
+    weight = np.where(np.tile(free, len(points)), np.where(d < 0.0, -1.0, 0.0), 1.0)
+    J = (weight[:, None] * np.hstack([np.cross(grad, p_O), -grad])).reshape(len(points), len(pts), 6)
+    info = np.stack([(lambda a: a.T @ a)(J[:, i:j].reshape(-1, 6)) for i, j in zip(starts, [*starts[1:], len(pts)])])
+    info /= sigma ** 2 * len(points)
+    return np.linalg.slogdet(np.eye(6) + L.T @ info @ L)[1]
 
 
 def next_info_rectangle(config: PretouchConfig, world: world_mod.ObjectWorld, graph: ScanGraph,
                         candidates: list[Rectangle]) -> tuple[Rectangle, float]:
-    """The candidate whose predicted scan (noise-free, at the current estimate) gains the most information."""
+    """The candidate whose predicted scan (noise-free, at the current estimate) gains the most information.
+
+    All candidates' scans are predicted in one ray cast and scored in one SDF query
+    (:func:`information_gains`); a candidate whose predicted scan misses the object gains nothing."""
     W_T_O, cov = graph.object_estimate()
-    best, best_gain = candidates[0], -np.inf
-    for rect in candidates:
-        try:
-            predicted = world_mod.scan_rectangle(config, world, rect, None, W_T_O=W_T_O)
-        except MeasurementError:
-            continue  # the predicted scan misses the object: no information
-        hits, free, sigma = scan_rows_points(predicted, config.graph.free_samples)
-        gain = information_gain(graph.model, hits, free, sigma, W_T_O, cov, config.info.sigma_points)
-        if gain > best_gain:
-            best, best_gain = rect, gain
-    return best, float(best_gain)
+    predicted = world_mod.predicted_scans(config, world, candidates, W_T_O)
+    seen = [i for i, scan in enumerate(predicted) if scan is not None]
+    if not seen:
+        return candidates[0], -np.inf
+    rows = [scan_rows_points(predicted[i], config.graph.free_samples) for i in seen]
+    gains = information_gains(graph.model, [(h, f) for h, f, _ in rows], rows[0][2], W_T_O, cov,
+                              config.info.sigma_points)
+    best = int(np.argmax(gains))
+    return candidates[seen[best]], float(gains[best])

@@ -73,7 +73,7 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
                    proposal: str) -> dict:
     """Chapter 5 on one object and proposal method: ``scans`` rectangles, each matched alone and fused."""
     rng, scan_rng = trial.rng(proposal, index), trial.rng(proposal, "scan noise", index)
-    fused = methods.ScanGraph(config, w)
+    fused, alone = methods.ScanGraph(config, w), methods.ScanGraph(config, w)
     row = {"rectangles": [], "icp": [], "graph": [], "fused": [], "icp_ms": [], "graph_ms": [], "select_ms": [],
            "missed": 0}
     queue: list = []
@@ -114,7 +114,7 @@ def regions_object(config: PretouchConfig, trial: harness.Trial, w: world.Object
             row["icp"].append(w.alignment_error(est))
         if "graph" in config.estimators or proposal == "info":
             t0 = time.perf_counter()
-            est = methods.ScanGraph(config, w).single(scan)
+            est = alone.single(scan)
             row["graph_ms"].append(_ms(t0))
             row["graph"].append(w.alignment_error(est))
             last = fused.add(scan).pose(methods.C(0))

@@ -38,7 +38,7 @@ from manipgraph.frontends.icp import PoseMeasurement
 from manipgraph.objects.model import ObjectModel
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.pretouch.config import PretouchConfig
-from manipgraph.sim.scans import Rectangle, Scan, TopImage, perimeter_scan, scan_path
+from manipgraph.sim.scans import Rectangle, Scan, TopImage, expected_scans, perimeter_scan, scan_path
 from manipgraph.sim.tof import TofSensor
 
 
@@ -136,12 +136,25 @@ def build(config: PretouchConfig, name: str, rng: np.random.Generator) -> Object
                        float(K_W[:, 2].max() + config.tof.clearance))
 
 
+def spacing(config: PretouchConfig, world: ObjectWorld, rect: Rectangle) -> float:
+    """m: the sample spacing that puts ``tof.samples`` samples on ``rect``'s perimeter."""
+    return 2.0 * (rect.w + rect.h) * world.image.pitch / config.tof.samples
+
+
 def scan_rectangle(config: PretouchConfig, world: ObjectWorld, rect: Rectangle,
-                   rng: np.random.Generator | None, W_T_O: gtsam.Pose3 | None = None) -> Scan:
-    """The ToF scan of ``tof.samples`` points along ``rect``'s perimeter, the object at ``W_T_O`` (default: true)."""
-    spacing = 2.0 * (rect.w + rect.h) * world.image.pitch / config.tof.samples
-    return perimeter_scan(raycaster(world.name), world.W_T_O if W_T_O is None else W_T_O, world.image, rect,
-                          world.scan_height, tof_sensor(config), rng, spacing=spacing)
+                   rng: np.random.Generator | None) -> Scan:
+    """The ToF scan of ``tof.samples`` points along ``rect``'s perimeter, the object at its true pose."""
+    return perimeter_scan(raycaster(world.name), world.W_T_O, world.image, rect, world.scan_height,
+                          tof_sensor(config), rng, spacing=spacing(config, world, rect))
+
+
+def predicted_scans(config: PretouchConfig, world: ObjectWorld, rects: list[Rectangle], W_T_O: gtsam.Pose3
+                    ) -> list[Scan | None]:
+    """The noise-free scans of ``rects`` were the object at ``W_T_O`` (one ray cast for all; None: all miss)."""
+    for rect in rects:
+        rect.check_inside(world.image.shape)
+    paths = [world.image.to_table(r.perimeter(spacing(config, world, r) / world.image.pitch)) for r in rects]
+    return expected_scans(raycaster(world.name), W_T_O, paths, world.scan_height, tof_sensor(config))
 
 
 def line_scan(config: PretouchConfig, world: ObjectWorld, rng: np.random.Generator) -> Scan:

@@ -11,10 +11,18 @@ from manipgraph.factors import proximity_range
 from manipgraph.objects import Box
 from manipgraph.scenarios import registry
 from manipgraph.scenarios.config import build_config
-from manipgraph.scenarios.pretouch import methods, proposals, scenario
+from manipgraph.scenarios.pretouch import methods, proposals, scenario, world
 from manipgraph.scenarios.pretouch.config import PretouchConfig
 from manipgraph.sim.raycast import Raycaster
-from manipgraph.sim.scans import Rectangle, TopImage, iou, perimeter_scan, random_rectangles, scan_path
+from manipgraph.sim.scans import (
+    Rectangle,
+    TopImage,
+    expected_scans,
+    iou,
+    perimeter_scan,
+    random_rectangles,
+    scan_path,
+)
 from manipgraph.sim.tof import TofSensor
 
 BOX = Box([0.10, 0.08, 0.04], name="test_box")
@@ -163,3 +171,60 @@ def test_line_protocol_and_config_errors():
     with pytest.raises(ConfigError, match="methods"):
         build_config(PretouchConfig, {}, ["methods=random,deep"])
     assert registry.get("pretouch").config_cls is PretouchConfig
+
+
+def test_batched_predicted_scans_and_gains_equal_one_at_a_time():
+    """``info`` scores all candidates in one ray cast and one SDF query; the numbers must be those of
+    predicting and scoring each candidate alone (same choice, only faster)."""
+    image, ray, tof = box_image(), Raycaster(BOX), TofSensor()
+    rects = [Rectangle(100.0, 100.0, 36.0, 28.0, 0.0), Rectangle(124.3, 119.3, 24.0, 24.0, 0.0),
+             Rectangle(126.0, 90.0, 30.0, 16.0, 0.7), Rectangle(170.0, 170.0, 10.0, 10.0, 0.0)]  # the last misses
+    paths = [image.to_table(r.perimeter(1.5)) for r in rects]
+    batched = expected_scans(ray, W_T_BOX, paths, HEIGHT, tof)
+    assert batched[-1] is None
+    cov = np.diag([1e-4, 2e-4, 3e-2, 1e-4, 2e-4, 3e-5])
+    pose = W_T_BOX.retract(np.array([0.01, -0.02, 0.03, 0.004, 0.006, -0.003]))
+    rows = []
+    for xy, scan in zip(paths[:-1], batched[:-1]):
+        alone = scan_path(ray, W_T_BOX, xy, HEIGHT, tof, None)
+        np.testing.assert_array_equal(scan.points_W, alone.points_W)
+        assert (scan.table is None) == (alone.table is None)
+        if scan.table is not None:
+            np.testing.assert_array_equal(scan.table.origin_S, alone.table.origin_S)
+        rows.append(proposals.scan_rows_points(scan, 4))
+    gains = proposals.information_gains(BOX, [(h, f) for h, f, _ in rows], rows[0][2], pose, cov)
+    for gain, (h, f, s) in zip(gains, rows):
+        assert gain == pytest.approx(proposals.information_gain(BOX, h, f, s, pose, cov), rel=1e-12)
+    assert len(set(np.round(gains, 6))) == 3
+
+
+def test_multistart_escapes_the_clock_rims_local_minimum():
+    """From the Kinect pose alone Levenberg–Marquardt settles in a tilted local minimum of the clock's 6 mm
+    rim; the multi-start keeps a solution of no higher cost, and on these seeded scans a lower error."""
+    config = PretouchConfig()
+    one = build_config(PretouchConfig, {}, ["graph.starts=0"])
+    rng = np.random.default_rng([5, 1])
+    w = world.build(config, "clock", rng)
+    multi, single = methods.ScanGraph(config, w), methods.ScanGraph(one, w)
+    errors = []
+    for rect in proposals.random_proposals(config, w, rng, 4):
+        scan = world.scan_rectangle(config, w, rect, rng)
+        a, b = single.solve([scan]), multi.solve([scan])
+        assert b.report().solver["final_error"] <= a.report().solver["final_error"] + 1e-9
+        errors.append((w.alignment_error(a.pose(methods.C(0))), w.alignment_error(b.pose(methods.C(0)))))
+    errors = np.array(errors)
+    assert errors[:, 1].mean() < 0.7 * errors[:, 0].mean()
+
+
+def test_shipped_scorer_is_the_default_configurations():
+    """The shipped scorer was trained on the default settings (6 objects × 1,000 rectangles); a change of a
+    setting the labels depend on retrains instead of silently using it."""
+    config = PretouchConfig()
+    with np.load(proposals.SHIPPED) as z:
+        assert str(z["fingerprint"]) == proposals.fingerprint(config)
+    scorer = proposals.trained_scorer(config)
+    assert scorer.n_labels == len(config.learned.train_objects) * config.learned.train_rectangles
+    assert proposals.fingerprint(build_config(PretouchConfig, {}, ["icp.band=0.01"])) != proposals.fingerprint(config)
+    f = proposals.features(box_image(), np.array([75.0, 80.0, 125.0, 120.0]), Rectangle(125.0, 100.0, 30.0, 30.0, 0.3),
+                           0.004)
+    assert f.shape == (len(proposals.FEATURES),) and np.all(np.isfinite(f))
