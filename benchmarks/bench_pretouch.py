@@ -33,7 +33,7 @@ def one_at_a_time(config: PretouchConfig, w: world.ObjectWorld, graph: methods.S
         except MeasurementError:
             continue
         gain = proposals.information_gain(graph.model, *proposals.scan_rows_points(scan, config.graph.free_samples),
-                                          W_T_O, cov, config.info.sigma_points)
+                                          W_T_O, cov, config.info.sigma_points, config.info.sigma_directions)
         if gain > best_gain:
             best, best_gain = rect, gain
     return best, best_gain

@@ -79,8 +79,12 @@ class GraphConfig(ScenarioConfig):
     free_samples: int = Field(4, ge=0, le=20, description="free-space samples per beam")
     max_iterations: int = Field(20, ge=1, le=500, description="Levenberg–Marquardt iterations")
     starts: int = Field(6, ge=0, le=12, description=(
-        "a solve without a warm start also starts at ±1σ along this many principal directions of the Kinect "
-        "prior's joint covariance of C(0), X(0) and keeps the lowest-cost solution (0: the Kinect pose only)"))
+        "a solve without a warm start also starts along this many principal directions of the Kinect prior's "
+        "joint covariance of C(0), X(0) and keeps the lowest-cost solution (0: the Kinect pose only)"))
+    start_scales: tuple[float, ...] = Field((1.0, 2.0), min_length=1, description=(
+        "the starts lie at ± these multiples of σ along each of those directions, nearest first"))
+    screen_iterations: int = Field(6, ge=1, le=500, description=(
+        "Levenberg–Marquardt iterations per start; the lowest-cost start is then refined to max_iterations"))
     accept_cost: float = Field(1.5, gt=0, le=100, description=(
         "no further start is tried once a solution's cost per object hit (2·error / hits) is below this"))
 
@@ -92,6 +96,9 @@ class InfoConfig(ScenarioConfig):
     sigma_points: Literal["unscented", "mean"] = Field("unscented", description=(
         "where the information is evaluated: at ±1σ along each principal direction of the current covariance "
         "and the mean ('unscented'), or at the mean only ('mean': blind to edges, an ablation)"))
+    sigma_directions: int = Field(3, ge=1, le=6, description=(
+        "'unscented': the largest principal directions used (7 sigma points; all 6 give the same choice in 15 of "
+        "16 measured draws, 0.003 nats less gain on average, at half the cost)"))
 
 
 class LearnedConfig(ScenarioConfig):

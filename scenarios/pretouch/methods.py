@@ -20,9 +20,11 @@
   multi-started: the Kinect prior leaves 1–3 cm along its weakest
   directions, wider than the basin of the scan's SDF residuals on stepped
   surfaces (the clock's 6 mm rim: from the Kinect pose alone Levenberg–Marquardt
-  settles in a tilted local minimum), so it also starts ±1σ along the prior's
-  principal directions and keeps the lowest-cost solution, stopping once the
-  cost per hit is that of noise (``graph.starts``, ``graph.accept_cost``).
+  settles in a tilted local minimum), so it also starts at ±1σ and ±2σ along the prior's
+  principal directions (a few Levenberg–Marquardt iterations each), keeps the
+  lowest-cost start, stopping once the cost per hit is that of noise, and
+  refines it (``graph.starts``, ``graph.start_scales``, ``graph.screen_iterations``,
+  ``graph.accept_cost``).
 """
 
 from __future__ import annotations
@@ -106,8 +108,9 @@ class ScanGraph:
         self._estimate = None
         self._starts: list[gtsam.Values] | None = None
 
-    def _smoother(self) -> BatchSmoother:
-        return BatchSmoother("lm", max_iterations=self.config.graph.max_iterations, check_observability=False)
+    def _smoother(self, iterations: int | None = None) -> BatchSmoother:
+        return BatchSmoother("lm", max_iterations=iterations or self.config.graph.max_iterations,
+                             check_observability=False)
 
     def base(self) -> Graph:
         g, w = self.config.graph, self.world
@@ -139,31 +142,34 @@ class ScanGraph:
         if initial is not None or not scans:
             return self._smoother().solve(graph, initial=initial)
         hits = max(1, sum(int(s.beams.returned.sum()) for s in scans))
+        screen = self._smoother(self.config.graph.screen_iterations)
         best, best_cost = None, np.inf
         for start in [None, *self.starts()]:
-            estimate = self._smoother().solve(graph, initial=start)
-            cost = 2.0 * estimate.report().solver["final_error"] / hits
+            estimate = screen.solve(graph, initial=start)
+            values, cost = estimate.values(), 2.0 * estimate.report().solver["final_error"] / hits
             if cost < best_cost:
-                best, best_cost = estimate, cost
+                best, best_cost = values, cost
             if best_cost <= self.config.graph.accept_cost:
                 break
-        return best
+        return self._smoother().solve(graph, initial=best)
 
     def starts(self) -> list[gtsam.Values]:
-        """±1σ along the ``graph.starts`` principal directions of the Kinect prior's joint covariance of
-        C(0), X(0), largest first (computed once per world)."""
+        """±``graph.start_scales``·σ along the ``graph.starts`` principal directions of the Kinect prior's joint
+        covariance of C(0), X(0), largest first (computed once per world)."""
         if self._starts is None:
+            g = self.config.graph
             prior = self._smoother().solve(self.base())
             values = prior.values()
             lam, vecs = np.linalg.eigh(prior.joint_covariance([C(0), X(0)]))
             self._starts = []
-            for k in np.argsort(lam)[::-1][: self.config.graph.starts]:
-                for sign in (1.0, -1.0):
-                    d = sign * np.sqrt(max(lam[k], 0.0)) * vecs[:, k]
-                    start = gtsam.Values(values)
-                    start.update(C(0), values.atPose3(C(0)).retract(d[:6]))
-                    start.update(X(0), values.atPose3(X(0)).retract(d[6:]))
-                    self._starts.append(start)
+            for scale in g.start_scales:
+                for k in np.argsort(lam)[::-1][: g.starts]:
+                    for sign in (1.0, -1.0):
+                        d = sign * scale * np.sqrt(max(lam[k], 0.0)) * vecs[:, k]
+                        start = gtsam.Values(values)
+                        start.update(C(0), values.atPose3(C(0)).retract(d[:6]))
+                        start.update(X(0), values.atPose3(X(0)).retract(d[6:]))
+                        self._starts.append(start)
         return self._starts
 
     def single(self, scan: Scan) -> gtsam.Pose3:

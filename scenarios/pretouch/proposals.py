@@ -360,15 +360,17 @@ def rect_iou(a: Rectangle, b: Rectangle) -> float:
 
 
 # ---------------------------------------------------------------------------------------------- info
-def sigma_points(W_T_O: gtsam.Pose3, covariance: np.ndarray, mode: str) -> list[gtsam.Pose3]:
-    """The mean and, for 'unscented', the poses ±1σ along each principal direction of ``covariance``."""
+def sigma_points(W_T_O: gtsam.Pose3, covariance: np.ndarray, mode: str, directions: int = 6
+                 ) -> list[gtsam.Pose3]:
+    """The mean and, for 'unscented', the poses ±1σ along the ``directions`` largest principal directions of
+    ``covariance``."""
     if mode == "mean":
         return [W_T_O]
     vals, vecs = np.linalg.eigh(covariance)
     out = [W_T_O]
-    for lam, v in zip(vals, vecs.T):
+    for k in np.argsort(vals)[::-1][:directions]:
         for s in (1.0, -1.0):
-            out.append(W_T_O.retract(s * np.sqrt(max(lam, 0.0)) * v))
+            out.append(W_T_O.retract(s * np.sqrt(max(vals[k], 0.0)) * vecs[:, k]))
     return out
 
 
@@ -390,7 +392,7 @@ def scan_rows_points(scan, free_samples: int) -> tuple[np.ndarray, np.ndarray, f
 
 
 def information_gain(model, hits_W: np.ndarray, free_W: np.ndarray, sigma: float, W_T_O: gtsam.Pose3,
-                     covariance: np.ndarray, mode: str = "unscented") -> float:
+                     covariance: np.ndarray, mode: str = "unscented", directions: int = 6) -> float:
     """``log det(I + Lᵀ Ī L)``: the nats a scan's proximity rows add to the object pose X(0).
 
     Ī is the Gauss–Newton information ``AᵀA / σ²`` of the proximity-range rows
@@ -401,15 +403,15 @@ def information_gain(model, hits_W: np.ndarray, free_W: np.ndarray, sigma: float
     evaluated in one pass.  Ī is averaged over :func:`sigma_points` of the
     current estimate; ``Σ = L Lᵀ`` is the current covariance of X(0).
     """
-    return float(information_gains(model, [(hits_W, free_W)], sigma, W_T_O, covariance, mode)[0])
+    return float(information_gains(model, [(hits_W, free_W)], sigma, W_T_O, covariance, mode, directions)[0])
 
 
 def information_gains(model, rows: list[tuple[np.ndarray, np.ndarray]], sigma: float, W_T_O: gtsam.Pose3,
-                      covariance: np.ndarray, mode: str = "unscented") -> np.ndarray:
+                      covariance: np.ndarray, mode: str = "unscented", directions: int = 6) -> np.ndarray:
     """:func:`information_gain` of several scans' ``(hits_W, free_W)`` at once: one SDF query for all of them
     at every sigma point, the per-scan information summed by segment."""
     L = np.linalg.cholesky(covariance)
-    points = sigma_points(W_T_O, covariance, mode)
+    points = sigma_points(W_T_O, covariance, mode, directions)
     pts = np.concatenate([p for hits, free in rows for p in (hits, free)])
     free = np.concatenate([np.r_[np.zeros(len(h), bool), np.ones(len(f), bool)] for h, f in rows])
     starts = np.cumsum([0] + [len(h) + len(f) for h, f in rows[:-1]])
@@ -435,6 +437,6 @@ def next_info_rectangle(config: PretouchConfig, world: world_mod.ObjectWorld, gr
         return candidates[0], -np.inf
     rows = [scan_rows_points(predicted[i], config.graph.free_samples) for i in seen]
     gains = information_gains(graph.model, [(h, f) for h, f, _ in rows], rows[0][2], W_T_O, cov,
-                              config.info.sigma_points)
+                              config.info.sigma_points, config.info.sigma_directions)
     best = int(np.argmax(gains))
     return candidates[seen[best]], float(gains[best])
