@@ -8,8 +8,8 @@ Per method ``M`` (each runs its own closed loop, so each has its own truth):
   gripper's frame and its ToF sweep (true poses), beams coloured by what the method kept;
 * plots ``rmsd_xz/M`` (the trial's per-event error, thesis ch. 3.5.3), ``position_error/M`` (m, world
   frame), ``rotation_error/M`` (rad) and ``nees/M`` (6-DoF, where the method has a covariance);
-  ``chi2/M/<family>`` and ``dof/M/<family>`` where the method weighs factors (``graph_online``: iSAM2's
-  graph so far at its current estimate);
+  ``chi2/M/<family>`` and ``dof/M/<family>`` where the method weighs factors, every ``CHI2_EVERY``-th
+  event (``graph_online``: iSAM2's graph so far at its current estimate);
 * ``world/graph_online/smoothed`` — the cube at ``graph_batch``'s smoothed pose of the same event (the
   whole run's factors, solved after it) with its 3σ ellipsoid; plots ``rmsd_xz/graph_batch``,
   ``position_error/graph_batch`` and, at the last event, ``chi2/graph_batch/<family>``;
@@ -29,6 +29,7 @@ from manipgraph.scenarios.rubiks.methods import Tracker
 from manipgraph.scenarios.rubiks.sensing import Sweep
 from manipgraph.scenarios.rubiks.world import World
 
+CHI2_EVERY = 4  # events between two χ² reports: each evaluates the whole graph (docs/recording.md: its cost)
 PLOTS = ("rmsd_xz", "position_error", "rotation_error", "nees", "chi2", "dof")
 COLORS = {"baseline": (235, 130, 30, 255), "pretouch_reset": (160, 80, 210, 255), "graph_online": (40, 110, 230, 255),
           "graph_batch": (20, 170, 160, 255)}
@@ -57,7 +58,7 @@ def log_event(record, tracker: Tracker, world: World, event: int, kind: str, rms
     record.scalar(f"rotation_error/{m}", metrics.rotation_error(W_T_O, W_T_O_hat))
     if cov is not None:
         record.scalar(f"nees/{m}", nees(pose_error(W_T_O, W_T_O_hat), cov))
-    report = tracker.report()
+    report = tracker.report() if event % CHI2_EVERY == 1 else None
     if report is not None:
         record.report(m, report)
     record.event(f"{m} event {event}: {'face turn' if kind == 'turn' else f'regrasp ({kind})'}")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from manipgraph.scenarios import harness
+from manipgraph.scenarios.rubiks import scene
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.runner import RECORDING, TRIALS_FILE, run_sweep, run_trial
 from tests.rrd import read_rrd
@@ -71,9 +72,11 @@ def test_chi2_per_family_and_the_smoothed_poses_are_logged(recorded):
     for m in ("graph_online", "graph_batch"):
         for family in ("kinematic", "grasp_slip", "proximity_range"):
             assert {f"/plots/chi2/{m}/{family}", f"/plots/dof/{m}/{family}"} <= set(data)
-    # online: one χ² per event (iSAM2 updates with the sweep before it); the dof grow as the graph does
-    dof = [v[0] for v in data["/plots/dof/graph_online/kinematic"]["Scalars:scalars"]]
-    assert len(dof) == events and dof == sorted(dof) and dof[-1] > dof[0]
+    # online: a χ² every CHI2_EVERY events from the first (each evaluates the whole graph); the dof grow with it
+    rows = data["/plots/dof/graph_online/kinematic"]
+    assert rows["step"] == list(range(1, events + 1, scene.CHI2_EVERY))
+    dof = [v[0] for v in rows["Scalars:scalars"]]
+    assert dof == sorted(dof) and dof[-1] > dof[0]
     # graph_batch: the smoothed cube at every event beside the online one, its per-event error the trial's
     assert data["/world/graph_online/smoothed"]["step"] == list(range(1, events + 1))
     assert "/world/graph_online/smoothed/sigma3" in data
