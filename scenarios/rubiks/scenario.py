@@ -17,10 +17,13 @@ failed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
+from manipgraph.io.recording import NULL
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.scenarios.rubiks import fsm, scene, sensing
@@ -49,14 +52,19 @@ def rmsd_xz(H_T_O_est, H_T_O_true) -> float:
     return float(np.sqrt((d[0] ** 2 + d[2] ** 2) / 2.0))
 
 
+def trial_moves(trial: harness.Trial) -> list[str]:
+    """The face sequence of ``trial`` (its own stream: the same for every method)."""
+    c = trial.config
+    return face_sequence(trial.rng(0, _SEQUENCE), solver=c.solver, min_turns=c.min_turns, max_turns=c.max_turns)[1]
+
+
 def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     """One trial: the face sequence, then every configured method on it; ``record``: the trial's 3-D
     recorder (:mod:`.scene` says what it shows), None for none.
 
     ``graph_batch`` smooths ``graph_online``'s own run (run here first when it is not configured)."""
     trial = harness.Trial(config, seed, record)
-    scramble, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver,
-                                    min_turns=config.min_turns, max_turns=config.max_turns)
+    moves = trial_moves(trial)
     online: dict = {}
 
     def closed_loop(tracker: Tracker) -> dict:
@@ -67,7 +75,7 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     def graph_batch() -> dict:
         if "graph_online" not in online:
             closed_loop(GraphTracker(config))
-        return batch_record(*online["graph_online"])
+        return batch_record(*online["graph_online"], trial.record)
 
     runs = {name: (lambda cls=cls: closed_loop(cls(config))) for name, cls in _TRACKERS.items()}
     runs["graph_batch"] = graph_batch
@@ -75,8 +83,13 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
             "methods": harness.run_methods(config.methods, runs)}
 
 
-def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
-    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
+def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker,
+             truth: Callable[[int, gtsam.Pose3], None] | None = None) -> tuple[dict, dict]:
+    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, per event the true in-hand
+    and world poses).
+
+    ``truth(event, W_T_O)`` is told the true cube pose of every event while the holder is at home (its
+    readings and the scan see it there), e.g. to export it."""
     config = trial.config
     mount, standoff = config.scan.mount, config.scan.standoff
     world = World(config, trial)
@@ -84,20 +97,27 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
     world.pickup(start.holder, start.grasp_point, trial.rng(0, PICKUP))
     tracker.start(start.holder, O_T_H_hold(start.holder, start.grasp_point))
     holder_gp = start.grasp_point
-    kinds, rmsd, truths = [], [], {}
-    turns, failure = 0, None
+    kinds, rmsd, truths, choice_ms = [], [], {}, []
+    turns, failure, scans = 0, None, 0
     for k, step in enumerate(steps, start=1):
         holder = world.holder
         free = fsm.other(holder)
         tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
-        scan = None
-        if tracker.wants_scan(k):
-            key = spec_key(None)
+        if truth is not None:
+            truth(k, world.W_T_O())
+        scan, n = None, 0
+        t0 = time.perf_counter()
+        while (key := tracker.next_scan(k, step)) is not None:
+            choice_ms.append(1e3 * (time.perf_counter() - t0))
             q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, mount, standoff)),
                         tracker.W_T_B(free), nominal_q(free, holder, holder_gp, key, mount, standoff))
-            scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF)))
+            scan = (q, sensing.sweep(world, free, q, trial.rng(k, SCAN_TOF, *([n] if n else []))))
+            n += 1
             tracker.scan(k, scan[1])
-        truths[k] = world.H_T_O
+            t0 = time.perf_counter()
+        scans += n
+        choice_ms.append(1e3 * (time.perf_counter() - t0))
+        truths[k] = (world.H_T_O, world.W_T_O())
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
         if trial.record.enabled:
@@ -119,18 +139,22 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
             holder_gp = step.grasp_point
     tracker.finish()
     record = {"solved": failure is None, "turns_completed": turns, "events": len(rmsd), "kinds": kinds,
-              "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms]}
+              "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms],
+              "scans": scans, "choice_ms": round(float(np.median(choice_ms)), 4) if choice_ms else 0.0}
     return record, truths
 
 
-def batch_record(online: GraphTracker, truths: dict, online_record: dict) -> dict:
-    """``graph_batch``: the online run's factors smoothed offline; errors at the same events."""
+def batch_record(online: GraphTracker, truths: dict, online_record: dict, record=NULL) -> dict:
+    """``graph_batch``: the online run's factors smoothed offline; errors at the same events (logged to the
+    trial's recorder ``record`` beside the online estimate)."""
     t0 = time.perf_counter()
     est = smooth(online)
     solve_ms = 1e3 * (time.perf_counter() - t0)
     rmsd = []
     for k, (x, g) in sorted(online.event_keys.items()):
-        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k]))
+        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k][0]))
+    if record.enabled:
+        scene.log_smoothed(record, est, online.event_keys, truths, rmsd)
     return {**online_record, "rmsd_m": rmsd, "step_ms": [round(solve_ms, 4)]}
 
 
@@ -147,11 +171,14 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
             "median_rmsd_m": float(np.median(rmsd)) if rmsd.size else float("nan"),
             "p95_rmsd_m": float(np.percentile(rmsd, 95)) if rmsd.size else float("nan"),
             "rmsd_over_tolerance": float(np.mean(rmsd > results[0]["tolerance_m"])) if rmsd.size else float("nan"),
+            "mean_scans": float(np.mean([r.get("scans", 0) for r in recs])),
+            "scans_per_regrasp": float(sum(r.get("scans", 0) for r in recs) / max(sum(r["events"] for r in recs), 1)),
         }
         if m.startswith("graph"):
             steps = np.concatenate([np.asarray(r["step_ms"], dtype=float) for r in recs])
             row["median_step_ms"] = float(np.median(steps))
             row["p95_step_ms"] = float(np.percentile(steps, 95))
+            row["median_choice_ms"] = float(np.median([r.get("choice_ms", 0.0) for r in recs]))
         out[m] = row
     return out
 
@@ -185,6 +212,7 @@ SCENARIO = Scenario(
         Column("mean_turns_required", "of", 1.0, "{:.1f}"),
         Column("median_rmsd_m", "median RMSD (cm)", 100.0, "{:.2f}"),
         Column("p95_rmsd_m", "p95 RMSD (cm)", 100.0, "{:.2f}"),
+        Column("scans_per_regrasp", "scans / regrasp", 1.0, "{:.2f}"),
         Column("median_step_ms", "median step (ms)", 1.0, "{:.2f}"),
         Column("p95_step_ms", "p95 step (ms)", 1.0, "{:.2f}"),
     ),

@@ -12,7 +12,7 @@ import numpy as np
 
 from manipgraph.records import ProximityBeams
 from manipgraph.scenarios import harness
-from manipgraph.scenarios.rubiks.control import beam_geometry, cell_arm, scan_mount
+from manipgraph.scenarios.rubiks.control import beam_geometry, cell_arm, scan_mount, sweep_beams, sweep_fingers
 from manipgraph.scenarios.rubiks.frames import cube_model
 from manipgraph.scenarios.rubiks.fsm import Arm
 from manipgraph.scenarios.rubiks.world import World
@@ -28,10 +28,21 @@ class Sweep:
     beams: ProximityBeams
 
 
+def _float32(metres):
+    """Ranges as a ToF driver publishes them: float32 (``sensor_msgs/Range``), so a recording of the trial
+    carries the very readings the trial used."""
+    return np.asarray(metres, dtype=np.float32).astype(float)
+
+
 def read(world: World, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Encoder reading of joint values ``q``."""
     return np.asarray(q, dtype=float) + rng.normal(0.0, world.err.encoder_sigma, np.shape(q)) \
         if world.err.encoder_sigma > 0 else np.array(q, dtype=float)
+
+
+def tof_sensor(err) -> TofSensor:
+    """The fingertip ToF module's range model under the trial's error model ``err``."""
+    return TofSensor(sigma=err.tof_sigma, sigma_outside=3.0 * err.tof_sigma)
 
 
 def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -> Sweep:
@@ -41,13 +52,12 @@ def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -
     ca = cell_arm(arm)
     mount = scan_mount(ca, cfg.mount)
     lower, upper = ca.gripper.lower[0], ca.gripper.upper[0]
-    finger = np.linspace(upper, lower, cfg.readings)  # open → closed
+    finger = sweep_fingers(arm, cfg.readings)
     finger_read = np.clip(read(world, finger, read_rng), lower, upper)
-    o_true, d_true = beam_geometry(ca, mount, finger)
+    o_true, d_true = sweep_beams(arm, cfg.mount, cfg.readings)
     o_read, d_read = beam_geometry(ca, mount, finger_read)
     G_T_O = world.W_T_G(arm, q_arm).between(world.W_T_O())
-    sim = TofSensor(sigma=err.tof_sigma, sigma_outside=3.0 * err.tof_sigma).simulate(
-        harness.raycaster(cube_model()), G_T_O, o_true, d_true, tof_rng, colour="black")
+    sim = tof_sensor(err).simulate(harness.raycaster(cube_model()), G_T_O, o_true, d_true, tof_rng, colour="black")
     rng_m, returned = sim.range.copy(), sim.returned.copy()
     if fault_rng.random() < err.missed_edge_rate and returned.any():
         first = int(np.argmax(returned))
@@ -57,6 +67,6 @@ def sweep(world: World, arm: Arm, q_arm: np.ndarray, rng: np.random.Generator) -
     spurious_range = fault_rng.uniform(0.0, sim.max_range, cfg.readings)
     rng_m[spurious] = spurious_range[spurious]
     returned[spurious] = True
-    beams = ProximityBeams(origin_S=o_read, direction_S=d_read, range=rng_m, sigma=err.tof_sigma,
-                           max_range=sim.max_range, returned=returned, sensor=cfg.mount)
+    beams = ProximityBeams(origin_S=o_read, direction_S=d_read, range=_float32(rng_m), sigma=err.tof_sigma,
+                           max_range=float(_float32(sim.max_range)), returned=returned, sensor=cfg.mount)
     return Sweep(arm, read(world, q_arm, read_rng), beams)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from manipgraph.scenarios import harness
+from manipgraph.scenarios.rubiks import scene
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.runner import RECORDING, TRIALS_FILE, run_sweep, run_trial
 from tests.rrd import read_rrd
@@ -25,15 +26,10 @@ def recorded(tmp_path_factory):
     return config, result, read_rrd(path)
 
 
-def _untimed(result: dict) -> dict:
-    """A result without its wall times (the methods' ``ms`` and the trackers' ``step_ms``)."""
-    return {**result, "methods": {m: {k: v for k, v in rec.items() if k not in (harness.MS, "step_ms")}
-                                  for m, rec in result["methods"].items()}}
-
 
 def test_recording_does_not_change_the_trial(recorded):
     config, result, _ = recorded
-    assert _untimed(run_trial("rubiks", config, SEED)) == _untimed(result)
+    assert harness.timeless(run_trial("rubiks", config, SEED)) == harness.timeless(result)
 
 
 def test_entity_paths_are_those_of_every_method(recorded):
@@ -68,6 +64,26 @@ def test_steps_and_logged_estimate_errors_equal_the_trials_values(recorded):
     events = data["/events"]["TextLog:text"]
     assert sum(text[0].startswith(f"{m} event ") and "gate rejected" not in text[0] for text in events) == \
         result["methods"][m]["events"]
+
+
+def test_chi2_per_family_and_the_smoothed_poses_are_logged(recorded):
+    _, result, data = recorded
+    events = result["methods"]["graph_online"]["events"]
+    for m in ("graph_online", "graph_batch"):
+        for family in ("kinematic", "grasp_slip", "proximity_range"):
+            assert {f"/plots/chi2/{m}/{family}", f"/plots/dof/{m}/{family}"} <= set(data)
+    # online: a χ² every CHI2_EVERY events from the first (each evaluates the whole graph); the dof grow with it
+    rows = data["/plots/dof/graph_online/kinematic"]
+    assert rows["step"] == list(range(1, events + 1, scene.CHI2_EVERY))
+    dof = [v[0] for v in rows["Scalars:scalars"]]
+    assert dof == sorted(dof) and dof[-1] > dof[0]
+    # graph_batch: the smoothed cube at every event beside the online one, its per-event error the trial's
+    assert data["/world/graph_online/smoothed"]["step"] == list(range(1, events + 1))
+    assert "/world/graph_online/smoothed/sigma3" in data
+    logged = [v[0] for v in data["/plots/rmsd_xz/graph_batch"]["Scalars:scalars"]]
+    assert logged == result["methods"]["graph_batch"]["rmsd_m"]
+    assert data["/plots/chi2/graph_batch/kinematic"]["step"] == [events]
+    assert not any(m in ("baseline", "pretouch_reset") for m in {k.split("/")[3] for k in data if "/chi2/" in k})
 
 
 def test_a_sweep_records_the_trials_asked_for_beside_trials_jsonl(tmp_path):
