@@ -21,12 +21,13 @@ height image (:class:`manipgraph.sim.scans.TopImage`), best first.
   perspective range image with a normal-aligned patch per point; this
   surrogate keeps its logic, not its code.
 * ``learned`` — :class:`LearnedScorer`: the thesis's deep proposal network
-  replaced by a quadratic ridge regression on eleven depth features of a
-  rectangle, trained on Algorithm 1's labels (random rectangles per training
-  object scored by the worst-case ICP error over random offsets with
-  σ = 0.15 cm source noise) on objects disjoint from the evaluated ones; at
-  test time it ranks random candidates and keeps the best, with non-maximum
-  suppression.
+  replaced by a quadratic ridge regression on the depth features of a
+  rectangle (:data:`FEATURES`), trained on Algorithm 1's labels (random
+  rectangles per training object scored by the worst-case ICP error of a
+  beam-down scan of the offset Kinect cloud, offsets drawn from the
+  miscalibration prior, σ = 0.15 cm source noise) on objects disjoint from the
+  evaluated ones and shipped with the package (:data:`SHIPPED`); at test time
+  it ranks random candidates and keeps the best, with non-maximum suppression.
 * ``info`` — :func:`information_gain`: the next rectangle maximises the
   expected information the scan adds to the object pose,
   ``log det(I + Lᵀ Ī L)`` with ``Σ = L Lᵀ`` the current covariance of X(0) and
