@@ -130,7 +130,13 @@ def build(config: PretouchConfig, name: str, rng: np.random.Generator) -> Object
     kinect_pose = kinect_icp(name).register(stride, start, max(k.depth_sigma, 1e-4))
     K_W = se3.transform_points(W_T_C0, p_C)
     n = int(round(config.image.size / config.image.pitch))
-    image = TopImage.from_points(K_W, (-config.image.size / 2.0, -config.image.size / 2.0), config.image.pitch, (n, n))
+    corner = (-config.image.size / 2.0, -config.image.size / 2.0)
+    image = TopImage.from_points(K_W, corner, config.image.pitch, (n, n))
+    if not image.object_mask(config.image.min_height).any():
+        # A downward miscalibration has sunk a flat object into the believed table: nothing stands above
+        # min_height, so the table is segmented at the cloud's lowest point instead (a real segmentation
+        # fits the table it sees; here the cloud holds the object only).
+        image = TopImage.from_points(K_W - np.array([0.0, 0.0, K_W[:, 2].min()]), corner, config.image.pitch, (n, n))
     box = image.bounding_rectangle(config.image.min_height)
     return ObjectWorld(name, W_T_O, W_T_C, W_T_C0, p_C, kinect_pose, image, box,
                        float(K_W[:, 2].max() + config.tof.clearance))

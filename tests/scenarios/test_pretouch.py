@@ -228,3 +228,16 @@ def test_shipped_scorer_is_the_default_configurations():
     f = proposals.features(box_image(), np.array([75.0, 80.0, 125.0, 120.0]), Rectangle(125.0, 100.0, 30.0, 30.0, 0.3),
                            0.004)
     assert f.shape == (len(proposals.FEATURES),) and np.all(np.isfinite(f))
+
+
+def test_a_flat_object_sunk_into_the_believed_table_is_still_segmented():
+    """Seed 41 draws a downward miscalibration that puts the whole wallet's cloud below the 4 mm segmentation
+    height of the believed table; the world segments at the cloud's lowest point instead, and the object's
+    bounding rectangle still covers where its pixels are."""
+    config = PretouchConfig()
+    w = world.build(config, "wallet", np.random.default_rng(41))
+    assert w.K_W[:, 2].max() <= config.image.min_height  # the sunk cloud: the case this covers
+    mask = w.image.object_mask(config.image.min_height)
+    v, u = np.nonzero(mask)
+    assert mask.sum() > 20
+    assert w.box[0] <= u.min() and w.box[2] >= u.max() + 1 and w.box[1] <= v.min() and w.box[3] >= v.max() + 1
