@@ -13,6 +13,15 @@ Jacobians do not depend on the measurement (priors, points on surfaces) it is
 exact; for a between factor the Jacobian moves by O(σ) with the measurement,
 which is negligible at the noise levels where the bound is meaningful.
 
+Which sensor model is wrong: :func:`family_chi2` evaluates every factor at
+the **true** state and projects its whitened residual onto the range of its
+whitened Jacobian — the part of the residual that moves the estimate.  When a
+factor's noise model is the simulator's, that projection is χ² with the
+Jacobian's rank as degrees of freedom (exactly for a linear Gaussian factor), so
+per family the sum over rank is ≈ 1; a family above it pulls the estimate by
+more than its covariance admits (a bias, or a σ too small), one below it claims
+less than its data holds.  The NEES of the estimate is made of these pulls.
+
 Errors are in the estimate's tangent space, the frame its covariance is in:
 ``ξ = Log(T̂⁻¹ T)`` (body frame, [ω; v], right perturbation).
 """
@@ -90,6 +99,21 @@ def crlb(graph: Graph, truth: gtsam.Values, keys: Sequence[int] | None = None) -
     except RuntimeError as exc:
         raise translate(exc, "Cramér–Rao bound") from None
     return {k: np.asarray(marginals.marginalCovariance(k)) for k in keys}
+
+
+def family_chi2(graph: Graph, truth: gtsam.Values) -> dict[str, tuple[float, int]]:
+    """Per factor family, ``(Σ ‖P r̃‖², Σ rank)`` over its factors at ``truth``: ``r̃`` the whitened residual,
+    ``P`` the projector onto the range of the whitened Jacobian (singular values above 1e-6 of the largest
+    count toward the rank; module docstring)."""
+    graph.validate(truth)
+    out: dict[str, tuple[float, int]] = {}
+    for f in graph.factors:
+        A, b = (np.asarray(m) for m in f.factor.linearize(truth).jacobian())
+        U, S, _ = np.linalg.svd(A, full_matrices=False)
+        U = U[:, S > 1e-6 * S[0]] if S.size and S[0] > 0 else U[:, :0]
+        c, rank = out.get(f.family, (0.0, 0))
+        out[f.family] = (c + float(np.sum((U.T @ b) ** 2)), rank + U.shape[1])
+    return out
 
 
 def _check_trials(n_trials: int, confidence: float) -> None:

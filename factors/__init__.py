@@ -17,7 +17,7 @@ from manipgraph.factors.kinematic import (
     kinematic_noise,
     kinematic_pose_factor,
 )
-from manipgraph.factors.motion import GRASP_SLIP, REGRASP, grasp_slip, regrasp
+from manipgraph.factors.motion import GRASP_PRIOR, GRASP_SLIP, REGRASP, grasp_prior, grasp_slip, regrasp
 from manipgraph.factors.proximity import PROXIMITY_RANGE, proximity_range
 from manipgraph.factors.silhouette import SILHOUETTE, silhouette
 from manipgraph.factors.support import SUPPORTING_SURFACE, supporting_surface
@@ -25,15 +25,15 @@ from manipgraph.factors.tactile_contact import TACTILE_CONTACT, tactile_contact
 from manipgraph.factors.tactile_patch import TACTILE_PATCH, tactile_patch
 from manipgraph.factors.vision import VISION_CENTROID, VISION_POSE, VisibleSurface, vision_centroid, vision_pose
 
-FAMILIES = (VISION_POSE, VISION_CENTROID, SILHOUETTE, CALIBRATION_TOUCH, GRASP_SLIP, REGRASP, TACTILE_CONTACT,
-            TACTILE_PATCH, PROXIMITY_RANGE, SUPPORTING_SURFACE, KINEMATIC)
+FAMILIES = (VISION_POSE, VISION_CENTROID, SILHOUETTE, CALIBRATION_TOUCH, GRASP_SLIP, REGRASP, GRASP_PRIOR,
+            TACTILE_CONTACT, TACTILE_PATCH, PROXIMITY_RANGE, SUPPORTING_SURFACE, KINEMATIC)
 
 __all__ = [
     "Factor", "custom_factor", "distinct_keys", "noise_model", "FAMILIES",
-    "VISION_POSE", "VISION_CENTROID", "SILHOUETTE", "CALIBRATION_TOUCH", "GRASP_SLIP", "REGRASP", "TACTILE_CONTACT",
-    "TACTILE_PATCH", "PROXIMITY_RANGE", "SUPPORTING_SURFACE", "KINEMATIC",
+    "VISION_POSE", "VISION_CENTROID", "SILHOUETTE", "CALIBRATION_TOUCH", "GRASP_SLIP", "REGRASP", "GRASP_PRIOR",
+    "TACTILE_CONTACT", "TACTILE_PATCH", "PROXIMITY_RANGE", "SUPPORTING_SURFACE", "KINEMATIC",
     "vision_pose", "vision_centroid", "VisibleSurface", "silhouette", "calibration_touch", "grasp_slip", "regrasp",
-    "tactile_contact", "tactile_patch", "proximity_range", "supporting_surface",
+    "grasp_prior", "tactile_contact", "tactile_patch", "proximity_range", "supporting_surface",
     "kinematic_pose_factor", "kinematic_base_factor", "kinematic_calibration_factor", "joint_offset_prior",
     "kinematic_noise",
 ]

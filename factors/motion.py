@@ -25,6 +25,20 @@ disturbance, ``X(t+1) = X(t) Exp(ξ)`` with ξ ~ N(0, Σ) — exactly GTSAM's
 specified in the new gripper's frame (the gripper that takes the object),
 pass the nominal in-hand pose ``G_T_O`` and Σ is carried to the object frame
 with ``Ad(G_T_O⁻¹)``.
+
+**New grasp at a nominal in-hand pose** (the in-hand pose thesis: a grasp
+planner puts the object at a planned pose in the hand): after the gripper lets
+go and grasps again at a planned ``G_T_O``, what is known is the new in-hand
+pose, not the object's world pose — the gripper carries it wherever the arm
+goes.  The factor on ``G(t), X(t)`` is
+
+    r = Local(G_T_O, G⁻¹X),
+
+exactly GTSAM's ``BetweenFactorPose3(G, X, G_T_O)``, with the disturbance
+given in the gripper's frame and carried to the object frame with
+``Ad(G_T_O⁻¹)`` as for the regrasp.  It is the model of a regrasp whose object
+does not stay where it was (``sim.scene.GraspScene.regrasp``); the regrasp /
+handover factor above is the model of one where it does.
 """
 
 from __future__ import annotations
@@ -40,6 +54,7 @@ from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_
 
 GRASP_SLIP = "grasp_slip"
 REGRASP = "regrasp"
+GRASP_PRIOR = "grasp_prior"
 
 
 def grasp_slip(X_key: int, X_next_key: int, G_key: int, G_next_key: int, *,
@@ -84,11 +99,26 @@ def regrasp(X_key: int, X_next_key: int, *, sigmas: Sequence[float] | np.ndarray
         noise = noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, robust=robust,
                             robust_k=robust_k, field=field)
     else:
-        if not isinstance(G_T_O, gtsam.Pose3) or not np.all(np.isfinite(G_T_O.matrix())):
-            raise FactorError(f"{REGRASP}: G_T_O must be a finite gtsam.Pose3 (the nominal in-hand pose), "
-                              f"got {G_T_O!r}")
-        cov_G = np.asarray(noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM,
-                                       field=field).covariance())
-        Ad = se3.adjoint(G_T_O.inverse())
-        noise = noise_model(covariance=Ad @ cov_G @ Ad.T, robust=robust, robust_k=robust_k, field=field)
+        noise = _in_gripper_noise(REGRASP, G_T_O, sigmas, covariance, robust, robust_k)
     return Factor(REGRASP, gtsam.BetweenFactorPose3(keys[0], keys[1], gtsam.Pose3(), noise))
+
+
+def grasp_prior(G_key: int, X_key: int, G_T_O: gtsam.Pose3, *, sigmas: Sequence[float] | np.ndarray | None = None,
+                covariance: np.ndarray | None = None, robust: RobustKind | None = None,
+                robust_k: float = 1.345) -> Factor:
+    """The in-hand pose ``G⁻¹X`` is the nominal ``G_T_O`` up to the grasp's disturbance (6, [ω; v], in the
+    gripper's frame): the factor of a new grasp at a planned pose (module docstring)."""
+    keys = distinct_keys(GRASP_PRIOR, G_key=G_key, X_key=X_key)
+    noise = _in_gripper_noise(GRASP_PRIOR, G_T_O, sigmas, covariance, robust, robust_k)
+    return Factor(GRASP_PRIOR, gtsam.BetweenFactorPose3(keys[0], keys[1], G_T_O, noise))
+
+
+def _in_gripper_noise(family: str, G_T_O, sigmas, covariance, robust: RobustKind | None,
+                      robust_k: float) -> gtsam.noiseModel.Base:
+    """A disturbance given in the gripper's frame, carried to the object's body frame with ``Ad(G_T_O⁻¹)``."""
+    field = f"{family}: noise"
+    if not isinstance(G_T_O, gtsam.Pose3) or not np.all(np.isfinite(G_T_O.matrix())):
+        raise FactorError(f"{family}: G_T_O must be a finite gtsam.Pose3 (the nominal in-hand pose), got {G_T_O!r}")
+    cov_G = np.asarray(noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, field=field).covariance())
+    Ad = se3.adjoint(G_T_O.inverse())
+    return noise_model(covariance=Ad @ cov_G @ Ad.T, robust=robust, robust_k=robust_k, field=field)

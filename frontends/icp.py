@@ -57,6 +57,30 @@ Pipeline
        Marginals (information ratio far below 1e-9); fused with a factor that
        observes them (the image pose) they come out as that factor says.
 
+    6. Range residual (``register(..., noise="ray")``, a depth camera's
+       cloud in its own frame M = C): the camera measures each point's range
+       along its pixel's ray from M's origin, σ along the ray.  The
+       point-to-surface distance of such a point is not linear in its noise:
+       displaced along a ray that meets a curved surface obliquely it lands
+       outside by ≈ ε² sin²θ / 2R whichever way it moved, and near an edge its
+       nearest surface point jumps to the next face.  At Kinect noise
+       (1.5 mm) on shapes of a few centimetres the least-squares pose of a few
+       thousand points is then off by several of its own σ
+       (``docs/inhand-monte-carlo.md``).  With ``noise="ray"`` the observed
+       components are refined further (Gauss–Newton from the step-4 pose, on
+       the observed subspace) on the range residual of each point,
+       ``rᵢ = |pᵢ| − tᵢ(M_T_O)``, with tᵢ the range at which the ray
+       ``uᵢ = pᵢ/|pᵢ|`` first meets the model
+       (:func:`~manipgraph.objects.model.first_hits`, the forward model of the
+       simulated depth camera); it is linear in the noise, so it is unbiased.
+       Its row is ``∂rᵢ/∂ξ = (∂dᵢ/∂ξ) / (∇dᵢ·uᵢ)`` at the hit point (implicit
+       differentiation of ``d(M_T_O⁻¹ tᵢ uᵢ) = 0``).  Rays that miss the model,
+       meet it at grazing incidence (|cos| < ``_MIN_RAY_COS``: the range is
+       then a steep, strongly nonlinear function of the pose and the
+       silhouette moves across the ray within one σ) or lie beyond the inlier
+       threshold are left out; the covariance is this residual's Hessian, as
+       in 3.–5.
+
 Failures raise instead of returning a wrong pose: too few or invalid points,
 a collinear cloud (its spread across the line within 2σ: a line of points
 cannot fix a pose, whatever the initial pose), a cloud whose size says
@@ -82,10 +106,11 @@ from manipgraph import se3
 from manipgraph import validate as V
 from manipgraph.chain import Frames, SensorPoints
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
-from manipgraph.objects.model import ObjectModel, as_points
+from manipgraph.objects.model import ObjectModel, as_points, first_hits, raycasting_scene
 from manipgraph.records import PoseDetection
 
 Method = Literal["point_to_plane", "point_to_point", "generalized"]
+Noise = Literal["surface", "ray"]
 
 # A cloud spread beyond this many model diagonals is a unit error (millimetres against metres).
 _UNIT_RATIO = 50.0
@@ -98,6 +123,8 @@ _RESET_TOLERANCE = 1e-6
 _SMALL_CLOUD_SPACINGS = 10.0
 # Gauss–Newton stops once a step's squared Mahalanobis length (in σ² units) is below this: < 0.1 std.
 _STEP_TOLERANCE = 1e-2
+# Range residuals of rays meeting the surface more obliquely than this (|cos incidence|, ~73°) are left out.
+_MIN_RAY_COS = 0.3
 
 
 @dataclass(frozen=True)
@@ -223,6 +250,7 @@ class IcpRegistration:
         turn = np.zeros(6) if axis is None else np.concatenate([axis, np.zeros(3)])
         self._keep = np.eye(6) - np.outer(turn, turn)
         self.target = model_cloud(model, n_model_points, seed)
+        self._ray_scene = None  # the model's ray-casting scene, built on the first noise="ray" registration
         self.sample_spacing = float(np.sqrt(model.mesh.area / n_model_points))
         self._criteria = o3d.pipelines.registration.ICPConvergenceCriteria(1e-6, 1e-6, int(max_iterations))
         if method == "point_to_plane":
@@ -233,9 +261,16 @@ class IcpRegistration:
             self._estimation = o3d.pipelines.registration.TransformationEstimationForGeneralizedICP()
 
     # ------------------------------------------------------------------ public
-    def register(self, p_M: ArrayLike, M_T_O_init: gtsam.Pose3, sigma: float, *, stamp: float = 0.0
-                 ) -> PoseMeasurement:
-        """Pose of the model in frame M from points ``p_M`` (N, 3) with per-point noise ``sigma`` (metres)."""
+    def register(self, p_M: ArrayLike, M_T_O_init: gtsam.Pose3, sigma: float, *, stamp: float = 0.0,
+                 noise: Noise = "surface") -> PoseMeasurement:
+        """Pose of the model in frame M from points ``p_M`` (N, 3) with per-point noise ``sigma`` (metres).
+
+        ``noise`` says where the noise lies: ``"surface"``, isotropic or unknown (the point-to-surface cost);
+        ``"ray"``, along rays from M's origin — a depth camera's cloud in its own frame, σ along the ray (the range
+        residual of the module docstring, 6.: unbiased where the point-to-surface fit is not)."""
+        if noise not in ("surface", "ray"):
+            raise ConfigError(f"noise must be 'surface' or 'ray' (a depth camera's cloud in its own frame), "
+                              f"got {noise!r}")
         points = validate_cloud(p_M, self.model, self.min_points, "p_M")
         sigma = V.number(sigma, "sigma", positive=True)
         if sigma > self.max_correspondence_distance:
@@ -275,6 +310,8 @@ class IcpRegistration:
                 f"{sigma:.3g} m (max_rmse_ratio {self.max_rmse_ratio:g}): the cloud does not fit the model at this "
                 "pose — check that the cloud shows this model and that sigma is the sensor's noise in metres "
                 "(a local minimum: start from FeatureMatcher)")
+        if noise == "ray":
+            M_T_O, information = self._refine_ranges(M_T_O, points, threshold, sigma)
         covariance, ratio, unobserved = self._covariance(information)
         if self.require_full_rank and unobserved.shape[0]:
             raise EstimationError(f"ICP on {self.model.name}: {unobserved.shape[0]} unobserved direction(s) "
@@ -348,6 +385,51 @@ class IcpRegistration:
         sigma_eff = max(sigma, float(np.sqrt(np.mean(d[inliers] ** 2)))) if inliers.any() else sigma
         information = self._keep @ (Ji.T @ Ji) @ self._keep / sigma_eff ** 2
         return M_T_O, inliers, 0.5 * (information + information.T), d
+
+    def _ranges(self, M_T_O: gtsam.Pose3, u: np.ndarray, measured: np.ndarray, threshold: float):
+        """Range residuals of all rays (n,; NaN where a ray is not usable) and the rows (k, 6) of the k usable ones
+        at ``M_T_O`` (module docstring, 6.)."""
+        O_T_M = M_T_O.inverse()
+        o_O = np.ascontiguousarray(np.broadcast_to(se3.translation(O_T_M), u.shape))
+        d_O = se3.rotate_vectors(O_T_M, u)
+        t, hit, grad = first_hits(self.model, self._ray_scene, o_O, d_O)
+        slope = np.einsum("ij,ij->i", grad, d_O)
+        r = np.where(hit, measured - np.where(hit, t, 0.0), np.nan)
+        usable = hit & (np.abs(slope) >= _MIN_RAY_COS * np.linalg.norm(grad, axis=1)) & (np.abs(r) < threshold)
+        r[~usable] = np.nan
+        _, J = self._residuals(M_T_O, t[usable, None] * u[usable])
+        return r, J / slope[usable, None]
+
+    def _refine_ranges(self, M_T_O: gtsam.Pose3, p_M: np.ndarray, threshold: float, sigma: float
+                       ) -> tuple[gtsam.Pose3, np.ndarray]:
+        """Gauss–Newton on the range residuals (observed subspace); a step is kept only when it lowers the sum
+        of squares over the rays usable both before and after it (the usable set changes with the pose: a ray
+        that turns grazing or leaves the threshold must not count as a change of cost).  The pose and the
+        information at it."""
+        if self._ray_scene is None:
+            self._ray_scene = raycasting_scene(self.model.mesh)
+        measured = np.linalg.norm(p_M, axis=1)
+        u = p_M / measured[:, None]
+        r, J = self._ranges(M_T_O, u, measured, threshold)
+        if J.shape[0] < self.min_points:
+            raise EstimationError(f"ICP on {self.model.name}: {J.shape[0]} of {len(u)} camera rays meet the "
+                                  f"model at the fitted pose (min_points {self.min_points}); noise='ray' needs the "
+                                  "cloud in the camera's own frame (rays from its origin)")
+        for _ in range(self.refine_iterations):
+            used = r[np.isfinite(r)]
+            H = J.T @ J
+            step = -self._pseudo_inverse(H) @ (J.T @ used)
+            if step @ H @ step < _STEP_TOLERANCE * sigma ** 2:
+                break
+            candidate = se3.retract(M_T_O, step)
+            r_new, J_new = self._ranges(candidate, u, measured, threshold)
+            both = np.isfinite(r) & np.isfinite(r_new)
+            if J_new.shape[0] < self.min_points or np.sum(r_new[both] ** 2) >= np.sum(r[both] ** 2):
+                break
+            M_T_O, r, J = candidate, r_new, J_new
+        sigma_eff = max(sigma, float(np.sqrt(np.nanmean(r ** 2))))
+        information = self._keep @ (J.T @ J) @ self._keep / sigma_eff ** 2
+        return M_T_O, 0.5 * (information + information.T)
 
     def _terms(self, M_T_O: gtsam.Pose3, p_M: np.ndarray, threshold: float):
         """Residuals, Jacobians (:meth:`_residuals`), inlier mask and truncated cost at ``M_T_O``."""

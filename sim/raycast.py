@@ -11,25 +11,21 @@ mesh (a 96-section cylinder is off by up to ~15 µm on the can), so each hit is
 moved along its ray by Newton steps ``t ← t − d(p)/(∇d·r)``.  For analytic
 primitives the hit is then exact to rounding; for a mesh model it lands on the
 model's own SDF zero set, so simulated data and the residuals that consume it
-agree.  Three steps are taken (a step can cross an edge of a box or a can's
-rim, where one step is not enough).  Grazing rays (|cos incidence| < 0.05, the
-outermost silhouette pixels) keep the mesh hit.
+agree (:func:`manipgraph.objects.model.first_hits`, which the ICP front-end's
+range residual shares).  Three steps are taken (a step can cross an edge of a
+box or a can's rim, where one step is not enough).  Grazing rays (|cos
+incidence| < 0.05, the outermost silhouette pixels) keep the mesh hit.
 """
 
 from __future__ import annotations
 
 import gtsam
 import numpy as np
-import open3d as o3d
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError
-from manipgraph.objects.model import ObjectModel, as_points, raycasting_scene
-
-# Newton refinement along the ray, applied only where the ray is not grazing the surface.
-_NEWTON_STEPS = 3
-_MIN_INCIDENCE_COS = 0.05
+from manipgraph.objects.model import ObjectModel, as_points, first_hits, raycasting_scene
 
 
 class Raycaster:
@@ -62,19 +58,10 @@ class Raycaster:
         O_T_X = X_T_O.inverse()
         o_O = se3.transform_points(O_T_X, o_X)
         d_O = se3.rotate_vectors(O_T_X, d_X)
-        rays = np.hstack([o_O, d_O]).astype(np.float32)
-        t = self._scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
-        hit = np.isfinite(t)
+        t, hit, grad = first_hits(self.model, self._scene, o_O, d_O)
         n_X = np.zeros_like(o_X)
         if hit.any():
-            t_hit, grad = t[hit], None
-            for _ in range(_NEWTON_STEPS):
-                dist, grad = self.model.sdf_and_gradient(o_O[hit] + t_hit[:, None] * d_O[hit])
-                slope = np.einsum("ij,ij->i", grad, d_O[hit])
-                steep = np.abs(slope) > _MIN_INCIDENCE_COS
-                t_hit = t_hit - np.where(steep, dist / np.where(steep, slope, 1.0), 0.0)
-            t[hit] = t_hit
-            g_unit = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
+            g_unit = grad[hit] / np.maximum(np.linalg.norm(grad[hit], axis=1, keepdims=True), 1e-12)
             n_X[hit] = se3.rotate_vectors(X_T_O, g_unit)
         return t, hit, n_X
 

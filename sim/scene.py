@@ -11,7 +11,10 @@ RGB+GelSight paper record, for any :class:`~manipgraph.objects.ObjectModel`:
   equally (a parallel gripper centres what it squeezes).  An object the open
   gripper cannot hold, or the closed one does not reach, is a :class:`ModelError`.
 * **Motion** (:meth:`GraspScene.move`): arm joints; the gripper's root sits on
-  the arm's flange (``mount_link``, ``panda_link8`` for the Panda).
+  the arm's flange (``mount_link``, ``panda_link8`` for the Panda).  With
+  ``creep`` (6 σ, [ω; v] in radians and metres) the held object also creeps in
+  the hand at every move, ``G_T_O ← G_T_O·Exp(ξ)``, ξ ~ N(0, diag(creep²)) —
+  the random walk the grasp / slip factor models while the object is held.
 * **Events**: :meth:`slip` turns and shifts the in-hand pose by a random
   rotation and translation of the given magnitudes and re-closes the fingers;
   :meth:`regrasp` re-grasps at a new nominal in-hand pose.
@@ -35,6 +38,7 @@ import gtsam
 import numpy as np
 import open3d as o3d
 import trimesh
+from numpy.typing import ArrayLike
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError, ModelError
@@ -76,7 +80,8 @@ class GraspScene:
                  W_T_C: gtsam.Pose3 | None = None, K: np.ndarray | None = None,
                  image_shape: tuple[int, int] = (240, 320),
                  depth_sigma: float = 1.5e-3, joint_sigma: float = 1e-4, gelsight_sigma: float = 2e-5,
-                 correlation_length: float = 1e-4, gelsight_stride: int = 4, squeeze: float = 5e-4):
+                 correlation_length: float = 1e-4, gelsight_stride: int = 4, squeeze: float = 5e-4,
+                 creep: ArrayLike | None = None):
         if mount_link not in arm.links:
             raise ModelError(f"mount_link '{mount_link}' is not a link of {arm.name}; its links are {list(arm.links)}")
         if not (0.0 < squeeze < 2e-3):
@@ -93,6 +98,10 @@ class GraspScene:
         self.depth_sigma, self.joint_sigma = float(depth_sigma), float(joint_sigma)
         self.gelsight_sigma, self.correlation_length = float(gelsight_sigma), float(correlation_length)
         self.gelsight_stride = int(gelsight_stride)
+        self.creep = np.zeros(6) if creep is None else np.asarray(creep, dtype=float)
+        if self.creep.shape != (6,) or not np.all(np.isfinite(self.creep)) or np.any(self.creep < 0.0):
+            raise ModelError(f"creep must be 6 sigmas ≥ 0 ([ω; v]: rad, m) of the in-hand drift per move, "
+                             f"got {creep!r}")
         self.rng = np.random.default_rng(seed)
         self.raycaster = Raycaster(model)
         self._link_meshes = {link: self._visual(link) for link in gripper.links}
@@ -108,8 +117,10 @@ class GraspScene:
         self.event = "grasp"
 
     def move(self, q_arm: np.ndarray) -> None:
-        """Move the arm (the object rides along in the hand)."""
+        """Move the arm (the object rides along in the hand, creeping by ``creep`` if held)."""
         self.q_arm = self.arm.check_joints(q_arm)[0]
+        if self.G_T_O is not None and np.any(self.creep > 0.0):
+            self.G_T_O = self.G_T_O.compose(se3.expmap(self.rng.normal(0.0, 1.0, 6) * self.creep))
 
     def slip(self, translation: float, rotation: float) -> None:
         """The object slips in the hand by ``translation`` metres and ``rotation`` radians in random directions."""
@@ -217,7 +228,11 @@ class GraspScene:
         S_T_O = pad.B_T_S(self.q_gripper).between(self.G_T_O)
         rows, cols = pad.sensor.image_shape
         s = self.gelsight_stride
-        image = render_tactile_depth(self.raycaster, S_T_O, (rows // s, cols // s), pad.sensor.pixel_pitch * s,
-                                     pad.sensor.max_depth, sigma=self.gelsight_sigma, rng=self.rng,
-                                     correlation_length=self.correlation_length, sensor=pad.name)
+        try:
+            image = render_tactile_depth(self.raycaster, S_T_O, (rows // s, cols // s), pad.sensor.pixel_pitch * s,
+                                         pad.sensor.max_depth, sigma=self.gelsight_sigma, rng=self.rng,
+                                         correlation_length=self.correlation_length, sensor=pad.name)
+        except MeasurementError as exc:  # the object reaches through the pad: this grasp cannot hold it
+            raise ModelError(f"{self.model.name} has moved into {pad.name} ({exc}); the gripper cannot hold it "
+                             "here") from exc
         return image if np.any(image.depth > 0.0) else None

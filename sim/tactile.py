@@ -7,18 +7,23 @@ elastic deformation is not modelled.  The pad frame and pixel layout are those
 of :mod:`manipgraph.frontends.tactile`, which reads the images back into points.
 
 Pixel noise is Gaussian with a Gaussian autocorrelation of length ℓ
-(``correlation_length``; 0: independent pixels): white noise filtered by a
-Gaussian kernel of standard deviation ℓ/√2 (two such kernels convolve to
-autocorrelation ``exp(−r²/2ℓ²)``), rescaled to variance σ² by the kernel's
-own energy — the model :func:`manipgraph.frontends.tactile.variance_inflation`
-accounts for.
+(``correlation_length``; 0: independent pixels), drawn exactly on the pixel
+lattice whatever its pitch: the autocorrelation ``exp(−r²/2ℓ²)`` is separable,
+so the image is ``σ · A_H Z A_Wᵀ`` with Z white and ``A_n`` the symmetric
+square root of the n × n lattice correlation ``exp(−(iΔ − jΔ)²/2ℓ²)`` along
+one image axis — the model :func:`manipgraph.frontends.tactile.variance_inflation`
+accounts for.  (A Gaussian filter of white noise has the same autocorrelation
+only where its kernel, ℓ/√2, spans several pixels; on an image rendered at a
+coarse stride it is all but white, and the patch σ would then claim less than
+the data holds.)
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import gtsam
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from manipgraph import se3
 from manipgraph.errors import MeasurementError
@@ -77,8 +82,14 @@ def correlated_noise(shape: tuple[int, int], pixel_pitch: float, sigma: float, c
     white = rng.normal(0.0, 1.0, shape)
     if correlation_length == 0.0:
         return sigma * white
-    width = correlation_length / (np.sqrt(2.0) * pixel_pitch)  # kernel σ in pixels
-    impulse = np.zeros((2 * int(np.ceil(4 * width)) + 1,) * 2)
-    impulse[impulse.shape[0] // 2, impulse.shape[1] // 2] = 1.0
-    energy = float(np.sum(gaussian_filter(impulse, width, mode="constant") ** 2))
-    return sigma * gaussian_filter(white, width, mode="wrap") / np.sqrt(energy)
+    ratio = float(pixel_pitch / correlation_length)
+    return sigma * _lattice_root(shape[0], ratio) @ white @ _lattice_root(shape[1], ratio).T
+
+
+@lru_cache(maxsize=16)
+def _lattice_root(n: int, pitch_over_length: float) -> np.ndarray:
+    """Symmetric square root of the n × n correlation ``exp(−((i − j)·Δ/ℓ)²/2)`` (eigenvalues rounded below
+    zero are clipped: the matrix is positive semi-definite, numerically singular when Δ ≪ ℓ)."""
+    k = np.arange(n)
+    lam, V = np.linalg.eigh(np.exp(-0.5 * ((k[:, None] - k[None, :]) * pitch_over_length) ** 2))
+    return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T

@@ -168,3 +168,35 @@ def raycasting_scene(mesh: trimesh.Trimesh) -> o3d.t.geometry.RaycastingScene:
     scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
                         o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
     return scene
+
+
+# Newton refinement of a mesh hit along its ray, applied only where the ray is not grazing the surface.
+RAY_NEWTON_STEPS = 3
+RAY_MIN_INCIDENCE_COS = 0.05
+
+
+def first_hits(model: ObjectModel, scene: o3d.t.geometry.RaycastingScene, o_O: np.ndarray, d_O: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hit of each ray (origins ``o_O``, unit directions ``d_O``, (N, 3) in frame O) on ``model``:
+    ``(t (N,), hit (N,), ∇d (N, 3))`` — t ``inf`` and ∇d zero where the ray misses.
+
+    open3d casts against ``scene`` (the model's mesh, :func:`raycasting_scene`); each hit is then moved along its
+    ray by ``RAY_NEWTON_STEPS`` Newton steps ``t ← t − d(p)/(∇d·r)`` on the model's SDF, so it lands on the SDF's
+    zero set that every residual uses (exact for a primitive, whose mesh is only a tessellation; on a mesh model's
+    grid SDF).  Several steps, since one can cross an edge of a box or a can's rim.  Grazing rays
+    (|∇d·r| < ``RAY_MIN_INCIDENCE_COS``) keep the mesh hit.  ∇d is the gradient at the last Newton step's point.
+    """
+    rays = np.hstack([o_O, d_O]).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
+    hit = np.isfinite(t)
+    grad_all = np.zeros_like(o_O)
+    if hit.any():
+        t_hit, grad = t[hit], None
+        for _ in range(RAY_NEWTON_STEPS):
+            dist, grad = model.sdf_and_gradient(o_O[hit] + t_hit[:, None] * d_O[hit])
+            slope = np.einsum("ij,ij->i", grad, d_O[hit])
+            steep = np.abs(slope) > RAY_MIN_INCIDENCE_COS
+            t_hit = t_hit - np.where(steep, dist / np.where(steep, slope, 1.0), 0.0)
+        t[hit] = t_hit
+        grad_all[hit] = grad
+    return t, hit, grad_all

@@ -207,7 +207,8 @@ def gelsight_image(S_T_O: gtsam.Pose3, config: CanConfig, rng: np.random.Generat
 
 
 def gelsight_patch(image: TactileDepthImage, config: CanConfig) -> TactilePatch | None:
-    """The contact points ``p_S`` of a GelSight depth image (``None``: fewer than 3 pixels in contact)."""
+    """The contact points ``p_S`` of a GelSight depth image (``None``: fewer than 3 pixels in contact and clear of
+    the contact's rim)."""
     from manipgraph.frontends.tactile import depth_image_to_patch
 
     try:

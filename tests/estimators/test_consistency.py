@@ -9,7 +9,15 @@ from gtsam.symbol_shorthand import X
 import manipgraph as mg
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
-from manipgraph.estimators.consistency import anees_bounds, crlb, efficiency_bounds, nees, pose_error, rmse
+from manipgraph.estimators.consistency import (
+    anees_bounds,
+    crlb,
+    efficiency_bounds,
+    family_chi2,
+    nees,
+    pose_error,
+    rmse,
+)
 
 
 def test_nees_of_a_known_error():
@@ -52,3 +60,28 @@ def test_pose_error_is_the_right_perturbation_of_the_estimate():
     T = se3.expmap([0.1, 0.2, -0.1, 0.3, 0.0, 1.0])
     xi = np.array([0.01, -0.02, 0.03, 0.001, 0.002, -0.003])
     assert np.allclose(pose_error(se3.retract(T, xi), T), xi)
+
+
+@pytest.mark.parametrize("true_scale", [1.0, 2.0])
+def test_family_chi2_at_the_truth_is_one_per_rank_when_the_noise_model_holds(rng, true_scale):
+    """Pose priors and between factors whose measurements are drawn with the claimed σ (× ``true_scale``):
+    per family, the projected whitened χ² at the truth over its rank is ≈ 1 (≈ 4 when the data are twice as
+    noisy as claimed), within the χ² band of its degrees of freedom."""
+    sigmas = np.array([0.01, 0.02, 0.03, 0.001, 0.002, 0.003])
+    noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    graph, truth = mg.Graph(), gtsam.Values()
+    poses = [se3.random_pose(rng, sigma_t=0.5) for _ in range(5)]
+    for t, T in enumerate(poses):
+        truth.insert(X(t), T)
+        graph.insert(X(t), T)
+        for _ in range(20):
+            graph.add(gtsam.PriorFactorPose3(X(t), T.compose(se3.expmap(true_scale * sigmas * rng.normal(size=6))),
+                                             noise))
+        if t:
+            measured = poses[t - 1].between(T).compose(se3.expmap(true_scale * sigmas * rng.normal(size=6)))
+            graph.add(gtsam.BetweenFactorPose3(X(t - 1), X(t), measured, noise))
+    stats = family_chi2(graph, truth)
+    for family, (chi2_sum, rank) in stats.items():
+        lo, hi = scipy.stats.chi2.ppf([0.0005, 0.9995], rank) * true_scale ** 2
+        assert lo < chi2_sum < hi, (family, chi2_sum / rank, rank)
+    assert sum(rank for _, rank in stats.values()) == 6 * (5 * 20 + 4)

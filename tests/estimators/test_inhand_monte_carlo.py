@@ -20,10 +20,10 @@ from gtsam.symbol_shorthand import C, G, X
 from scipy.stats import chi2
 
 from manipgraph import objects, se3
-from manipgraph.errors import ModelError
+from manipgraph.errors import MeasurementError, ModelError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker
-from manipgraph.estimators.consistency import nees, pose_error
-from manipgraph.factors import grasp_slip, kinematic_pose_factor, noise_model, regrasp, tactile_patch, vision_pose
+from manipgraph.estimators.consistency import family_chi2, nees, pose_error
+from manipgraph.factors import grasp_prior, grasp_slip, kinematic_pose_factor, noise_model, tactile_patch, vision_pose
 from manipgraph.frontends.camera import depth_to_points
 from manipgraph.frontends.hypotheses import candidates, choose
 from manipgraph.frontends.icp import IcpRegistration
@@ -34,7 +34,7 @@ from manipgraph.robots import panda, robotiq_2f_85
 from manipgraph.sim.scene import GraspScene
 
 KINECT_SIGMA = 1.5e-3  # m along the ray at ~0.6 m
-HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand drift between steps while held
+HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand creep between steps while held (simulated and modelled)
 SLIP = [np.radians(4.0)] * 3 + [4e-3] * 3  # a detected slip: up to 4° and 4 mm
 REGRASP = [np.radians(5.0)] * 3 + [5e-3] * 3  # the new grasp about its nominal in-hand pose
 CAMERA = [1e-3] * 3 + [1e-3] * 3  # extrinsic prior (calibrated camera)
@@ -84,14 +84,17 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
     trackers = {"online": IncrementalTracker().update} if trackers is None else trackers
     model = _shape(index)
     arm = panda()
-    scene = GraspScene(model, robotiq_2f_85(), arm, seed=seed)
+    scene = GraspScene(model, robotiq_2f_85(), arm, seed=seed, creep=HOLD)
     rng = np.random.default_rng([seed, 1])
     q0 = scene.q_arm.copy()
     nominal = _first_fit(scene.grasp, _grasps(model), model.name)
     scene.W_T_C = scene.camera()
+    # the calibrated extrinsic: the true camera pose off by a draw of the calibration's own σ
+    W_T_C_cal = scene.W_T_C.compose(se3.expmap(rng.normal(0.0, CAMERA)))
     icp = IcpRegistration(model)
     graph = Graph(model)
     truth = []
+    truth_values = gtsam.Values()
     online = {name: ([], [], []) for name in trackers}  # poses, covariances, seconds
     H = nominal  # the carried-forward in-hand pose G⁻¹X
     latest = None  # the first tracker's estimate after the previous step
@@ -110,25 +113,28 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
         factors = [kin]
         values = {G(t): W_T_G0, X(t): W_T_O0}
         if t == 0:
-            factors.append(gtsam.PriorFactorPose3(C(0), scene.W_T_C, noise_model(sigmas=CAMERA)))
-            values[C(0)] = scene.W_T_C
+            factors.append(gtsam.PriorFactorPose3(C(0), W_T_C_cal, noise_model(sigmas=CAMERA)))
+            values[C(0)] = W_T_C_cal
         p_C = depth_to_points(frame.depth, scene.K)
-        detection = icp.register(p_C, scene.W_T_C.between(W_T_O0), KINECT_SIGMA).as_detection()
+        W_T_C = W_T_C_cal if latest is None else latest.pose(C(0))
+        detection = icp.register(p_C, W_T_C.between(W_T_O0), KINECT_SIGMA, noise="ray").as_detection()
         factors.append(vision_pose(C(0), X(t), detection))
         for pad, image in zip(scene.pads, frame.gelsight):
-            if image is not None:
-                factors.append(tactile_patch(G(t), X(t), depth_image_to_patch(image, scene.gelsight_sigma), model,
-                                             mount=pad.B_T_S(frame.q_gripper)))
+            try:
+                patch = depth_image_to_patch(image, scene.gelsight_sigma) if image is not None else None
+            except MeasurementError:  # the pad only grazes the object: no pixel clear of the contact's rim
+                patch = None
+            if patch is not None:
+                factors.append(tactile_patch(G(t), X(t), patch, model, mount=pad.B_T_S(frame.q_gripper)))
         if t > 0:
             if frame.event == "regrasp":
-                factors.append(regrasp(X(t - 1), X(t), sigmas=REGRASP, G_T_O=nominal))
+                factors.append(grasp_prior(G(t), X(t), nominal, sigmas=REGRASP))
             else:
                 factors.append(grasp_slip(X(t - 1), X(t), G(t - 1), G(t), sigmas=SLIP if frame.event == "slip"
                                           else HOLD))
         if robust_start:
             context = gtsam.Values()
             context.insert(G(t), W_T_G0)
-            W_T_C = values[C(0)] if latest is None else latest.pose(C(0))
             context.insert(C(0), W_T_C)
             if latest is not None:
                 context.insert(X(t - 1), latest.pose(X(t - 1)))
@@ -147,8 +153,11 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
                 latest = est
                 H = est.pose(G(t)).between(est.pose(X(t)))
         truth.append(frame.W_T_O)
+        truth_values.insert(X(t), frame.W_T_O)
+        truth_values.insert(G(t), frame.W_T_G)
+    truth_values.insert(C(0), scene.W_T_C)
     batch = BatchSmoother().solve(graph)
-    out = {"cost_s": {name: np.array(v[2]) for name, v in online.items()}}
+    out = {"cost_s": {name: np.array(v[2]) for name, v in online.items()}, "graph": graph, "truth": truth_values}
     runs = [(name, v[0], v[1]) for name, v in online.items()]
     runs.append(("batch", [batch.pose(X(t)) for t in range(steps)], [batch.covariance(X(t)) for t in range(steps)]))
     for name, poses, covs in runs:
@@ -161,7 +170,7 @@ def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regr
 def summary(runs: list[dict]) -> dict:
     """Pooled errors, worst sequence mean, ANEES per estimator; per-step cost (median, p95) per tracker."""
     s = {}
-    for name in [k for k in runs[0] if k != "cost_s"]:
+    for name in [k for k in runs[0] if k not in ("cost_s", "graph", "truth")]:
         mm = np.concatenate([r[name]["mm"] for r in runs])
         s[name] = {"mean_mm": float(mm.mean()), "max_mm": float(mm.max()),
                    "mean_deg": float(np.concatenate([r[name]["deg"] for r in runs]).mean()),
@@ -187,8 +196,13 @@ def assert_meets_the_targets(s: dict, name: str, two_sided: bool = True) -> None
 
 
 @pytest.fixture(scope="module")
-def small():
-    return summary([run_sequence(0, 6, seed=0, slips=(2,), regrasp_at=4)])
+def small_run():
+    return run_sequence(0, 6, seed=0, slips=(2,), regrasp_at=4)
+
+
+@pytest.fixture(scope="module")
+def small(small_run):
+    return summary([small_run])
 
 
 @pytest.mark.parametrize("name", ["online", "batch"])
@@ -196,6 +210,27 @@ def test_small_sequence_meets_the_targets(small, name):
     """Six steps of one shape, with a slip and a regrasp: the accuracy targets, and no overconfidence (six NEES
     values of one sequence are too few and too correlated for the band's lower side)."""
     assert_meets_the_targets(small, name, two_sided=False)
+
+
+def test_each_sensor_model_is_the_simulators_at_the_truth(small_run):
+    """The six steps' factors at the true state, per family: the whitened residual projected on what each factor
+    observes is χ² with the Jacobian's rank (``family_chi2``).  Kinematics, the camera's ICP pose (range
+    residual) and the camera's calibration prior must lie in the two-sided 99.9 % band; the tactile patches
+    below its upper end and above half of it (the per-point Huber weights and oblique contacts make them claim
+    somewhat less than their data hold, ≈ 0.75 at the study's scale); grasp / slip and the new grasp are upper
+    bounds by design (the slip and grasp disturbances are drawn inside their σ).  Each wrong model the
+    Monte Carlo study found lands far outside: the point-to-surface ICP pose at 4–6 per rank, the regrasp
+    factor that keeps the object still in the world at ~300."""
+    stats = family_chi2(small_run["graph"], small_run["truth"])
+    assert set(stats) == {"kinematic", "gtsam", "vision_pose", "tactile_patch", "grasp_slip", "grasp_prior"}
+    for family, (c, rank) in stats.items():
+        lo, hi = chi2.ppf([0.0005, 0.9995], rank)
+        if family in ("kinematic", "gtsam", "vision_pose"):
+            assert lo < c < hi, (family, c / rank, rank)
+        elif family == "tactile_patch":
+            assert 0.5 * rank < c < hi, (family, c / rank, rank)
+        else:
+            assert c < hi, (family, c / rank, rank)
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Grasp/slip and regrasp/handover factors: Jacobians, held-object tracking, frames of the disturbance."""
+"""Grasp/slip, regrasp/handover and new-grasp factors: Jacobians, held-object tracking, frames of the disturbance."""
 
 import gtsam
 import numpy as np
@@ -7,7 +7,7 @@ from gtsam.symbol_shorthand import G, X
 
 from manipgraph import se3
 from manipgraph.errors import FactorError
-from manipgraph.factors.motion import grasp_slip, regrasp
+from manipgraph.factors.motion import grasp_prior, grasp_slip, regrasp
 from manipgraph.testing import check_jacobians_random
 
 SLIP = np.array([0.01, 0.01, 0.01, 0.001, 0.001, 0.001])
@@ -96,6 +96,25 @@ def test_regrasp_disturbance_in_the_new_gripper_frame(rng):
         v.insert(X(1), W_T_G.compose(se3.expmap(xi_G)).compose(G_T_O))
         assert np.isclose(2 * f.factor.error(v), np.sum((xi_G / sig_G) ** 2), rtol=1e-6)
         assert not np.isclose(2 * plain.factor.error(v), np.sum((xi_G / sig_G) ** 2), rtol=1e-2)
+
+
+def test_grasp_prior_whitens_the_in_hand_disturbance_in_the_gripper_frame(rng):
+    """A new grasp at the planned G_T_O, disturbed by ξ_G in the gripper's frame (G⁻¹X = Exp(ξ_G) G_T_O), is
+    whitened by Σ_G wherever the arm holds it; the world pose of the object before the grasp plays no part."""
+    G_T_O = se3.expmap([0.4, -1.2, 0.7, 0.0, 0.03, 0.08])
+    sig_G = np.array([0.05, 0.02, 0.01, 0.002, 0.004, 0.001])
+    f = grasp_prior(G(1), X(1), G_T_O, sigmas=sig_G)
+    assert f.family == "grasp_prior" and isinstance(f.factor, gtsam.BetweenFactorPose3)
+    for xi_G in rng.normal(0, 1, (5, 6)) * sig_G:
+        W_T_G = se3.random_pose(rng, sigma_t=0.5)
+        v = gtsam.Values()
+        v.insert(G(1), W_T_G)
+        v.insert(X(1), W_T_G.compose(se3.expmap(xi_G)).compose(G_T_O))
+        assert np.isclose(2 * f.factor.error(v), np.sum((xi_G / sig_G) ** 2), rtol=1e-6)
+    with pytest.raises(FactorError, match="grasp_prior: G_T_O must be a finite gtsam.Pose3"):
+        grasp_prior(G(1), X(1), np.eye(4), sigmas=sig_G)
+    with pytest.raises(FactorError, match="same key"):
+        grasp_prior(G(1), G(1), G_T_O, sigmas=sig_G)
 
 
 def test_robust_kernel_is_applied():

@@ -244,3 +244,70 @@ def test_a_declared_mesh_symmetry_leaves_its_turn_unobserved_as_for_the_primitiv
     assert turn_unobserved == declared  # the facets alone make the turn look observed
     if declared:
         assert abs(result.information[2] @ result.information[2]) < 1e-20  # projected out exactly
+
+
+def _sphere_view(sigma, rng):
+    """A 1.5 cm sphere 0.4 m in front of a camera (80 × 80 pixels), its depth cloud with ``sigma`` along the rays."""
+    from manipgraph.frontends.camera import depth_to_points
+    from manipgraph.objects import Sphere
+    from manipgraph.sim.camera import render_depth
+    from manipgraph.sim.raycast import Raycaster
+
+    sphere = Sphere(0.015)
+    K = np.array([[570.0, 0.0, 40.0], [0.0, 570.0, 40.0], [0.0, 0.0, 1.0]])
+    C_T_O = se3.pose(t=[0.0, 0.0, 0.4])
+    raycaster = Raycaster(sphere)
+    return sphere, C_T_O, lambda: depth_to_points(render_depth(raycaster, C_T_O, K, (80, 80), sigma=sigma, rng=rng), K)
+
+
+def test_range_residual_is_unbiased_where_the_point_to_surface_fit_is_not(rng):
+    """Noise along the rays (3 mm) on a curved surface: each point lands outside by ε² sin²θ / 2R on average,
+    so the point-to-surface fit puts the sphere nearer the camera by many of its own σ; the range residual
+    (``noise="ray"``) is linear in the noise — its position errors are centred and their NEES is χ²(3)."""
+    sphere, C_T_O, cloud = _sphere_view(3e-3, rng)
+    icp = IcpRegistration(sphere)
+    errors = {"surface": [], "ray": []}
+    for _ in range(20):
+        p_C = cloud()
+        for noise, out in errors.items():
+            m = icp.register(p_C, C_T_O, 3e-3, noise=noise)
+            e = se3.local(C_T_O, m.M_T_O)[3:]
+            out.append((e, m.covariance[3:, 3:]))
+    for noise, out in errors.items():
+        e = np.array([x for x, _ in out])
+        sd = np.sqrt(np.mean([c[2, 2] for _, c in out]))
+        z = e[:, 2].mean() / (sd / np.sqrt(len(out)))  # along the optical axis
+        anees = np.mean([x @ np.linalg.solve(c, x) for x, c in out])
+        if noise == "surface":
+            assert abs(z) > 8.0 and anees > 2.0 * chi2.ppf(0.999, 60) / 20, (z, anees)
+        else:
+            assert abs(z) < 3.5 and chi2.ppf(0.001, 60) / 20 < anees < chi2.ppf(0.999, 60) / 20, (z, anees)
+
+
+def test_range_rows_match_central_differences(rng):
+    """∂rᵢ/∂ξ = (∂dᵢ/∂ξ)/(∇dᵢ·uᵢ) at the hit point (right perturbation of M_T_O) against numerical derivatives
+    of the ray-cast range, on the rays usable at every perturbed pose."""
+    sphere, C_T_O, cloud = _sphere_view(1e-3, rng)
+    icp = IcpRegistration(sphere)
+    p_C = cloud()
+    measured = np.linalg.norm(p_C, axis=1)
+    u = p_C / measured[:, None]
+    icp.register(p_C, C_T_O, 1e-3, noise="ray")  # builds the ray-casting scene
+    for _ in range(5):
+        M_T_O = se3.retract(C_T_O, rng.normal(0.0, [0.05] * 3 + [1e-3] * 3))
+        r, J = icp._ranges(M_T_O, u, measured, 0.01)
+        h = 1e-6
+        plus = [icp._ranges(se3.retract(M_T_O, h * e), u, measured, 0.01)[0] for e in np.eye(6)]
+        minus = [icp._ranges(se3.retract(M_T_O, -h * e), u, measured, 0.01)[0] for e in np.eye(6)]
+        numeric = np.stack([(a - b) / (2 * h) for a, b in zip(plus, minus)], axis=1)
+        rows = np.full((len(u), 6), np.nan)
+        rows[np.isfinite(r)] = J
+        ok = np.all(np.isfinite(numeric), axis=1) & np.isfinite(r)
+        assert ok.sum() > 0.8 * np.isfinite(r).sum()
+        assert np.allclose(rows[ok], numeric[ok], atol=1e-4, rtol=1e-3)
+
+
+def test_unknown_noise_kind_is_a_configuration_error():
+    sphere, C_T_O, cloud = _sphere_view(1e-3, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="noise must be 'surface' or 'ray'"):
+        IcpRegistration(sphere).register(cloud(), C_T_O, 1e-3, noise="rays")

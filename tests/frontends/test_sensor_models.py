@@ -207,15 +207,20 @@ def test_mask_noise_grows_shrinks_and_jags(sphere_mask, rng):
 
 
 # ------------------------------------------------------------- tactile noise
-def test_correlated_pixel_noise_has_its_variance_and_correlation_length():
+@pytest.mark.parametrize("pitch, lag", [(2e-5, 5), (2.32e-4, 1)])
+def test_correlated_pixel_noise_has_its_variance_and_correlation_length(pitch, lag):
+    """ℓ = 0.1 mm on a fine lattice (5 pixels) and on the can's stride-4 lattice (0.43 pixel, where a Gaussian
+    filter of white noise is all but white): the autocorrelation at ``lag`` pixels, along and across the rows,
+    is exp(−(lag·pitch)²/2ℓ²)."""
     from manipgraph.sim.tactile import correlated_noise
 
-    pitch, ell = 2e-5, 1e-4  # ℓ = 5 pixels
+    ell = 1e-4
     field = correlated_noise((400, 400), pitch, 3e-5, ell, np.random.default_rng(0))
     assert np.std(field) == pytest.approx(3e-5, rel=0.05)
-    lag = 5
-    rho = np.mean(field[:, lag:] * field[:, :-lag]) / np.mean(field ** 2)
-    assert rho == pytest.approx(np.exp(-0.5), abs=0.05)
+    expected = np.exp(-0.5 * (lag * pitch / ell) ** 2)
+    for rho in (np.mean(field[:, lag:] * field[:, :-lag]) / np.mean(field ** 2),
+                np.mean(field[lag:] * field[:-lag]) / np.mean(field ** 2)):
+        assert rho == pytest.approx(expected, abs=0.02), (rho, expected)
 
 
 @pytest.mark.parametrize("stride", [1, 4])
@@ -249,3 +254,28 @@ def test_independent_pixels_keep_the_pixel_sigma():
     assert variance_inflation(2e-5, 0.0) == 1.0
     assert variance_inflation(1e-3, 1e-5) == pytest.approx(1.0)  # ℓ far below the spacing
     assert variance_inflation(1e-5, 1e-4) == pytest.approx(2 * np.pi * 100, rel=1e-3)  # 2πℓ²/Δ² when ℓ ≫ Δ
+
+
+def test_patch_points_are_unbiased_where_the_noise_decides_contact():
+    """A sphere pressed 0.1 mm into a pad: along the rim of the contact the true indentation goes to zero, and a
+    pixel read as "in contact" because it reads more than zero reads too deep.  Over 40 draws the pixels a
+    naive ``depth > 0`` keeps are biased by many standard errors; the points of ``depth_image_to_patch`` (clear
+    of the censored rim) are not."""
+    from manipgraph.objects import Sphere
+
+    sphere, sigma, pitch, shape = Sphere(0.01), 2e-5, 1e-4, (40, 40)
+    S_T_O = se3.pose(t=[0.0, 0.0, 0.01 - 1e-4])  # the sphere's lowest point 0.1 mm into the gel
+    raycaster = Raycaster(sphere)
+    truth = render_tactile_depth(raycaster, S_T_O, shape, pitch, PAD_MAX_DEPTH).depth
+    rng = np.random.default_rng(4)
+    naive, kept = [], []
+    for _ in range(40):
+        image = render_tactile_depth(raycaster, S_T_O, shape, pitch, PAD_MAX_DEPTH, sigma=sigma, rng=rng)
+        naive.append((image.depth - truth)[image.depth > 0.0])
+        patch = depth_image_to_patch(image, sigma)
+        col = np.rint(patch.p_S[:, 0] / pitch + (shape[1] - 1) / 2).astype(int)
+        row = np.rint(patch.p_S[:, 1] / pitch + (shape[0] - 1) / 2).astype(int)
+        kept.append(-patch.p_S[:, 2] - truth[row, col])
+    for errors, biased in ((np.concatenate(naive), True), (np.concatenate(kept), False)):
+        z = errors.mean() / (sigma / np.sqrt(errors.size))
+        assert (z > 10.0) if biased else (abs(z) < 3.0), (biased, z, errors.size)

@@ -69,3 +69,26 @@ def test_impossible_grasps_are_refused(scene):
     fresh = GraspScene(objects.get("calibration_cube"), robotiq_2f_85(), panda(), seed=0)
     with pytest.raises(MeasurementError, match="grasp"):
         fresh.observe()
+
+
+def test_a_held_object_creeps_by_the_given_sigmas_at_every_move():
+    """``creep``: each move turns and shifts the in-hand pose by ξ ~ N(0, diag(creep²)) in its body frame — the
+    random walk of the grasp / slip factor; without it the object stays put; a bad creep is refused."""
+    shape = objects.get("calibration_cube")
+    creep = np.array([1e-3, 2e-3, 3e-3, 1e-4, 2e-4, 3e-4])
+    scene = GraspScene(shape, robotiq_2f_85(), panda(), seed=0, creep=creep)
+    scene.grasp(se3.pose(t=[0.0, 0.0, 0.14]))
+    steps = []
+    for _ in range(400):
+        before = scene.G_T_O
+        scene.move(scene.q_arm)
+        steps.append(se3.local(before, scene.G_T_O))
+    ratio = np.std(steps, axis=0) / creep
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
+    still = GraspScene(shape, robotiq_2f_85(), panda(), seed=0)
+    still.grasp(se3.pose(t=[0.0, 0.0, 0.14]))
+    held = still.G_T_O
+    still.move(still.q_arm)
+    assert still.G_T_O.equals(held, 0.0)
+    with pytest.raises(ModelError, match="creep must be 6 sigmas"):
+        GraspScene(shape, robotiq_2f_85(), panda(), seed=0, creep=[1e-3] * 5)
