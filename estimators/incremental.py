@@ -136,7 +136,8 @@ class IncrementalTracker:
     def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
                  partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
-                 relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject"):
+                 relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject",
+                 step_iterations: int = 3):
         """``relinearize_sigma`` (default 0.1) is how far, in σ of what a Python factor observes, its variables
         may move before the tracker linearises it again (module docstring); 0 relinearises every factor iSAM2
         marked.  ``relinearize_threshold`` is iSAM2's own for the built-in factors (one value for every tangent
@@ -156,7 +157,11 @@ class IncrementalTracker:
         (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
         every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
         one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
-        (threshold 0: every clique) picks up."""
+        (threshold 0: every clique) picks up.  ``step_iterations`` (default 3) is how many more iSAM2 updates
+        a step may take while its check finds Python factors to linearise again: each swaps them in at once
+        (one more Gauss–Newton step) instead of at the next step, so the estimate returned after a slip, a
+        regrasp or the first step is already the converged one (a step whose factors stayed linear takes
+        none; 0: the swaps wait for the next step, as in plain iSAM2)."""
         threshold = _threshold_pair(relinearize_threshold)
         sigma_ok = isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma)
         if not (sigma_ok and relinearize_sigma >= 0):
@@ -174,7 +179,10 @@ class IncrementalTracker:
         gn = gtsam.ISAM2GaussNewtonParams()
         gn.setWildfireThreshold(wildfire_threshold)
         self._params.setOptimizationParams(gn)
+        if not (isinstance(step_iterations, (int, np.integer)) and step_iterations >= 0):
+            raise ConfigError(f"step_iterations: must be an int ≥ 0, got {step_iterations!r}")
         self._sigma, self._skip = float(relinearize_sigma), python_relinearize_skip
+        self._step_iterations = int(step_iterations)
         self._proxy = linearize_python == "tracker"
         self._isam = gtsam.ISAM2(self._params)
         self._held: dict[int, _Held] = {}  # accepted factors (weak priors included), in insertion order
@@ -292,8 +300,16 @@ class IncrementalTracker:
         self._kinds.update(kinds)
         self._revision += 1
         if self._proxy and self._updates % self._skip == 0:
-            self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._sigma)
-            self._marked.clear()
+            for iteration in range(self._step_iterations + 1):
+                queued = self._relinearize({i for k in self._marked for i in self._by_key.get(k, ())}, self._sigma)
+                self._marked.clear()
+                if not queued or iteration == self._step_iterations:
+                    break
+                try:  # the fresh linearisations in now: one more Gauss–Newton step of this update
+                    self._run_update([], gtsam.Values())
+                except UPDATE_ERRORS:
+                    self._rebuild()
+                    break
 
     def _run_update(self, accepted: list[_Held], new_values: gtsam.Values, *, force_relinearize: bool = False) -> None:
         """One ``ISAM2.update`` with the step's factors and the pending swaps and removals; the tracker's

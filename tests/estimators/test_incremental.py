@@ -12,6 +12,7 @@ from manipgraph.errors import ConfigError, FactorError
 from manipgraph.estimators import BatchSmoother, IncrementalTracker, Step
 from manipgraph.factors.base import Factor, custom_factor, noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
+from manipgraph.graph import Graph
 from manipgraph.records import ContactPoints
 from manipgraph.sim.workload import tracking_problem
 
@@ -127,6 +128,26 @@ def test_configuration_is_validated():
         IncrementalTracker(relinearize_skip=0)
     with pytest.raises(ConfigError, match="python_relinearize_skip"):
         IncrementalTracker(python_relinearize_skip=True)
+    with pytest.raises(ConfigError, match="step_iterations"):
+        IncrementalTracker(step_iterations=-1)
+
+
+def test_each_step_returns_the_batch_solution_of_the_steps_so_far():
+    """Online = smoothed at every step: with the default ``step_iterations`` the estimate right after each
+    update is within 0.12 σ (the batch marginal's) of a converged batch solve of the same steps; with the fresh
+    linearisations left for the next step (0) the first step is ~0.2 σ off."""
+    pb = tracking_problem(8, 3, contacts_per_finger=3, tof_beams=2)
+    gaps = {}
+    for iterations in (3, 0):
+        tracker, graph, gap = IncrementalTracker(step_iterations=iterations), Graph(), []
+        for t, step in enumerate(pb.steps):
+            online = tracker.update(step)
+            graph.add_step(step)
+            batch = BatchSmoother(**CONVERGED).solve(graph)
+            k = pb.object_keys[t]
+            gap.append(np.max(np.abs(se3.local(batch.pose(k), online.pose(k))) / np.sqrt(np.diag(batch.covariance(k)))))
+        gaps[iterations] = max(gap)
+    assert gaps[3] < 0.12 < 0.15 < gaps[0], gaps
 
 
 def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_isam2():
