@@ -133,9 +133,9 @@ def test_configuration_is_validated():
 
 
 def test_each_step_returns_the_batch_solution_of_the_steps_so_far():
-    """Online = smoothed at every step: with the default ``step_iterations`` the estimate right after each
-    update is within 0.12 σ (the batch marginal's) of a converged batch solve of the same steps; with the fresh
-    linearisations left for the next step (0) the first step is ~0.2 σ off."""
+    """Online = smoothed at every step: with ``step_iterations=3`` the estimate right after each update is
+    within 0.12 σ (the batch marginal's) of a converged batch solve of the same steps; with the fresh
+    linearisations left for the next step (0, the default) the first step is ~0.2 σ off."""
     pb = tracking_problem(8, 3, contacts_per_finger=3, tof_beams=2)
     gaps = {}
     for iterations in (3, 0):
