@@ -17,10 +17,13 @@ failed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
+from manipgraph.io.recording import NULL
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.scenarios.rubiks import fsm, scene, sensing
@@ -49,14 +52,19 @@ def rmsd_xz(H_T_O_est, H_T_O_true) -> float:
     return float(np.sqrt((d[0] ** 2 + d[2] ** 2) / 2.0))
 
 
+def trial_moves(trial: harness.Trial) -> list[str]:
+    """The face sequence of ``trial`` (its own stream: the same for every method)."""
+    c = trial.config
+    return face_sequence(trial.rng(0, _SEQUENCE), solver=c.solver, min_turns=c.min_turns, max_turns=c.max_turns)[1]
+
+
 def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     """One trial: the face sequence, then every configured method on it; ``record``: the trial's 3-D
     recorder (:mod:`.scene` says what it shows), None for none.
 
     ``graph_batch`` smooths ``graph_online``'s own run (run here first when it is not configured)."""
     trial = harness.Trial(config, seed, record)
-    scramble, moves = face_sequence(trial.rng(0, _SEQUENCE), solver=config.solver,
-                                    min_turns=config.min_turns, max_turns=config.max_turns)
+    moves = trial_moves(trial)
     online: dict = {}
 
     def closed_loop(tracker: Tracker) -> dict:
@@ -67,7 +75,7 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
     def graph_batch() -> dict:
         if "graph_online" not in online:
             closed_loop(GraphTracker(config))
-        return batch_record(*online["graph_online"])
+        return batch_record(*online["graph_online"], trial.record)
 
     runs = {name: (lambda cls=cls: closed_loop(cls(config))) for name, cls in _TRACKERS.items()}
     runs["graph_batch"] = graph_batch
@@ -75,8 +83,13 @@ def run_trial(config: RubiksConfig, seed: int, record=None) -> dict:
             "methods": harness.run_methods(config.methods, runs)}
 
 
-def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[dict, dict]:
-    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, true in-hand pose per event)."""
+def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker,
+             truth: Callable[[int, gtsam.Pose3], None] | None = None) -> tuple[dict, dict]:
+    """Execute ``moves`` closed loop with ``tracker``'s estimates; returns (record, per event the true in-hand
+    and world poses).
+
+    ``truth(event, W_T_O)`` is told the true cube pose of every event while the holder is at home (its
+    readings and the scan see it there), e.g. to export it."""
     config = trial.config
     mount, standoff = config.scan.mount, config.scan.standoff
     world = World(config, trial)
@@ -90,6 +103,8 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
         holder = world.holder
         free = fsm.other(holder)
         tracker.at_home(k, sensing.read(world, holding_q(holder), trial.rng(k, HOLDER_READING)))
+        if truth is not None:
+            truth(k, world.W_T_O())
         scan, n = None, 0
         t0 = time.perf_counter()
         while (key := tracker.next_scan(k, step)) is not None:
@@ -102,7 +117,7 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
             t0 = time.perf_counter()
         scans += n
         choice_ms.append(1e3 * (time.perf_counter() - t0))
-        truths[k] = world.H_T_O
+        truths[k] = (world.H_T_O, world.W_T_O())
         rmsd.append(rmsd_xz(tracker.H_T_O(), world.H_T_O))
         kinds.append(step.reason if isinstance(step, fsm.Transfer) else "turn")
         if trial.record.enabled:
@@ -129,14 +144,17 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker) -> tuple[
     return record, truths
 
 
-def batch_record(online: GraphTracker, truths: dict, online_record: dict) -> dict:
-    """``graph_batch``: the online run's factors smoothed offline; errors at the same events."""
+def batch_record(online: GraphTracker, truths: dict, online_record: dict, record=NULL) -> dict:
+    """``graph_batch``: the online run's factors smoothed offline; errors at the same events (logged to the
+    trial's recorder ``record`` beside the online estimate)."""
     t0 = time.perf_counter()
     est = smooth(online)
     solve_ms = 1e3 * (time.perf_counter() - t0)
     rmsd = []
     for k, (x, g) in sorted(online.event_keys.items()):
-        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k]))
+        rmsd.append(rmsd_xz(est.pose(g).compose(G_T_H).between(est.pose(x)), truths[k][0]))
+    if record.enabled:
+        scene.log_smoothed(record, est, online.event_keys, truths, rmsd)
     return {**online_record, "rmsd_m": rmsd, "step_ms": [round(solve_ms, 4)]}
 
 
