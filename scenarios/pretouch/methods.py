@@ -16,7 +16,15 @@
   ToF record of every scan — range rows of the hits on the model's SDF and
   free-space rows of every beam, the misses down to the table.  It solves
   one scan alone or all scans so far, and gives the object-pose covariance
-  the ``info`` proposal plans with.
+  the ``info`` proposal plans with.  A solve without a warm start is
+  multi-started: the Kinect prior leaves 1–3 cm along its weakest
+  directions, wider than the basin of the scan's SDF residuals on stepped
+  surfaces (the clock's 6 mm rim: from the Kinect pose alone Levenberg–Marquardt
+  settles in a tilted local minimum), so it also starts at ±1σ and ±2σ along the prior's
+  principal directions (a few Levenberg–Marquardt iterations each), keeps the
+  lowest-cost start, stopping once the cost per hit is that of noise, and
+  refines it (``graph.starts``, ``graph.start_scales``, ``graph.screen_iterations``,
+  ``graph.accept_cost``).
 """
 
 from __future__ import annotations
@@ -95,10 +103,14 @@ class ScanGraph:
     def __init__(self, config: PretouchConfig, world: ObjectWorld):
         self.config, self.world = config, world
         self.model = model(world.name)
-        self.smoother = BatchSmoother("lm", max_iterations=config.graph.max_iterations, check_observability=False)
         self.scans: list[Scan] = []
         self.values: gtsam.Values | None = None
         self._estimate = None
+        self._starts: list[gtsam.Values] | None = None
+
+    def _smoother(self, iterations: int | None = None) -> BatchSmoother:
+        return BatchSmoother("lm", max_iterations=iterations or self.config.graph.max_iterations,
+                             check_observability=False)
 
     def base(self) -> Graph:
         g, w = self.config.graph, self.world
@@ -122,11 +134,43 @@ class ScanGraph:
         return out
 
     def solve(self, scans: list[Scan], initial: gtsam.Values | None = None):
+        """The estimate from ``scans``: warm-started at ``initial``, else multi-started (module docstring)."""
         graph = self.base()
         for scan in scans:
             for f in self.factors(scan):
                 graph.add(f)
-        return self.smoother.solve(graph, initial=initial)
+        if initial is not None or not scans:
+            return self._smoother().solve(graph, initial=initial)
+        hits = max(1, sum(int(s.beams.returned.sum()) for s in scans))
+        screen = self._smoother(self.config.graph.screen_iterations)
+        best, best_cost = None, np.inf
+        for start in [None, *self.starts()]:
+            estimate = screen.solve(graph, initial=start)
+            values, cost = estimate.values(), 2.0 * estimate.report().solver["final_error"] / hits
+            if cost < best_cost:
+                best, best_cost = values, cost
+            if best_cost <= self.config.graph.accept_cost:
+                break
+        return self._smoother().solve(graph, initial=best)
+
+    def starts(self) -> list[gtsam.Values]:
+        """±``graph.start_scales``·σ along the ``graph.starts`` principal directions of the Kinect prior's joint
+        covariance of C(0), X(0), largest first (computed once per world)."""
+        if self._starts is None:
+            g = self.config.graph
+            prior = self._smoother().solve(self.base())
+            values = prior.values()
+            lam, vecs = np.linalg.eigh(prior.joint_covariance([C(0), X(0)]))
+            self._starts = []
+            for scale in g.start_scales:
+                for k in np.argsort(lam)[::-1][: g.starts]:
+                    for sign in (1.0, -1.0):
+                        d = sign * scale * np.sqrt(max(lam[k], 0.0)) * vecs[:, k]
+                        start = gtsam.Values(values)
+                        start.update(C(0), values.atPose3(C(0)).retract(d[:6]))
+                        start.update(X(0), values.atPose3(X(0)).retract(d[6:]))
+                        self._starts.append(start)
+        return self._starts
 
     def single(self, scan: Scan) -> gtsam.Pose3:
         """``W_T_Ĉ`` from the Kinect prior and this scan alone."""
