@@ -38,7 +38,7 @@ from manipgraph.frontends.icp import PoseMeasurement
 from manipgraph.objects.model import ObjectModel
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.pretouch.config import PretouchConfig
-from manipgraph.sim.scans import Rectangle, Scan, TopImage, perimeter_scan, scan_path
+from manipgraph.sim.scans import Rectangle, Scan, TopImage, expected_scans, perimeter_scan, scan_path
 from manipgraph.sim.tof import TofSensor
 
 
@@ -130,18 +130,37 @@ def build(config: PretouchConfig, name: str, rng: np.random.Generator) -> Object
     kinect_pose = kinect_icp(name).register(stride, start, max(k.depth_sigma, 1e-4))
     K_W = se3.transform_points(W_T_C0, p_C)
     n = int(round(config.image.size / config.image.pitch))
-    image = TopImage.from_points(K_W, (-config.image.size / 2.0, -config.image.size / 2.0), config.image.pitch, (n, n))
+    corner = (-config.image.size / 2.0, -config.image.size / 2.0)
+    image = TopImage.from_points(K_W, corner, config.image.pitch, (n, n))
+    if not image.object_mask(config.image.min_height).any():
+        # A downward miscalibration has sunk a flat object into the believed table: nothing stands above
+        # min_height, so the table is segmented at the cloud's lowest point instead (a real segmentation
+        # fits the table it sees; here the cloud holds the object only).
+        image = TopImage.from_points(K_W - np.array([0.0, 0.0, K_W[:, 2].min()]), corner, config.image.pitch, (n, n))
     box = image.bounding_rectangle(config.image.min_height)
     return ObjectWorld(name, W_T_O, W_T_C, W_T_C0, p_C, kinect_pose, image, box,
                        float(K_W[:, 2].max() + config.tof.clearance))
 
 
+def spacing(config: PretouchConfig, world: ObjectWorld, rect: Rectangle) -> float:
+    """m: the sample spacing that puts ``tof.samples`` samples on ``rect``'s perimeter."""
+    return 2.0 * (rect.w + rect.h) * world.image.pitch / config.tof.samples
+
+
 def scan_rectangle(config: PretouchConfig, world: ObjectWorld, rect: Rectangle,
-                   rng: np.random.Generator | None, W_T_O: gtsam.Pose3 | None = None) -> Scan:
-    """The ToF scan of ``tof.samples`` points along ``rect``'s perimeter, the object at ``W_T_O`` (default: true)."""
-    spacing = 2.0 * (rect.w + rect.h) * world.image.pitch / config.tof.samples
-    return perimeter_scan(raycaster(world.name), world.W_T_O if W_T_O is None else W_T_O, world.image, rect,
-                          world.scan_height, tof_sensor(config), rng, spacing=spacing)
+                   rng: np.random.Generator | None) -> Scan:
+    """The ToF scan of ``tof.samples`` points along ``rect``'s perimeter, the object at its true pose."""
+    return perimeter_scan(raycaster(world.name), world.W_T_O, world.image, rect, world.scan_height,
+                          tof_sensor(config), rng, spacing=spacing(config, world, rect))
+
+
+def predicted_scans(config: PretouchConfig, world: ObjectWorld, rects: list[Rectangle], W_T_O: gtsam.Pose3
+                    ) -> list[Scan | None]:
+    """The noise-free scans of ``rects`` were the object at ``W_T_O`` (one ray cast for all; None: all miss)."""
+    for rect in rects:
+        rect.check_inside(world.image.shape)
+    paths = [world.image.to_table(r.perimeter(spacing(config, world, r) / world.image.pitch)) for r in rects]
+    return expected_scans(raycaster(world.name), W_T_O, paths, world.scan_height, tof_sensor(config))
 
 
 def line_scan(config: PretouchConfig, world: ObjectWorld, rng: np.random.Generator) -> Scan:
