@@ -107,7 +107,11 @@ class GraphConfig(ScenarioConfig):
         "parts of the object makes them weak evidence (factors.silhouette point_weight)"))
     silhouette_stride: int = Field(1, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
     silhouette_samples: int = Field(1500, ge=50, le=5000, description="model surface samples of each silhouette factor")
-    patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description="m: σ of each tactile-patch point")
+    patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(
+        "m: σ of each tactile-patch point (covers the gel and the pixel grid, not only the depth noise)"))
+    pixel_noise: float = Field(2e-5, gt=0, le=1e-3, description=(
+        "m: the GelSight's pixel depth noise, for dropping the pixels at the contact's rim whose reading the noise "
+        "decides (frontends.tactile censoring; the simulation's gelsight.depth_sigma)"))
     patch_erode_px: int = Field(8, ge=0, le=20, description=(
         "px: each pad's contact region is eroded by this much before it becomes patch points — the gel's known "
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))

@@ -41,7 +41,7 @@ from manipgraph.frontends.silhouette import mask_to_rays
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.frontends.template import TemplateMatcher, downsample, load_encoders, pca_encoders
 from manipgraph.graph import Graph
-from manipgraph.records import TactileDepthImage
+from manipgraph.records import TactileDepthImage, TactilePatch
 from manipgraph.scenarios.inhand import world
 from manipgraph.scenarios.inhand.config import SENSOR_SETS, InHandConfig
 from manipgraph.sim import templates
@@ -205,14 +205,22 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
         if pad.name not in used:
             continue
         try:
-            patch = depth_image_to_patch(interior(ho.depth[pad.name], gc.patch_erode_px), gc.patch_sigma,
-                                         stride=gc.patch_stride)
+            patch = tactile_patch_points(config, ho.depth[pad.name])
         except MeasurementError:  # the pad touches nothing (or only a rim narrower than the erosion)
             continue
         g.add(tactile_patch(G(0), X(0), patch, model, mount=pad.G_T_S(ho.gap)))
     if prior is not None:
         g.add(gtsam.PriorFactorPose3(X(0), start, gtsam.noiseModel.Gaussian.Covariance(prior)))
     return g
+
+
+def tactile_patch_points(config: InHandConfig, image: TactileDepthImage) -> TactilePatch:
+    """A pad's patch as the graph uses it: the contact region eroded by ``graph.patch_erode_px``, the rim that the
+    pixel noise (``graph.pixel_noise``) decides dropped, every ``graph.patch_stride``-th pixel, each point with
+    σ ``graph.patch_sigma``; MeasurementError when nothing is left."""
+    gc = config.graph
+    patch = depth_image_to_patch(interior(image, gc.patch_erode_px), gc.pixel_noise, stride=gc.patch_stride)
+    return dataclasses.replace(patch, sigma=gc.patch_sigma)
 
 
 def interior(image: TactileDepthImage, erode_px: int) -> TactileDepthImage:

@@ -33,7 +33,6 @@ import numpy as np
 from manipgraph import objects, se3
 from manipgraph.errors import MeasurementError
 from manipgraph.estimators.consistency import nees, pose_error
-from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.io.recording import GREY
 from manipgraph.metrics import position_error, rotation_error, symmetric_equivalent
 from manipgraph.scenarios import harness
@@ -114,8 +113,7 @@ def log_handover(record, config: InHandConfig, ho: world.Handover, model) -> Non
         G_T_S = pad.G_T_S(ho.gap)
         record.frame(pad.name, G_T_S, axis_length=0.01)
         try:
-            patch = depth_image_to_patch(methods.interior(ho.depth[pad.name], config.graph.patch_erode_px),
-                                         config.graph.patch_sigma, stride=config.graph.patch_stride)
+            patch = methods.tactile_patch_points(config, ho.depth[pad.name])
         except MeasurementError:
             record.event(f"{pad.name}: no contact", level="WARN")
             continue
