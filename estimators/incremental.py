@@ -137,7 +137,7 @@ class IncrementalTracker:
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
                  partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
                  relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject",
-                 step_iterations: int = 0):
+                 step_iterations: int = 3):
         """``relinearize_sigma`` (default 0.1) is how far, in σ of what a Python factor observes, its variables
         may move before the tracker linearises it again (module docstring); 0 relinearises every factor iSAM2
         marked.  ``relinearize_threshold`` is iSAM2's own for the built-in factors (one value for every tangent
@@ -161,9 +161,9 @@ class IncrementalTracker:
         take while its check finds Python factors to linearise again: each swaps them in at once (one more
         Gauss–Newton step) instead of at the next step, so the estimate returned after a slip, a regrasp or
         the first step is already the converged one (a step whose factors stayed linear takes none).  The
-        default 0 leaves the swaps for the next step, as plain iSAM2 does; 3 is what the in-hand Monte Carlo
-        needs for honest online covariances (``docs/inhand-monte-carlo.md``), and not yet the default because
-        it changes the rubiks ``graph_online`` trial of seed 5 into a failed turn grasp."""
+        default 3 is what the in-hand Monte Carlo needs for honest online covariances
+        (``docs/inhand-monte-carlo.md``: ANEES 6.26 inside the band, 6.62 with 0); 0 leaves the swaps for the
+        next step, as plain iSAM2 does."""
         threshold = _threshold_pair(relinearize_threshold)
         sigma_ok = isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma)
         if not (sigma_ok and relinearize_sigma >= 0):

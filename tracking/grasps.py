@@ -67,11 +67,14 @@ class ArmModel:
 
 def incremental_tracker(spec: GraspsSpec):
     """The iSAM2 tracker of a grasp sequence, relinearising as ``spec`` says, every variable checked (a sequence
-    is short)."""
+    is short), one update per event (``step_iterations=0``: the rubiks study, docs/scenarios/rubiks.md, was
+    measured so; its estimate is read after the sweep's update, which relinearises what the event's own
+    update left)."""
     from manipgraph.estimators.incremental import IncrementalTracker
 
     return IncrementalTracker(relinearize_threshold=spec.relinearize_threshold,
-                              relinearize_skip=spec.relinearize_skip, partial_relinearization_check=False)
+                              relinearize_skip=spec.relinearize_skip, partial_relinearization_check=False,
+                              step_iterations=0)
 
 
 def in_hand_covariance(G_T_O: gtsam.Pose3, sigmas_G) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Tracking a user's own object in the hand, Monte Carlo: random pybullet shapes held by a Robotiq 2F-85 on a
 Panda, a Kinect-class camera through the ICP front-end and two GelSight pads, slips and a regrasp, every pose
 started from the carried-forward in-hand pose (through the multi-hypothesis start of
-:mod:`manipgraph.frontends.hypotheses`), the library's default estimators (the online one converging each step,
-``step_iterations=3``).
+:mod:`manipgraph.frontends.hypotheses`), the library's default estimators (``IncrementalTracker()``, which converges each step, and
+``BatchSmoother()``).
 
 The small sequence runs in the default suite; ``-m slow`` runs the study (20 sequences × 25 steps), whose
 numbers are in ``docs/inhand-monte-carlo.md``.
@@ -39,7 +39,6 @@ HOLD = [np.radians(0.05)] * 3 + [5e-5] * 3  # in-hand creep between steps while 
 SLIP = [np.radians(4.0)] * 3 + [4e-3] * 3  # a detected slip: up to 4° and 4 mm
 REGRASP = [np.radians(5.0)] * 3 + [5e-3] * 3  # the new grasp about its nominal in-hand pose
 CAMERA = [1e-3] * 3 + [1e-3] * 3  # extrinsic prior (calibrated camera)
-ONLINE_STEP_ITERATIONS = 3  # the online tracker converges each step (IncrementalTracker's docstring)
 # Nominal in-hand poses G_T_O (the object centred between the pads, 14 cm out of the gripper base): the grasp
 # takes the one that puts the shape's thinnest side between the pads (x, the closing axis), so that slips never
 # push it into the open fingers; a regrasp turns it about the closing axis.
@@ -78,13 +77,13 @@ def _turned(G_T_O: gtsam.Pose3) -> list[gtsam.Pose3]:
 
 def run_sequence(index: int, steps: int, seed: int, slips: tuple[int, ...], regrasp_at: int,
                  trackers: dict | None = None, robust_start: bool = True) -> dict:
-    """One sequence: each online tracker's (default: ``"online"``, an IncrementalTracker with
-    ``step_iterations=3``, updated once a step; a tracker may be a callable ``step -> Estimate``) and the default
+    """One sequence: each online tracker's (default: ``"online"``, the default IncrementalTracker,
+    updated once a step; a tracker may be a callable ``step -> Estimate``) and the default
     BatchSmoother's errors (mm, deg),
     NEES and the online per-step cost.  With ``robust_start`` every X(t) starts where
     :func:`manipgraph.frontends.hypotheses.choose` puts it (carried-forward prediction or ICP, each refined on the
     step's factors with the neighbours held); without, at the carried-forward pose itself."""
-    trackers = {"online": IncrementalTracker(step_iterations=ONLINE_STEP_ITERATIONS).update} if trackers is None \
+    trackers = {"online": IncrementalTracker().update} if trackers is None \
         else trackers
     model = _shape(index)
     arm = panda()
