@@ -183,7 +183,8 @@ def first_hits(model: ObjectModel, scene: o3d.t.geometry.RaycastingScene, o_O: n
     open3d casts against ``scene`` (the model's mesh, :func:`raycasting_scene`); each hit is then moved along its
     ray by ``RAY_NEWTON_STEPS`` Newton steps ``t ← t − d(p)/(∇d·r)`` on the model's SDF, so it lands on the SDF's
     zero set that every residual uses (exact for a primitive, whose mesh is only a tessellation; on a mesh model's
-    grid SDF).  Several steps, since one can cross an edge of a box or a can's rim.  Grazing rays
+    grid SDF), and no nearer than the origin (a ray starting on the surface reads 0).  Several steps, since one
+    can cross an edge of a box or a can's rim.  Grazing rays
     (|∇d·r| < ``RAY_MIN_INCIDENCE_COS``) keep the mesh hit.  ∇d is the gradient at the last Newton step's point.
     """
     rays = np.hstack([o_O, d_O]).astype(np.float32)
@@ -197,6 +198,6 @@ def first_hits(model: ObjectModel, scene: o3d.t.geometry.RaycastingScene, o_O: n
             slope = np.einsum("ij,ij->i", grad, d_O[hit])
             steep = np.abs(slope) > RAY_MIN_INCIDENCE_COS
             t_hit = t_hit - np.where(steep, dist / np.where(steep, slope, 1.0), 0.0)
-        t[hit] = t_hit
+        t[hit] = np.maximum(t_hit, 0.0)  # a surface the Newton steps put behind the origin: the ray starts on it
         grad_all[hit] = grad
     return t, hit, grad_all
