@@ -25,6 +25,12 @@ RGB+GelSight paper record, for any :class:`~manipgraph.objects.ObjectModel`:
   the gripper's links), and one GelSight depth image per pad
   (:func:`~manipgraph.sim.tactile.render_tactile_depth`, with the correlated
   pixel noise of ``docs/tactile-noise.md``; None where a pad touches nothing).
+* **Proximity** (:meth:`GraspScene.tof`): the readings of a ToF module mounted on
+  a gripper link (:class:`~manipgraph.robots.sensors.Mount`), one beam along its +z
+  or a fan of given directions, cast against the object
+  (:class:`~manipgraph.sim.tof.TofSensor`: range noise, no return beyond the
+  colour's detection range); in the module's frame S, ready for
+  :func:`~manipgraph.factors.proximity_range` with that mount.
 
 Randomness comes from one generator seeded by ``seed``: a scene is reproducible
 from (object, settings, seed, calls).
@@ -32,6 +38,7 @@ from (object, settings, seed, calls).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import gtsam
@@ -44,12 +51,13 @@ from manipgraph import se3
 from manipgraph.errors import MeasurementError, ModelError
 from manipgraph.frontends.camera import pixel_rays
 from manipgraph.objects import ObjectModel, axis_angle, raycasting_scene
-from manipgraph.records import JointReading, TactileDepthImage
+from manipgraph.records import JointReading, ProximityBeams, TactileDepthImage
 from manipgraph.robots.hands import robotiq_inhand_sensors
 from manipgraph.robots.model import RobotModel
 from manipgraph.robots.sensors import Mount
 from manipgraph.sim.raycast import Raycaster, add_noise
 from manipgraph.sim.tactile import render_tactile_depth
+from manipgraph.sim.tof import Colour, TofSensor
 
 _PAD_PROBES = 12  # probe points per pad side in the closing search
 _BISECTIONS = 30  # finger-joint bisection steps: 0.8 rad / 2³⁰, far below a micrometre at the pads
@@ -152,6 +160,24 @@ class GraspScene:
         self.step += 1
         self.event = "hold"
         return frame
+
+    def tof(self, mount: Mount, directions_S: ArrayLike | None = None, *, sensor: TofSensor | None = None,
+            colour: Colour = "white") -> ProximityBeams:
+        """ToF readings of ``mount`` (a module on one of the gripper's links) at the current state: one beam along
+        the module's +z, or one per row of ``directions_S`` (unit vectors in its frame S), all from its origin.
+        The object is the only target (the gripper's own links do not occlude the beams); ``sensor`` defaults to
+        :class:`~manipgraph.sim.tof.TofSensor`'s VL6180x model."""
+        self._held()
+        if mount.robot is not self.gripper:
+            raise ModelError(f"tof: mount '{mount.name}' is on {getattr(mount.robot, 'name', 'the world')}, not on "
+                             f"the scene's gripper {self.gripper.name}")
+        d = np.array([[0.0, 0.0, 1.0]]) if directions_S is None else np.asarray(directions_S, dtype=float)
+        if d.ndim != 2 or d.shape[1] != 3 or len(d) == 0:
+            raise MeasurementError(f"tof: directions_S must be (N, 3) unit vectors, got shape {d.shape}")
+        S_T_O = mount.B_T_S(self.q_gripper).between(self.G_T_O)
+        beams = (TofSensor() if sensor is None else sensor).simulate(self.raycaster, S_T_O, np.zeros_like(d), d,
+                                                                     self.rng, colour=colour, stamp=float(self.step))
+        return dataclasses.replace(beams, sensor=mount.name)
 
     def camera(self) -> gtsam.Pose3:
         """``W_T_C``: the given one, else 0.6 m from the grasp along world −x, looking at it."""

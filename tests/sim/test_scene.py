@@ -92,3 +92,25 @@ def test_a_held_object_creeps_by_the_given_sigmas_at_every_move():
     assert still.G_T_O.equals(held, 0.0)
     with pytest.raises(ModelError, match="creep must be 6 sigmas"):
         GraspScene(shape, robotiq_2f_85(), panda(), seed=0, creep=[1e-3] * 5)
+
+
+def test_a_palm_tof_module_reads_the_held_objects_distance(scene):
+    """A VL6180x on the Robotiq's palm looking along the grasp axis reads the distance to the held object's
+    surface (the noise-free ray cast of the same pose, within 4σ of its 1 mm noise); a beam aimed away from the
+    object returns nothing; a mount on another robot is refused."""
+    from manipgraph.robots.sensors import VL6180X_TOF, Mount, frame_looking_along
+    from manipgraph.sim.tof import TofSensor
+
+    scene.grasp(se3.pose(axis_angle([0, 0, 1], 0.0), [0.0, 0.0, 0.14]))
+    tof = Mount("palm_tof", VL6180X_TOF, scene.gripper, "base_link",
+                frame_looking_along((0.0, 0.0, 0.09), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)))
+    beams = scene.tof(tof, [[0.0, 0.0, 1.0], [0.0, 0.999, 0.0447]])
+    expected = TofSensor().expected(scene.raycaster, tof.B_T_S(scene.q_gripper).between(scene.G_T_O),
+                                    np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))
+    assert beams.sensor == "palm_tof" and beams.returned.tolist() == [True, False]
+    assert expected.returned[0] and abs(beams.range[0] - expected.range[0]) < 4e-3
+    assert 0.0 < beams.range[0] < 0.09  # the object sits between the palm module and the grasp centre + 4 cm
+    with pytest.raises(ModelError, match="not on the scene's gripper"):
+        scene.tof(Mount("arm_tof", VL6180X_TOF, scene.arm, "panda_link8", tof.L_T_S))
+    with pytest.raises(MeasurementError, match="directions_S"):
+        scene.tof(tof, [0.0, 0.0, 1.0])
