@@ -48,8 +48,11 @@ if __name__ == "__main__":
 def _start(tmp_path: Path, out: Path, trials: int) -> subprocess.Popen:
     script = tmp_path / "sleepy_sweep.py"
     script.write_text(_SCRIPT)
+    # The sweep runs as a terminal's foreground job would, with Ctrl-C's default action: a test run started as a
+    # background job (nohup, `cmd &` in a script) has SIGINT ignored, and an ignored signal is inherited.
     return subprocess.Popen([sys.executable, str(script), "--trials", str(trials), "--workers", "2", "--out", str(out)],
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_for_trials(proc: subprocess.Popen, out: Path, n: int) -> None:
