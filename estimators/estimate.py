@@ -25,16 +25,30 @@ import numpy as np
 from manipgraph import se3
 from manipgraph.errors import EstimationError
 from manipgraph.estimators.observability import Unobserved
-from manipgraph.graph import key_name, whitened_chi2
+from manipgraph.graph import key_name, whitened_residual
+
+DOWNWEIGHT_K = 1.345  # whitened units: Huber's threshold, beyond which a robust kernel reduces a row's weight
+MOSTLY_DOWN = 0.5  # a family with more than this fraction of its rows beyond DOWNWEIGHT_K is flagged
 
 
 @dataclass(frozen=True)
 class FamilyResidual:
-    """Whitened χ² contribution of one factor family: its ``factors``, their ``dof`` and ``chi2``."""
+    """Whitened χ² contribution of one factor family: its ``factors``, their ``dof`` and ``chi2``.
+
+    ``beyond_k``: the fraction of the rows of its robust and Python factors whose whitened residual exceeds
+    ``DOWNWEIGHT_K`` — the rows a Huber kernel at that threshold down-weights (for a tactile patch with
+    per-point Huber weights, whose rows come back as ``√w·u``, exactly its points of weight below 1; about 18 %
+    for rows that follow their noise model); None where the family has no such factor."""
 
     factors: int
     dof: int
     chi2: float
+    beyond_k: float | None = None
+
+    @property
+    def mostly_down(self) -> bool:
+        """Whether most of the family's rows are down-weighted: its χ² then understates the disagreement."""
+        return self.beyond_k is not None and self.beyond_k > MOSTLY_DOWN
 
 
 @dataclass(frozen=True)
@@ -64,6 +78,9 @@ class Report:
         lines = [f"{'family':<20}{'factors':>8}{'dof':>8}{'chi2':>12}{'chi2/dof':>10}"]
         for fam, r in sorted(self.residuals.items()):
             lines.append(f"{fam:<20}{r.factors:>8}{r.dof:>8}{r.chi2:>12.4g}{r.chi2 / max(r.dof, 1):>10.3g}")
+        lines += [f"{fam}: {100 * r.beyond_k:.0f} % of its rows lie beyond {DOWNWEIGHT_K}σ — a robust kernel "
+                  "down-weights most of this family, so its χ² understates how far it disagrees"
+                  for fam, r in sorted(self.residuals.items()) if r.mostly_down]
         lines += [u.message for u in self.unobserved] + [r.message for r in self.rejected]
         lines += [f"{k}: {v}" for k, v in self.solver.items()]
         return "\n".join(lines)
@@ -165,9 +182,10 @@ def marginals_joint(marginals: gtsam.Marginals, keys: list[int]) -> np.ndarray:
 
 def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidual]:
     """Whitened χ² per family of the family-tagged ``factors`` at ``values``: each factor's
-    :func:`~manipgraph.graph.whitened_chi2` summed, with the family's residual dimension.
+    :func:`~manipgraph.graph.whitened_chi2` summed, with the family's residual dimension and, over its robust
+    and Python factors' rows, the fraction beyond ``DOWNWEIGHT_K`` (``FamilyResidual.beyond_k``).
 
-    The factors of a family without a robust kernel are summed by GTSAM in one call (twice the error of a
+    The built-in factors of a family without a robust kernel are summed by GTSAM in one call (twice the error of a
     graph of them: for a Gaussian noise model ``error = ½‖whitened error‖²``), so that an online tracker's
     χ² per step costs little more than its Python factors' own evaluations; a robust factor is whitened
     by the Gaussian part of its model, one at a time."""
@@ -177,12 +195,17 @@ def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidu
     out = {}
     for family, members in groups.items():
         gaussian = gtsam.NonlinearFactorGraph()
-        chi2 = 0.0
+        chi2, rows, beyond = 0.0, 0, 0
         for factor in members:
-            if isinstance(getattr(factor, "noiseModel", lambda: None)(), gtsam.noiseModel.Robust):
-                chi2 += whitened_chi2(factor, values)
-            else:
+            robust = isinstance(getattr(factor, "noiseModel", lambda: None)(), gtsam.noiseModel.Robust)
+            e = whitened_residual(factor, values) if robust or isinstance(factor, gtsam.CustomFactor) else None
+            if e is None:
                 gaussian.add(factor)
+                continue
+            chi2 += float(e @ e)
+            rows += len(e)
+            beyond += int(np.count_nonzero(np.abs(e) > DOWNWEIGHT_K))
         chi2 += 2.0 * float(gaussian.error(values))
-        out[family] = FamilyResidual(len(members), sum(factor.dim() for factor in members), chi2)
+        out[family] = FamilyResidual(len(members), sum(factor.dim() for factor in members), chi2,
+                                     beyond / rows if rows else None)
     return out

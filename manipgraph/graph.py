@@ -310,14 +310,20 @@ class Graph:
         return g
 
 
-def whitened_chi2(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> float:
-    """``‖whitened error‖²`` at ``values``: the residual whitened by the Gaussian part of a robust model (GTSAM's
-    own ``whitenedError`` also applies the robust weight, which would hide the outlier a χ² is meant to show);
-    ``2·error`` for a factor without a noise model."""
+def whitened_residual(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> np.ndarray | None:
+    """The residual at ``values`` whitened by the Gaussian part of the factor's noise model (GTSAM's own
+    ``whitenedError`` also applies a robust weight, which would hide the outlier a χ² is meant to show); None
+    for a factor without a noise model."""
     if not hasattr(factor, "unwhitenedError"):
-        return 2.0 * float(factor.error(values))
+        return None
     noise = factor.noiseModel()
     if isinstance(noise, gtsam.noiseModel.Robust):
         noise = noise.noise()
-    e = np.asarray(noise.whiten(np.asarray(factor.unwhitenedError(values), dtype=float)), dtype=float)
-    return float(e @ e)
+    return np.asarray(noise.whiten(np.asarray(factor.unwhitenedError(values), dtype=float)), dtype=float)
+
+
+def whitened_chi2(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> float:
+    """``‖whitened error‖²`` at ``values`` (:func:`whitened_residual`); ``2·error`` for a factor without a noise
+    model."""
+    e = whitened_residual(factor, values)
+    return 2.0 * float(factor.error(values)) if e is None else float(e @ e)

@@ -81,7 +81,8 @@ def test_chi2_per_family_is_the_hand_computed_whitened_square():
     factors, values = _chi2_graph([0.0, 0.0, 0.0])
     r = residuals(factors, values)
     # prior: the translation error over σ, (1, −1, 3), unweighted by the Huber kernel (its Gaussian part)
-    assert r["kinematic"] == FamilyResidual(factors=1, dof=6, chi2=pytest.approx(1.0 + 1.0 + 9.0, rel=1e-9))
+    assert r["kinematic"] == FamilyResidual(factors=1, dof=6, chi2=pytest.approx(1.0 + 1.0 + 9.0, rel=1e-9),
+                                            beyond_k=pytest.approx(1 / 6))  # only the 3σ row is beyond 1.345σ
     # probe: (1/0.5)² + (2/2)² = 5 from the Python factor; the between factor holds exactly
     assert r["probe"].factors == 2 and r["probe"].dof == 8
     assert r["probe"].chi2 == pytest.approx(5.0, abs=1e-9)
@@ -93,3 +94,31 @@ def test_a_corrupted_measurement_raises_its_own_familys_chi2_only():
     clean, corrupted = residuals(factors, values), residuals(bad, values)
     assert corrupted["kinematic"].chi2 == pytest.approx(1.0 + 1.0 + 25.0, rel=1e-9)
     assert corrupted["probe"] == clean["probe"]
+
+
+def test_a_tactile_patch_mostly_down_weighted_is_flagged_though_its_chi2_per_dof_looks_fine():
+    """A patch whose points straddle an edge the estimate misplaces: with per-point Huber weights its rows come
+    back as √w·u, so its χ²/dof can look moderate while most points are down-weighted.  The report names the
+    family; the fraction equals the share of points whose Huber weight is below 1; at the truth it is small."""
+    from manipgraph.factors.tactile_patch import point_weights, tactile_patch
+    from manipgraph.objects import Box
+    from manipgraph.records import TactilePatch
+
+    box = Box(0.04)
+    rng = np.random.default_rng(0)
+    p_O = np.column_stack([rng.uniform(-0.015, 0.015, (60, 2)), np.full(60, 0.02)]) + rng.normal(0, 1e-5, (60, 3))
+    sigma = 1e-4
+    f = Factor("tactile_patch", tactile_patch(G(0), X(0), TactilePatch(p_S=p_O, sigma=sigma), box,
+                                              mount=gtsam.Pose3()).factor)
+    truth, off = gtsam.Values(), gtsam.Values()
+    for v, dz in ((truth, 0.0), (off, 4e-4)):
+        v.insert(G(0), gtsam.Pose3())
+        v.insert(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, dz])))
+    at_truth, moved = residuals([f], truth)["tactile_patch"], residuals([f], off)["tactile_patch"]
+    u = (0.02 - p_O[:, 2] + 4e-4) / sigma  # each point's own whitened distance to the moved face
+    assert moved.beyond_k == pytest.approx(np.mean(point_weights(u, "huber", 1.345) < 1.0))
+    assert moved.mostly_down and not at_truth.mostly_down and at_truth.beyond_k < 0.35
+    from manipgraph.estimators.estimate import Report
+
+    text = str(Report(residuals([f], off)))
+    assert "tactile_patch: 100 % of its rows lie beyond 1.345σ" in text and "understates" in text
