@@ -38,7 +38,6 @@ from (object, settings, seed, calls).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import gtsam
@@ -175,9 +174,9 @@ class GraspScene:
         if d.ndim != 2 or d.shape[1] != 3 or len(d) == 0:
             raise MeasurementError(f"tof: directions_S must be (N, 3) unit vectors, got shape {d.shape}")
         S_T_O = mount.B_T_S(self.q_gripper).between(self.G_T_O)
-        beams = (TofSensor() if sensor is None else sensor).simulate(self.raycaster, S_T_O, np.zeros_like(d), d,
-                                                                     self.rng, colour=colour, stamp=float(self.step))
-        return dataclasses.replace(beams, sensor=mount.name)
+        tof = TofSensor() if sensor is None else sensor
+        return tof.simulate(self.raycaster, S_T_O, np.zeros_like(d), d, self.rng, colour=colour,
+                            stamp=float(self.step), sensor=mount.name)
 
     def camera(self) -> gtsam.Pose3:
         """``W_T_C``: the given one, else 0.6 m from the grasp along world −x, looking at it."""

@@ -39,20 +39,21 @@ class TofSensor:
     detection_range: dict = field(default_factory=lambda: {"white": 0.255, "grey": 0.18, "black": 0.10})
 
     def expected(self, raycaster: Raycaster, S_T_O: gtsam.Pose3, origin_S: ArrayLike, direction_S: ArrayLike, *,
-                 colour: Colour = "white", stamp: float = 0.0) -> ProximityBeams:
+                 colour: Colour = "white", stamp: float = 0.0, sensor: str = "tof") -> ProximityBeams:
         """The noise-free readings of beams from ``origin_S`` along unit ``direction_S`` with the model at
         ``S_T_O``: what an estimator predicts a scan will return (the record's ``sigma`` as :meth:`simulate`)."""
-        beams, _ = self._cast(raycaster, S_T_O, origin_S, direction_S, colour, stamp)
+        beams, _ = self._cast(raycaster, S_T_O, origin_S, direction_S, colour, stamp, sensor)
         return beams
 
     def simulate(self, raycaster: Raycaster, S_T_O: gtsam.Pose3, origin_S: ArrayLike, direction_S: ArrayLike,
-                 rng: np.random.Generator, *, colour: Colour = "white", stamp: float = 0.0) -> ProximityBeams:
+                 rng: np.random.Generator, *, colour: Colour = "white", stamp: float = 0.0,
+                 sensor: str = "tof") -> ProximityBeams:
         """Readings of beams from ``origin_S`` along unit ``direction_S`` with the model at ``S_T_O``.
 
         The record's ``sigma`` is the largest noise used by a returned beam
         (``sigma`` when all hits lie inside the specified range).
         """
-        beams, sig = self._cast(raycaster, S_T_O, origin_S, direction_S, colour, stamp)
+        beams, sig = self._cast(raycaster, S_T_O, origin_S, direction_S, colour, stamp, sensor)
         returned = beams.returned
         reading = beams.range.copy()
         reading[returned] = np.clip(reading[returned] + rng.normal(0.0, 1.0, int(returned.sum())) * sig[returned],
@@ -60,7 +61,7 @@ class TofSensor:
         return dataclasses.replace(beams, range=reading)
 
     def _cast(self, raycaster: Raycaster, S_T_O: gtsam.Pose3, origin_S: ArrayLike, direction_S: ArrayLike,
-              colour: Colour, stamp: float) -> tuple[ProximityBeams, np.ndarray]:
+              colour: Colour, stamp: float, sensor: str) -> tuple[ProximityBeams, np.ndarray]:
         """Noise-free readings and each beam's noise σ (inside or outside the specified range)."""
         if colour not in self.detection_range:
             raise MeasurementError(f"colour must be one of {sorted(self.detection_range)}, got {colour!r}")
@@ -72,4 +73,4 @@ class TofSensor:
         reading = np.where(returned, t, max_range)
         record_sigma = float(sig[returned].max()) if returned.any() else self.sigma
         return ProximityBeams(origin_S=origin_S, direction_S=direction_S, range=reading, sigma=record_sigma,
-                              max_range=max_range, returned=returned, sensor="tof", stamp=stamp), sig
+                              max_range=max_range, returned=returned, sensor=sensor, stamp=stamp), sig
