@@ -77,6 +77,11 @@ class GraphConfig(ScenarioConfig):
         "m: info's candidate sweeps, each the thesis's sweep moved this far along the holder's z_H "
         "(a slipped cube's edge may lie outside the centred sweep)"))
 
+    fault_alpha: float = Field(1e-3, gt=0, lt=1, description=(
+        "info: a sweep whose post-fit χ² (its beams fitted alone under the current estimate's prior, "
+        "GraphTracker.sweep_fit) exceeds the χ² quantile 1 − fault_alpha for its number of hits is taken for "
+        "a sensor fault (a missed edge, a spurious return on the face), left out of the graph, and swept again"))
+
     @field_validator("scan_shifts")
     @classmethod
     def _shifts_near_the_cube(cls, v: tuple[float, ...]) -> tuple[float, ...]:

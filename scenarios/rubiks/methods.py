@@ -27,11 +27,14 @@ from typing import Protocol
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B
+from gtsam.symbol_shorthand import B, G, X
 from scipy.special import erfc
+from scipy.stats import chi2
 
 from manipgraph import se3
 from manipgraph.estimators.estimate import Report
+from manipgraph.factors.base import noise_model
+from manipgraph.factors.proximity import proximity_range
 from manipgraph.frontends.proximity_model import beam_ends
 from manipgraph.graph import Step
 from manipgraph.io.rig import GraspsSpec
@@ -75,12 +78,14 @@ class Tracker(Protocol):
     ``step_ms`` holds the method's own update times.  For the recording (:mod:`.scene`): ``covariance()``
     (6×6 body-frame covariance of the cube pose, None where the method has none), ``report()`` (the estimator's
     report — χ² per factor family, solver counters, rejections — None where the method has no factors) and
-    ``used_beams`` (which beams of the last sweep the method kept, None for all or when it did not scan).
+    ``used_beams`` (which beams of the last sweep the method kept, None for all or when it did not scan);
+    ``rejected_sweeps`` counts the sweeps the method took for a sensor fault and left out.
     """
 
     name: str
     step_ms: list[float]
     used_beams: np.ndarray | None
+    rejected_sweeps: int
 
     def W_T_B(self, arm: Arm) -> gtsam.Pose3: ...
     def W_T_O(self) -> gtsam.Pose3: ...
@@ -100,6 +105,7 @@ class Baseline:
 
     name = "baseline"
     used_beams = None  # every beam of a sweep counts (the pre-touch reset reads them all)
+    rejected_sweeps = 0  # nor is a sweep ever left out
 
     def __init__(self, config: RubiksConfig):
         self.config = config
@@ -207,6 +213,7 @@ class GraphTracker:
         self._scanned: set[int] = set()  # events scanned ("every_regrasp")
         self._scans: dict[int, int] = {}  # event → sweeps made ("info")
         self._risk_before: dict[int, float] = {}  # event → predicted miss risk before its last sweep ("info")
+        self.rejected_sweeps = 0  # sweeps taken for a sensor fault and left out ("info")
 
     @property
     def tracker(self):
@@ -284,6 +291,17 @@ class GraphTracker:
         self.event_keys[event] = self.core.at_home(q_holder)
 
     def scan(self, event: int, sweep: Sweep) -> None:
+        """``"info"``: a sweep that fails the post-fit test (:meth:`sweep_fit`) is taken for a sensor fault: only
+        the scanning arm's joint reading enters the graph, the risk it was to reduce is still there, and
+        :meth:`next_scan` asks for another sweep (within ``graph.max_scans``)."""
+        if self.config.graph.scan == "info":
+            cost, bound = self.sweep_fit(sweep)
+            if cost > bound:
+                self.rejected_sweeps += 1
+                self._risk_before.pop(event, None)
+                self.core.scan(sweep.arm, sweep.q_arm_read, None)
+                self.core.used_beams = np.zeros(len(sweep.beams.range), dtype=bool)
+                return
         self.core.scan(sweep.arm, sweep.q_arm_read, sweep.beams)
 
     def grasped(self, event: int, step: Transfer | Turn, q_read: np.ndarray, O_T_H_nominal: gtsam.Pose3) -> None:
@@ -300,18 +318,27 @@ class GraphTracker:
         """Predicted joint covariance of (cube, free arm's base) after the sweep moved by ``shift`` along z_H.
 
         Statistical linearisation (the cubature rule of Arasaratnam & Haykin, "Cubature Kalman filters",
-        IEEE TAC 2009): the 2n cubature points of the current joint marginal ``S_XB`` each place the cube and
-        the base; the free gripper goes where the command under the *believed* base puts it; the noise-free
-        sweep of each point is cast (:meth:`~manipgraph.sim.tof.TofSensor.expected`), and the readings'
-        covariance with the state gives the Kalman update.  A linearisation at the estimate alone would see
-        only the range to the face: whether a beam finds the edge is a step in the reading, with zero
-        derivative almost everywhere, and it is what a sweep learns about z.  The scanning pose's kinematic
-        noise (~0.1 mm at the tool) is left out."""
-        sc, err = self.config.scan, self.config.errors
+        IEEE TAC 2009) of the sweep's readings (:meth:`_predicted_sweep`): their covariance with the state gives
+        the Kalman update.  A linearisation at the estimate alone would see only the range to the face: whether
+        a beam finds the edge is a step in its reading, with zero derivative almost everywhere, and it is what
+        a sweep learns about z.  The scanning pose's kinematic noise (~0.1 mm at the tool) is left out."""
+        sc = self.config.scan
         O_T_G = target_frame(spec_key(None, shift), self.core.holder, free, sc.mount, sc.standoff)
-        o_G, d_G = sweep_beams(free, sc.mount, sc.readings)
+        B_hat = self.core.value(B(ARM_INDEX[free]))
+        B_T_G = B_hat.between(self.core.W_T_O().compose(O_T_G))
+        points, z, P_zz = self._predicted_sweep(free, B_T_G, *sweep_beams(free, sc.mount, sc.readings), S_XB)
+        P_xz = points.T @ (z - z.mean(axis=0)) / len(points)
+        return S_XB - P_xz @ np.linalg.solve(P_zz, P_xz.T)
+
+    def _predicted_sweep(self, free: Arm, B_T_G: gtsam.Pose3, o_G: np.ndarray, d_G: np.ndarray, S_XB: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The noise-free readings of beams ``o_G``, ``d_G`` (in the free gripper's frame G, at ``B_T_G`` in its
+        believed base) at the 2n cubature points of the joint marginal ``S_XB`` of (cube, free arm's base):
+        returns the points (2n, 12), their readings (2n, beams) and the readings' covariance with the ToF
+        noise added.  Each point places the cube at ``Ô·Exp(ξ_O)`` and the base at ``B̂·Exp(ξ_B)``; the gripper
+        goes where the command under the *believed* base puts it."""
+        err = self.config.errors
         X_hat, B_hat = self.core.W_T_O(), self.core.value(B(ARM_INDEX[free]))
-        B_T_G = B_hat.between(X_hat.compose(O_T_G))
         n = S_XB.shape[0]
         points = np.sqrt(n) * np.linalg.cholesky(S_XB)  # columns: the cubature directions
         points = np.hstack([points, -points]).T  # (2n, 12), equal weights
@@ -326,9 +353,43 @@ class GraphTracker:
                                          np.concatenate(directions), colour="black")
         z = sweep.range.reshape(len(points), -1)
         dz = z - z.mean(axis=0)
-        P_zz = dz.T @ dz / len(points) + err.tof_sigma ** 2 * np.eye(z.shape[1])
-        P_xz = points.T @ dz / len(points)
-        return S_XB - P_xz @ np.linalg.solve(P_zz, P_xz.T)
+        return points, z, dz.T @ dz / len(points) + err.tof_sigma ** 2 * np.eye(z.shape[1])
+
+    def sweep_fit(self, sweep: Sweep) -> tuple[float, float]:
+        """χ² of the sweep's own rows after fitting it alone under the current estimate, and the bound it is
+        tested against: a post-fit residual test (as receiver integrity monitoring tests a fix against its own
+        residuals).  The sweep's beams that pass the gate (:func:`~manipgraph.tracking.grasps.gate`) are fitted
+        by LM together with a prior on the scanning gripper's pose relative to the cube, ``G_T_O``, at its
+        estimate with the covariance of the joint marginal of (cube, scanning arm's base) carried to it; the
+        χ² of the hit rows and of the free-space hinges at that fit is returned with the χ² quantile
+        ``1 − graph.fault_alpha`` for one degree of freedom per hit.  A fault-free sweep is explained by a
+        pose the prior allows; a missed edge (readings over the face that returned nothing) or a spurious
+        return on the face is not, whichever way the cube moves (``tests/scenarios/rubiks/test_info_scan.py``)."""
+        core = self.core
+        core.flush()
+        b = B(ARM_INDEX[sweep.arm])
+        X_hat, B_hat = core.W_T_O(), core.value(b)
+        J = np.hstack([np.eye(6), -X_hat.between(B_hat).AdjointMap()])  # [ξ_O; ξ_B] → body error of G_T_O
+        S_rel = J @ core.joint_covariance([core.x, b]) @ J.T
+        G_T_O = B_hat.compose(cell_arm(sweep.arm).arm.fk(sweep.q_arm_read)).between(X_hat)
+        spec = grasp_spec(self.config)
+        beams = kept(sweep.beams, gate(sweep.beams, G_T_O, cube_model(), spec))
+        if beams is None:
+            return float("inf"), 0.0
+        fit = proximity_range(G(0), X(0), beams, cube_model(), mount=gtsam.Pose3(), free_samples=spec.free_samples,
+                              robust=spec.robust, robust_k=spec.robust_k)
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(gtsam.PriorFactorPose3(G(0), gtsam.Pose3(), noise_model(sigmas=[grasps.TIGHT] * 6)))
+        graph.add(gtsam.PriorFactorPose3(X(0), G_T_O, noise_model(covariance=S_rel)))
+        graph.add(fit.factor)
+        values = gtsam.Values()
+        values.insert(G(0), gtsam.Pose3())
+        values.insert(X(0), G_T_O)
+        values = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
+        r = np.asarray(fit.factor.unwhitenedError(values)) / beams.sigma
+        moved = gtsam.Pose3.Logmap(G_T_O.between(values.atPose3(X(0))))
+        cost = float(r @ r + moved @ np.linalg.solve(S_rel, moved))
+        return cost, float(chi2.ppf(1.0 - self.config.graph.fault_alpha, max(int(beams.returned.sum()), 1)))
 
 
 def _once(done: set[int], event: int) -> tuple | None:

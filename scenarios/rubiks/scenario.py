@@ -140,7 +140,8 @@ def simulate(trial: harness.Trial, moves: list[str], tracker: Tracker,
     tracker.finish()
     record = {"solved": failure is None, "turns_completed": turns, "events": len(rmsd), "kinds": kinds,
               "rmsd_m": rmsd, "failure": failure, "step_ms": [round(t, 4) for t in tracker.step_ms],
-              "scans": scans, "choice_ms": round(float(np.median(choice_ms)), 4) if choice_ms else 0.0}
+              "scans": scans, "rejected_sweeps": tracker.rejected_sweeps,
+              "choice_ms": round(float(np.median(choice_ms)), 4) if choice_ms else 0.0}
     return record, truths
 
 
@@ -173,6 +174,7 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
             "rmsd_over_tolerance": float(np.mean(rmsd > results[0]["tolerance_m"])) if rmsd.size else float("nan"),
             "mean_scans": float(np.mean([r.get("scans", 0) for r in recs])),
             "scans_per_regrasp": float(sum(r.get("scans", 0) for r in recs) / max(sum(r["events"] for r in recs), 1)),
+            "rejected_sweeps_per_trial": float(np.mean([r.get("rejected_sweeps", 0) for r in recs])),
         }
         if m.startswith("graph"):
             steps = np.concatenate([np.asarray(r["step_ms"], dtype=float) for r in recs])
