@@ -7,12 +7,15 @@ from gtsam.symbol_shorthand import B
 from scipy.special import erfc
 
 from manipgraph import se3
+from manipgraph.records import ProximityBeams
 from manipgraph.scenarios import harness
 from manipgraph.scenarios.rubiks import fsm, methods
 from manipgraph.scenarios.rubiks.config import RubiksConfig
+from manipgraph.scenarios.rubiks.control import cell_arm, command, nominal_q, sweep_beams, target_frame
 from manipgraph.scenarios.rubiks.cube import face_sequence
-from manipgraph.scenarios.rubiks.frames import O_T_H_hold, O_T_H_turn, xz_offset
+from manipgraph.scenarios.rubiks.frames import O_T_H_hold, O_T_H_turn, cube_model, spec_key, xz_offset
 from manipgraph.scenarios.rubiks.scenario import _SEQUENCE, simulate
+from manipgraph.scenarios.rubiks.sensing import Sweep, tof_sensor
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -83,3 +86,59 @@ def test_a_sweep_that_crosses_the_edge_observes_the_edge_direction():
     past = np.sqrt(np.diag(L @ tracker._after_scan(free, 0.02, S) @ L.T))
     assert centred[1] < 0.5 * prior[1] and past[1] > 0.8 * prior[1], (prior, centred, past)
     assert centred[0] < 0.8 * prior[0] and centred[0] < past[0], (prior, centred, past)
+
+
+def _sweep_at_estimate(tracker, rng):
+    """A fault-free sweep as the tracker's own estimate predicts it (the scan the next regrasp asks for, ToF
+    noise drawn from ``rng``)."""
+    config, core = tracker.config, tracker.core
+    sc = config.scan
+    holder, free = core.holder, fsm.other(core.holder)
+    key = spec_key(None)
+    q = command(free, tracker.W_T_O().compose(target_frame(key, holder, free, sc.mount, sc.standoff)),
+                tracker.W_T_B(free), nominal_q(free, holder, 0, key, sc.mount, sc.standoff))
+    o, d = sweep_beams(free, sc.mount, sc.readings)
+    G_T_O = tracker.W_T_B(free).compose(cell_arm(free).arm.fk(q)).between(tracker.W_T_O())
+    clean = tof_sensor(config.errors).expected(harness.raycaster(cube_model()), G_T_O, o, d, colour="black")
+    noise = np.where(clean.returned, rng.normal(0.0, config.errors.tof_sigma, len(o)), 0.0)
+    return free, q, ProximityBeams(o, d, clean.range + noise, config.errors.tof_sigma, clean.max_range,
+                                   returned=clean.returned, sensor=sc.mount)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_post_fit_test_flags_a_missed_edge_and_a_spurious_return_not_a_clean_sweep(seed):
+    """GraphTracker.sweep_fit: a sweep as the estimate predicts it passes; the same sweep with the first five
+    readings over the cube lost (the error model's missed edge) or one reading on the face 12 mm short (a
+    spurious return the 16 mm gate keeps) cannot be explained by any pose the prior allows."""
+    tracker, _ = _run(RubiksConfig(**SHORT, graph={"scan": "info"}))
+    free, q, beams = _sweep_at_estimate(tracker, np.random.default_rng(seed))
+    cost, bound = tracker.sweep_fit(Sweep(free, q, beams))
+    assert cost < bound, (cost, bound)
+    hits = np.flatnonzero(beams.returned)
+    assert hits.size >= 6
+    lost_returned = beams.returned.copy()
+    lost_returned[hits[:5]] = False
+    lost_range = np.where(lost_returned, beams.range, beams.max_range)
+    missed = ProximityBeams(beams.origin_S, beams.direction_S, lost_range, beams.sigma, beams.max_range,
+                            returned=lost_returned, sensor=beams.sensor)
+    cost, bound = tracker.sweep_fit(Sweep(free, q, missed))
+    assert cost > bound, (cost, bound)
+    short = beams.range.copy()
+    short[hits[len(hits) // 2]] -= 0.012
+    spurious = ProximityBeams(beams.origin_S, beams.direction_S, short, beams.sigma, beams.max_range,
+                              returned=beams.returned, sensor=beams.sensor)
+    cost, bound = tracker.sweep_fit(Sweep(free, q, spurious))
+    assert cost > bound, (cost, bound)
+
+
+def test_info_leaves_out_a_missed_edge_the_thesis_procedure_fails_on():
+    """Trial 165 of seed 0 (the first 420-scramble study's): with one sweep per regrasp the graph takes a
+    missed edge at its 39th grasp event for the cube (2 of 24 beams return) and the handover misses; info
+    takes that sweep for a fault, sweeps again and solves."""
+    from manipgraph.scenarios.runner import trial_seed
+
+    config = dict(methods=("graph_online",))
+    _, every = _run(RubiksConfig(**config), seed=trial_seed(0, 165))
+    tracker, info = _run(RubiksConfig(**config, graph={"scan": "info"}), seed=trial_seed(0, 165))
+    assert not every["solved"] and every["failure"]["event"] == 39
+    assert info["solved"] and info["rejected_sweeps"] >= 1 and tracker.rejected_sweeps == info["rejected_sweeps"]
