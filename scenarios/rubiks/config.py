@@ -73,9 +73,11 @@ class GraphConfig(ScenarioConfig):
         "info: predicted probability that the next grasp's x or z offset exceeds the tolerance (estimate "
         "error and execution error) above which graph_online scans (again) before it"))
     max_scans: int = Field(3, ge=1, le=10, description="info: most sweeps before one regrasp")
-    scan_shifts: tuple[float, ...] = Field((-0.006, -0.003, 0.0, 0.003, 0.006), min_length=1, description=(
-        "m: info's candidate sweeps, each the thesis's sweep moved this far along the holder's z_H "
-        "(a slipped cube's edge may lie outside the centred sweep)"))
+    scan_shifts: tuple[float, ...] = Field((0.0,), min_length=1, description=(
+        "m: info's candidate sweeps, each the thesis's sweep moved this far along the holder's z_H (e.g. "
+        "-0.006,-0.003,0,0.003,0.006). Default the centred sweep only: the candidates differ only in where "
+        "their beams sample the edge, information the cubature prediction credits but the graph's free-space "
+        "hinges do not take up where the estimate already agrees with the edge (docs/scenarios/rubiks.md)"))
 
     fault_alpha: float = Field(1e-3, gt=0, lt=1, description=(
         "info: a sweep whose post-fit χ² (its beams fitted alone under the current estimate's prior, "

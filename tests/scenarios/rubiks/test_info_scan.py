@@ -75,7 +75,7 @@ def test_a_sweep_that_crosses_the_edge_observes_the_edge_direction():
     """The predicted sweep (cubature over the joint marginal) shrinks the holder-frame z of the cube relative
     to the scanning arm only when its beams cross the +z_H edge: the centred sweep does, one moved 20 mm past
     the edge does not (and it learns less of x too: fewer of its beams return)."""
-    tracker, _ = _run(RubiksConfig(**SHORT, graph={"scan": "info"}))
+    tracker, _ = _run(RubiksConfig(**SHORT, graph={"scan": "info", "scan_shifts": (-0.006, -0.003, 0.0, 0.003, 0.006)}))
     core = tracker.core  # the shared grasp tracker (manipgraph.tracking.grasps)
     free = fsm.other(core.holder)
     b = B(methods.ARM_INDEX[free])
