@@ -38,6 +38,13 @@ class KinectConfig(ScenarioConfig):
     pose_init_translation: float = Field(0.01, ge=0, le=0.05, description=(
         "m: σ of the detector's start for the Kinect-cloud ICP (the object's Kinect pose)"))
     pose_init_rotation: float = Field(0.05, ge=0, le=0.3, description="rad: the same for rotations")
+    icp_restarts: tuple[float, ...] = Field((1.0, 2.0), description=(
+        "restarts of the Kinect-cloud ICP: from its first fit moved by ± each of these multiples of the "
+        "detector's σ (pose_init_*) along each of the 6 axes; the fit with the lowest truncated cost is kept "
+        "(empty: the detector-started fit only)"))
+    restart_improvement: float = Field(0.2, ge=0, lt=1, description=(
+        "a restart replaces the kept Kinect fit only if its truncated cost is lower by more than this fraction "
+        "(restarts that find the same minimum differ by micrometres and keep the first fit)"))
 
 
 class TofConfig(ScenarioConfig):

@@ -33,7 +33,7 @@ import gtsam
 import numpy as np
 
 from manipgraph import objects, se3
-from manipgraph.errors import MeasurementError
+from manipgraph.errors import EstimationError, MeasurementError
 from manipgraph.frontends.icp import PoseMeasurement
 from manipgraph.objects.model import ObjectModel
 from manipgraph.scenarios import harness
@@ -56,6 +56,42 @@ def kinect_icp(name: str):
     from manipgraph.frontends.icp import IcpRegistration
 
     return IcpRegistration(model(name), max_correspondence_distance=0.02, n_model_points=5000)
+
+
+def kinect_fit(config: PretouchConfig, name: str, points: np.ndarray, start: gtsam.Pose3) -> PoseMeasurement:
+    """The object's Kinect pose: ICP of its cloud ``points`` (camera frame) from the detector's ``start``, restarted
+    from that fit moved by ±``kinect.icp_restarts`` × the detector's σ along each axis; the fit of lowest truncated
+    cost (mean of min(d, 3σ)² over the points' distances d to the model, σ the depth noise) is kept.
+
+    One start is not enough where the model has two near-fits a detector error apart: the wallet's cloud,
+    started 1 cm / 0.05 rad off, slid to the other side of its 4 mm flap in 2 of 10 worlds (1.9 cm and
+    0.04–0.06 rad off, Mahalanobis² 60,000–67,000 under the fit's own covariance, fitness 0.93–0.95 against
+    1.00, inlier RMSE 2.1 mm against 1.4), the controller's in 2 of 10 (0.31–0.45 rad); the restarts find the
+    right fit in all four (docs/scenarios/pretouch.md)."""
+    k = config.kinect
+    icp, sigma = kinect_icp(name), max(k.depth_sigma, 1e-4)
+    m = model(name)
+
+    def cost(fit: PoseMeasurement) -> float:
+        d = np.abs(m.sdf(se3.inverse_transform_points(fit.M_T_O, points)))
+        return float(np.mean(np.minimum(d, 3.0 * sigma) ** 2))
+
+    first = best = icp.register(points, start, sigma)
+    best_cost = cost(best)
+    step = np.array([k.pose_init_rotation] * 3 + [k.pose_init_translation] * 3)
+    for scale in k.icp_restarts:
+        for axis in range(6):
+            for sign in (-1.0, 1.0):
+                xi = np.zeros(6)
+                xi[axis] = sign * scale * step[axis]
+                try:
+                    fit = icp.register(points, first.M_T_O.compose(se3.expmap(xi)), sigma)
+                except EstimationError:  # a restart that does not converge is not a candidate
+                    continue
+                c = cost(fit)
+                if c < (1.0 - k.restart_improvement) * best_cost:
+                    best, best_cost = fit, c
+    return best
 
 
 def intrinsics(config: PretouchConfig) -> np.ndarray:
@@ -126,8 +162,7 @@ def build(config: PretouchConfig, name: str, rng: np.random.Generator) -> Object
         raise MeasurementError(f"{name}: the Kinect sees only {len(p_C)} points of it; enlarge kinect.image_px")
     start = C_T_O.compose(se3.expmap(np.concatenate([rng.normal(0.0, k.pose_init_rotation, 3),
                                                      rng.normal(0.0, k.pose_init_translation, 3)])))
-    stride = p_C[::k.stride ** 2]
-    kinect_pose = kinect_icp(name).register(stride, start, max(k.depth_sigma, 1e-4))
+    kinect_pose = kinect_fit(config, name, p_C[::k.stride ** 2], start)
     K_W = se3.transform_points(W_T_C0, p_C)
     n = int(round(config.image.size / config.image.pitch))
     corner = (-config.image.size / 2.0, -config.image.size / 2.0)
