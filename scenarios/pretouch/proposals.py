@@ -311,9 +311,9 @@ SHIPPED = Path(__file__).with_name("learned_scorer.npz")
 
 def fingerprint(config: PretouchConfig) -> str:
     """What the labels and features depend on (the Kinect, ToF, image, ICP and training settings), hashed.  The
-    Kinect-cloud ICP's restarts are left out: the labels never use the object's Kinect pose."""
+    Kinect-cloud ICP's noise model and restarts are left out: the labels never use the object's Kinect pose."""
     text = config.model_dump_json(include={"kinect", "tof", "image", "icp", "learned"},
-                                  exclude={"kinect": {"icp_restarts", "restart_improvement"}})
+                                  exclude={"kinect": {"icp_noise", "icp_restarts", "restart_improvement"}})
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

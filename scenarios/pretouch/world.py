@@ -61,7 +61,8 @@ def kinect_icp(name: str):
 def kinect_fit(config: PretouchConfig, name: str, points: np.ndarray, start: gtsam.Pose3) -> PoseMeasurement:
     """The object's Kinect pose: ICP of its cloud ``points`` (camera frame) from the detector's ``start``, restarted
     from that fit moved by ±``kinect.icp_restarts`` × the detector's σ along each axis; the fit of lowest truncated
-    cost (mean of min(d, 3σ)² over the points' distances d to the model, σ the depth noise) is kept.
+    cost (mean of min(d, 3σ)² over the points' distances d to the model, σ the depth noise) is kept, and refined
+    under ``kinect.icp_noise`` ("ray": σ along each pixel's ray, as the depth image has it).
 
     One start is not enough where the model has two near-fits a detector error apart: the wallet's cloud,
     started 1 cm / 0.05 rad off, slid to the other side of its 4 mm flap in 2 of 10 worlds (1.9 cm and
@@ -91,7 +92,7 @@ def kinect_fit(config: PretouchConfig, name: str, points: np.ndarray, start: gts
                 c = cost(fit)
                 if c < (1.0 - k.restart_improvement) * best_cost:
                     best, best_cost = fit, c
-    return best
+    return best if k.icp_noise == "surface" else icp.register(points, best.M_T_O, sigma, noise="ray")
 
 
 def intrinsics(config: PretouchConfig) -> np.ndarray:

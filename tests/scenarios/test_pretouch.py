@@ -243,19 +243,24 @@ def test_a_flat_object_sunk_into_the_believed_table_is_still_segmented():
     assert w.box[0] <= u.min() and w.box[2] >= u.max() + 1 and w.box[1] <= v.min() and w.box[3] >= v.max() + 1
 
 
-def test_kinect_icp_restarts_find_the_wallet_fit_a_single_start_misses():
-    """Trial 4 of seed 0, the wallet's world: ICP of its Kinect cloud from the detector's start slides to the other
-    side of the 4 mm flap (~2 cm off, far outside its own covariance); restarted from ±1σ, ±2σ of the detector's
-    error along each axis it keeps the fit at the truth, which has the lower truncated cost."""
+def test_kinect_icp_restarts_and_ray_noise_fix_the_wallets_kinect_pose():
+    """Trial 4 of seed 0, the wallet's world.  Point-to-surface ICP of its Kinect cloud from the detector's start
+    slides to the other side of the 4 mm flap (~2 cm off, far outside its own covariance); restarted from ±1σ,
+    ±2σ of the detector's error along each axis it keeps the right fit, still 0.019 rad off (point-to-surface
+    is biased under the depth image's noise along rays); refined under the ray noise model it is within its
+    own covariance."""
     from manipgraph.scenarios import harness
     from manipgraph.scenarios.runner import trial_seed
 
     errors = {}
-    for restarts in ((), (1.0, 2.0)):
-        config = PretouchConfig(kinect={"icp_restarts": restarts})
+    for noise, restarts in (("surface", ()), ("surface", (1.0, 2.0)), ("ray", (1.0, 2.0))):
+        config = PretouchConfig(kinect={"icp_noise": noise, "icp_restarts": restarts})
         trial = harness.Trial(config, trial_seed(0, 4))
         w = world.build(config, "wallet", trial.rng("world", scenario.objects_of(config).index("wallet")))
         e = gtsam.Pose3.Logmap(w.kinect_pose.M_T_O.between(w.W_T_C.between(w.W_T_O)))
-        errors[restarts] = (float(np.linalg.norm(e[3:])), float(e @ np.linalg.solve(w.kinect_pose.covariance, e)))
-    assert errors[()][0] > 0.01 and errors[()][1] > 1e3, errors
-    assert errors[(1.0, 2.0)][0] < 0.002 and errors[(1.0, 2.0)][1] < 500, errors
+        errors[noise, restarts] = (float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])),
+                                   float(e @ np.linalg.solve(w.kinect_pose.covariance, e)))
+    one, restarted, ray = errors.values()
+    assert one[1] > 0.01 and one[2] > 1e3, errors
+    assert restarted[1] < 0.002 and restarted[0] > 0.015 and restarted[2] > 50, errors
+    assert ray[1] < 0.002 and ray[0] < 0.01 and ray[2] < 20, errors
