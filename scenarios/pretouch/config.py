@@ -38,11 +38,13 @@ class KinectConfig(ScenarioConfig):
     pose_init_translation: float = Field(0.01, ge=0, le=0.05, description=(
         "m: σ of the detector's start for the Kinect-cloud ICP (the object's Kinect pose)"))
     pose_init_rotation: float = Field(0.05, ge=0, le=0.3, description="rad: the same for rotations")
-    icp_noise: Literal["ray", "surface"] = Field("ray", description=(
-        "noise model of the Kinect-cloud ICP (frontends.icp.IcpRegistration.register): 'ray', σ along each "
-        "pixel's ray as the depth image has it; 'surface', isotropic (point-to-surface), biased under ray noise: "
-        "on the wallet 0.011–0.020 rad off at a Mahalanobis² of 41–123 under its own covariance, against "
-        "0.001–0.006 rad and 1–6 with 'ray' (docs/scenarios/pretouch.md)"))
+    icp_noise: Literal["surface", "ray"] = Field("surface", description=(
+        "noise model the kept Kinect-cloud fit is refined under (frontends.icp.IcpRegistration.register): "
+        "'surface', isotropic (point-to-surface); 'ray', σ along each pixel's ray as the depth image has it. "
+        "'ray' removes point-to-surface's rotation bias (wallet: 0.011–0.020 rad → 0.001–0.006 rad) but its "
+        "range rows leave the slide along a box's visible edge unobserved (1 m prior σ), which the end faces' "
+        "points fix under 'surface': the wallet's single-scan graph error went 0.19 → 1.77 cm in trial 0 "
+        "(docs/scenarios/pretouch.md)"))
     icp_restarts: tuple[float, ...] = Field((1.0, 2.0), description=(
         "restarts of the Kinect-cloud ICP: from its first fit moved by ± each of these multiples of the "
         "detector's σ (pose_init_*) along each of the 6 axes; the fit with the lowest truncated cost is kept "
