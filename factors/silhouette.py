@@ -78,7 +78,8 @@ DEFAULT_SAMPLES = 1000
 
 def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES,
                seed: int = 0, robust: RobustKind | None = None, robust_k: float = 1.345,
-               image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0) -> Factor:
+               image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0,
+               scale: float | None = None) -> Factor:
     """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``).
 
     ``point_weight`` ∈ [0, 1] multiplies the rows of SilRef's second half (its cost by the square), the points
@@ -89,6 +90,19 @@ def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples
     outside such a mask may sit in a lost part, while a mask pixel off the
     object is still a conflict.  0 keeps only the rays.
 
+    ``scale`` (metres; None: SilRef's squares) gives each ray–point pair a
+    Geman–McClure cost ``c² d²/(c² + d²)`` of its distance ``d`` instead of
+    ``d²`` (Geman & McClure 1987; the redescending kernel of robust
+    estimation): a visible point a few ``c`` from every ray, or a mask pixel a
+    few ``c`` from the object, costs about ``c²`` whatever its distance, so the
+    loss counts the area the mask and the object do not share rather than
+    squaring how far into a lost part of the mask (too much background
+    removed) or into a grown rim (too little removed) it lies, while a pair
+    within ``c`` keeps SilRef's quadratic pull.  The residual is the
+    square-root form ``e' = c e / √(c² + |e|²)`` of the pair's 2-vector offset
+    ``e`` (so ``|e'|²`` is the cost), with its exact Jacobian
+    ``c/√(c² + |e|²) · (I − e eᵀ/(c² + |e|²)) ∂e``.
+
     ``image = (K, (H, W))`` bounds the view: samples that project outside the
     image count as not visible, so an object cut by the image border (a palm
     camera close to a long object) is not pulled into the frame.  Without it
@@ -98,8 +112,11 @@ def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples
     check_record(rays, SilhouetteRays, SILHOUETTE, "rays")
     if not (isinstance(point_weight, (int, float)) and 0.0 <= point_weight <= 1.0):
         raise FactorError(f"{SILHOUETTE}: point_weight must be a number in [0, 1], got {point_weight!r}")
+    if scale is not None and not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0.0):
+        raise FactorError(f"{SILHOUETTE}: scale must be a positive number of metres or None, got {scale!r}")
     surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
-    kernel = SilhouetteResidual(rays.d_C, surface, keys, image, point_weight=float(point_weight))
+    kernel = SilhouetteResidual(rays.d_C, surface, keys, image, point_weight=float(point_weight),
+                                scale=None if scale is None else float(scale))
     noise = noise_model(sigmas=[rays.sigma], dim=kernel.dim, robust=robust, robust_k=robust_k,
                         field=f"{SILHOUETTE}: rays.sigma")
     return custom_factor(keys, [se3.POSE_DIM, se3.POSE_DIM], noise, kernel.evaluate, SILHOUETTE)
@@ -109,9 +126,11 @@ class SilhouetteResidual:
     """The vectorised residual and Jacobians of :func:`silhouette` (one call per evaluation)."""
 
     def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys,
-                 image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0):
+                 image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0,
+                 scale: float | None = None):
         self.d_C = np.ascontiguousarray(d_C, dtype=float)
         self.point_weight = point_weight
+        self.scale = scale
         self.image = None
         if image is not None:
             K, shape = image
@@ -168,12 +187,22 @@ class SilhouetteResidual:
         point = np.concatenate([point_of_ray, outside])
         weight = np.concatenate([np.full(missed.size, 1.0 / np.sqrt(2.0 * self.n_rays)),
                                  np.full(outside.size, self.point_weight / np.sqrt(2.0 * visible.size))])
-        B = weight[:, None, None] * self.B[np.concatenate([missed, ray_of_point[outside]])]
+        basis = self.B[np.concatenate([missed, ray_of_point[outside]])]
         q = q_C[point]
+        B = weight[:, None, None] * basis
+        if self.scale is not None and block.size:  # the kernel maps each pair's rows (and Jacobian) by f, M
+            e = np.einsum("nkj,nj->nk", basis, q)
+            s2 = self.scale ** 2 + np.einsum("nk,nk->n", e, e)
+            f = self.scale / np.sqrt(s2)
+            r_B = f[:, None, None] * B
+        else:
+            r_B = B
         r = np.zeros((self.dim // 2, 2))
-        r[block] = np.einsum("nkj,nj->nk", B, q)
+        r[block] = np.einsum("nkj,nj->nk", r_B, q)
         if not want_H:
             return r.ravel(), None
+        if r_B is not B:
+            B = f[:, None, None] * (np.eye(2) - e[:, :, None] * e[:, None, :] / s2[:, None, None]) @ B
         H_C, H_X = np.zeros((2, self.dim // 2, 2, se3.POSE_DIM))
         H_C[block, :, :3] = np.cross(B, q[:, None, :])
         H_C[block, :, 3:] = -B

@@ -102,9 +102,13 @@ class GraphConfig(ScenarioConfig):
     hypotheses: int = Field(3, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
     silhouette_sigma: float = Field(mm(1.0), gt=0, le=0.02, description=(
         "m: RMS ray–point distance of a silhouette as a whole (covers the mask noise)"))
-    silhouette_point_weight: float = Field(0.0, ge=0, le=1, description=(
-        "weight of the silhouette loss's visible points outside the mask (SilRef: 1): a segmentation that loses "
-        "parts of the object makes them weak evidence (factors.silhouette point_weight)"))
+    silhouette_point_weight: float = Field(1.0, ge=0, le=1, description=(
+        "weight of the silhouette loss's visible points outside the mask (SilRef: 1; factors.silhouette "
+        "point_weight)"))
+    silhouette_scale: float | None = Field(mm(5.0), gt=0, le=0.05, description=(
+        "m: Geman–McClure scale of each silhouette ray–point pair (None: SilRef's squares): a lost part of a mask "
+        "or a grown rim costs about its area, not its size squared (factors.silhouette scale); the boundary "
+        "noise's reach, mask_noise.grow_px at the objects' ~1.2 mm per observed pixel"))
     silhouette_stride: int = Field(1, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
     silhouette_samples: int = Field(1500, ge=50, le=5000, description="model surface samples of each silhouette factor")
     patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(

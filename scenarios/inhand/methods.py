@@ -32,7 +32,7 @@ import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 from scipy import ndimage
 
-from manipgraph import objects
+from manipgraph import objects, se3
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.estimators.estimate import Report
@@ -96,13 +96,17 @@ def observation(config: InHandConfig, ho: world.Handover) -> dict:
     return obs
 
 
-def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
+def _fine(config: InHandConfig, ho: world.Handover, k: int = 1):
+    """The matcher's top-``k`` after its fine search (the thesis's method for k = 1)."""
     m = config.matcher
-    best = matcher(config, ho.subject).match(
-        observation(config, ho), k=1, refine=_renderer(_bank_config(config), ho.subject.name),
+    return matcher(config, ho.subject).match(
+        observation(config, ho), k=k, refine=_renderer(_bank_config(config), ho.subject.name),
         fine_steps=(m.fine_angle, m.fine_length, m.fine_length, m.fine_penetration),
-        fine_window=m.fine_window, passes=m.fine_passes)[0]
-    return best.M_T_O
+        fine_window=m.fine_window, passes=m.fine_passes)
+
+
+def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
+    return _fine(config, ho)[0].M_T_O
 
 
 class Solution(NamedTuple):
@@ -116,12 +120,39 @@ class Solution(NamedTuple):
 
 
 def graph(config: InHandConfig, ho: world.Handover) -> Solution:
-    """The best of the graph solves from the matcher's top-k (:func:`best_start`)."""
-    hyps = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
+    """The best of the graph solves (:func:`best_start`) from :func:`starts`."""
+    poses, covs = starts(config, ho)
     model = objects.get(ho.subject.name)
-    return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
-                      [start_covariance(h.measurement.covariance) for h in hyps] if config.graph.start_prior else None,
-                      fallback=hyps[0].measurement.covariance)
+    return best_start(config, ho, model, world.config_rig(config), poses,
+                      covs if config.graph.start_prior else None, fallback=covs[0])
+
+
+def starts(config: InHandConfig, ho: world.Handover) -> tuple[list[gtsam.Pose3], list[np.ndarray]]:
+    """The graph's starts and their front-end prior covariances: the matcher's fine-searched best (the
+    ``template`` answer, so the graph never starts worse than it), then its coarse top-``graph.hypotheses``
+    (non-maximum suppressed); for an object whose ends differ (θ over a full turn: series B) each followed by
+    its flip (:func:`flip`), which the matcher's features may rank anywhere when a lost part of a mask takes
+    the feature that tells the ends apart.  Every prior is :func:`start_covariance` of the coarse cell: the
+    fine best lies within ±``matcher.fine_window`` fine steps of the coarse best, inside the coarse
+    neighbourhood that prior describes."""
+    coarse = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
+    poses = [_fine(config, ho)[0].M_T_O] + [h.M_T_O for h in coarse]
+    if ho.subject.family.theta_period > np.pi + 1e-9:
+        poses = [q for p in poses for q in (p, flip(p, ho.subject))]
+    cov = start_covariance(coarse[0].measurement.covariance)
+    return poses, [cov] * len(poses)
+
+
+def flip(G_T_O: gtsam.Pose3, sub: world.Subject) -> gtsam.Pose3:
+    """The pose turned end for end about the object's centre between the pads: a half turn about the closing
+    axis (the family's pad normal in O) through the object's bounding-box centre on its long axis — the
+    silhouette and the pads' contact are nearly unchanged, only the ends swap (the paper's ×¹⁻³ failures)."""
+    lo, hi = objects.get(sub.name).bounds
+    axis = np.asarray(sub.family.axis_O, dtype=float)
+    centre = 0.5 * float(axis @ (lo + hi)) * axis
+    half_turn = se3.pose(R=gtsam.Rot3.Rodrigues(np.pi * np.asarray(sub.family.normal_O, dtype=float)).matrix())
+    O_T_O = se3.pose(t=centre).compose(half_turn).compose(se3.pose(t=-centre))
+    return G_T_O.compose(O_T_O)
 
 
 def start_covariance(cell: np.ndarray) -> np.ndarray:
@@ -139,15 +170,18 @@ def start_covariance(cell: np.ndarray) -> np.ndarray:
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
                starts: list[gtsam.Pose3], covariances: list[np.ndarray] | None = None,
                fallback: np.ndarray | None = None) -> Solution:
-    """One graph solved from each start; the solution with the smallest whitened error (its covariance, index
-    and report).
+    """One graph solved from each start; the solution whose sensor factors (silhouettes and patches, the start
+    prior left out) have the smallest whitened error — the negative log-likelihood of the images at it under
+    the graph's own noise model; its covariance, index and report.
 
-    Each start is refined with the silhouettes' point weight
-    ``graph.silhouette_point_weight`` (a lost part of a mask does not drag
-    the pose), but the solutions are compared by SilRef's full loss (point
-    weight 1): a lost part costs every hypothesis alike, while a flipped
-    test tube, whose flat top covers every pixel its round bottom does, is
-    told apart only by the visible points the mask does not explain.
+    Refinement and selection use one model: SilRef's silhouette loss with the
+    Geman–McClure kernel on each ray–point pair (``graph.silhouette_scale``):
+    a lost part of a mask, or a grown rim, costs each hypothesis about its area
+    rather than the square of its size, so it neither drags the pose nor
+    decides between starts, while a flipped test tube, whose flat top covers
+    pixels its round bottom does not, still pays for its unexplained points.
+    The start prior is left out of the comparison because each start's prior
+    is centred on that start.
 
     With ``covariances``, each start is also a front-end pose prior on ``X(0)``
     with that covariance (:func:`start_covariance`): the silhouettes alone do
@@ -165,9 +199,7 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
         g = build_graph(config, ho, model, rig, start, prior)
         try:
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
-            full = g if config.graph.silhouette_point_weight == 1.0 else build_graph(
-                config, ho, model, rig, start, prior, point_weight=1.0)
-            err = full.factor_graph().error(est.values())
+            err = sensor_error(config, ho, model, rig, est.pose(X(0)))
             if best is None or err < best[0]:
                 best = (err, Solution(est.pose(X(0)), est.covariance(X(0)), i, est.report()))
         except (FactorError, EstimationError):
@@ -179,12 +211,17 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     return best[1]
 
 
+def sensor_error(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
+                 G_T_O: gtsam.Pose3) -> float:
+    """The whitened error of the graph's sensor factors (no start prior) at the in-hand pose ``G_T_O``."""
+    g = build_graph(config, ho, model, rig, G_T_O)
+    return g.error(g.initial())
+
+
 def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
-                start: gtsam.Pose3, prior: np.ndarray | None = None, point_weight: float | None = None) -> Graph:
-    """The graph of one start: ``prior`` (6×6) its front-end prior's covariance (None: no prior);
-    ``point_weight`` the silhouettes' (None: ``graph.silhouette_point_weight``)."""
+                start: gtsam.Pose3, prior: np.ndarray | None = None) -> Graph:
+    """The graph of one start: ``prior`` (6×6) its front-end prior's covariance (None: no prior)."""
     gc = config.graph
-    point_weight = gc.silhouette_point_weight if point_weight is None else point_weight
     used = set(SENSOR_SETS[config.matcher.sensors])
     g = Graph(model)
     g.insert(X(0), start, meaning="in-hand object pose G_T_O")
@@ -200,7 +237,8 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
         g.add(gtsam.PriorFactorPose3(C(k + 1), view.G_T_C, fixed))
         rays = mask_to_rays(mask, gc.silhouette_sigma, stride=gc.silhouette_stride)
         g.add(silhouette(C(k + 1), X(0), rays, model, n_samples=gc.silhouette_samples,
-                         image=(view.K, view.shape), point_weight=point_weight))
+                         image=(view.K, view.shape), point_weight=gc.silhouette_point_weight,
+                         scale=gc.silhouette_scale))
     for pad in rig.pads:
         if pad.name not in used:
             continue

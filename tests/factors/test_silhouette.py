@@ -134,7 +134,28 @@ def test_point_weight_discounts_a_lost_part_of_the_mask(rng, box):
         silhouette(C(0), X(0), lost, box, point_weight=1.5)
 
 
-def test_silhouette_jacobians_with_a_point_weight(rng, box):
+def test_scale_caps_the_cost_of_a_lost_part(rng, box):
+    """The Geman–McClure kernel: each unexplained point costs at most c² (SilRef's loss charges d²), and a
+    scale far above every offset is SilRef's loss."""
+    W_T_C, W_T_O = _view(rng)
+    rays = _rendered_rays(box, W_T_C, W_T_O)
+    lost = SilhouetteRays(d_C=rays.d_C[rays.d_C[:, 0] < np.median(rays.d_C[:, 0])], sigma=SIGMA)
+    n = 2000
+
+    def cost(scale, T=W_T_O):
+        return silhouette(C(0), X(0), lost, box, n_samples=n, scale=scale).factor.error(_values(W_T_C, T))
+    c = 0.002
+    assert cost(c) < cost(None)
+    assert cost(c) <= c ** 2 / SIGMA ** 2 / 4 + 1e-12  # ½ · (1/(2|P*|)) · Σ c² / σ² over at most |P*| points
+    assert cost(100.0) == pytest.approx(cost(None), rel=1e-6)
+    with pytest.raises(FactorError, match="scale must be a positive number"):
+        silhouette(C(0), X(0), lost, box, scale=-1.0)
+
+
+@pytest.mark.parametrize("scale", [None, 0.002])
+def test_silhouette_jacobians_with_a_point_weight(rng, box, scale):
+    """With a point weight, and with the Geman–McClure kernel (scale 2 mm: the random offsets below put pairs
+    on both sides of it)."""
     def build(rng):
         W_T_C, W_T_O = _view(rng)
         truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
@@ -142,7 +163,8 @@ def test_silhouette_jacobians_with_a_point_weight(rng, box):
         d_C = d_C + rng.normal(0, 0.01, d_C.shape)
         d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
         f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
-                       seed=int(rng.integers(1000)), point_weight=float(rng.uniform(0.1, 0.9)))
+                       seed=int(rng.integers(1000)), point_weight=float(rng.uniform(0.1, 0.9)),
+                       scale=scale)
         return f.factor, _values(W_T_C, W_T_O)
 
     assert check_jacobians_random(build, n=6, seed=11, step=1e-7) == 6

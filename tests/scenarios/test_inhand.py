@@ -1,5 +1,7 @@
 """Scenario ``inhand`` (the in-hand RGB+GelSight paper): the graph recovers a flipped start, a trial end to end, config."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from manipgraph.errors import ConfigError
 from manipgraph.metrics import position_error, rotation_error
 from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.config import build_config
-from manipgraph.scenarios.inhand import methods, scenario, world
+from manipgraph.scenarios.inhand import ablation, methods, scenario, world
 from manipgraph.scenarios.inhand.config import SUBJECT_NAMES, InHandConfig
 from manipgraph.sim import templates
 
@@ -41,6 +43,22 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     tip = scenario.tip_errors(TUBE, ho.G_T_O, flipped)
     assert tip["flipped"] and abs(tip["tip_error_m"][2]) > 0.09  # the bottom tip lands near the top end
     assert not scenario.tip_errors(TUBE, ho.G_T_O, G_T_O)["flipped"]
+
+
+def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
+    """The matcher's only hypothesis is the flipped tube (its ends' features lost): ``methods.flip`` of it is a
+    start near the truth, and the graph chooses it; a flip is its own inverse and keeps the tube between the pads."""
+    config = build_config(InHandConfig, overrides=MILD)
+    model, rig = objects.get("test_tube"), world.config_rig(config)
+    params = np.array([-0.5, -0.012, 0.002, 7e-4])
+    ho = world.handover(harness.Trial(config, 9), TUBE, params)
+    flipped = TUBE.family.pose(params * [1, -1, -1, 1] + [np.pi + np.radians(3.0), 0.002, 0, 0], rig)
+    back = methods.flip(flipped, TUBE)
+    assert scenario.tip_errors(TUBE, ho.G_T_O, flipped)["flipped"]
+    assert not scenario.tip_errors(TUBE, ho.G_T_O, back)["flipped"] and position_error(ho.G_T_O, back) < 0.01
+    assert methods.flip(back, TUBE).equals(flipped, 1e-9)
+    G_T_O, _, winner, _ = methods.best_start(config, ho, model, rig, [flipped, back])
+    assert winner == 1 and position_error(ho.G_T_O, G_T_O) < 0.003
 
 
 def test_series_b_objects_fit_the_hand_and_score_their_tips():
@@ -77,6 +95,19 @@ def test_trial_and_summary(tmp_path, monkeypatch):
     assert registry.get("inhand") is scenario.SCENARIO
 
 
+def test_ablation_bars_read_the_sweeps_and_refuse_unknown_sets(tmp_path):
+    row = {"success_rate": 0.5, "median_position_error_m": 0.01, "median_rotation_error_rad": 0.1, "trials": 4}
+    for name in ("GS12+Cam12", "GS12"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps({"methods": {"template": row, "graph": row}}))
+    out = ablation.main(["--out", str(tmp_path / "bars.png"), *(f"{n}={tmp_path / n}" for n in ("GS12+Cam12", "GS12"))])
+    assert out.stat().st_size > 0
+    with pytest.raises(ConfigError, match="unknown sensor set 'GS3'"):
+        ablation.read({"GS3": tmp_path / "GS12"})
+    with pytest.raises(ConfigError, match="no summary.json"):
+        ablation.read({"Cam12": tmp_path})
+
+
 def test_config_refuses_typos_and_unknown_sensor_sets():
     with pytest.raises(ConfigError, match="matcher.sensor"):
         build_config(InHandConfig, overrides=["matcher.sensor=GS12"])
@@ -100,3 +131,20 @@ def test_series_b_trial_reports_the_table1_layout(tmp_path, monkeypatch):
     row = scenario.summarize([result])["graph"]["objects"]["test_tube"]
     assert row["trials"] == 1 and row["flips"] == 0 and row["below_thesis"]
     assert [p.name for p in scenario.figures([result], tmp_path)] == ["errors_scatter.png", "table1.png"]
+
+
+def test_graph_is_at_least_as_accurate_as_template_under_the_calibrated_noise(tmp_path, monkeypatch):
+    """Six fixed handovers under the default (calibrated) mask drop-out: the graph, which starts from the
+    template's answer among others and keeps the start its sensor factors explain best, has the smaller summed
+    normalised error (Δp / 15 mm + Δω / 15°); and its starts begin with the template's answer."""
+    monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
+    config = build_config(InHandConfig, overrides=SMALL)
+    total = {"template": 0.0, "graph": 0.0}
+    for seed in range(6):
+        ho = world.observe(harness.Trial(config, seed))
+        starts, _ = methods.starts(config, ho)
+        template = methods.template(config, ho)
+        assert starts[0].equals(template, 1e-12) and len(starts) == 1 + config.graph.hypotheses
+        for name, T in (("template", template), ("graph", methods.graph(config, ho).G_T_O)):
+            total[name] += position_error(ho.G_T_O, T) / 0.015 + rotation_error(ho.G_T_O, T) / np.radians(15.0)
+    assert total["graph"] < 0.95 * total["template"]
