@@ -121,6 +121,9 @@ class GraphConfig(ScenarioConfig):
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
     max_iterations: int = Field(60, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
+    flip_starts: bool = Field(False, description=(
+        "series B: each start also turned end for end (methods.flip).  Off: under the calibrated drop-out the "
+        "sensor factors prefer the wrong end more often than the matcher's features do (docs/scenarios/inhand.md)"))
     start_prior: bool = Field(True, description=(
         "each start also enters as a front-end pose prior, uniform over ±1 coarse grid step around it "
         "(the matcher's suppression neighbourhood: ±5 mm / ±5°)"))

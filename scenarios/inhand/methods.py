@@ -130,14 +130,14 @@ def graph(config: InHandConfig, ho: world.Handover) -> Solution:
 def starts(config: InHandConfig, ho: world.Handover) -> tuple[list[gtsam.Pose3], list[np.ndarray]]:
     """The graph's starts and their front-end prior covariances: the matcher's fine-searched best (the
     ``template`` answer, so the graph never starts worse than it), then its coarse top-``graph.hypotheses``
-    (non-maximum suppressed); for an object whose ends differ (θ over a full turn: series B) each followed by
-    its flip (:func:`flip`), which the matcher's features may rank anywhere when a lost part of a mask takes
-    the feature that tells the ends apart.  Every prior is :func:`start_covariance` of the coarse cell: the
-    fine best lies within ±``matcher.fine_window`` fine steps of the coarse best, inside the coarse
-    neighbourhood that prior describes."""
+    (non-maximum suppressed); with ``graph.flip_starts``, for an object whose ends differ (θ over a full turn:
+    series B) each followed by its flip (:func:`flip`), which the matcher's features may rank anywhere when a
+    lost part of a mask takes the feature that tells the ends apart.  Every prior is :func:`start_covariance`
+    of the coarse cell: the fine best lies within ±``matcher.fine_window`` fine steps of the coarse best,
+    inside the coarse neighbourhood that prior describes."""
     coarse = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
     poses = [_fine(config, ho)[0].M_T_O] + [h.M_T_O for h in coarse]
-    if ho.subject.family.theta_period > np.pi + 1e-9:
+    if config.graph.flip_starts and ho.subject.family.theta_period > np.pi + 1e-9:
         poses = [q for p in poses for q in (p, flip(p, ho.subject))]
     cov = start_covariance(coarse[0].measurement.covariance)
     return poses, [cov] * len(poses)
