@@ -121,6 +121,9 @@ class GraphConfig(ScenarioConfig):
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
     max_iterations: int = Field(60, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
+    matcher_prior: float = Field(0.8, gt=0, lt=1, description=(
+        "prior probability that the matcher's fine-searched best is the right start, the others sharing the rest "
+        "(methods.start_log_prior): template's success on the calibration sweep (seed 0, 16/20)"))
     flip_starts: bool = Field(False, description=(
         "series B: each start also turned end for end (methods.flip).  Off: under the calibrated drop-out the "
         "sensor factors prefer the wrong end more often than the matcher's features do (docs/scenarios/inhand.md)"))

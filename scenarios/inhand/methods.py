@@ -170,9 +170,10 @@ def start_covariance(cell: np.ndarray) -> np.ndarray:
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
                starts: list[gtsam.Pose3], covariances: list[np.ndarray] | None = None,
                fallback: np.ndarray | None = None) -> Solution:
-    """One graph solved from each start; the solution whose sensor factors (silhouettes and patches, the start
-    prior left out) have the smallest whitened error — the negative log-likelihood of the images at it under
-    the graph's own noise model; its covariance, index and report.
+    """One graph solved from each start; the solution with the smallest negative log-posterior: its sensor
+    factors' whitened error (silhouettes and patches, the start prior left out: the negative log-likelihood of
+    the images under the graph's own noise model) minus the log prior probability of its start
+    (:func:`start_log_prior`); its covariance, index and report.
 
     Refinement and selection use one model: SilRef's silhouette loss with the
     Geman–McClure kernel on each ray–point pair (``graph.silhouette_scale``):
@@ -194,12 +195,13 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     EstimationError is raised without one.
     """
     best = None
+    log_prior = start_log_prior(config, len(starts))
     for i, start in enumerate(starts):
         prior = None if covariances is None else covariances[i]
         g = build_graph(config, ho, model, rig, start, prior)
         try:
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
-            err = sensor_error(config, ho, model, rig, est.pose(X(0)))
+            err = sensor_error(config, ho, model, rig, est.pose(X(0))) - log_prior[i]
             if best is None or err < best[0]:
                 best = (err, Solution(est.pose(X(0)), est.covariance(X(0)), i, est.report()))
         except (FactorError, EstimationError):
@@ -209,6 +211,24 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
             raise EstimationError(f"inhand graph: the solve failed from all {len(starts)} starts")
         return Solution(starts[0], fallback, -1, None)
     return best[1]
+
+
+def start_log_prior(config: InHandConfig, n: int) -> np.ndarray:
+    """log P(start i is the right basin) for ``n`` starts, the first the matcher's fine-searched best.
+
+    The matcher's best is right with the probability ``graph.matcher_prior``
+    (its measured success on the calibration sweep, which the reported
+    sweeps do not use); the rest of the mass is shared evenly by the other
+    starts.  A start other than the matcher's best thus wins only when its
+    sensor factors explain the images better by more than
+    ``ln(p (n − 1) / (1 − p))`` — the graph departs from the thesis's answer on
+    evidence, not on the likelihood's noise (a mask that lost half the object
+    leaves several poses within a unit of each other).
+    """
+    p = config.graph.matcher_prior
+    if n == 1:
+        return np.zeros(1)
+    return np.log(np.r_[p, np.full(n - 1, (1.0 - p) / (n - 1))])
 
 
 def sensor_error(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,

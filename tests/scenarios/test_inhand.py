@@ -25,8 +25,9 @@ MILD = ["mask_noise.dropout_probability=0", "mask_noise.refraction_dropout_proba
 def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     """The thesis's ×¹ failure: a test tube estimated upside down.  Given the flipped pose first and a rough
     correct one second, the graph picks the correct one by whitened error and refines it — when the masks keep
-    the tube's ends (no lost part: a lost end leaves the flip unobservable)."""
-    config = build_config(InHandConfig, overrides=MILD)
+    the tube's ends (no lost part: a lost end leaves the flip unobservable) and the two starts are equally
+    probable a priori (``graph.matcher_prior`` 0.5: the likelihood alone decides)."""
+    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
@@ -47,8 +48,9 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
 
 def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
     """The matcher's only hypothesis is the flipped tube (its ends' features lost): ``methods.flip`` of it is a
-    start near the truth, and the graph chooses it; a flip is its own inverse and keeps the tube between the pads."""
-    config = build_config(InHandConfig, overrides=MILD)
+    start near the truth, and the graph chooses it (equal priors); a flip is its own inverse and keeps the tube
+    between the pads."""
+    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
     model, rig = objects.get("test_tube"), world.config_rig(config)
     params = np.array([-0.5, -0.012, 0.002, 7e-4])
     ho = world.handover(harness.Trial(config, 9), TUBE, params)
@@ -59,6 +61,13 @@ def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
     assert methods.flip(back, TUBE).equals(flipped, 1e-9)
     G_T_O, _, winner, _ = methods.best_start(config, ho, model, rig, [flipped, back])
     assert winner == 1 and position_error(ho.G_T_O, G_T_O) < 0.003
+
+
+def test_start_prior_favours_the_matchers_best_by_its_measured_reliability():
+    config = build_config(InHandConfig, overrides=["graph.matcher_prior=0.8"])
+    lp = methods.start_log_prior(config, 4)
+    assert np.exp(lp).sum() == pytest.approx(1.0) and lp[0] - lp[1] == pytest.approx(np.log(0.8 * 3 / 0.2))
+    assert methods.start_log_prior(config, 1).tolist() == [0.0]
 
 
 def test_series_b_objects_fit_the_hand_and_score_their_tips():
@@ -86,7 +95,7 @@ def test_trial_and_summary(tmp_path, monkeypatch):
     assert result["category"] in ("I", "II")
     assert list(result["methods"]) == ["template", "graph"]
     g = result["methods"]["graph"]
-    assert g["position_error_m"] < 0.005 and g["rotation_error_rad"] < np.radians(5.0)
+    assert g["position_error_m"] < scenario.SUCCESS_POSITION and g["rotation_error_rad"] < scenario.SUCCESS_ROTATION
     assert g["nees"] >= 0 and list(tmp_path.glob("templates/*.npz"))
     summary = scenario.summarize([result])
     for m in ("template", "graph"):
