@@ -4,10 +4,11 @@
   mean cosine similarity over the sensors of the chosen set, the best of the
   coarse bank (5 mm / 5°), then the fine search (1 mm / 1°) around it, rendered
   on demand (:class:`manipgraph.frontends.template.TemplateMatcher`).
-* :func:`graph` — the matcher's coarse top-k (non-maximum suppressed) as
-  starts; per start one factor graph over the in-hand pose ``X(0) = G_T_O``
+* :func:`graph` — the matcher's fine-searched best and its coarse top-k
+  (non-maximum suppressed) as starts (:func:`starts`); per start one factor graph over the in-hand pose ``X(0) = G_T_O``
   (frame G = the gripper): a silhouette factor per palm camera that sees the
-  object (SilRef's ray–point loss on the full-resolution mask), a
+  object (SilRef's ray–point loss on the full-resolution mask, with a
+  Geman–McClure kernel on each ray–point pair), a
   tactile-patch factor per GelSight pad in contact, each at its pad pose from
   the gripper's kinematics at the measured opening (the grasp geometry: both
   pads' surfaces bound the object from either side), cameras and gripper held
@@ -16,8 +17,10 @@
   :func:`start_covariance`); each pad's contact region is eroded by
   ``graph.patch_erode_px`` first (the gel reports a larger contact than the
   rigid one: its boundary pixels are not on the object).
-  Solved by Levenberg–Marquardt; the start
-  with the smallest whitened error wins; its marginal covariance is reported.
+  Solved by Levenberg–Marquardt; the solution with the smallest negative
+  log-posterior wins (:func:`best_start`: its sensor factors' whitened error
+  less the log prior of its start, :func:`start_log_prior`); its marginal
+  covariance is reported.
 """
 
 from __future__ import annotations
