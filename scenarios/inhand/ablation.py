@@ -53,8 +53,8 @@ def figure(summaries: Mapping[str, Mapping], path: str | Path) -> Path:
                 if r:
                     ax.text(xi, yi + 1, f"{r['median_position_error_m'] * 1e3:.1f} mm\n"
                             f"{np.degrees(r['median_rotation_error_rad']):.1f}°\nn={r['trials']}",
-                            ha="center", va="bottom", fontsize=6)
-        ax.axhline(100 * 32 / 45, color="k", ls="--", lw=0.8, label="paper, all sensors (32/45)")
+                            ha="center", va="bottom", fontsize=6, bbox={"fc": "white", "ec": "none", "pad": 0.5})
+        ax.axhline(100 * 32 / 45, color="k", ls="--", lw=0.8, zorder=0, label="paper, all sensors (32/45)")
         ax.set_xticks(np.arange(len(sets)), sets)
         ax.set(ylabel="within 15 mm / 15° (%)", ylim=(0, 125), title="sensor ablation (the paper's Fig. 11)")
         ax.legend(fontsize=7, loc="upper right")
