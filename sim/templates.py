@@ -29,10 +29,18 @@ in-hand poses — and, for training its autoencoders, over random grasps of
   the denoising mask encoder (:func:`manipgraph.sim.masks.corrupt_mask`), and
   :func:`manipgraph.frontends.template.fit_autoencoder`.
 
-Hand pixels are not rendered: the masks hold the object alone (the thesis's
-fingers sit at fixed pixels and are known foreground); the fingers do not
-occlude the object in the cameras.  The gel's elastic deformation is not
-modelled (as in the thesis).
+Hand pixels are not foreground: the masks hold the object alone (the thesis's
+fingers sit at fixed pixels and are known).  The fingers can hide the object:
+:class:`FingerBox` — the inner finger pads (the URDF's boxes) and the inner
+fingers (their visual meshes' bounding boxes in the link frame), posed by the
+gripper's forward kinematics at the opening — removes from a camera's mask the
+object pixels whose ray meets a finger first (``render_views(occlude=True)``,
+what the simulated world sees).  The template banks and the matcher's fine
+stage render the object alone (``occlude=False``; :meth:`InHandRig.digest`
+leaves the fingers out because no bank depends on them).  The knuckles and the
+outer fingers are left out: below the palm clearance or outboard of the inner
+fingers, no ray from a palm camera to an object between the pads meets them
+first.  The gel's elastic deformation is not modelled (as in the thesis).
 """
 
 from __future__ import annotations
@@ -47,19 +55,22 @@ from pathlib import Path
 
 import gtsam
 import numpy as np
+import trimesh
 
 from manipgraph import se3
 from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.frontends.camera import pixel_rays
 from manipgraph.frontends.template import ConvAutoencoder, TemplateBank, fit_autoencoder
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.primitives import Box, Capsule, Cylinder, Sphere, Union
-from manipgraph.sim.camera import render_silhouette
 from manipgraph.sim.masks import corrupt_mask
 from manipgraph.sim.raycast import Raycaster
 from manipgraph.sim.tactile import render_tactile_depth
 
 _BANK_VERSION = 1
 FINGER_JOINT_MAX = 0.8  # rad: the 2F-85's finger_joint stroke (0 = open), see manipgraph.robots.assets
+#: The 2F-85 links that can hide the object from a palm camera (see the module docstring).
+OCCLUDER_LINKS = ("left_inner_finger_pad", "right_inner_finger_pad", "left_inner_finger", "right_inner_finger")
 
 
 @dataclass(frozen=True)
@@ -104,12 +115,41 @@ class PadView:
 
 
 @dataclass(frozen=True)
+class FingerBox:
+    """A part of a finger as a box: half extents ``half`` (m) along its axes, rotation ``R_G_B`` (the 2F-85's
+    parallel linkage keeps the inner fingers' orientation over the stroke), centre ``centres_G[i]`` at opening
+    ``gaps[i]``."""
+
+    name: str
+    R_G_B: np.ndarray
+    gaps: np.ndarray
+    centres_G: np.ndarray
+    half: np.ndarray
+
+    def centre(self, gap: float) -> np.ndarray:
+        return np.array([np.interp(gap, self.gaps, self.centres_G[:, k]) for k in range(3)])
+
+    def entry(self, gap: float, o_G: np.ndarray, d_G: np.ndarray) -> np.ndarray:
+        """Distance along each unit ray ``o_G + t d_G`` (one origin, (N, 3) directions) at which it enters the
+        box at opening ``gap``; ``inf`` where it misses (the slab method)."""
+        o_B = (np.asarray(o_G, float) - self.centre(gap)) @ self.R_G_B
+        d_B = np.asarray(d_G, float) @ self.R_G_B
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-self.half - o_B) / d_B, (self.half - o_B) / d_B
+        lo = np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)).max(axis=1)
+        hi = np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)).min(axis=1)
+        return np.where((lo <= hi) & (hi > 0.0), np.maximum(lo, 0.0), np.inf)
+
+
+@dataclass(frozen=True)
 class InHandRig:
-    """Cameras and pads in the gripper frame; ``palm_z`` is the lowest height (G z, m) an object may reach."""
+    """Cameras, pads and the fingers' boxes (:class:`FingerBox`) in the gripper frame; ``palm_z`` is the lowest
+    height (G z, m) an object may reach."""
 
     cameras: tuple[CameraView, ...]
     pads: tuple[PadView, ...]
     palm_z: float
+    fingers: tuple[FingerBox, ...] = ()
 
     def grasp_centre(self, gap: float) -> np.ndarray:
         """Midpoint of the pads' surfaces at opening ``gap``."""
@@ -117,6 +157,7 @@ class InHandRig:
 
     @cached_property
     def digest(self) -> str:
+        """Hash of the cameras, pads and palm (the fingers are left out: no template bank renders them)."""
         data = {"cameras": [(c.name, se3.logmap(c.G_T_C).round(9).tolist(), np.round(c.K, 9).tolist(), c.shape)
                             for c in self.cameras],
                 "pads": [(p.name, np.round(p.R_G_S, 9).tolist(), np.round(p.gaps, 9).tolist(),
@@ -158,13 +199,25 @@ def robotiq_rig(camera_shape: tuple[int, int] = (36, 64), tactile_shape: tuple[i
     origins = {n: np.array([se3.translation(T) for T in ts]) for n, ts in poses.items()}
     gaps = np.linalg.norm(origins[pads[0].name] - origins[pads[1].name], axis=1)
     order = np.argsort(gaps)
+    fk = robot.fk_links(qs[:, None], list(OCCLUDER_LINKS))
+    fingers = []
+    for v in robot.description.visuals:
+        if v.link not in OCCLUDER_LINKS:
+            continue
+        if v.kind == "box":
+            lo, hi = -np.asarray(v.size) / 2.0, np.asarray(v.size) / 2.0
+        else:  # the mesh's bounding box in the visual's frame
+            lo, hi = trimesh.load(v.mesh_path, force="mesh").bounds * v.scale
+        L_T_B = v.L_T_V.compose(se3.pose(np.eye(3), (lo + hi) / 2.0))
+        T = fk[v.link] @ L_T_B.matrix()
+        fingers.append(FingerBox(v.link, T[0, :3, :3], gaps[order], T[order, :3, 3], (hi - lo) / 2.0))
     views = []
     for m in pads:
         pad = m.sensor
         pitch = pad.width / tactile_shape[1]
         views.append(PadView(m.name, se3.rotation(poses[m.name][0]), gaps[order], origins[m.name][order],
                              tuple(tactile_shape), pitch, pad.max_depth))
-    return InHandRig(tuple(cameras), tuple(views), palm_z)
+    return InHandRig(tuple(cameras), tuple(views), palm_z, tuple(fingers))
 
 
 @dataclass(frozen=True)
@@ -223,16 +276,27 @@ def fits(model: ObjectModel, rig: InHandRig, G_T_O: gtsam.Pose3) -> bool:
     return bool(se3.transform_points(G_T_O, np.asarray(model.mesh.vertices))[:, 2].min() >= rig.palm_z)
 
 
+def camera_mask(raycaster: Raycaster, rig: InHandRig, cam: CameraView, G_T_O: gtsam.Pose3, gap: float, *,
+                occlude: bool = False) -> np.ndarray:
+    """The object's mask in camera ``cam`` (a pixel is set when its centre ray hits the object), with
+    ``occlude`` less the pixels whose ray enters one of ``rig.fingers`` (at opening ``gap``) before the object."""
+    d_C = pixel_rays(cam.K, cam.shape).reshape(-1, 3)
+    t, hit, _ = raycaster.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
+    if occlude and hit.any():
+        d_G = se3.rotate_vectors(cam.G_T_C, d_C)
+        o_G = se3.translation(cam.G_T_C)
+        for box in rig.fingers:
+            hit &= ~(box.entry(gap, o_G, d_G) < t)
+    return hit.reshape(cam.shape)
+
+
 def render_views(raycaster: Raycaster, rig: InHandRig, G_T_O: gtsam.Pose3, gap: float, *,
-                 cameras: Sequence[CameraView] | None = None) -> dict[str, np.ndarray]:
-    """Sensor name → image: each camera's mask (bool, all False when the object is out of view) and each pad's
-    depth image (metres of indentation)."""
-    out: dict[str, np.ndarray] = {}
-    for cam in rig.cameras if cameras is None else cameras:
-        try:
-            out[cam.name] = render_silhouette(raycaster, cam.G_T_C.between(G_T_O), cam.K, cam.shape).mask
-        except MeasurementError:  # nothing of the object in this camera's view
-            out[cam.name] = np.zeros(cam.shape, dtype=bool)
+                 cameras: Sequence[CameraView] | None = None, occlude: bool = False) -> dict[str, np.ndarray]:
+    """Sensor name → image: each camera's mask (bool, all False when the object is out of view; with
+    ``occlude`` less what the fingers hide, :func:`camera_mask`) and each pad's depth image (metres of
+    indentation)."""
+    out: dict[str, np.ndarray] = {cam.name: camera_mask(raycaster, rig, cam, G_T_O, gap, occlude=occlude)
+                                  for cam in (rig.cameras if cameras is None else cameras)}
     for pad in rig.pads:
         out[pad.name] = render_tactile_depth(raycaster, pad.G_T_S(gap).between(G_T_O), pad.shape, pad.pixel_pitch,
                                              pad.max_depth, sensor=pad.name).depth

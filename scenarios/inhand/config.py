@@ -47,6 +47,13 @@ class CameraConfig(ScenarioConfig):
     observed_factor: int = Field(2, ge=1, le=4, description=(
         "the cameras' masks are this many times finer than the templates (block-averaged for the matcher, "
         "full resolution for the silhouette factors)"))
+    occlude: bool = Field(True, description=(
+        "the 2F-85's inner fingers and pads hide the object from the palm cameras (boxes from the gripper's "
+        "kinematics, sim.templates.FingerBox); the template banks stay occluder-free"))
+    category_min_pixels: int = Field(81, ge=1, description=(
+        "px at the observed resolution: a camera whose visible object pixels (after the fingers, before noise) "
+        "are fewer does not see the object — grasp category II; 81 = (2·4 + 1)², the square that the "
+        "calibrated ±4 px erosion can remove entirely"))
 
 
 class MaskNoiseConfig(ScenarioConfig):

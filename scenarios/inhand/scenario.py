@@ -14,7 +14,9 @@ handovers each, scored as its Table 1 — the error of the object's bottom tip
 reduced) truth with Δz along the object's long axis and Δx along the closing
 axis; a *flip* is an estimate whose long axis points the other way (the
 paper's ×¹⁻³ rows, left out of its means as they are here); the grasp category
-(I: both cameras see the object, II: one does) and which masks lost a part.
+(I: both cameras see the object, II: one does — fewer than ``camera.category_min_pixels`` left after the
+fingers hide their part), the pixels each camera sees and the fingers hide, and which masks lost a part.
+Every summary reports success and flips per category.
 
 A recorded trial (:mod:`manipgraph.io.recording`, one step, world frame = the gripper's G) shows the object
 at its true in-hand pose (grey), the palm cameras with their masks, the GelSight pads' frames with their
@@ -80,6 +82,7 @@ def run_trial(config: InHandConfig, seed: int, record=None) -> dict:
             "graph": lambda: scored("graph", *methods.graph(config, ho))}
     return {"object": sub.name, "params": [float(v) for v in ho.params], "category": ho.category,
             "dropped": sorted(k for k, v in ho.dropped.items() if v),
+            "visible_px": ho.visible_px, "hidden_px": ho.hidden_px,
             "bank_build_s": round(methods.bank_and_build_time(config, sub)[1], 3),
             "methods": harness.run_methods(config.methods, runs)}
 
@@ -138,7 +141,8 @@ def _success(p: np.ndarray, w: np.ndarray) -> float:
 
 def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
     """Per method: the success rates (plain and symmetry-reduced), median errors, median time, trial count;
-    ``graph`` also its mean NEES over the converged (successful) cases."""
+    ``graph`` also its mean NEES over the converged (successful) cases; ``categories``: per grasp category
+    (Table 1's I / II) the trials, the success rate and the flips."""
     out = {}
     for m in harness.methods_present(results, METHODS):
         p, w = harness.values(results, m, "position_error_m"), harness.values(results, m, "rotation_error_rad")
@@ -146,7 +150,8 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
         ws = harness.values(results, m, "rotation_error_symmetric_rad")
         row = {"success_rate": _success(p, w), "success_rate_symmetric": _success(ps, ws),
                "median_position_error_m": float(np.median(p)), "median_rotation_error_rad": float(np.median(w)),
-               "median_ms": harness.median_ms(results, m), "trials": int(len(p))}
+               "median_ms": harness.median_ms(results, m), "trials": int(len(p)),
+               "categories": categories(results, m)}
         if m == "graph":
             ok = (ps < SUCCESS_POSITION) & (ws < SUCCESS_ROTATION)
             nees_ = harness.values(results, m, "nees")
@@ -154,6 +159,19 @@ def summarize(results: list[dict]) -> dict[str, dict[str, float]]:
         if any(r["object"] != "two_cubes_handle" for r in results):
             row["objects"] = table1(results, m)
         out[m] = row
+    return out
+
+
+def categories(results: list[dict], method: str) -> dict[str, dict]:
+    """Per grasp category (I: both cameras see the object, II: one does not): trials, success rate (15 mm /
+    15°, no symmetry reduction) and flips."""
+    out = {}
+    for cat in ("I", "II"):
+        rows = [r["methods"][method] for r in results if r["category"] == cat and method in r["methods"]]
+        p = np.array([r["position_error_m"] for r in rows])
+        w = np.array([r["rotation_error_rad"] for r in rows])
+        out[cat] = {"trials": len(rows), "success_rate": _success(p, w),
+                    "flips": sum(bool(r.get("flipped")) for r in rows)}
     return out
 
 

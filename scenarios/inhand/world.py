@@ -26,7 +26,8 @@ segmentation), the fingertip GelSight pads give depth images.  Here:
 The noise magnitudes are calibrated so that the paper's method (``template``)
 lands at the paper's 32/45 on series A (``docs/scenarios/inhand.md``).
 
-Grasp category (Table 1): I when both cameras see the object, II when one does.
+Grasp category (Table 1): I when both cameras see the object, II when one does — "sees" meaning at least
+``camera.category_min_pixels`` object pixels left after the fingers (``camera.occlude``) hide their part.
 """
 
 from __future__ import annotations
@@ -130,12 +131,15 @@ class Handover:
     gap: float  # m, the opening the finger joint reads
     masks: dict[str, SilhouetteMask | None]
     depth: dict[str, TactileDepthImage]
-    seen: dict[str, bool]  # which cameras see the object at all (before noise)
     dropped: dict[str, bool]  # which masks lost a part
+    visible_px: dict[str, int]  # object pixels per camera after the fingers, before noise
+    hidden_px: dict[str, int]  # object pixels per camera that the fingers hide
+    category: str  # Table 1's grasp category (:func:`grasp_category`)
 
-    @property
-    def category(self) -> str:
-        return "I" if all(self.seen.values()) else "II"
+
+def grasp_category(visible_px: dict[str, int], min_pixels: int) -> str:
+    """Table 1's grasp category: I when every camera sees at least ``min_pixels`` object pixels, II otherwise."""
+    return "I" if all(v >= min_pixels for v in visible_px.values()) else "II"
 
 
 def draw_pose(config: InHandConfig, sub: Subject, rng: np.random.Generator, tries: int = 200) -> np.ndarray:
@@ -160,19 +164,21 @@ def handover(trial: harness.Trial, sub: Subject, params: np.ndarray) -> Handover
     config = trial.config
     r = config_rig(config)
     G_T_O, gap = sub.family.pose(params, r), sub.family.gap(params)
-    views = templates.render_views(harness.raycaster(objects.get(sub.name)), r, G_T_O, gap,
-                                   cameras=[c.scaled(config.camera.observed_factor) for c in r.cameras])
-    masks, seen, dropped = {}, {}, {}
-    for k, cam in enumerate(r.cameras):
+    rc = harness.raycaster(objects.get(sub.name))
+    cams = [c.scaled(config.camera.observed_factor) for c in r.cameras]
+    views = templates.render_views(rc, r, G_T_O, gap, cameras=cams, occlude=config.camera.occlude)
+    masks, dropped, visible, hidden = {}, {}, {}, {}
+    for k, cam in enumerate(cams):
         rng = trial.rng(_MASK, k)
-        K = cam.scaled(config.camera.observed_factor).K
-        seen[cam.name] = bool(views[cam.name].any())
-        masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], K, config, rng, sub.optics)
+        visible[cam.name] = int(views[cam.name].sum())
+        hidden[cam.name] = int(templates.camera_mask(rc, r, cam, G_T_O, gap).sum()) - visible[cam.name]
+        masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], cam.K, config, rng, sub.optics)
     depth = {}
     for k, pad in enumerate(r.pads):
         rng = trial.rng(_DEPTH, k)
         depth[pad.name] = tactile_image(views[pad.name], pad, config, rng)
-    return Handover(sub, params, G_T_O, gap, masks, depth, seen, dropped)
+    return Handover(sub, params, G_T_O, gap, masks, depth, dropped, visible, hidden,
+                    grasp_category(visible, config.camera.category_min_pixels))
 
 
 def noisy_mask(clean: np.ndarray, K: np.ndarray, config: InHandConfig, rng: np.random.Generator,

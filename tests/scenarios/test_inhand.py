@@ -89,10 +89,12 @@ def test_series_b_objects_fit_the_hand_and_score_their_tips():
 
 
 def test_trial_and_summary(tmp_path, monkeypatch):
+    """One series-A trial (the fingers not occluding: with them the cubes' hidden parts cost this small PCA
+    matcher the case) and its summary, with the per-category block."""
     monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
-    config = build_config(InHandConfig, overrides=SMALL)
+    config = build_config(InHandConfig, overrides=[*SMALL, "camera.occlude=false"])
     result = scenario.run_trial(config, 0)
-    assert result["category"] in ("I", "II")
+    assert result["category"] == "I" and result["hidden_px"] == {c: 0 for c in result["visible_px"]}
     assert list(result["methods"]) == ["template", "graph"]
     g = result["methods"]["graph"]
     assert g["position_error_m"] < scenario.SUCCESS_POSITION and g["rotation_error_rad"] < scenario.SUCCESS_ROTATION
@@ -100,7 +102,8 @@ def test_trial_and_summary(tmp_path, monkeypatch):
     summary = scenario.summarize([result])
     for m in ("template", "graph"):
         assert {"success_rate", "success_rate_symmetric", "median_position_error_m", "median_rotation_error_rad",
-                "median_ms", "trials"} <= set(summary[m])
+                "median_ms", "trials", "categories"} <= set(summary[m])
+        assert summary[m]["categories"]["I"]["trials"] == 1 and summary[m]["categories"]["II"]["trials"] == 0
     assert registry.get("inhand") is scenario.SCENARIO
 
 
@@ -157,3 +160,78 @@ def test_graph_is_at_least_as_accurate_as_template_under_the_calibrated_noise(tm
         for name, T in (("template", template), ("graph", methods.graph(config, ho).G_T_O)):
             total[name] += position_error(ho.G_T_O, T) / 0.015 + rotation_error(ho.G_T_O, T) / np.radians(15.0)
     assert total["graph"] < 0.95 * total["template"]
+
+
+def test_finger_box_entry_is_the_slab_distance():
+    """Closed form: a unit ray along a box axis enters at (distance to the centre − half extent); a ray from
+    inside enters at 0; a ray pointing away or passing beside the box never enters."""
+    box = templates.FingerBox("b", np.eye(3), np.array([0.0, 1.0]), np.zeros((2, 3)), np.array([0.01, 0.02, 0.03]))
+    o = np.array([0.0, 0.0, -0.1])
+    d = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(box.entry(0.5, o, d), [0.07, np.inf, np.inf])
+    assert box.entry(0.5, np.zeros(3), d[:1])[0] == 0.0
+    side = np.array([0.0, 0.05, -0.1])  # beside the box (|y| > 0.02) on a ray parallel to z
+    assert np.isinf(box.entry(0.5, side, d[:1])[0])
+
+
+def test_finger_pads_boxes_face_the_gel_surfaces_over_the_stroke():
+    """The occluder boxes come from the same kinematics as the GelSight pads: at every opening the ray from
+    the grasp centre to a gel's origin enters that finger's pad box exactly at the gel (its inner face)."""
+    rig = world.config_rig(InHandConfig())
+    boxes = {b.name: b for b in rig.fingers}
+    assert set(boxes) == set(templates.OCCLUDER_LINKS)
+    for gap in (0.006, 0.016, 0.05):
+        c = rig.grasp_centre(gap)
+        for pad, side in zip(rig.pads, ("left", "right"), strict=True):
+            o = se3.translation(pad.G_T_S(gap))
+            d = (o - c) / np.linalg.norm(o - c)
+            t = boxes[f"{side}_inner_finger_pad"].entry(gap, c, d[None])[0]
+            assert t == pytest.approx(np.linalg.norm(o - c), abs=1e-6)
+
+
+def test_a_finger_hides_an_object_behind_it_from_one_camera_grasp_category_ii():
+    """A 5 mm sphere on camera 1's ray through the left pad box's centre, beyond the pad: camera 1's mask loses
+    it (it is there without the fingers), camera 2 sees it past the finger — one camera does not see it, category
+    II."""
+    config = InHandConfig()
+    rig, gap = world.config_rig(config), 0.02
+    cam1, cam2 = (c.scaled(config.camera.observed_factor) for c in rig.cameras)
+    o1 = se3.translation(cam1.G_T_C)
+    pad = {b.name: b for b in rig.fingers}["left_inner_finger_pad"]
+    behind = o1 + 1.4 * (pad.centre(gap) - o1)
+    rc, G_T_O = templates.Raycaster(objects.primitives.Sphere(0.005)), se3.pose(t=behind)
+    bare = templates.camera_mask(rc, rig, cam1, G_T_O, gap)
+    hidden = templates.camera_mask(rc, rig, cam1, G_T_O, gap, occlude=True)
+    other = templates.camera_mask(rc, rig, cam2, G_T_O, gap, occlude=True)
+    assert bare.sum() > 20 and not hidden.any()
+    assert other.sum() == templates.camera_mask(rc, rig, cam2, G_T_O, gap).sum() > 20
+    visible = {cam1.name: int(hidden.sum()), cam2.name: int(other.sum())}
+    assert world.grasp_category(visible, 1) == "II"
+
+
+def test_masks_lose_exactly_what_the_fingers_hide_and_a_centred_tube_is_category_i():
+    """The two-cube object's cubes reach past the pads: its handover masks are the bare masks less the pixels
+    whose ray enters a finger box before the object; a test tube centred between the pads keeps both views
+    (category I) and loses at most its pressed-in rim to the pads."""
+    config = build_config(InHandConfig, overrides=MILD)
+    rig = world.config_rig(config)
+    sub = world.SUBJECTS["two_cubes_handle"]
+    params = np.array([0.0, 0.0, 0.0, 5e-4])
+    G_T_O, gap = sub.family.pose(params, rig), sub.family.gap(params)
+    ho = world.handover(harness.Trial(config, 0), sub, params)
+    rc = harness.raycaster(objects.get(sub.name))
+    assert sum(ho.hidden_px.values()) > 100
+    for c in rig.cameras:
+        cam = c.scaled(config.camera.observed_factor)
+        bare = templates.camera_mask(rc, rig, cam, G_T_O, gap)
+        seen = templates.camera_mask(rc, rig, cam, G_T_O, gap, occlude=True)
+        assert not (seen & ~bare).any() and ho.visible_px[cam.name] == seen.sum()
+        d_C = templates.pixel_rays(cam.K, cam.shape).reshape(-1, 3)
+        t, hit, _ = rc.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
+        d_G = se3.rotate_vectors(cam.G_T_C, d_C)
+        first = np.min([b.entry(gap, se3.translation(cam.G_T_C), d_G) for b in rig.fingers], axis=0)
+        np.testing.assert_array_equal((bare & ~seen).ravel(), hit & (first < t))
+    tube = world.handover(harness.Trial(config, 0), TUBE, params)
+    assert tube.category == "I"  # centred: both cameras see it
+    assert min(tube.visible_px.values()) >= config.camera.category_min_pixels
+    assert all(h <= 0.05 * v for h, v in zip(tube.hidden_px.values(), tube.visible_px.values(), strict=True))
