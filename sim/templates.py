@@ -136,8 +136,9 @@ class FingerBox:
         d_B = np.asarray(d_G, float) @ self.R_G_B
         with np.errstate(divide="ignore", invalid="ignore"):
             t1, t2 = (-self.half - o_B) / d_B, (self.half - o_B) / d_B
-        lo = np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)).max(axis=1)
-        hi = np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)).min(axis=1)
+        grazing = np.isnan(t1) | np.isnan(t2)  # a ray in a face's plane: that slab does not bound it
+        lo = np.where(grazing, -np.inf, np.minimum(t1, t2)).max(axis=1)
+        hi = np.where(grazing, np.inf, np.maximum(t1, t2)).min(axis=1)
         return np.where((lo <= hi) & (hi > 0.0), np.maximum(lo, 0.0), np.inf)
 
 
@@ -149,7 +150,7 @@ class InHandRig:
     cameras: tuple[CameraView, ...]
     pads: tuple[PadView, ...]
     palm_z: float
-    fingers: tuple[FingerBox, ...] = ()
+    fingers: tuple[FingerBox, ...]
 
     def grasp_centre(self, gap: float) -> np.ndarray:
         """Midpoint of the pads' surfaces at opening ``gap``."""
