@@ -17,7 +17,8 @@ model, with the failure modes the paper reports:
   behind them (hand, background plane), except sparse returns near the silhouette's
   edge, where refraction and specular highlights give a hit, biased away from the camera.
 * :func:`sam2_like` and :func:`yolo_like` — the paper's two detectors as mask-noise
-  models: SAM2 a 1–2 px dilation or erosion with jagged boundaries; YOLOv8 a
+  models: SAM2 a 1–2 px dilation or erosion with jagged boundaries, and now and then a propagation
+  failure (:func:`sam2_failure`: part of the object lost or part of its surroundings taken in); YOLOv8 a
   low-resolution mask upsampled, fingers not cut out.  A dilated mask reads as the
   object closer to the camera, an eroded one farther (SilRef §IV-D2).
 """
@@ -206,6 +207,33 @@ def sam2_like(mask: SilhouetteMask, rng: np.random.Generator, *, max_grow_px: in
         return corrupt_mask(mask, rng, grow_px=grow, jagged=jagged)
     except MeasurementError:  # a thin silhouette eroded away: the detector returns the dilated one instead
         return corrupt_mask(mask, rng, grow_px=abs(grow), jagged=jagged)
+
+
+def sam2_failure(mask: SilhouetteMask, rng: np.random.Generator, *, max_fraction: float) -> SilhouetteMask:
+    """A SAM2 propagation failure (the mask tracked from an earlier image goes wrong on this one), one of two
+    kinds with equal probability, ``f`` uniform in [``max_fraction`` / 4, ``max_fraction``]:
+
+    * *loss*: the mask loses the part of the object beyond a line across it (a random direction in the
+      image; ``f`` of its pixels), as when the object's far side is not segmented;
+    * *leak*: the mask takes in what lies beside it on one side (the hand, the table, the background) —
+      the mask smeared along a random image direction by ``f`` of its extent there.
+    """
+    m = mask.mask
+    v, u = np.nonzero(m)
+    a = rng.uniform(-np.pi, np.pi)
+    direction = np.array([np.cos(a), np.sin(a)])
+    along = u * direction[0] + v * direction[1]
+    f = rng.uniform(max_fraction / 4.0, max_fraction)
+    out = m.copy()
+    if rng.random() < 0.5:
+        out[v, u] = along <= np.quantile(along, 1.0 - f)
+    else:
+        steps = int(np.ceil(f * (along.max() - along.min() + 1.0)))
+        for s in range(1, steps + 1):
+            out |= ndimage.shift(m, (s * direction[1], s * direction[0]), order=0, cval=False)
+    if not out.any():  # a one-pixel silhouette lost: keep it
+        out = m.copy()
+    return SilhouetteMask(mask=out, K=mask.K, stamp=mask.stamp)
 
 
 def yolo_like(view: View, rng: np.random.Generator, *, scale: int, p_fingers_ignored: float) -> SilhouetteMask:

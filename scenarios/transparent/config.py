@@ -18,6 +18,7 @@ ABLATIONS = ("graph_one_view", "silref_silhouette", "silref_cue", "graph_silhoue
 Method = Literal["icp", "silref", "graph", "graph_multistart", "graph_one_view", "silref_silhouette", "silref_cue",
                  "graph_silhouette", "graph_cue"]
 OBJECTS = ("test_tube", "vial", "beaker", "glass", "flask")
+SCENE_OBJECTS = {"tbot": OBJECTS, "keypose": ("beaker", "glass", "flask")}
 
 
 class CameraConfig(ScenarioConfig):
@@ -59,6 +60,11 @@ class MaskConfig(ScenarioConfig):
 
     sam2_max_grow_px: int = Field(2, ge=0, le=5, description="px: SAM2 dilates or erodes by 1..this (uniform)")
     sam2_jagged: float = Field(0.3, ge=0.0, le=1.0, description="SAM2: flip probability in the boundary band")
+    sam2_fail_rate: float = Field(0.2, ge=0.0, le=1.0, description=(
+        "SAM2: per-image probability of a propagation failure (part of the object lost or part of its "
+        "surroundings taken in; manipgraph.sim.transparent.sam2_failure)"))
+    sam2_fail_fraction: float = Field(0.5, gt=0.0, lt=1.0, description=(
+        "SAM2: a failure loses / takes in up to this fraction of the object's pixels / extent"))
     yolo_scale: int = Field(4, ge=1, le=16, description="YOLOv8: mask predicted at 1/this resolution, upsampled")
     yolo_fingers_ignored: float = Field(0.5, ge=0.0, le=1.0, description=(
         "YOLOv8: probability that the fingers are not cut out of the mask"))
@@ -74,9 +80,14 @@ class TactileConfig(ScenarioConfig):
     contact_tol: float = Field(mm(2.0), gt=0.0, le=mm(10.0), description="m: a pad this near the surface touches")
     contact_sigma: float = Field(mm(3.0), gt=0.0, le=mm(20.0), description=(
         "m: per-contact noise (pad resolution, joint encoders), per axis"))
-    bias_translation: float = Field(mm(6.0), ge=0.0, le=mm(30.0), description=(
+    bias_translation: float = Field(mm(7.0), ge=0.0, le=mm(30.0), description=(
         "m: per-scene kinematic bias of the hand in the camera frame (arm calibration), per axis σ"))
     bias_rotation: float = Field(deg(3.0), ge=0.0, le=deg(20.0), description="rad: its rotation, per axis σ")
+    gross_rate: float = Field(0.15, ge=0.0, le=1.0, description=(
+        "per-scene probability of a gross calibration error on top of the bias (the hand's reported pose off by "
+        "centimetres: a stale hand–eye calibration, a joint offset after a collision)"))
+    gross_translation: float = Field(mm(40.0), ge=0.0, le=0.2, description=(
+        "m: per-axis σ of that gross error's translation (its rotation is not modelled)"))
     tilt_max: float = Field(deg(6.0), ge=0.0, le=deg(30.0), description="rad: object axis off the hand axis")
     offset_max: float = Field(mm(4.0), ge=0.0, le=mm(20.0), description="m: object axis off the palm centre")
     palm_gap_max: float = Field(mm(4.0), ge=0.0, le=mm(30.0), description="m: the object's bottom above the palm")
@@ -86,8 +97,8 @@ class DepthConfig(ScenarioConfig):
     """Transparent depth (:class:`manipgraph.sim.transparent.TransparentDepth`) and the ICP baseline."""
 
     edge_px: int = Field(2, ge=1, le=10, description="px: band inside the silhouette edge where returns occur")
-    p_edge: float = Field(0.15, ge=0.0, le=1.0, description="probability that a band pixel returns the object")
-    edge_bias: float = Field(mm(20.0), ge=0.0, le=0.1, description="m: mean extra range of those returns")
+    p_edge: float = Field(0.05, ge=0.0, le=1.0, description="probability that a band pixel returns the object")
+    edge_bias: float = Field(mm(40.0), ge=0.0, le=0.1, description="m: mean extra range of those returns")
     sigma: float = Field(mm(2.0), ge=0.0, le=0.02, description="m: range noise of every return")
     icp_max_distance: float = Field(0.02, gt=0.0, le=0.5, description="m: open3d ICP correspondence distance")
     icp_iterations: int = Field(50, ge=1, le=1000, description="open3d ICP iterations")
@@ -129,8 +140,11 @@ class TransparentConfig(ScenarioConfig):
     methods: MethodList[Method] = Field(METHODS, min_length=1, description="methods run on every trial")
     scene: Literal["tbot", "keypose"] = Field("tbot", description="in the hand (tactile) or on a table (surface)")
     masks: Literal["exact", "sam2", "yolo"] = Field("sam2", description="silhouette quality (SilRef Table II rows)")
-    objects: tuple[Literal["test_tube", "vial", "beaker", "glass", "flask"], ...] = Field(
-        OBJECTS, min_length=1, description="objects drawn from (uniformly) per trial")
+    objects: tuple[Literal["test_tube", "vial", "beaker", "glass", "flask"], ...] | None = Field(
+        None, min_length=1, description=(
+            "objects drawn from (uniformly) per trial; default: the scene's set (tbot: all five, the Tracebot lab "
+            "glassware; keypose: the containers beaker, glass, flask — KeyPose's objects are bottles, cups and "
+            "mugs, no test tubes or vials)"))
     camera: CameraConfig = CameraConfig()
     noise: NoiseConfig = NoiseConfig()
     mask: MaskConfig = MaskConfig()
@@ -138,3 +152,8 @@ class TransparentConfig(ScenarioConfig):
     depth: DepthConfig = DepthConfig()
     silref: SilrefConfig = SilrefConfig()
     graph: GraphConfig = GraphConfig()
+
+    @property
+    def object_set(self) -> tuple[str, ...]:
+        """The objects a trial draws from: ``objects``, or the scene's default set."""
+        return self.objects if self.objects is not None else SCENE_OBJECTS[self.scene]

@@ -5,7 +5,8 @@ Frames.  ``W`` is the true hand frame ``G`` in a TBot scene (the palm face is z 
 and the table frame in a KeyPose scene (table top z = 0).  The camera ``W_T_C`` is known exactly (the
 paper's calibrated static cameras / arm camera); what the methods do not know is where the object is.
 In a TBot scene the hand's pose as the arm's kinematics report it is off by a per-scene bias
-``W_T_G_reported = E`` (``E`` drawn from ``tactile.bias_*``), and every contact is read in the hand frame
+``W_T_G_reported = E`` (``E`` drawn from ``tactile.bias_*``, now and then with a gross error of
+``tactile.gross_*`` on top), and every contact is read in the hand frame
 with its own noise.  Each trial is one image — SilRef evaluates every image of its datasets on its own.
 """
 
@@ -118,7 +119,7 @@ class Scene:
 def build(config: TransparentConfig, rng: Streams) -> Scene:
     """The scene of one trial; ``rng(name)`` gives the trial's independent stream for each purpose."""
     draw = rng("scene")
-    name = config.objects[int(draw.integers(len(config.objects)))]
+    name = config.object_set[int(draw.integers(len(config.object_set)))]
     model = objects.get(name)
     if config.scene == "tbot":
         W_T_O, contacts, occluders = _in_hand(config, model, name, draw)
@@ -153,8 +154,10 @@ def build(config: TransparentConfig, rng: Streams) -> Scene:
         t = config.tactile
         noise = rng("kinematics")
         measured = ContactPoints(contacts.p_G + noise.normal(0.0, t.contact_sigma, contacts.p_G.shape), t.contact_sigma)
-        W_T_G = se3.expmap(np.concatenate([noise.normal(0.0, t.bias_rotation, 3),
-                                           noise.normal(0.0, t.bias_translation, 3)]))
+        bias = np.concatenate([noise.normal(0.0, t.bias_rotation, 3), noise.normal(0.0, t.bias_translation, 3)])
+        if noise.random() < t.gross_rate:
+            bias[3:] += noise.normal(0.0, t.gross_translation, 3)
+        W_T_G = se3.expmap(bias)
     else:
         plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
     starts, labels = noisy_starts(config, W_T_O, float(model.extent.max()), rng("starts"))
@@ -172,7 +175,10 @@ def detect(config: TransparentConfig, view: sim.View, rng: np.random.Generator) 
     if config.masks == "exact":
         return view.visible
     if config.masks == "sam2":
-        return sim.sam2_like(view.visible, rng, max_grow_px=m.sam2_max_grow_px, jagged=m.sam2_jagged)
+        mask = sim.sam2_like(view.visible, rng, max_grow_px=m.sam2_max_grow_px, jagged=m.sam2_jagged)
+        if rng.random() < m.sam2_fail_rate:
+            mask = sim.sam2_failure(mask, rng, max_fraction=m.sam2_fail_fraction)
+        return mask
     if rng.random() < m.yolo_miss_rate:
         return None
     return sim.yolo_like(view, rng, scale=m.yolo_scale, p_fingers_ignored=m.yolo_fingers_ignored)

@@ -67,9 +67,44 @@ def test_a_dilated_mask_reads_the_object_closer_and_an_eroded_one_farther(grow):
     assert np.all(np.abs(shifts) > 0.001)
 
 
+def test_a_sam2_propagation_failure_loses_or_takes_in_the_documented_share_of_the_mask():
+    """Loss: the mask keeps 1 - f of its pixels, f in [max/4, max]; leak: it grows; both kinds occur."""
+    s = scene_of(TransparentConfig(scene="keypose", masks="exact"), 0)
+    area = s.view.visible.mask.sum()
+    ratios = np.array([sim.sam2_failure(s.view.visible, np.random.default_rng(k), max_fraction=0.4).mask.sum() / area
+                       for k in range(40)])
+    lost, leaked = ratios[ratios < 1.0], ratios[ratios > 1.0]
+    assert len(lost) + len(leaked) == 40 and 10 <= len(lost) <= 30, ratios
+    assert np.all(lost >= 1.0 - 0.4 - 0.02) and np.all(lost <= 1.0 - 0.1 + 0.02), lost
+    assert leaked.min() > 1.05, leaked
+
+
+def test_sam2_failure_rate_and_gross_calibration_errors_reach_the_scenes():
+    """``mask.sam2_fail_rate`` = 1 changes the detection far more than the 1-2 px noise does; a gross
+    calibration error (``tactile.gross_rate`` = 1) moves the reported hand by centimetres, the bias alone by
+    millimetres."""
+    def overlap(config, seed):
+        s = scene_of(config, seed)
+        d, v = s.detection.mask, s.view.visible.mask
+        return (d & v).sum() / (d | v).sum(), np.linalg.norm(se3.translation(s.W_T_G_reported))
+
+    base = [overlap(TransparentConfig(mask={"sam2_fail_rate": 0.0}, tactile={"gross_rate": 0.0}), k)
+            for k in range(4)]
+    failed = [overlap(TransparentConfig(mask={"sam2_fail_rate": 1.0}, tactile={"gross_rate": 1.0}), k)
+              for k in range(4)]
+    assert np.mean([b[0] for b in base]) - np.mean([f[0] for f in failed]) > 0.1, (base, failed)
+    assert max(b[1] for b in base) < 0.025 < np.median([f[1] for f in failed]), (base, failed)
+
+
+def test_keypose_scenes_draw_only_the_containers():
+    assert set(TransparentConfig(scene="keypose").object_set) == {"beaker", "glass", "flask"}
+    assert len(TransparentConfig().object_set) == 5
+    assert TransparentConfig(scene="keypose", objects=("vial",)).object_set == ("vial",)
+
+
 def test_graph_beats_silref_at_one_centimetre_on_the_same_runs():
-    """One image of the sweep (keypose, trial 1 of seed 0: a test tube), the nine starts, both methods: the
-    graph must be below 1 cm in ≥ 15 points more runs than SilRef (measured: 9 of 9 against 5 of 9)."""
+    """One image of the sweep (keypose, trial 1 of seed 0: a beaker), the nine starts, both methods: the
+    graph must be below 1 cm in ≥ 15 points more runs than SilRef (measured: 9 of 9 against 7 of 9)."""
     config = TransparentConfig(scene="keypose", methods=("silref", "graph"))
     summary = scenario.summarize([scenario.run_trial(config, runner.trial_seed(0, 1))])
     assert summary["graph"]["runs"] == summary["silref"]["runs"] == 9
