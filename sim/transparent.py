@@ -236,8 +236,13 @@ def sam2_failure(mask: SilhouetteMask, rng: np.random.Generator, *, max_fraction
     return SilhouetteMask(mask=out, K=mask.K, stamp=mask.stamp)
 
 
-def yolo_like(view: View, rng: np.random.Generator, *, scale: int, p_fingers_ignored: float) -> SilhouetteMask:
+def yolo_like(view: View, rng: np.random.Generator, *, scale: int, p_fingers_ignored: float
+              ) -> SilhouetteMask | None:
     """YOLOv8-like mask: predicted at 1/``scale`` resolution and upsampled (block majority), the fingers not cut
-    out with probability ``p_fingers_ignored``."""
+    out with probability ``p_fingers_ignored``; ``None`` (a miss) when no block is a majority of object: a
+    silhouette that small at the detector's resolution is not detected."""
     base = view.unoccluded if rng.random() < p_fingers_ignored else view.visible
-    return corrupt_mask(base, rng, mosaic=scale)
+    try:
+        return corrupt_mask(base, rng, mosaic=scale)
+    except MeasurementError:
+        return None

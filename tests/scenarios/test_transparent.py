@@ -96,6 +96,16 @@ def test_sam2_failure_rate_and_gross_calibration_errors_reach_the_scenes():
     assert max(b[1] for b in base) < 0.025 < np.median([f[1] for f in failed]), (base, failed)
 
 
+def test_a_silhouette_too_small_for_the_yolo_resolution_is_a_miss():
+    s = scene_of(TransparentConfig(masks="exact"), 0)
+    tiny = np.zeros_like(s.view.visible.mask)
+    tiny[10, 10] = True
+    one_pixel = SilhouetteMask(tiny, s.view.visible.K)
+    view = dataclasses.replace(s.view, visible=one_pixel, unoccluded=one_pixel)
+    assert sim.yolo_like(view, np.random.default_rng(0), scale=4, p_fingers_ignored=0.5) is None
+    assert sim.yolo_like(s.view, np.random.default_rng(0), scale=4, p_fingers_ignored=0.5) is not None
+
+
 def test_keypose_scenes_draw_only_the_containers():
     assert set(TransparentConfig(scene="keypose").object_set) == {"beaker", "glass", "flask"}
     assert len(TransparentConfig().object_set) == 5
