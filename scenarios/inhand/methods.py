@@ -4,10 +4,11 @@
   mean cosine similarity over the sensors of the chosen set, the best of the
   coarse bank (5 mm / 5°), then the fine search (1 mm / 1°) around it, rendered
   on demand (:class:`manipgraph.frontends.template.TemplateMatcher`).
-* :func:`graph` — the matcher's coarse top-k (non-maximum suppressed) as
-  starts; per start one factor graph over the in-hand pose ``X(0) = G_T_O``
+* :func:`graph` — the matcher's fine-searched best and its coarse top-k
+  (non-maximum suppressed) as starts (:func:`starts`); per start one factor graph over the in-hand pose ``X(0) = G_T_O``
   (frame G = the gripper): a silhouette factor per palm camera that sees the
-  object (SilRef's ray–point loss on the full-resolution mask), a
+  object (SilRef's ray–point loss on the full-resolution mask, with a
+  Geman–McClure kernel on each ray–point pair), a
   tactile-patch factor per GelSight pad in contact, each at its pad pose from
   the gripper's kinematics at the measured opening (the grasp geometry: both
   pads' surfaces bound the object from either side), cameras and gripper held
@@ -16,8 +17,10 @@
   :func:`start_covariance`); each pad's contact region is eroded by
   ``graph.patch_erode_px`` first (the gel reports a larger contact than the
   rigid one: its boundary pixels are not on the object).
-  Solved by Levenberg–Marquardt; the start
-  with the smallest whitened error wins; its marginal covariance is reported.
+  Solved by Levenberg–Marquardt; the solution with the smallest negative
+  log-posterior wins (:func:`best_start`: its sensor factors' whitened error
+  less the log prior of its start, :func:`start_log_prior`); its marginal
+  covariance is reported.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 from scipy import ndimage
 
-from manipgraph import objects
+from manipgraph import objects, se3
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
 from manipgraph.estimators import BatchSmoother
 from manipgraph.estimators.estimate import Report
@@ -96,13 +99,17 @@ def observation(config: InHandConfig, ho: world.Handover) -> dict:
     return obs
 
 
-def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
+def _fine(config: InHandConfig, ho: world.Handover, k: int = 1):
+    """The matcher's top-``k`` after its fine search (the thesis's method for k = 1)."""
     m = config.matcher
-    best = matcher(config, ho.subject).match(
-        observation(config, ho), k=1, refine=_renderer(_bank_config(config), ho.subject.name),
+    return matcher(config, ho.subject).match(
+        observation(config, ho), k=k, refine=_renderer(_bank_config(config), ho.subject.name),
         fine_steps=(m.fine_angle, m.fine_length, m.fine_length, m.fine_penetration),
-        fine_window=m.fine_window, passes=m.fine_passes)[0]
-    return best.M_T_O
+        fine_window=m.fine_window, passes=m.fine_passes)
+
+
+def template(config: InHandConfig, ho: world.Handover) -> gtsam.Pose3:
+    return _fine(config, ho)[0].M_T_O
 
 
 class Solution(NamedTuple):
@@ -116,12 +123,39 @@ class Solution(NamedTuple):
 
 
 def graph(config: InHandConfig, ho: world.Handover) -> Solution:
-    """The best of the graph solves from the matcher's top-k (:func:`best_start`)."""
-    hyps = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
+    """The best of the graph solves (:func:`best_start`) from :func:`starts`."""
+    poses, covs = starts(config, ho)
     model = objects.get(ho.subject.name)
-    return best_start(config, ho, model, world.config_rig(config), [h.M_T_O for h in hyps],
-                      [start_covariance(h.measurement.covariance) for h in hyps] if config.graph.start_prior else None,
-                      fallback=hyps[0].measurement.covariance)
+    return best_start(config, ho, model, world.config_rig(config), poses,
+                      covs if config.graph.start_prior else None, fallback=covs[0])
+
+
+def starts(config: InHandConfig, ho: world.Handover) -> tuple[list[gtsam.Pose3], list[np.ndarray]]:
+    """The graph's starts and their front-end prior covariances: the matcher's fine-searched best (the
+    ``template`` answer, so the graph never starts worse than it), then its coarse top-``graph.hypotheses``
+    (non-maximum suppressed); with ``graph.flip_starts``, for an object whose ends differ (θ over a full turn:
+    series B) each followed by its flip (:func:`flip`), which the matcher's features may rank anywhere when a
+    lost part of a mask takes the feature that tells the ends apart.  Every prior is :func:`start_covariance`
+    of the coarse cell: the fine best lies within ±``matcher.fine_window`` fine steps of the coarse best,
+    inside the coarse neighbourhood that prior describes."""
+    coarse = matcher(config, ho.subject).match(observation(config, ho), k=config.graph.hypotheses)
+    poses = [_fine(config, ho)[0].M_T_O] + [h.M_T_O for h in coarse]
+    if config.graph.flip_starts and ho.subject.family.theta_period > np.pi + 1e-9:
+        poses = [q for p in poses for q in (p, flip(p, ho.subject))]
+    cov = start_covariance(coarse[0].measurement.covariance)
+    return poses, [cov] * len(poses)
+
+
+def flip(G_T_O: gtsam.Pose3, sub: world.Subject) -> gtsam.Pose3:
+    """The pose turned end for end about the object's centre between the pads: a half turn about the closing
+    axis (the family's pad normal in O) through the object's bounding-box centre on its long axis — the
+    silhouette and the pads' contact are nearly unchanged, only the ends swap (the paper's ×¹⁻³ failures)."""
+    lo, hi = objects.get(sub.name).bounds
+    axis = np.asarray(sub.family.axis_O, dtype=float)
+    centre = 0.5 * float(axis @ (lo + hi)) * axis
+    half_turn = se3.pose(R=gtsam.Rot3.Rodrigues(np.pi * np.asarray(sub.family.normal_O, dtype=float)).matrix())
+    O_T_O = se3.pose(t=centre).compose(half_turn).compose(se3.pose(t=-centre))
+    return G_T_O.compose(O_T_O)
 
 
 def start_covariance(cell: np.ndarray) -> np.ndarray:
@@ -139,15 +173,19 @@ def start_covariance(cell: np.ndarray) -> np.ndarray:
 def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
                starts: list[gtsam.Pose3], covariances: list[np.ndarray] | None = None,
                fallback: np.ndarray | None = None) -> Solution:
-    """One graph solved from each start; the solution with the smallest whitened error (its covariance, index
-    and report).
+    """One graph solved from each start; the solution with the smallest negative log-posterior: its sensor
+    factors' whitened error (silhouettes and patches, the start prior left out: the negative log-likelihood of
+    the images under the graph's own noise model) minus the log prior probability of its start
+    (:func:`start_log_prior`); its covariance, index and report.
 
-    Each start is refined with the silhouettes' point weight
-    ``graph.silhouette_point_weight`` (a lost part of a mask does not drag
-    the pose), but the solutions are compared by SilRef's full loss (point
-    weight 1): a lost part costs every hypothesis alike, while a flipped
-    test tube, whose flat top covers every pixel its round bottom does, is
-    told apart only by the visible points the mask does not explain.
+    Refinement and selection use one model: SilRef's silhouette loss with the
+    Geman–McClure kernel on each ray–point pair (``graph.silhouette_scale``):
+    a lost part of a mask, or a grown rim, costs each hypothesis about its area
+    rather than the square of its size, so it neither drags the pose nor
+    decides between starts, while a flipped test tube, whose flat top covers
+    pixels its round bottom does not, still pays for its unexplained points.
+    The start prior is left out of the comparison because each start's prior
+    is centred on that start.
 
     With ``covariances``, each start is also a front-end pose prior on ``X(0)``
     with that covariance (:func:`start_covariance`): the silhouettes alone do
@@ -160,14 +198,13 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     EstimationError is raised without one.
     """
     best = None
+    log_prior = start_log_prior(config, len(starts))
     for i, start in enumerate(starts):
         prior = None if covariances is None else covariances[i]
         g = build_graph(config, ho, model, rig, start, prior)
         try:
             est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
-            full = g if config.graph.silhouette_point_weight == 1.0 else build_graph(
-                config, ho, model, rig, start, prior, point_weight=1.0)
-            err = full.factor_graph().error(est.values())
+            err = sensor_error(config, ho, model, rig, est.pose(X(0))) - log_prior[i]
             if best is None or err < best[0]:
                 best = (err, Solution(est.pose(X(0)), est.covariance(X(0)), i, est.report()))
         except (FactorError, EstimationError):
@@ -179,12 +216,35 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
     return best[1]
 
 
+def start_log_prior(config: InHandConfig, n: int) -> np.ndarray:
+    """log P(start i is the right basin) for ``n`` starts, the first the matcher's fine-searched best.
+
+    The matcher's best is right with the probability ``graph.matcher_prior``
+    (its measured success on the calibration sweep, which the reported
+    sweeps do not use); the rest of the mass is shared evenly by the other
+    starts.  A start other than the matcher's best thus wins only when its
+    sensor factors explain the images better by more than
+    ``ln(p (n − 1) / (1 − p))`` — the graph departs from the thesis's answer on
+    evidence, not on the likelihood's noise (a mask that lost half the object
+    leaves several poses within a unit of each other).
+    """
+    p = config.graph.matcher_prior
+    if n == 1:
+        return np.zeros(1)
+    return np.log(np.r_[p, np.full(n - 1, (1.0 - p) / (n - 1))])
+
+
+def sensor_error(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
+                 G_T_O: gtsam.Pose3) -> float:
+    """The whitened error of the graph's sensor factors (no start prior) at the in-hand pose ``G_T_O``."""
+    g = build_graph(config, ho, model, rig, G_T_O)
+    return g.error(g.initial())
+
+
 def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.InHandRig,
-                start: gtsam.Pose3, prior: np.ndarray | None = None, point_weight: float | None = None) -> Graph:
-    """The graph of one start: ``prior`` (6×6) its front-end prior's covariance (None: no prior);
-    ``point_weight`` the silhouettes' (None: ``graph.silhouette_point_weight``)."""
+                start: gtsam.Pose3, prior: np.ndarray | None = None) -> Graph:
+    """The graph of one start: ``prior`` (6×6) its front-end prior's covariance (None: no prior)."""
     gc = config.graph
-    point_weight = gc.silhouette_point_weight if point_weight is None else point_weight
     used = set(SENSOR_SETS[config.matcher.sensors])
     g = Graph(model)
     g.insert(X(0), start, meaning="in-hand object pose G_T_O")
@@ -200,7 +260,8 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
         g.add(gtsam.PriorFactorPose3(C(k + 1), view.G_T_C, fixed))
         rays = mask_to_rays(mask, gc.silhouette_sigma, stride=gc.silhouette_stride)
         g.add(silhouette(C(k + 1), X(0), rays, model, n_samples=gc.silhouette_samples,
-                         image=(view.K, view.shape), point_weight=point_weight))
+                         image=(view.K, view.shape), point_weight=gc.silhouette_point_weight,
+                         scale=gc.silhouette_scale))
     for pad in rig.pads:
         if pad.name not in used:
             continue
