@@ -1,5 +1,7 @@
 """Scenario ``inhand`` (the in-hand RGB+GelSight paper): the graph recovers a flipped start, a trial end to end, config."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from manipgraph.errors import ConfigError
 from manipgraph.metrics import position_error, rotation_error
 from manipgraph.scenarios import harness, registry
 from manipgraph.scenarios.config import build_config
-from manipgraph.scenarios.inhand import methods, scenario, world
+from manipgraph.scenarios.inhand import ablation, methods, scenario, world
 from manipgraph.scenarios.inhand.config import SUBJECT_NAMES, InHandConfig
 from manipgraph.sim import templates
 
@@ -23,8 +25,9 @@ MILD = ["mask_noise.dropout_probability=0", "mask_noise.refraction_dropout_proba
 def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     """The thesis's ×¹ failure: a test tube estimated upside down.  Given the flipped pose first and a rough
     correct one second, the graph picks the correct one by whitened error and refines it — when the masks keep
-    the tube's ends (no lost part: a lost end leaves the flip unobservable)."""
-    config = build_config(InHandConfig, overrides=MILD)
+    the tube's ends (no lost part: a lost end leaves the flip unobservable) and the two starts are equally
+    probable a priori (``graph.matcher_prior`` 0.5: the likelihood alone decides)."""
+    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
@@ -41,6 +44,30 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     tip = scenario.tip_errors(TUBE, ho.G_T_O, flipped)
     assert tip["flipped"] and abs(tip["tip_error_m"][2]) > 0.09  # the bottom tip lands near the top end
     assert not scenario.tip_errors(TUBE, ho.G_T_O, G_T_O)["flipped"]
+
+
+def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
+    """The matcher's only hypothesis is the flipped tube (its ends' features lost): ``methods.flip`` of it is a
+    start near the truth, and the graph chooses it (equal priors); a flip is its own inverse and keeps the tube
+    between the pads."""
+    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
+    model, rig = objects.get("test_tube"), world.config_rig(config)
+    params = np.array([-0.5, -0.012, 0.002, 7e-4])
+    ho = world.handover(harness.Trial(config, 9), TUBE, params)
+    flipped = TUBE.family.pose(params * [1, -1, -1, 1] + [np.pi + np.radians(3.0), 0.002, 0, 0], rig)
+    back = methods.flip(flipped, TUBE)
+    assert scenario.tip_errors(TUBE, ho.G_T_O, flipped)["flipped"]
+    assert not scenario.tip_errors(TUBE, ho.G_T_O, back)["flipped"] and position_error(ho.G_T_O, back) < 0.01
+    assert methods.flip(back, TUBE).equals(flipped, 1e-9)
+    G_T_O, _, winner, _ = methods.best_start(config, ho, model, rig, [flipped, back])
+    assert winner == 1 and position_error(ho.G_T_O, G_T_O) < 0.003
+
+
+def test_start_prior_favours_the_matchers_best_by_its_measured_reliability():
+    config = build_config(InHandConfig, overrides=["graph.matcher_prior=0.8"])
+    lp = methods.start_log_prior(config, 4)
+    assert np.exp(lp).sum() == pytest.approx(1.0) and lp[0] - lp[1] == pytest.approx(np.log(0.8 * 3 / 0.2))
+    assert methods.start_log_prior(config, 1).tolist() == [0.0]
 
 
 def test_series_b_objects_fit_the_hand_and_score_their_tips():
@@ -62,19 +89,35 @@ def test_series_b_objects_fit_the_hand_and_score_their_tips():
 
 
 def test_trial_and_summary(tmp_path, monkeypatch):
+    """One series-A trial (the fingers not occluding: with them the cubes' hidden parts cost this small PCA
+    matcher the case) and its summary, with the per-category block."""
     monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
-    config = build_config(InHandConfig, overrides=SMALL)
+    config = build_config(InHandConfig, overrides=[*SMALL, "camera.occlude=false"])
     result = scenario.run_trial(config, 0)
-    assert result["category"] in ("I", "II")
+    assert result["category"] == "I" and result["hidden_px"] == {c: 0 for c in result["visible_px"]}
     assert list(result["methods"]) == ["template", "graph"]
     g = result["methods"]["graph"]
-    assert g["position_error_m"] < 0.005 and g["rotation_error_rad"] < np.radians(5.0)
+    assert g["position_error_m"] < scenario.SUCCESS_POSITION and g["rotation_error_rad"] < scenario.SUCCESS_ROTATION
     assert g["nees"] >= 0 and list(tmp_path.glob("templates/*.npz"))
     summary = scenario.summarize([result])
     for m in ("template", "graph"):
         assert {"success_rate", "success_rate_symmetric", "median_position_error_m", "median_rotation_error_rad",
-                "median_ms", "trials"} <= set(summary[m])
+                "median_ms", "trials", "categories"} <= set(summary[m])
+        assert summary[m]["categories"]["I"]["trials"] == 1 and summary[m]["categories"]["II"]["trials"] == 0
     assert registry.get("inhand") is scenario.SCENARIO
+
+
+def test_ablation_bars_read_the_sweeps_and_refuse_unknown_sets(tmp_path):
+    row = {"success_rate": 0.5, "median_position_error_m": 0.01, "median_rotation_error_rad": 0.1, "trials": 4}
+    for name in ("GS12+Cam12", "GS12"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps({"methods": {"template": row, "graph": row}}))
+    out = ablation.main(["--out", str(tmp_path / "bars.png"), *(f"{n}={tmp_path / n}" for n in ("GS12+Cam12", "GS12"))])
+    assert out.stat().st_size > 0
+    with pytest.raises(ConfigError, match="unknown sensor set 'GS3'"):
+        ablation.read({"GS3": tmp_path / "GS12"})
+    with pytest.raises(ConfigError, match="no summary.json"):
+        ablation.read({"Cam12": tmp_path})
 
 
 def test_config_refuses_typos_and_unknown_sensor_sets():
@@ -100,3 +143,95 @@ def test_series_b_trial_reports_the_table1_layout(tmp_path, monkeypatch):
     row = scenario.summarize([result])["graph"]["objects"]["test_tube"]
     assert row["trials"] == 1 and row["flips"] == 0 and row["below_thesis"]
     assert [p.name for p in scenario.figures([result], tmp_path)] == ["errors_scatter.png", "table1.png"]
+
+
+def test_graph_is_at_least_as_accurate_as_template_under_the_calibrated_noise(tmp_path, monkeypatch):
+    """Six fixed handovers under the default (calibrated) mask drop-out: the graph, which starts from the
+    template's answer among others and keeps the start its sensor factors explain best, has the smaller summed
+    normalised error (Δp / 15 mm + Δω / 15°); and its starts begin with the template's answer."""
+    monkeypatch.setenv("MANIPGRAPH_CACHE", str(tmp_path))
+    config = build_config(InHandConfig, overrides=SMALL)
+    total = {"template": 0.0, "graph": 0.0}
+    for seed in range(6):
+        ho = world.observe(harness.Trial(config, seed))
+        starts, _ = methods.starts(config, ho)
+        template = methods.template(config, ho)
+        assert starts[0].equals(template, 1e-12) and len(starts) == 1 + config.graph.hypotheses
+        for name, T in (("template", template), ("graph", methods.graph(config, ho).G_T_O)):
+            total[name] += position_error(ho.G_T_O, T) / 0.015 + rotation_error(ho.G_T_O, T) / np.radians(15.0)
+    assert total["graph"] < 0.95 * total["template"]
+
+
+def test_finger_box_entry_is_the_slab_distance():
+    """Closed form: a unit ray along a box axis enters at (distance to the centre − half extent); a ray from
+    inside enters at 0; a ray pointing away or passing beside the box never enters."""
+    box = templates.FingerBox("b", np.eye(3), np.array([0.0, 1.0]), np.zeros((2, 3)), np.array([0.01, 0.02, 0.03]))
+    o = np.array([0.0, 0.0, -0.1])
+    d = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(box.entry(0.5, o, d), [0.07, np.inf, np.inf])
+    assert box.entry(0.5, np.zeros(3), d[:1])[0] == 0.0
+    side = np.array([0.0, 0.05, -0.1])  # beside the box (|y| > 0.02) on a ray parallel to z
+    assert np.isinf(box.entry(0.5, side, d[:1])[0])
+
+
+def test_finger_pads_boxes_face_the_gel_surfaces_over_the_stroke():
+    """The occluder boxes come from the same kinematics as the GelSight pads: at every opening the ray from
+    the grasp centre to a gel's origin enters that finger's pad box exactly at the gel (its inner face)."""
+    rig = world.config_rig(InHandConfig())
+    boxes = {b.name: b for b in rig.fingers}
+    assert set(boxes) == set(templates.OCCLUDER_LINKS)
+    for gap in (0.006, 0.016, 0.05):
+        c = rig.grasp_centre(gap)
+        for pad, side in zip(rig.pads, ("left", "right"), strict=True):
+            o = se3.translation(pad.G_T_S(gap))
+            d = (o - c) / np.linalg.norm(o - c)
+            t = boxes[f"{side}_inner_finger_pad"].entry(gap, c, d[None])[0]
+            assert t == pytest.approx(np.linalg.norm(o - c), abs=1e-6)
+
+
+def test_a_finger_hides_an_object_behind_it_from_one_camera_grasp_category_ii():
+    """A 5 mm sphere on camera 1's ray through the left pad box's centre, beyond the pad: camera 1's mask loses
+    it (it is there without the fingers), camera 2 sees it past the finger — one camera does not see it, category
+    II."""
+    config = InHandConfig()
+    rig, gap = world.config_rig(config), 0.02
+    cam1, cam2 = (c.scaled(config.camera.observed_factor) for c in rig.cameras)
+    o1 = se3.translation(cam1.G_T_C)
+    pad = {b.name: b for b in rig.fingers}["left_inner_finger_pad"]
+    behind = o1 + 1.4 * (pad.centre(gap) - o1)
+    rc, G_T_O = templates.Raycaster(objects.primitives.Sphere(0.005)), se3.pose(t=behind)
+    bare = templates.camera_mask(rc, rig, cam1, G_T_O, gap)
+    hidden = templates.camera_mask(rc, rig, cam1, G_T_O, gap, occlude=True)
+    other = templates.camera_mask(rc, rig, cam2, G_T_O, gap, occlude=True)
+    assert bare.sum() > 20 and not hidden.any()
+    assert other.sum() == templates.camera_mask(rc, rig, cam2, G_T_O, gap).sum() > 20
+    visible = {cam1.name: int(hidden.sum()), cam2.name: int(other.sum())}
+    assert world.grasp_category(visible, 1) == "II"
+
+
+def test_masks_lose_exactly_what_the_fingers_hide_and_a_centred_tube_is_category_i():
+    """The two-cube object's cubes reach past the pads: its handover masks are the bare masks less the pixels
+    whose ray enters a finger box before the object; a test tube centred between the pads keeps both views
+    (category I) and loses at most its pressed-in rim to the pads."""
+    config = build_config(InHandConfig, overrides=MILD)
+    rig = world.config_rig(config)
+    sub = world.SUBJECTS["two_cubes_handle"]
+    params = np.array([0.0, 0.0, 0.0, 5e-4])
+    G_T_O, gap = sub.family.pose(params, rig), sub.family.gap(params)
+    ho = world.handover(harness.Trial(config, 0), sub, params)
+    rc = harness.raycaster(objects.get(sub.name))
+    assert sum(ho.hidden_px.values()) > 100
+    for c in rig.cameras:
+        cam = c.scaled(config.camera.observed_factor)
+        bare = templates.camera_mask(rc, rig, cam, G_T_O, gap)
+        seen = templates.camera_mask(rc, rig, cam, G_T_O, gap, occlude=True)
+        assert not (seen & ~bare).any() and ho.visible_px[cam.name] == seen.sum()
+        d_C = templates.pixel_rays(cam.K, cam.shape).reshape(-1, 3)
+        t, hit, _ = rc.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
+        d_G = se3.rotate_vectors(cam.G_T_C, d_C)
+        first = np.min([b.entry(gap, se3.translation(cam.G_T_C), d_G) for b in rig.fingers], axis=0)
+        np.testing.assert_array_equal((bare & ~seen).ravel(), hit & (first < t))
+    tube = world.handover(harness.Trial(config, 0), TUBE, params)
+    assert tube.category == "I"  # centred: both cameras see it
+    assert min(tube.visible_px.values()) >= config.camera.category_min_pixels
+    assert all(h <= 0.05 * v for h, v in zip(tube.hidden_px.values(), tube.visible_px.values(), strict=True))
