@@ -52,13 +52,26 @@ perturbations [ω; v], the rows ``[b × q, −b]`` for C and ``[p_O × g, g]`` w
 :func:`manipgraph.se3.relative_points`'s point Jacobians with ``b``), computed
 only for the pairs that are not zero.
 
+Occluders.  Parts of the scene between the camera and the object (a
+gripper's fingers in front of a palm camera) hide the object from the mask;
+a visible sample they hide is not missing from the mask, it is not seen.
+``occluders`` — boxes in the camera frame
+(:class:`manipgraph.geometry.OrientedBox`, e.g. the fingers at the gripper's
+measured opening) — removes from ``P*`` every sample whose ray from the
+camera centre enters a box before reaching it, the simulator's occlusion
+(:func:`manipgraph.sim.templates.camera_mask`) through the same geometry.
+Visibility is piecewise constant in the poses, so the Jacobians are those of
+the samples left.
+
 Residual dimension, fixed at construction: ``2·(|R| + n_samples)`` — two rows
 per ray, then two rows per model sample.  The rows of a ray that hits the
-object and of a sample that is inside the mask or not visible at the current
-poses are zero with zero Jacobian.
+object and of a sample that is inside the mask or not visible (or hidden by an
+occluder) at the current poses are zero with zero Jacobian.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import gtsam
 import numpy as np
@@ -69,6 +82,7 @@ from manipgraph import se3
 from manipgraph.errors import FactorError, ModelError
 from manipgraph.factors.base import Factor, RobustKind, check_record, custom_factor, distinct_keys, noise_model
 from manipgraph.factors.vision import VisibleSurface, camera_in_object
+from manipgraph.geometry import OrientedBox
 from manipgraph.objects.model import raycasting_scene
 from manipgraph.records import SilhouetteRays
 
@@ -79,7 +93,7 @@ DEFAULT_SAMPLES = 1000
 def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples: int = DEFAULT_SAMPLES,
                seed: int = 0, robust: RobustKind | None = None, robust_k: float = 1.345,
                image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0,
-               scale: float | None = None) -> Factor:
+               scale: float | None = None, occluders: Sequence[OrientedBox] = ()) -> Factor:
     """Silhouette rays ``rays.d_C`` against the visible surface of ``model`` (``n_samples`` samples, ``seed``).
 
     ``point_weight`` ∈ [0, 1] multiplies the rows of SilRef's second half (its cost by the square), the points
@@ -114,9 +128,18 @@ def silhouette(C_key: int, X_key: int, rays: SilhouetteRays, model, *, n_samples
         raise FactorError(f"{SILHOUETTE}: point_weight must be a number in [0, 1], got {point_weight!r}")
     if scale is not None and not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0.0):
         raise FactorError(f"{SILHOUETTE}: scale must be a positive number of metres or None, got {scale!r}")
+    if isinstance(occluders, (str, bytes)) or not isinstance(occluders, Sequence):
+        raise FactorError(f"{SILHOUETTE}: occluders must be a sequence of manipgraph.geometry.OrientedBox "
+                          f"(camera frame), got {type(occluders).__name__}")
+    boxes = []
+    for i, box in enumerate(occluders):
+        if not isinstance(box, OrientedBox):
+            raise FactorError(f"{SILHOUETTE}: occluders[{i}] must be a manipgraph.geometry.OrientedBox, "
+                              f"got {type(box).__name__}")
+        boxes.append(box.checked(f"{SILHOUETTE}: occluders[{i}]", FactorError))
     surface = VisibleSurface(model, n_samples, seed, SILHOUETTE)
     kernel = SilhouetteResidual(rays.d_C, surface, keys, image, point_weight=float(point_weight),
-                                scale=None if scale is None else float(scale))
+                                scale=None if scale is None else float(scale), occluders=tuple(boxes))
     noise = noise_model(sigmas=[rays.sigma], dim=kernel.dim, robust=robust, robust_k=robust_k,
                         field=f"{SILHOUETTE}: rays.sigma")
     return custom_factor(keys, [se3.POSE_DIM, se3.POSE_DIM], noise, kernel.evaluate, SILHOUETTE)
@@ -127,8 +150,9 @@ class SilhouetteResidual:
 
     def __init__(self, d_C: np.ndarray, surface: VisibleSurface, keys,
                  image: tuple[np.ndarray, tuple[int, int]] | None = None, point_weight: float = 1.0,
-                 scale: float | None = None):
+                 scale: float | None = None, occluders: tuple[OrientedBox, ...] = ()):
         self.d_C = np.ascontiguousarray(d_C, dtype=float)
+        self.occluders = occluders
         self.point_weight = point_weight
         self.scale = scale
         self.image = None
@@ -176,6 +200,10 @@ class SilhouetteResidual:
             in_view = self.in_view(q_C)
             if in_view.any():  # an estimate that leaves the view entirely keeps every visible sample
                 visible, q_C = visible[in_view], q_C[in_view]
+        if self.occluders:
+            seen = ~np.any([box.hides(q_C) for box in self.occluders], axis=0)
+            if seen.any():  # likewise an estimate wholly behind the occluders
+                visible, q_C = visible[seen], q_C[seen]
         p_O = self.surface.points_O[visible]
         u_C = q_C / np.maximum(np.linalg.norm(q_C, axis=1, keepdims=True), 1e-12)
         gap, ray_of_point = self.ray_tree.query(u_C)

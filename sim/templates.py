@@ -61,6 +61,7 @@ from manipgraph import se3
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.frontends.camera import pixel_rays
 from manipgraph.frontends.template import ConvAutoencoder, TemplateBank, fit_autoencoder
+from manipgraph.geometry import OrientedBox
 from manipgraph.objects.model import ObjectModel
 from manipgraph.objects.primitives import Box, Capsule, Cylinder, Sphere, Union
 from manipgraph.sim.masks import corrupt_mask
@@ -129,17 +130,14 @@ class FingerBox:
     def centre(self, gap: float) -> np.ndarray:
         return np.array([np.interp(gap, self.gaps, self.centres_G[:, k]) for k in range(3)])
 
+    def at(self, gap: float) -> OrientedBox:
+        """The box in G at opening ``gap``."""
+        return OrientedBox(self.R_G_B, self.centre(gap), self.half)
+
     def entry(self, gap: float, o_G: np.ndarray, d_G: np.ndarray) -> np.ndarray:
         """Distance along each unit ray ``o_G + t d_G`` (one origin, (N, 3) directions) at which it enters the
-        box at opening ``gap``; ``inf`` where it misses (the slab method)."""
-        o_B = (np.asarray(o_G, float) - self.centre(gap)) @ self.R_G_B
-        d_B = np.asarray(d_G, float) @ self.R_G_B
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1, t2 = (-self.half - o_B) / d_B, (self.half - o_B) / d_B
-        grazing = np.isnan(t1) | np.isnan(t2)  # a ray in a face's plane: that slab does not bound it
-        lo = np.where(grazing, -np.inf, np.minimum(t1, t2)).max(axis=1)
-        hi = np.where(grazing, np.inf, np.maximum(t1, t2)).min(axis=1)
-        return np.where((lo <= hi) & (hi > 0.0), np.maximum(lo, 0.0), np.inf)
+        box at opening ``gap``; ``inf`` where it misses (:meth:`OrientedBox.entry`)."""
+        return self.at(gap).entry(o_G, d_G)
 
 
 @dataclass(frozen=True)

@@ -118,6 +118,10 @@ class GraphConfig(ScenarioConfig):
         "noise's reach, mask_noise.grow_px at the objects' ~1.2 mm per observed pixel"))
     silhouette_stride: int = Field(1, ge=1, le=8, description="every stride-th mask row/column becomes a ray")
     silhouette_samples: int = Field(1500, ge=50, le=5000, description="model surface samples of each silhouette factor")
+    occluders: bool = Field(True, description=(
+        "with camera.occlude, the silhouette factors know the fingers (their boxes at the measured opening, in "
+        "each palm camera's frame; factors.silhouette occluders): a model sample behind a finger is not seen, "
+        "not lost from the mask"))
     patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(
         "m: σ of each tactile-patch point (covers the gel and the pixel grid, not only the depth noise)"))
     pixel_noise: float = Field(2e-5, gt=0, le=1e-3, description=(

@@ -8,7 +8,9 @@
   (non-maximum suppressed) as starts (:func:`starts`); per start one factor graph over the in-hand pose ``X(0) = G_T_O``
   (frame G = the gripper): a silhouette factor per palm camera that sees the
   object (SilRef's ray–point loss on the full-resolution mask, with a
-  Geman–McClure kernel on each ray–point pair), a
+  Geman–McClure kernel on each ray–point pair; with ``camera.occlude`` and
+  ``graph.occluders`` the fingers' boxes at the measured opening hide the
+  model samples behind them, as they hide the object from the mask), a
   tactile-patch factor per GelSight pad in contact, each at its pad pose from
   the gripper's kinematics at the measured opening (the grasp geometry: both
   pads' surfaces bound the object from either side), cameras and gripper held
@@ -259,9 +261,12 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
         g.insert(C(k + 1), view.G_T_C, meaning=f"{cam.name} pose G_T_C")
         g.add(gtsam.PriorFactorPose3(C(k + 1), view.G_T_C, fixed))
         rays = mask_to_rays(mask, gc.silhouette_sigma, stride=gc.silhouette_stride)
+        C_T_G = view.G_T_C.inverse()
+        occluders = ([box.at(ho.gap).expressed_in(C_T_G) for box in rig.fingers]
+                     if gc.occluders and config.camera.occlude else [])
         g.add(silhouette(C(k + 1), X(0), rays, model, n_samples=gc.silhouette_samples,
                          image=(view.K, view.shape), point_weight=gc.silhouette_point_weight,
-                         scale=gc.silhouette_scale))
+                         scale=gc.silhouette_scale, occluders=occluders))
     for pad in rig.pads:
         if pad.name not in used:
             continue

@@ -11,6 +11,7 @@ from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.silhouette import ray_bases, silhouette
 from manipgraph.factors.vision import VisibleSurface, camera_in_object
 from manipgraph.frontends.silhouette import mask_to_rays
+from manipgraph.geometry import OrientedBox
 from manipgraph.records import SilhouetteRays
 from manipgraph.sim.camera import render_silhouette
 from manipgraph.sim.raycast import Raycaster
@@ -199,3 +200,71 @@ def test_camera_inside_the_object_is_refused(box):
 def test_bad_input_is_refused_naming_the_field(build, err, msg, box):
     with pytest.raises(err, match=msg):
         build(box)
+
+
+def _box_between(W_T_C, W_T_O, rng, half=(0.004, 0.004, 0.004)):
+    """A small occluder box in C on the ray to the object's centre, a third of the way there."""
+    c_C = W_T_C.transformTo(W_T_O.translation())
+    R = se3.expmap(np.r_[rng.normal(size=3), 0, 0, 0]).rotation().matrix()
+    return OrientedBox(R, c_C / 3.0, np.array(half))
+
+
+def test_occluder_box_excuses_the_samples_behind_it_only(rng, box):
+    """A mask with no rays at all near the object's centre (a finger in front of it): without occluders the
+    visible samples behind the box are charged as outside the mask; with the box they are excused (zero rows),
+    while the samples beside it, outside the shrunken mask too, are still charged."""
+    W_T_C, W_T_O = _view(rng)
+    rays = _rendered_rays(box, W_T_C, W_T_O)
+    occ = _box_between(W_T_C, W_T_O, rng)
+    hidden_ray = occ.hides(rays.d_C * 10.0)  # rays (as far points) that the box covers
+    beside = np.abs(np.arctan2(rays.d_C[:, 0], rays.d_C[:, 2]) - np.arctan2(occ.centre_A[0], occ.centre_A[2])) < 0.03
+    assert hidden_ray.sum() > 20
+    kept = SilhouetteRays(d_C=rays.d_C[~(hidden_ray | beside)], sigma=SIGMA)  # the box's shadow and a strip beside
+    n = 2000
+    surface = VisibleSurface(box, n, 0, "truth")
+    visible = surface.mask(camera_in_object(W_T_C, W_T_O))
+    q_C = se3.relative_points(W_T_O, W_T_C, surface.points_O)
+    behind = visible & occ.hides(q_C)
+    assert behind.sum() > 10
+
+    def rows(occluders):
+        f = silhouette(C(0), X(0), kept, box, n_samples=n, seed=0, occluders=occluders)
+        r = f.factor.unwhitenedError(_values(W_T_C, W_T_O)).reshape(-1, 2)[len(kept.d_C):]
+        return np.linalg.norm(r, axis=1) > 0.0
+    without, with_box = rows([]), rows([occ])
+    assert without[behind].mean() > 0.5  # charged: the mask lost them
+    assert not with_box[behind].any()  # excused: the box hides them
+    charged_beside = with_box & visible & ~behind
+    assert charged_beside.sum() > 10 and np.array_equal(charged_beside, without & ~behind)
+
+
+def test_silhouette_jacobians_with_occluders(rng, box):
+    """Occluder boxes hiding part of the object: the Jacobians of the samples left."""
+    def build(rng):
+        W_T_C, W_T_O = _view(rng)
+        truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
+        d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
+        d_C = d_C + rng.normal(0, 0.01, d_C.shape)
+        d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
+        occ = [_box_between(W_T_C, W_T_O, rng, half=(0.006, 0.004, 0.005))]
+        f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
+                       seed=int(rng.integers(1000)), scale=0.002, occluders=occ)
+        return f.factor, _values(W_T_C, W_T_O)
+
+    assert check_jacobians_random(build, n=6, seed=13, step=1e-7) == 6
+
+
+_BOX = OrientedBox(np.eye(3), np.zeros(3), np.full(3, 0.01))
+
+
+@pytest.mark.parametrize("occluders, msg", [
+    (_BOX, "occluders must be a sequence"),
+    ([np.eye(3)], r"occluders\[0\] must be a manipgraph.geometry.OrientedBox"),
+    ([_BOX, OrientedBox(np.eye(3), np.zeros(3), [0.01, 0.0, 0.01])], r"occluders\[1\].half: half extents must be > 0"),
+    ([OrientedBox(np.eye(3), [0.0, np.nan, 0.1], _BOX.half)], r"occluders\[0\].centre_A: .*NaN"),
+    ([OrientedBox(np.eye(3), np.zeros(2), _BOX.half)], r"occluders\[0\].centre_A: expected shape \(3,\)"),
+    ([OrientedBox(2.0 * np.eye(3), np.zeros(3), _BOX.half)], r"occluders\[0\].R_A_B: rotation is not orthonormal"),
+])
+def test_bad_occluders_are_refused_naming_the_field(occluders, msg, box):
+    with pytest.raises(FactorError, match=msg):
+        silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), box, occluders=occluders)

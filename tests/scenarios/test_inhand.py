@@ -235,3 +235,19 @@ def test_masks_lose_exactly_what_the_fingers_hide_and_a_centred_tube_is_category
     assert tube.category == "I"  # centred: both cameras see it
     assert min(tube.visible_px.values()) >= config.camera.category_min_pixels
     assert all(h <= 0.05 * v for h, v in zip(tube.hidden_px.values(), tube.visible_px.values(), strict=True))
+
+
+def test_graph_silhouettes_excuse_what_the_fingers_hide():
+    """The two-cube object's cubes reach behind the fingers: with ``graph.occluders`` the silhouette factors know
+    the finger boxes (at the measured opening, in each camera's frame), so at the true pose of a mask that lost
+    only what the fingers hide the samples behind them are no longer charged — each camera's silhouette error
+    falls to a fraction of what it is with the option off."""
+    sub, params = world.SUBJECTS["two_cubes_handle"], np.array([0.0, 0.0, 0.0, 5e-4])
+    err = {}
+    for on in (True, False):
+        config = build_config(InHandConfig, overrides=[*MILD, "mask_noise.grow_px=0", f"graph.occluders={on}"])
+        ho = world.handover(harness.Trial(config, 0), sub, params)
+        assert min(ho.hidden_px.values()) > 100
+        g = methods.build_graph(config, ho, objects.get(sub.name), world.config_rig(config), ho.G_T_O)
+        err[on] = np.array([f.factor.error(g.initial()) for f in g.factors if f.family == "silhouette"])
+    assert len(err[True]) == 2 and np.all(err[True] < 0.25 * err[False])
