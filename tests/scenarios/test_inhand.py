@@ -48,20 +48,22 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
 
 def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
     """The matcher's only hypothesis is the flipped tube (its ends' features lost): ``methods.flip`` of it is a
-    start near the truth, and the graph chooses it (equal priors); a flip is its own inverse and keeps the tube
-    between the pads.  The evidence for the right end is slight here (the two solutions' sensor errors differ by
-    0.01–0.07 over the noise draws 0–9, either sign on some), so the draw is one where it is clearest."""
+    start near the truth whose refinement lands on the truth; a flip is its own inverse and keeps the tube between
+    the pads.  Which of the two ends the graph then *chooses* is not asserted: here the two solutions' sensor
+    errors differ by 0.01–0.07 whitened units, either sign over noise draws (docs/scenarios/inhand.md,
+    Diagnosis), which is why ``graph.flip_starts`` is off by default."""
     config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
     model, rig = objects.get("test_tube"), world.config_rig(config)
     params = np.array([-0.5, -0.012, 0.002, 7e-4])
-    ho = world.handover(harness.Trial(config, 7), TUBE, params)
+    ho = world.handover(harness.Trial(config, 9), TUBE, params)
     flipped = TUBE.family.pose(params * [1, -1, -1, 1] + [np.pi + np.radians(3.0), 0.002, 0, 0], rig)
     back = methods.flip(flipped, TUBE)
     assert scenario.tip_errors(TUBE, ho.G_T_O, flipped)["flipped"]
     assert not scenario.tip_errors(TUBE, ho.G_T_O, back)["flipped"] and position_error(ho.G_T_O, back) < 0.01
     assert methods.flip(back, TUBE).equals(flipped, 1e-9)
-    G_T_O, _, winner, _ = methods.best_start(config, ho, model, rig, [flipped, back])
-    assert winner == 1 and position_error(ho.G_T_O, G_T_O) < 0.003
+    G_T_O, _, _, _ = methods.best_start(config, ho, model, rig, [back])
+    assert position_error(ho.G_T_O, G_T_O) < 0.003
+    assert not scenario.tip_errors(TUBE, ho.G_T_O, G_T_O)["flipped"]
 
 
 def test_start_prior_favours_the_matchers_best_by_its_measured_reliability():
