@@ -153,16 +153,22 @@ def test_scale_caps_the_cost_of_a_lost_part(rng, box):
         silhouette(C(0), X(0), lost, box, scale=-1.0)
 
 
+def _noisy_view(rng, box):
+    """A random view, rays to the visible samples of the object at a pose near ``W_T_O`` (5 cm, 3 mrad), each
+    ray's direction perturbed by 0.01: the linearisation point is off the rays' own pose."""
+    W_T_C, W_T_O = _view(rng)
+    truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
+    d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
+    d_C = d_C + rng.normal(0, 0.01, d_C.shape)
+    return W_T_C, W_T_O, d_C / np.linalg.norm(d_C, axis=1, keepdims=True)
+
+
 @pytest.mark.parametrize("scale", [None, 0.002])
 def test_silhouette_jacobians_with_a_point_weight(rng, box, scale):
     """With a point weight, and with the Geman–McClure kernel (scale 2 mm: the random offsets below put pairs
     on both sides of it)."""
     def build(rng):
-        W_T_C, W_T_O = _view(rng)
-        truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
-        d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
-        d_C = d_C + rng.normal(0, 0.01, d_C.shape)
-        d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
+        W_T_C, W_T_O, d_C = _noisy_view(rng, box)
         f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
                        seed=int(rng.integers(1000)), point_weight=float(rng.uniform(0.1, 0.9)),
                        scale=scale)
@@ -241,11 +247,7 @@ def test_occluder_box_excuses_the_samples_behind_it_only(rng, box):
 def test_silhouette_jacobians_with_occluders(rng, box):
     """Occluder boxes hiding part of the object: the Jacobians of the samples left."""
     def build(rng):
-        W_T_C, W_T_O = _view(rng)
-        truth = W_T_O.compose(se3.expmap(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.003, 3)]))
-        d_C = _rays_to_visible_samples(box, W_T_C, truth, 120, seed=int(rng.integers(1000)))
-        d_C = d_C + rng.normal(0, 0.01, d_C.shape)
-        d_C /= np.linalg.norm(d_C, axis=1, keepdims=True)
+        W_T_C, W_T_O, d_C = _noisy_view(rng, box)
         occ = [_box_between(W_T_C, W_T_O, rng, half=(0.006, 0.004, 0.005))]
         f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
                        seed=int(rng.integers(1000)), scale=0.002, occluders=occ)
