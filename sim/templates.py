@@ -34,9 +34,9 @@ fingers sit at fixed pixels and are known).  The fingers can hide the object:
 :class:`FingerBox` — the inner finger pads (the URDF's boxes) and the inner
 fingers (their visual meshes' bounding boxes in the link frame), posed by the
 gripper's forward kinematics at the opening — removes from a camera's mask the
-object pixels whose ray meets a finger first (``render_views(occlude=True)``,
-what the simulated world sees).  The template banks and the matcher's fine
-stage render the object alone (``occlude=False``; :meth:`InHandRig.digest`
+object pixels whose ray meets a finger first (:func:`finger_shadow`,
+:func:`camera_mask` with ``occlude``: what the simulated world sees).  The template banks and the matcher's fine
+stage render the object alone (no fingers; :meth:`InHandRig.digest`
 leaves the fingers out because no bank depends on them).  The knuckles and the
 outer fingers are left out: below the palm clearance or outboard of the inner
 fingers, no ray from a palm camera to an object between the pads meets them
@@ -133,11 +133,6 @@ class FingerBox:
     def at(self, gap: float) -> OrientedBox:
         """The box in G at opening ``gap``."""
         return OrientedBox(self.R_G_B, self.centre(gap), self.half)
-
-    def entry(self, gap: float, o_G: np.ndarray, d_G: np.ndarray) -> np.ndarray:
-        """Distance along each unit ray ``o_G + t d_G`` (one origin, (N, 3) directions) at which it enters the
-        box at opening ``gap``; ``inf`` where it misses (:meth:`OrientedBox.entry`)."""
-        return self.at(gap).entry(o_G, d_G)
 
 
 @dataclass(frozen=True)
@@ -279,22 +274,38 @@ def camera_mask(raycaster: Raycaster, rig: InHandRig, cam: CameraView, G_T_O: gt
                 occlude: bool = False) -> np.ndarray:
     """The object's mask in camera ``cam`` (a pixel is set when its centre ray hits the object), with
     ``occlude`` less the pixels whose ray enters one of ``rig.fingers`` (at opening ``gap``) before the object."""
-    d_C = pixel_rays(cam.K, cam.shape).reshape(-1, 3)
-    t, hit, _ = raycaster.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
-    if occlude and hit.any():
+    if occlude:
+        whole, hidden = finger_shadow(raycaster, rig, cam, G_T_O, gap)
+        return whole & ~hidden
+    return _object_hits(raycaster, cam, G_T_O)[1]
+
+
+def finger_shadow(raycaster: Raycaster, rig: InHandRig, cam: CameraView, G_T_O: gtsam.Pose3, gap: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The object's mask in camera ``cam`` without the fingers and the part of it they hide (one ray cast)."""
+    (d_C, t), hit = _object_hits(raycaster, cam, G_T_O)
+    hidden = np.zeros(hit.size, dtype=bool)
+    if hit.any():
         d_G = se3.rotate_vectors(cam.G_T_C, d_C)
         o_G = se3.translation(cam.G_T_C)
         for box in rig.fingers:
-            hit &= ~(box.entry(gap, o_G, d_G) < t)
-    return hit.reshape(cam.shape)
+            hidden |= box.at(gap).entry(o_G, d_G) < t
+    return hit, hit & hidden.reshape(cam.shape)
+
+
+def _object_hits(raycaster: Raycaster, cam: CameraView, G_T_O: gtsam.Pose3):
+    """``((d_C, t), mask)``: the pixel rays (N, 3), their hit distances and the object's mask (H, W)."""
+    d_C = pixel_rays(cam.K, cam.shape).reshape(-1, 3)
+    t, hit, _ = raycaster.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
+    return (d_C, t), hit.reshape(cam.shape)
 
 
 def render_views(raycaster: Raycaster, rig: InHandRig, G_T_O: gtsam.Pose3, gap: float, *,
-                 cameras: Sequence[CameraView] | None = None, occlude: bool = False) -> dict[str, np.ndarray]:
-    """Sensor name → image: each camera's mask (bool, all False when the object is out of view; with
-    ``occlude`` less what the fingers hide, :func:`camera_mask`) and each pad's depth image (metres of
-    indentation)."""
-    out: dict[str, np.ndarray] = {cam.name: camera_mask(raycaster, rig, cam, G_T_O, gap, occlude=occlude)
+                 cameras: Sequence[CameraView] | None = None) -> dict[str, np.ndarray]:
+    """Sensor name → image: each camera's mask (bool, all False when the object is out of view; the fingers do
+    not occlude, as in the template banks — :func:`finger_shadow` gives what they hide) and each pad's depth
+    image (metres of indentation)."""
+    out: dict[str, np.ndarray] = {cam.name: camera_mask(raycaster, rig, cam, G_T_O, gap)
                                   for cam in (rig.cameras if cameras is None else cameras)}
     for pad in rig.pads:
         out[pad.name] = render_tactile_depth(raycaster, pad.G_T_S(gap).between(G_T_O), pad.shape, pad.pixel_pitch,

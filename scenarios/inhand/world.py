@@ -166,13 +166,15 @@ def handover(trial: harness.Trial, sub: Subject, params: np.ndarray) -> Handover
     G_T_O, gap = sub.family.pose(params, r), sub.family.gap(params)
     rc = harness.raycaster(objects.get(sub.name))
     cams = [c.scaled(config.camera.observed_factor) for c in r.cameras]
-    views = templates.render_views(rc, r, G_T_O, gap, cameras=cams, occlude=config.camera.occlude)
+    views = templates.render_views(rc, r, G_T_O, gap, cameras=())  # the pads' depth images
     masks, dropped, visible, hidden = {}, {}, {}, {}
     for k, cam in enumerate(cams):
         rng = trial.rng(_MASK, k)
-        visible[cam.name] = int(views[cam.name].sum())
-        hidden[cam.name] = int(templates.camera_mask(rc, r, cam, G_T_O, gap).sum()) - visible[cam.name]
-        masks[cam.name], dropped[cam.name] = noisy_mask(views[cam.name], cam.K, config, rng, sub.optics)
+        whole, shadow = templates.finger_shadow(rc, r, cam, G_T_O, gap)
+        clean = whole & ~shadow if config.camera.occlude else whole
+        visible[cam.name] = int(clean.sum())
+        hidden[cam.name] = int(whole.sum()) - visible[cam.name]
+        masks[cam.name], dropped[cam.name] = noisy_mask(clean, cam.K, config, rng, sub.optics)
     depth = {}
     for k, pad in enumerate(r.pads):
         rng = trial.rng(_DEPTH, k)

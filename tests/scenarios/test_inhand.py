@@ -171,10 +171,10 @@ def test_finger_box_entry_is_the_slab_distance():
     box = templates.FingerBox("b", np.eye(3), np.array([0.0, 1.0]), np.zeros((2, 3)), np.array([0.01, 0.02, 0.03]))
     o = np.array([0.0, 0.0, -0.1])
     d = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-    np.testing.assert_allclose(box.entry(0.5, o, d), [0.07, np.inf, np.inf])
-    assert box.entry(0.5, np.zeros(3), d[:1])[0] == 0.0
+    np.testing.assert_allclose(box.at(0.5).entry(o, d), [0.07, np.inf, np.inf])
+    assert box.at(0.5).entry(np.zeros(3), d[:1])[0] == 0.0
     side = np.array([0.0, 0.05, -0.1])  # beside the box (|y| > 0.02) on a ray parallel to z
-    assert np.isinf(box.entry(0.5, side, d[:1])[0])
+    assert np.isinf(box.at(0.5).entry(side, d[:1])[0])
 
 
 def test_finger_pads_boxes_face_the_gel_surfaces_over_the_stroke():
@@ -188,7 +188,7 @@ def test_finger_pads_boxes_face_the_gel_surfaces_over_the_stroke():
         for pad, side in zip(rig.pads, ("left", "right"), strict=True):
             o = se3.translation(pad.G_T_S(gap))
             d = (o - c) / np.linalg.norm(o - c)
-            t = boxes[f"{side}_inner_finger_pad"].entry(gap, c, d[None])[0]
+            t = boxes[f"{side}_inner_finger_pad"].at(gap).entry(c, d[None])[0]
             assert t == pytest.approx(np.linalg.norm(o - c), abs=1e-6)
 
 
@@ -232,7 +232,7 @@ def test_masks_lose_exactly_what_the_fingers_hide_and_a_centred_tube_is_category
         d_C = templates.pixel_rays(cam.K, cam.shape).reshape(-1, 3)
         t, hit, _ = rc.cast(cam.G_T_C.between(G_T_O), np.zeros_like(d_C), d_C)
         d_G = se3.rotate_vectors(cam.G_T_C, d_C)
-        first = np.min([b.entry(gap, se3.translation(cam.G_T_C), d_G) for b in rig.fingers], axis=0)
+        first = np.min([b.at(gap).entry(se3.translation(cam.G_T_C), d_G) for b in rig.fingers], axis=0)
         np.testing.assert_array_equal((bare & ~seen).ravel(), hit & (first < t))
     tube = world.handover(harness.Trial(config, 0), TUBE, params)
     assert tube.category == "I"  # centred: both cameras see it
