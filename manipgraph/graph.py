@@ -35,7 +35,7 @@ _EXPECTS = re.compile(r"^(?:Prior|Between)Factor(Pose3|Pose2|Rot3|Double)$")
 _TYPE_MISMATCH = re.compile(r'Attempting to retrieve value with key "([^"]*)", type stored in Values is (\S+) '
                             r"but requested type was (\S+)")
 
-# What the keys of docs/architecture.md "Keys" stand for, by symbol character.
+# What the keys of docs/architecture.md "Conventions" stand for, by symbol character.
 _MEANINGS = {
     "x": "object pose in the world at step {i} (W_T_O)",
     "g": "holding-gripper pose at step {i} (W_T_G)",
