@@ -15,7 +15,7 @@ steps before each size.  Rows:
 * ``online tracker`` — :class:`FixedLagTracker` (incremental backend, lag 5 s, C(0) persistent: the
   bounded-latency tracker with the whole history smoothable on demand) at the same sizes, against the iSAM2
   tracker at the same size; ``online tracker smooth()`` — the full-history batch solve on demand at 1,000 steps;
-* the same iSAM2 tracker against ``linearize_python="isam2"`` at 1,000 steps; fixed-lag batch backend at
+* the same iSAM2 tracker against ``linearize_python="gtsam"`` at 1,000 steps; fixed-lag batch backend at
   1,000 and 5,000 steps; EKF / UKF per step over 200 steps, against iSAM2 at 200 steps.
 
 Public pose graphs (GTSAM's ``gtsam/Data``, loaded by :mod:`manipgraph.io.g2o`):
@@ -148,7 +148,7 @@ def tracking_rows(sizes=SIZES) -> list[dict]:
     rows.append(row(f"online tracker smooth() @ {ref} steps", smooth, "s", "BatchSmoother() from the raw start",
                     time.perf_counter() - t0, lower_is_better=True))
     if NATIVE_SIZE <= max(sizes):
-        native = _at(step_latencies(IncrementalTracker(linearize_python="isam2"), steps[:NATIVE_SIZE]), NATIVE_SIZE)
+        native = _at(step_latencies(IncrementalTracker(linearize_python="gtsam"), steps[:NATIVE_SIZE]), NATIVE_SIZE)
         for label, mine, theirs in zip(("median", "p95"), _at(isam, NATIVE_SIZE), native):
             rows.append(row(f"isam2 per-step {label} @ {NATIVE_SIZE} steps, Python factors by the tracker", mine,
                             "ms", f"Python factors inside iSAM2, {label}", theirs, lower_is_better=True))

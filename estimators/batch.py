@@ -179,6 +179,12 @@ class BatchSmoother:
             raise EstimationError("no estimate yet: call solve(graph) or update(step) first")
         return self._last
 
+    def smooth(self, smoother: BatchSmoother | None = None) -> Estimate:
+        """The estimate of every factor so far solved jointly: the current solution (a batch smoother is one),
+        or the graph re-solved by ``smoother`` from it."""
+        last = self.estimate()
+        return last if smoother is None else smoother.solve(self._graph, self._solution)
+
     # ------------------------------------------------------------------ internals
     def _optimize(self, solve_graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, nl: gtsam.NonlinearFactorGraph,
                   factors: list[Factor], indices: list[int]):
@@ -292,3 +298,19 @@ def _weighted(factor: gtsam.NonlinearFactor, w: float, dims: dict[int, int]) -> 
         return -sw * b
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(factor.dim()), keys, callback)
+
+
+def smooth_history(factors: Sequence[Factor], initial: dict[int, object], start: dict[int, object],
+                   smoother: BatchSmoother | None) -> Estimate:
+    """Every accepted factor of an online estimator solved as one batch problem (``smoother``, default
+    :class:`BatchSmoother()`), its variables inserted with their ``initial`` values and started from ``start``
+    (the estimator's own estimates): the ``smooth()`` of the online estimators."""
+    graph = Graph()
+    for k, v in initial.items():
+        graph.insert(k, v)
+    for f in factors:
+        graph.add(f)
+    begin = graph.initial()
+    for k, v in start.items():
+        begin.update(k, v)
+    return (BatchSmoother() if smoother is None else smoother).solve(graph, begin)

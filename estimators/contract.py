@@ -2,7 +2,8 @@
 
 **Interface** (:class:`Estimator`).  The batch smoother, the iSAM2 tracker, the fixed-lag tracker and the
 filter baselines take one :class:`~manipgraph.graph.Step` at a time through ``update(step)`` and return an
-:class:`~manipgraph.estimators.estimate.Estimate`; ``estimate()`` returns the current one.  A step inserts
+:class:`~manipgraph.estimators.estimate.Estimate`; ``estimate()`` returns the current one, ``smooth()`` the
+whole history solved jointly (the one smoothing call of every estimator).  A step inserts
 only new variables: a key inserted before refuses the whole step (:meth:`Admission.new_values`), and an
 argument that is not a ``Step`` is refused before anything changes.
 
@@ -54,6 +55,11 @@ class Estimator(Protocol):
 
     def estimate(self) -> Estimate:
         """The current estimate (a view that refuses to answer once the estimator has moved on)."""
+        ...
+
+    def smooth(self, smoother=None) -> Estimate:
+        """Every factor accepted so far solved jointly (by ``smoother``, a BatchSmoother, from the estimator's own
+        estimates): the smoothed estimate of the whole history, whatever the estimator keeps online."""
         ...
 
 

@@ -41,6 +41,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from manipgraph.errors import ConfigError, EstimationError
+from manipgraph.estimators.batch import BatchSmoother, smooth_history
 from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import tangent_dim, weak_sigmas
@@ -95,6 +96,14 @@ class FilterBaseline:
         self._marginalise(keep=set(step.values) | self.persistent)
         self._step += 1
         return self.estimate()
+
+    def smooth(self, smoother: BatchSmoother | None = None) -> Estimate:
+        """Every accepted factor so far solved as one batch problem (``smoother``, default :class:`BatchSmoother()`),
+        started from the filtered estimates — the smoother the filter is compared against; the filter itself is
+        unchanged."""
+        values = {k: value_at(self._nominal, k, self._kinds[k]) for k in self._keys}
+        values.update({k: v for k, (v, _) in self._history.items()})
+        return smooth_history(self._factors, values, values, smoother)
 
     def estimate(self) -> Estimate:
         current = {k: (value_at(self._nominal, k, self._kinds[k]), self._block(k, k)) for k in self._keys}

@@ -40,7 +40,7 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import ConfigError, MeasurementError
-from manipgraph.estimators.batch import BatchSmoother
+from manipgraph.estimators.batch import BatchSmoother, smooth_history
 from manipgraph.estimators.contract import (
     FIXED_LAG_RELINEARIZE_SIGMA,
     UPDATE_ERRORS,
@@ -53,7 +53,7 @@ from manipgraph.estimators.contract import (
 from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
 from manipgraph.estimators.observability import translate
 from manipgraph.factor import Factor
-from manipgraph.graph import Graph, Step, value_at, value_kind
+from manipgraph.graph import Step, value_at, value_kind
 
 COMPACT_SLOTS_PER_FACTOR = 50  # slots per live factor of the window before the smoother is rebuilt (_compact)
 
@@ -64,16 +64,16 @@ class FixedLagTracker:
     def __init__(self, lag: float, *, backend: Literal["incremental", "batch"] = "incremental",
                  persistent: Sequence[int] = (), relinearize_threshold: float = 1e-3,
                  relinearize_sigma: float = FIXED_LAG_RELINEARIZE_SIGMA,
-                 linearize_python: Literal["tracker", "smoother"] = "tracker",
+                 linearize_python: Literal["tracker", "gtsam"] = "tracker",
                  on_bad_factor: BadFactorPolicy = "reject"):
         """``relinearize_threshold`` is GTSAM's for the built-in factors.  With the incremental backend a Python
         factor enters as its linearisation (``gtsam.LinearContainerFactor``, moved to first order in C++) and is
         linearised again by the tracker once its variables have moved by more than ``relinearize_sigma`` σ of
         what it observes (:func:`~manipgraph.estimators.contract.whitened_shift`): inside the smoother every
         update would re-evaluate every Python factor of the window (×8 the cost of a step on the rubiks-like
-        workload, docs/estimators.md); ``linearize_python="smoother"`` leaves them inside it."""
-        if linearize_python not in ("tracker", "smoother"):
-            raise ConfigError(f"linearize_python: must be 'tracker' or 'smoother', got {linearize_python!r}")
+        workload, docs/estimators.md); ``linearize_python="gtsam"`` leaves them inside it."""
+        if linearize_python not in ("tracker", "gtsam"):
+            raise ConfigError(f"linearize_python: must be 'tracker' or 'gtsam', got {linearize_python!r}")
         if not (np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):
             raise ConfigError(f"relinearize_sigma: must be a number ≥ 0, got {relinearize_sigma!r}")
         if not (np.isfinite(lag) and lag > 0):
@@ -178,16 +178,9 @@ class FixedLagTracker:
         (``smoother``, default :class:`BatchSmoother()`), started from the tracker's estimates — the window's
         current ones and, for a marginalised variable, its estimate when it left the window.  The tracker
         itself is unchanged; this costs one batch solve of the whole history."""
-        graph = Graph()
-        for k, v in self._history_initial.items():
-            graph.insert(k, v)
-        for f in self._history:
-            graph.add(f)
-        start = graph.initial()
-        for k in self._history_initial:
-            inside = k in self._window
-            start.update(k, calculate_estimate(self._smoother, k, self._kinds[k]) if inside else self._left[k])
-        return (BatchSmoother() if smoother is None else smoother).solve(graph, start)
+        start = {k: calculate_estimate(self._smoother, k, self._kinds[k]) if k in self._window else self._left[k]
+                 for k in self._history_initial}
+        return smooth_history(self._history, self._history_initial, start, smoother)
 
     def estimate(self) -> Estimate:
         revision, kinds = self._revision, {k: self._kinds[k] for k in self._window}

@@ -31,7 +31,7 @@ a tactile patch that resolves 20 µm is relinearised after a few µm, a loose
 factor after millimetres) are linearised again at the current estimate and swapped in with the next update (every
 ``python_relinearize_skip`` updates; iSAM2 checks its built-in factors every
 ``relinearize_skip``).  :meth:`refine` swaps at once and iterates.
-``linearize_python="isam2"`` leaves the CustomFactors inside iSAM2 (plain
+``linearize_python="gtsam"`` leaves the CustomFactors inside iSAM2 (plain
 iSAM2; its per-step cost grows with the sequence).
 
 **Cost.**  The Python side of a step is O(1): the estimate is read only for
@@ -69,6 +69,7 @@ import gtsam
 import numpy as np
 
 from manipgraph.errors import ConfigError
+from manipgraph.estimators.batch import BatchSmoother, smooth_history
 from manipgraph.estimators.contract import (
     RELINEARIZE_SIGMA,
     UPDATE_ERRORS,
@@ -135,7 +136,7 @@ class IncrementalTracker:
 
     def __init__(self, *, relinearize_threshold: float | tuple[float, float] = (0.05, 0.01), relinearize_skip: int = 10,
                  python_relinearize_skip: int = 1, wildfire_threshold: float = 0.001,
-                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "isam2"] = "tracker",
+                 partial_relinearization_check: bool = True, linearize_python: Literal["tracker", "gtsam"] = "tracker",
                  relinearize_sigma: float = RELINEARIZE_SIGMA, on_bad_factor: BadFactorPolicy = "reject",
                  step_iterations: int = 3):
         """``relinearize_sigma`` (default 0.1) is how far, in σ of what a Python factor observes, its variables
@@ -172,8 +173,8 @@ class IncrementalTracker:
         for name, skip in skips:
             if isinstance(skip, bool) or not (isinstance(skip, int) and skip >= 1):
                 raise ConfigError(f"{name}: must be an int ≥ 1, got {skip!r}")
-        if linearize_python not in ("tracker", "isam2"):
-            raise ConfigError(f"linearize_python: must be 'tracker' or 'isam2', got {linearize_python!r}")
+        if linearize_python not in ("tracker", "gtsam"):
+            raise ConfigError(f"linearize_python: must be 'tracker' or 'gtsam', got {linearize_python!r}")
         self._params = gtsam.ISAM2Params()
         self._params.setRelinearizeThreshold(float(threshold.min()))
         self._params.relinearizeSkip = relinearize_skip
@@ -244,6 +245,14 @@ class IncrementalTracker:
         self._revision += 1
         return self.estimate()
 
+    def smooth(self, smoother: BatchSmoother | None = None) -> Estimate:
+        """Every accepted factor so far solved as one batch problem (``smoother``, default :class:`BatchSmoother()`),
+        started from the tracker's estimates; the tracker itself is unchanged (:meth:`refine` iterates iSAM2
+        itself instead)."""
+        start = {k: self._estimate_of(k) for k in self._kinds}
+        initial = {k: value_at(self._initial, k, kind) for k, kind in self._kinds.items()}
+        return smooth_history([h.factor for h in self._held.values()], initial, start, smoother)
+
     def estimate(self) -> Estimate:
         revision = self._revision
         isam, kinds = self._isam, self._kinds  # held, not copied: a stale estimate refuses to answer
@@ -254,7 +263,7 @@ class IncrementalTracker:
                           tuple(self.rejected), {"method": "isam2", "steps": self._step, "rebuilds": self.rebuilds,
                                                  "relinearized_variables": self.relinearized_variables,
                                                  "relinearized_factors": self.relinearized_factors,
-                                                 "linearize_python": "tracker" if self._proxy else "isam2"})
+                                                 "linearize_python": "tracker" if self._proxy else "gtsam"})
 
         return Estimate(kinds, kinds,
                         value=lambda k: calculate_estimate(isam, k, kinds[k]),

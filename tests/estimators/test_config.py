@@ -21,7 +21,7 @@ from manipgraph.estimator_config import (
 )
 from manipgraph.estimators import BatchSmoother, FilterBaseline, FixedLagTracker, IncrementalTracker
 from manipgraph.estimators.config import KINDS, batch_smoother, get_estimator, require, solve
-from manipgraph.graph import Graph
+from manipgraph.graph import Graph, Step
 
 SECTIONS = [(BatchSettings, BatchSmoother.__init__, {}), (Isam2Settings, IncrementalTracker.__init__, {}),
             (FixedLagSettings, FixedLagTracker.__init__, {"lag"}), (FilterSettings, FilterBaseline.__init__, {})]
@@ -123,3 +123,20 @@ def test_get_estimator_refuses_what_is_not_a_config():
     with pytest.raises(ConfigError, match="expected an EstimatorConfig"):
         get_estimator({"kind": "lm"})
 
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_smooth_is_the_least_squares_answer_of_the_whole_history(kind):
+    """The one smoothing call: fed the problem one variable per step, every estimator's ``smooth()`` is the
+    least-squares solution of all of it, while a filter's own estimate of the first variable is not (it never
+    sees the later fix)."""
+    graph, expected, _ = _linear_graph()
+    factors, start = graph.factors, graph.initial()
+    est = get_estimator(EstimatorConfig(kind=kind))
+    for t, group in enumerate(([factors[0]], [factors[1]], factors[2:])):
+        online = est.update(Step(group, {X(t): start.atVector(X(t))}, stamp=float(t)))
+    smoothed = est.smooth(BatchSmoother(relative_tol=1e-12, absolute_tol=1e-14))
+    for i in range(3):
+        assert np.allclose(smoothed.value(X(i)), expected[i], atol=1e-8), kind
+    if kind in ("ekf", "ukf"):
+        assert not np.allclose(online.value(X(0)), expected[0], atol=1e-3)

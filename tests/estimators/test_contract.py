@@ -113,7 +113,7 @@ def test_a_user_factor_raising_later_inside_isam2_does_not_escape_update():
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
     flaky = custom_factor([X(1)], [6], noise_model(sigmas=[0.01]), evaluate, "user")
-    tracker = IncrementalTracker(linearize_python="isam2")
+    tracker = IncrementalTracker(linearize_python="gtsam")
     for step in _steps([flaky]):
         est = tracker.update(step)
     assert [r.reason for r in tracker.rejected] == ["GTSAM raised inside update: buffer underrun"]

@@ -75,7 +75,7 @@ def test_incremental_failure_falls_back_to_batch(problem, batch, raising_calls, 
             raise FactorError("flaky: sensor driver went away")
         return np.zeros(1), [np.zeros((1, 6))] if want_H else None
 
-    tracker = FixedLagTracker(4.0, persistent=[C(0)], linearize_python="smoother")
+    tracker = FixedLagTracker(4.0, persistent=[C(0)], linearize_python="gtsam")
     for t, step in enumerate(problem.steps):
         if t == 6:
             bad = custom_factor([X(6)], [6], noise_model(sigmas=[0.01]), flaky, "flaky")

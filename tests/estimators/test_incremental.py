@@ -61,7 +61,7 @@ def test_bad_factors_are_rejected_and_the_next_100_steps_match_batch():
 
 
 @pytest.mark.parametrize("mode,rebuilds,reason", [
-    ("isam2", 1, "GTSAM raised inside update: flaky: sensor driver went away"),
+    ("gtsam", 1, "GTSAM raised inside update: flaky: sensor driver went away"),
     ("tracker", 0, "relinearisation failed, factor removed: evaluation failed: flaky: sensor driver went away"),
 ])
 def test_factor_that_raises_after_validation_is_dropped_and_the_tracker_keeps_running(mode, rebuilds, reason):
@@ -156,7 +156,7 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
     plain iSAM2's."""
     pb = tracking_problem(40, 3, contacts_per_finger=3, tof_beams=2)
     batch = BatchSmoother(**CONVERGED).solve(pb.graph())
-    seen = {"tracker": [], "isam2": []}
+    seen = {"tracker": [], "gtsam": []}
     estimates = {}
     for mode, sizes in seen.items():
         def probe(values, want_H, sizes=sizes):  # no information: zero residual, zero Jacobians
@@ -167,11 +167,11 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
         for t, step in enumerate(pb.steps):
             extra = custom_factor([G(t), X(t)], [6, 6], noise_model(sigmas=[1.0]), probe, "probe")
             estimates[mode] = tracker.update(Step(list(step.factors) + [extra], step.values, step.stamp))
-    assert set(seen["tracker"]) == {2} and max(seen["isam2"]) > 40
+    assert set(seen["tracker"]) == {2} and max(seen["gtsam"]) > 40
 
     def gap(a, b):  # largest difference of an object pose, in batch marginal standard deviations
         return max(np.max(np.abs(se3.local(a.pose(k), b.pose(k))) / np.sqrt(np.diag(batch.covariance(k))))
                    for k in pb.object_keys)
 
     # relinearised by its own σ (relinearize_sigma), not iSAM2's threshold: as close to the batch optimum
-    assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["isam2"], batch) < 0.1
+    assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["gtsam"], batch) < 0.1
