@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._timing import row, step_latencies
-from manipgraph.estimators.batch import BatchSmoother
+from manipgraph.estimators.config import get_estimator
 from manipgraph.scenarios.config import build_config
 from manipgraph.scenarios.harness import Trial
 from manipgraph.scenarios.rubiks.config import RubiksConfig
 from manipgraph.scenarios.rubiks.cube import face_sequence
-from manipgraph.scenarios.rubiks.methods import GraphTracker, incremental_tracker
+from manipgraph.scenarios.rubiks.methods import GraphTracker
 from manipgraph.scenarios.rubiks.scenario import _SEQUENCE, simulate
 from manipgraph.scenarios.runner import TRIALS_FILE
 
@@ -81,8 +81,8 @@ def run(quick: bool = False) -> list[dict]:
     n = 3 if quick else THROUGHPUT_TRIALS
     overrides = QUICK_SET if quick else THROUGHPUT_SET
     steps, config = rubiks_stream(overrides=overrides)
-    isam = 1e3 * step_latencies(incremental_tracker(config), steps)
-    batch = 1e3 * step_latencies(BatchSmoother("lm", check_observability=False), steps)
+    isam = 1e3 * step_latencies(get_estimator(config.estimator), steps)
+    batch = 1e3 * step_latencies(get_estimator(config.estimator.model_copy(update={"kind": "lm"})), steps)
     rows = []
     for label, q in (("median", 50), ("p95", 95)):
         v, b = float(np.percentile(isam, q)), float(np.percentile(batch, q))

@@ -38,10 +38,12 @@ def require(config: EstimatorConfig, applicable: Sequence[str], where: str) -> N
                           f"{', '.join(applicable)}")
 
 
-def batch_smoother(config: EstimatorConfig) -> BatchSmoother:
-    """The batch smoother of ``config.batch_method`` with the ``batch`` section's settings."""
+def batch_smoother(config: EstimatorConfig, max_iterations: int | None = None) -> BatchSmoother:
+    """The batch smoother of ``config.batch_method`` with the ``batch`` section's settings (``max_iterations``:
+    another budget, e.g. for screening starts)."""
     b = config.batch
-    return BatchSmoother(config.batch_method, max_iterations=b.max_iterations, relative_tol=b.relative_tol,
+    return BatchSmoother(config.batch_method, max_iterations=max_iterations or b.max_iterations,
+                         relative_tol=b.relative_tol,
                          absolute_tol=b.absolute_tol, check_observability=b.check_observability,
                          known_inliers=b.known_inliers, gnc_inlier_probability=b.gnc_inlier_probability,
                          on_bad_factor=config.on_bad_factor)
@@ -72,12 +74,14 @@ def get_estimator(config: EstimatorConfig, *, persistent: Sequence[int] = ()) ->
                           on_bad_factor=config.on_bad_factor)
 
 
-def solve(config: EstimatorConfig, graph: Graph, initial: gtsam.Values | None = None) -> Estimate:
+def solve(config: EstimatorConfig, graph: Graph, initial: gtsam.Values | None = None, *,
+          max_iterations: int | None = None) -> Estimate:
     """``graph`` estimated by ``config``'s estimator from its initial values (or ``initial``): a batch kind
-    optimises it; an online kind takes all of it as one step stamped 0 s and returns its estimate after that
-    update — what the tracker or filter makes of the whole measurement at once."""
+    optimises it (``max_iterations``: another budget than the configuration's); an online kind takes all of it
+    as one step stamped 0 s and returns its estimate after that update — what the tracker or filter makes of
+    the whole measurement at once."""
     if config.kind in BATCH_KINDS:
-        return batch_smoother(config).solve(graph, initial)
+        return batch_smoother(config, max_iterations).solve(graph, initial)
     start = graph.initial() if initial is None else initial
     kinds = graph.kinds()
     step = Step(graph.factors, {k: value_at(start, k, kinds[k]) for k in graph.keys()}, stamp=0.0)

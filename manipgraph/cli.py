@@ -144,9 +144,11 @@ def track(
     rig: str = typer.Option(..., "--rig", "-r", help="rig file (YAML or TOML): object, sensors, topics, noise"),
     out: str = typer.Option(..., "--out", "-o", help="output folder: online.tum, smoothed.tum, covariances, report"),
     record: bool = typer.Option(False, "--record", help="also write track.rrd, the 3-D recording (manipgraph view)"),
+    set_: list[str] = typer.Option([], "--set", help="override a rig key: --set estimator.kind=fixed_lag"),  # noqa: B008
 ) -> None:
-    """Track the object through a recording: iSAM2 message by message (online), then the batch smoother
-    (smoothed); writes TUM trajectories, 6×6 covariances, report.json and, with ground truth, errors.json.
+    """Track the object through a recording: the rig's online estimator message by message (iSAM2 unless
+    `estimator.kind` says otherwise), then the batch smoother (smoothed); writes TUM trajectories, 6×6
+    covariances, report.json and, with ground truth, errors.json.
 
     Examples:
 
@@ -160,6 +162,8 @@ def track(
 
       manipgraph view runs/can-track/track.rrd
 
+      manipgraph track runs/can.bag2 --rig examples/rigs/can.yaml --out runs/can-ekf --set estimator.kind=ekf
+
     Ctrl-C stops after the current step and writes the online results so far (report.json says interrupted).
     """
     from rich.progress import Progress
@@ -169,7 +173,7 @@ def track(
     from manipgraph.io import rig as rig_file
     from manipgraph.tracking.pipeline import track as track_bag
 
-    spec = rig_file.load(rig)
+    spec = rig_file.load(rig, set_)
     try:
         with Progress(console=console(), transient=True) as bar:
             task = bar.add_task("reading", total=None)

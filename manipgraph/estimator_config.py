@@ -28,6 +28,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
+from manipgraph.overrides import merge
+
 BatchKind = Literal["lm", "gauss_newton", "dogleg", "gnc"]
 Kind = Literal["lm", "gauss_newton", "dogleg", "gnc", "isam2", "fixed_lag", "ekf", "ukf"]
 BATCH_KINDS: tuple[str, ...] = ("lm", "gauss_newton", "dogleg", "gnc")
@@ -108,23 +110,17 @@ class EstimatorConfig(_Section):
         return self.kind if self.kind in BATCH_KINDS else self.smoother
 
 
-def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in update.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
+def on_top_of(default: EstimatorConfig, given: Any) -> Any:
+    """The keys ``given`` (a mapping; a bare string is the kind: ``--set estimator=ekf``) applied on top of
+    ``default``'s; anything else is returned unchanged for validation to name."""
+    if isinstance(given, str):
+        given = {"kind": given}
+    return merge(default.model_dump(), given) if isinstance(given, dict) else given
 
 
 def estimator_field(default: EstimatorConfig, description: str = "the estimator (docs/estimators.md)") -> Any:
     """The type of a config field holding an :class:`EstimatorConfig` that defaults to ``default`` and applies the
-    keys it is given on top of it (a bare string is the kind): ``CanEstimator = estimator_field(DEFAULT)``, then
+    keys it is given on top of it (:func:`on_top_of`): ``CanEstimator = estimator_field(DEFAULT)``, then
     ``estimator: CanEstimator`` in the config class."""
-
-    def onto_default(value: Any) -> Any:
-        if isinstance(value, str):  # ``--set estimator=ekf``
-            value = {"kind": value}
-        if isinstance(value, dict):
-            return _merge(default.model_dump(), value)
-        return value
-
-    return Annotated[EstimatorConfig, BeforeValidator(onto_default), Field(default, description=description)]
+    return Annotated[EstimatorConfig, BeforeValidator(lambda given: on_top_of(default, given)),
+                     Field(default, description=description)]

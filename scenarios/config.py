@@ -32,6 +32,7 @@ from pydantic import (
 )
 
 from manipgraph.errors import ConfigError, ModelError
+from manipgraph.overrides import merge, parse_overrides
 
 if TYPE_CHECKING:
     from manipgraph.objects import ObjectModel
@@ -153,34 +154,11 @@ M = TypeVar("M")
 MethodList = Annotated[tuple[M, ...], BeforeValidator(_split_names), AfterValidator(_distinct_names)]
 
 
-def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
-    """``["a.b=1", "c=x"]`` → nested ``{"a": {"b": 1}, "c": "x"}``; a malformed item is a ConfigError."""
-    nested: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key or any(not part for part in key.split(".")):
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE (e.g. --set trials_turns=20)")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        node = nested
-        parts = key.split(".")
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"--set {key}: '{part}' is set both as a value and as a section")
-            node = child
-        node[parts[-1]] = value
-    return nested
-
-
 def build_config(config_cls: type[C], base: dict[str, Any] | None = None, overrides: Iterable[str] = ()) -> C:
     """Validate ``base`` (a plain dict of config values) with the ``--set`` overrides applied on top."""
     nested = parse_overrides(overrides)
     _refuse_booleans(config_cls, nested)
-    data = _merge(dict(base or {}), nested)
+    data = merge(dict(base or {}), nested)
     try:
         return config_cls.model_validate(data)
     except ValidationError as exc:
@@ -225,12 +203,3 @@ def config_digest(scenario: str, config: ScenarioConfig, seed: int) -> str:
     payload = json.dumps({"scenario": scenario, "config": config.model_dump(mode="json"), "seed": int(seed)},
                          sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
-
-
-def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            base[key] = _merge(dict(base[key]), value)
-        else:
-            base[key] = value
-    return base

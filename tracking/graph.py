@@ -28,8 +28,10 @@ with the time between the steps).
 side wall alone (:func:`lateral_surface`) and then solves on the full object
 from there — a patch near the rim lies closer to a cap than to the side wall
 from the image pose, and the full SDF would pull it onto the cap (the thesis's
-90° failure, §4.3.3).  :class:`OnlineTracker` is the iSAM2 update per step, the
-step's new variables initialised the same way.
+90° failure, §4.3.3).  :class:`OnlineTracker` is the online estimator's update per
+step (iSAM2 unless the estimator configuration names another), the step's new
+variables initialised the same way; :func:`estimate` is whichever of the two the
+configuration's kind names.
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ import numpy as np
 from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph.errors import MeasurementError
-from manipgraph.estimators import BatchSmoother, IncrementalTracker
+from manipgraph.estimator_config import BATCH_KINDS, EstimatorConfig
+from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.config import batch_smoother, get_estimator
 from manipgraph.estimators.estimate import Estimate
 from manipgraph.factor import Factor
 from manipgraph.factors import noise_model, tactile_patch, vision_pose, vision_pose_known
 from manipgraph.graph import Graph, Step
-from manipgraph.io.rig import MotionSpec
+from manipgraph.io.rig import DETECTION_ESTIMATOR, MotionSpec
 from manipgraph.records import PoseDetection, TactilePatch
 
 InitialFit = Literal["none", "lateral_surface"]
@@ -170,10 +174,11 @@ def lateral_surface(model):
     return Cylinder(radius, LATERAL_HEIGHT, name=f"{model.name}_lateral")
 
 
-def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg", max_iterations: int = 50,
+def smooth(model, observations: Sequence[Observation], *, estimator: EstimatorConfig = DETECTION_ESTIMATOR,
            initial_fit: InitialFit = "none", polish: int = POLISH_ITERATIONS,
            motion: MotionSpec | None = None) -> Estimate:
-    """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence.
+    """Batch estimate of every step (``X(t)``, ``C(k)``, ``G(·)``) from the whole sequence, by the batch smoother
+    of ``estimator`` (:func:`manipgraph.estimators.config.batch_smoother`).
 
     The solve ends with ``polish`` Gauss–Newton iterations from the solver's result.  A trust-region solver
     stops on the change of the error, which floating point resolves only to ~1e-14 of its value: in a
@@ -183,7 +188,7 @@ def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg"
     resolved to round-off (the per-point IRLS weights make the iteration converge linearly, ~×0.3 per
     iteration on the can, hence 10); after it both agree to ~1e-14.
     """
-    smoother = BatchSmoother(method, max_iterations=max_iterations)
+    smoother = batch_smoother(estimator)
     start = None
     if initial_fit == "lateral_surface":
         start = smoother.solve(build(lateral_surface(model), observations, motion)).values()
@@ -197,18 +202,32 @@ def smooth(model, observations: Sequence[Observation], *, method: str = "dogleg"
     return BatchSmoother("gauss_newton", max_iterations=1).solve(graph, initial=gn.values())
 
 
+def estimate(model, observations: Sequence[Observation], *, estimator: EstimatorConfig = DETECTION_ESTIMATOR,
+             initial_fit: InitialFit = "none", motion: MotionSpec | None = None, cameras: int = 1) -> Estimate:
+    """The sequence as ``estimator`` sees it: a batch kind smooths it (:func:`smooth`), an online kind tracks it
+    step by step (:class:`OnlineTracker`) and gives its estimate after the last step."""
+    if estimator.kind in BATCH_KINDS:
+        return smooth(model, observations, estimator=estimator, initial_fit=initial_fit, motion=motion)
+    online = OnlineTracker(model, estimator=estimator, initial_fit=initial_fit, motion=motion, cameras=cameras)
+    for obs in observations:
+        last = online.update(obs)
+    return last
+
+
 class OnlineTracker:
-    """iSAM2 over the same steps, one update per step: the estimate a robot would have had at each step.
+    """The online estimator of ``estimator`` (iSAM2 by default) over the same steps, one update per step: the
+    estimate a robot would have had at each step.
 
     With ``initial_fit`` the step's new variables start from the batch solve of that step alone on the
-    lateral surface (as :func:`smooth` starts the whole sequence)."""
+    lateral surface (as :func:`smooth` starts the whole sequence).  The extrinsics ``C(0)`` … ``C(cameras − 1)``
+    are variables of the whole sequence (a fixed-lag window or a filter keeps them)."""
 
-    def __init__(self, model, *, method: str = "dogleg", max_iterations: int = 50, initial_fit: InitialFit = "none",
-                 motion: MotionSpec | None = None):
+    def __init__(self, model, *, estimator: EstimatorConfig = DETECTION_ESTIMATOR, initial_fit: InitialFit = "none",
+                 motion: MotionSpec | None = None, cameras: int = 1):
         self.model, self.initial_fit, self.motion = model, initial_fit, motion
         self._previous: float | None = None
-        self._fit = BatchSmoother(method, max_iterations=max_iterations)
-        self.tracker = IncrementalTracker()
+        self._fit = batch_smoother(estimator)
+        self.tracker = get_estimator(estimator, persistent=[C(k) for k in range(cameras)])
         self._seen: set[int] = set()
         self._bodies = [0]
         self.steps = 0

@@ -38,14 +38,16 @@ import numpy as np
 from gtsam.symbol_shorthand import B, G, X
 
 from manipgraph import se3
+from manipgraph.estimator_config import EstimatorConfig
+from manipgraph.estimators.config import batch_smoother, get_estimator
 from manipgraph.estimators.estimate import Report
 from manipgraph.factors.base import Factor, noise_model
 from manipgraph.factors.kinematic import kinematic_base_factor, kinematic_noise
 from manipgraph.factors.motion import grasp_slip, regrasp
 from manipgraph.factors.proximity import free_space_samples, proximity_range
 from manipgraph.frontends.proximity_model import beam_ends
-from manipgraph.graph import Graph, Step
-from manipgraph.io.rig import GraspsSpec
+from manipgraph.graph import Step
+from manipgraph.io.rig import GRASP_ESTIMATOR, GraspsSpec
 from manipgraph.records import ProximityBeams
 
 TIGHT = 1e-4  # m / rad: what stays put while a gripper holds or carries the object
@@ -63,18 +65,6 @@ class ArmModel:
     W_T_B: gtsam.Pose3
     base_covariance: np.ndarray
     encoder_sigma: float
-
-
-def incremental_tracker(spec: GraspsSpec):
-    """The iSAM2 tracker of a grasp sequence, relinearising as ``spec`` says, every variable checked (a sequence
-    is short), one update per event (``step_iterations=0``: the rubiks study, docs/scenarios/rubiks.md, was
-    measured so; its estimate is read after the sweep's update, which relinearises what the event's own
-    update left)."""
-    from manipgraph.estimators.incremental import IncrementalTracker
-
-    return IncrementalTracker(relinearize_threshold=spec.relinearize_threshold,
-                              relinearize_skip=spec.relinearize_skip, partial_relinearization_check=False,
-                              step_iterations=0)
 
 
 def in_hand_covariance(G_T_O: gtsam.Pose3, sigmas_G) -> np.ndarray:
@@ -113,12 +103,17 @@ def kept(beams: ProximityBeams, keep: np.ndarray) -> ProximityBeams | None:
 
 
 class GraspTracker:
-    """iSAM2 over a grasp sequence (see the module docstring); ``arms`` maps each arm's name to its model,
-    in the order of their ``B`` keys."""
+    """The online estimator of ``estimator`` over a grasp sequence (see the module docstring; by default iSAM2,
+    every variable checked at every update and one update per event: the rubiks study, docs/scenarios/rubiks.md,
+    was measured so); ``arms`` maps each arm's name to its model, in the order of their ``B`` keys, which a
+    fixed-lag window or a filter keeps for the whole sequence.  Update ``k`` is stamped ``k`` seconds (a
+    fixed-lag window counts updates)."""
 
-    def __init__(self, model, arms: Mapping[str, ArmModel], spec: GraspsSpec):
+    def __init__(self, model, arms: Mapping[str, ArmModel], spec: GraspsSpec,
+                 estimator: EstimatorConfig = GRASP_ESTIMATOR):
         self.model, self.arms, self.spec = model, dict(arms), spec
-        self.tracker = incremental_tracker(spec)
+        self.tracker = get_estimator(estimator, persistent=[B(i) for i in range(len(self.arms))])
+        self._smoother = batch_smoother(estimator)
         self.steps: list[Step] = []
         self.step_ms: list[float] = []
         self.used_beams: np.ndarray | None = None
@@ -234,15 +229,9 @@ class GraspTracker:
         self.flush()
 
     def smooth(self):
-        """``graph_batch``: every factor of the online run, optimised jointly (LM) after the run, warm-started
-        from the online solution.  Returns the batch estimate."""
-        from manipgraph.estimators.batch import BatchSmoother
-
-        graph = Graph(self.model)
-        for step in self.steps:
-            graph.add_step(step)
-        initial = self.tracker.estimate().values(graph.keys())
-        return BatchSmoother("lm", check_observability=False).solve(graph, initial)
+        """``graph_batch``: every factor of the online run, optimised jointly after the run by the configuration's
+        smoother (LM by default), warm-started from the online estimates.  Returns the batch estimate."""
+        return self.tracker.smooth(self._smoother)
 
     # ---------------------------------------------------------------- internals
     def _arm(self, name: str) -> str:
@@ -270,7 +259,7 @@ class GraspTracker:
         return G(self._n_g)
 
     def _update(self) -> None:
-        step = Step(self._factors, self._values)
+        step = Step(self._factors, self._values, stamp=float(len(self.steps)))
         t0 = time.perf_counter()
         self._est = self.tracker.update(step)
         self.step_ms.append(1e3 * (time.perf_counter() - t0))

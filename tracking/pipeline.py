@@ -1,10 +1,11 @@
-"""A recording through the tracking graph: iSAM2 message by message, then the batch smoother; files out.
+"""A recording through the tracking graph: the online estimator message by message, then the batch smoother.
 
 :func:`track` reads a bag with :class:`~manipgraph.io.bag.BagReader` (streaming,
 merged by stamp), gathers the readings of one header stamp into one step
-(:func:`observations`), updates the iSAM2 tracker after each step (the online
-estimate, as the robot would have had it) and, once the recording ends, solves
-the whole sequence in batch (offline).  It writes into ``out``:
+(:func:`observations`), updates the rig's online estimator after each step (the
+online estimate, as the robot would have had it: iSAM2 unless the rig's
+``estimator.kind`` names another) and, once the recording ends, solves the whole
+sequence in batch (offline, the rig's ``estimator.smoother``).  It writes into ``out``:
 
 * ``online.tum``, ``smoothed.tum`` — the object ``W_T_O`` per step (TUM format,
   world frame of the rig), ``online_cov.npz``, ``smoothed_cov.npz`` — the 6×6
@@ -175,8 +176,8 @@ class _DetectionRun:
 
     def __init__(self, rig: Rig, model):
         self.rig, self.model = rig, model
-        self.online = OnlineTracker(model, method=rig.solver.method, max_iterations=rig.solver.max_iterations,
-                                    initial_fit=rig.object.initial_fit, motion=rig.motion)
+        self.online = OnlineTracker(model, estimator=rig.estimator, initial_fit=rig.object.initial_fit,
+                                    motion=rig.motion, cameras=len(rig.cameras) + len(rig.clouds))
         self.seen: list[Observation] = []
 
     def steps(self, reader: BagReader, skipped: list[str]):
@@ -192,9 +193,8 @@ class _DetectionRun:
         return self.online.tracker.estimate().report()
 
     def smooth(self):
-        solver = self.rig.solver
-        est = smooth(self.model, self.seen, method=solver.method, max_iterations=solver.max_iterations,
-                     initial_fit=self.rig.object.initial_fit, motion=self.rig.motion)
+        est = smooth(self.model, self.seen, estimator=self.rig.estimator, initial_fit=self.rig.object.initial_fit,
+                     motion=self.rig.motion)
         return est, [X(t) for t in range(len(self.seen))]
 
 
@@ -222,7 +222,7 @@ class _GraspRun:
             sigma = {j.name: j.sigma for j in self.rig.joints}
             self.tracker = GraspTracker(self.model, {
                 name: ArmModel(robot[name], self.bases[name].record.pose, self.bases[name].record.covariance,
-                               sigma[a.joints]) for name, a in self.arms.items()}, self.rig.grasps)
+                               sigma[a.joints]) for name, a in self.arms.items()}, self.rig.grasps, self.rig.estimator)
         return self.tracker
 
     def _q(self, by: dict, arm: str, stamp: float, event: str) -> np.ndarray:

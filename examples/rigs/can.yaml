@@ -21,9 +21,10 @@ tactile:
     point_kernel: huber
     point_k: 1.345
 ground_truth: /ground_truth/object       # geometry_msgs/PoseStamped: the true can pose (simulation only)
-solver:
-  method: dogleg
-  max_iterations: 50
+estimator:                               # a detection rig's default (DETECTION_ESTIMATOR), written out
+  kind: isam2                            # online: lm | gauss_newton | dogleg | gnc | isam2 | fixed_lag | ekf | ukf
+  smoother: dogleg                       # the smoothed trajectory (and each step's initial fit)
+  batch: {max_iterations: 50}
 policy:
   out_of_order: raise
   duplicate_stamp: raise

@@ -31,6 +31,9 @@ grasps:
   free_samples: 3
   robust: huber
   robust_k: 1.345
-  relinearize_threshold: 0.01
-  relinearize_skip: 1
 ground_truth: /ground_truth/cube          # geometry_msgs/PoseStamped: the true cube pose (simulation only)
+estimator:                                # a grasp rig's default (GRASP_ESTIMATOR), written out
+  kind: isam2                             # online: lm | gauss_newton | dogleg | gnc | isam2 | fixed_lag | ekf | ukf
+  smoother: lm                            # the smoothed trajectory: a batch solve of the whole run
+  batch: {check_observability: false}
+  isam2: {relinearize_threshold: 0.01, relinearize_skip: 1, partial_relinearization_check: false, step_iterations: 0}

@@ -9,7 +9,8 @@ the message and report it.  A rig with ``robot``, ``arms`` and ``grasps``
 describes an object moved by grasps (joint states, ToF ranges in the gripper,
 grasp events: ``examples/rigs/rubiks.yaml``); ``motion`` links the steps of a
 detection rig by a random walk; ``tf_tolerance`` bounds how far a /tf lookup may
-lie outside its samples.
+lie outside its samples; ``estimator`` chooses the online estimator and the
+smoother (the same keys as a scenario's ``--set estimator.…``).
 
 Example (``examples/rigs/can.yaml``)::
 
@@ -28,6 +29,7 @@ Every problem becomes one :class:`~manipgraph.errors.ConfigError` naming the key
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
 
@@ -35,6 +37,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from manipgraph.errors import ConfigError
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, Isam2Settings, on_top_of
+from manipgraph.overrides import merge, parse_overrides
 
 Action = Literal["raise", "skip"]
 
@@ -171,8 +175,6 @@ class GraspsSpec(_Strict):
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
     robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = "huber"
     robust_k: float = Field(1.345, gt=0, description="robust kernel width of the proximity factor (whitened)")
-    relinearize_threshold: float = Field(0.01, ge=0, description="iSAM2's relinearisation threshold")
-    relinearize_skip: int = Field(1, ge=1, le=100, description="updates between iSAM2's relinearisation checks")
 
 
 class MotionSpec(_Strict):
@@ -187,11 +189,14 @@ class MotionSpec(_Strict):
     sigma_trans: float = Field(0.01, gt=0, le=10.0, description="m/√s: translation process noise density")
 
 
-class SolverSpec(_Strict):
-    """The batch smoother run over the whole recording (and over each step's initial fit)."""
-
-    method: Literal["dogleg", "lm", "gauss_newton"] = "dogleg"
-    max_iterations: int = Field(50, ge=1, le=1000)
+# The estimators a rig starts from (its `estimator` keys are applied on top): detections are tracked by iSAM2
+# with the tracker's defaults, the recording smoothed by Powell's dogleg (a 20 µm tactile patch makes LM's damping
+# too weak to stop a bad first step); a grasp sequence is short, so iSAM2 checks every variable at every update
+# and takes one update per event, and the run is smoothed by LM (the rubiks study, docs/scenarios/rubiks.md).
+DETECTION_ESTIMATOR = EstimatorConfig(kind="isam2", smoother="dogleg", batch=BatchSettings(max_iterations=50))
+GRASP_ESTIMATOR = EstimatorConfig(kind="isam2", smoother="lm", batch=BatchSettings(check_observability=False),
+                                  isam2=Isam2Settings(relinearize_threshold=0.01, relinearize_skip=1,
+                                                      partial_relinearization_check=False, step_iterations=0))
 
 
 class Policy(_Strict):
@@ -227,9 +232,19 @@ class Rig(_Strict):
     step_window: float = Field(0.0, ge=0.0, le=1.0, description=(
         "s: a step gathers the messages stamped within this window after its first one (0: one exact stamp); "
         "a topic may appear once per step"))
-    solver: SolverSpec = SolverSpec()
+    estimator: EstimatorConfig = Field(DETECTION_ESTIMATOR, description=(
+        "the online estimator and the smoother of the whole recording (manipgraph.estimator_config); the keys "
+        "given apply on top of DETECTION_ESTIMATOR, or GRASP_ESTIMATOR for a rig with grasps"))
     policy: Policy = Policy()
     _source: str | None = PrivateAttr(None)  # the file this rig was read from (set by parse/load)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _estimator_onto_default(cls, data):
+        if isinstance(data, dict):
+            default = GRASP_ESTIMATOR if data.get("grasps") is not None else DETECTION_ESTIMATOR
+            data = {**data, "estimator": on_top_of(default, data.get("estimator", {}))}
+        return data
 
     @model_validator(mode="after")
     def _distinct(self):
@@ -297,8 +312,9 @@ def parse(data: dict, source: str | None = None) -> Rig:
     return rig
 
 
-def load(path: str | Path) -> Rig:
-    """Read a rig file (``.yaml`` / ``.yml`` / ``.toml``)."""
+def load(path: str | Path, overrides: Iterable[str] = ()) -> Rig:
+    """Read a rig file (``.yaml`` / ``.yml`` / ``.toml``), with ``--set``-style ``overrides`` (``KEY=VALUE`` items
+    of dotted keys, :func:`manipgraph.overrides.parse_overrides`) applied on top of it."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"rig: no file {path}")
@@ -309,4 +325,4 @@ def load(path: str | Path) -> Rig:
         raise ConfigError(f"rig {path}: not valid {'TOML' if path.suffix == '.toml' else 'YAML'}: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"rig {path}: expected a mapping at the top level, got {type(data).__name__}")
-    return parse(data, str(path))
+    return parse(merge(data, parse_overrides(overrides)), str(path))

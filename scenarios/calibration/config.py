@@ -10,6 +10,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, estimator_field
 from manipgraph.scenarios.config import MethodList, ObjectSpec, ScenarioConfig
 from manipgraph.units import deg, mm
 
@@ -72,6 +73,13 @@ class GraphConfig(ScenarioConfig):
         "RANSAC iterations per run (a cube cloud is ~100 voxels: a few thousand suffice)"))
 
 
+# Powell's dogleg: the contacts are stiff (0.2 mm) and may sit at a face's edge, where LM's damping cannot shorten
+# an overshooting step enough (scenarios.calibration.methods); the problem is well posed (no observability check).
+CalibrationEstimator = estimator_field(
+    EstimatorConfig(kind="dogleg", batch=BatchSettings(check_observability=False)),
+    "the estimator of the graph method, one solve per set of touched cubes (docs/estimators.md)")
+
+
 class CalibrationConfig(ScenarioConfig):
     """Camera extrinsic corrected by touch (RGB-D/proximity thesis, §4.1, Algorithm 1, Table 4.1)."""
 
@@ -82,3 +90,4 @@ class CalibrationConfig(ScenarioConfig):
     scene: SceneConfig = SceneConfig()
     errors: ErrorModel = ErrorModel()
     graph: GraphConfig = GraphConfig()
+    estimator: CalibrationEstimator

@@ -28,8 +28,8 @@
   The cubes' orientations fix the camera rotation without any touch; the touches
   then fix the rest, each weighted by its covariance.  A touched solve starts
   from the no-touch solution shifted by the thesis's translation update, and is
-  solved by Dogleg: the contacts are stiff (0.2 mm) and may sit at a face's
-  edge, where LM's damping cannot shorten an overshooting step enough.  The calibration-touch
+  solved by the configured estimator (``estimator``; Dogleg by default: the contacts are stiff (0.2 mm) and may
+  sit at a face's edge, where LM's damping cannot shorten an overshooting step enough).  The calibration-touch
   factor (seen vs touched centroid) is not used: it would take the touch as
   Algorithm 1's centroid, whose along-face error is the seed's floor.
 """
@@ -45,7 +45,9 @@ from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError, MeasurementError
+from manipgraph.estimator_config import EstimatorConfig
 from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.config import solve
 from manipgraph.estimators.estimate import Estimate
 from manipgraph.factors.base import noise_model
 from manipgraph.factors.tactile_contact import tactile_contact
@@ -58,7 +60,6 @@ from manipgraph.scenarios.calibration.world import S6, S14, Touch, gripper
 FREE_TRANSLATION = 1.0  # m: σ of the vision pose's translation, left to the centroid factor of the same cloud
 FLAT_SIGMA = 1e-3  # rad: roll / pitch of a cube resting on a face of the table
 FREE_XY = 10.0  # m: σ of the placement prior across the table (the table says nothing about x, y)
-SOLVER = "dogleg"  # a trust region: stiff contacts near a face's edge make LM's damped steps overshoot
 HAND_ROT_SIGMA = 1e-3  # rad: orientation error of the hand as the arm's kinematics report it
 NORMAL_RADIUS = 0.004  # m: neighbourhood of the cloud's normal estimate (about two pixels at 1 m)
 MIN_INCIDENCE_COS = 0.2  # floor of cos θ in the area weights (grazing pixels are few and noisy)
@@ -188,7 +189,8 @@ class GraphCalibration:
 
     def __init__(self, W_T_C_believed: gtsam.Pose3, prior_covariance: np.ndarray, views: Sequence[CubeView],
                  model, *, half_edge: float, yaw_sigma: float, table_sigma: float, arm_sigma: float,
-                 contact_sigma: float, n_samples: int):
+                 contact_sigma: float, n_samples: int, estimator: EstimatorConfig):
+        self.estimator = estimator
         self.W_T_C_believed = W_T_C_believed
         self.prior_covariance = np.asarray(prior_covariance, dtype=float)
         self.views = tuple(views)
@@ -228,10 +230,10 @@ class GraphCalibration:
             graph.add(vision_centroid(C(0), X(i), view.centroid, self.model, n_samples=self.n_samples, seed=i))
             if i in touches:
                 self._add_touch(graph, i, touches[i])
-        return BatchSmoother(SOLVER, check_observability=False).solve(graph)
+        return solve(self.estimator, graph)
 
     def _initial_extrinsic(self, touches: Mapping[int, Touch]) -> gtsam.Pose3:
-        """Where the touched solve (Dogleg, :data:`SOLVER`) starts: the no-touch solution (the cubes'
+        """Where the touched solve starts: the no-touch solution (the cubes'
         orientations have fixed the camera rotation), shifted by the thesis's translation update from the seen
         centroids to the contact centres.  From the believed extrinsic itself — 15° off — a touched cube's
         contacts fight the cubes' orientations (LM stalled there in 3 of 150 trials); from here every cube

@@ -138,7 +138,8 @@ def run_graph(config: CalibrationConfig, scene: world.Scene, views, touches, ord
     graph = GraphCalibration(scene.W_T_C_believed, world.extrinsic_prior_covariance(config, scene.W_T_C_believed),
                              cube_views, world.cube_model(config.object), half_edge=world.half_edge(config.object),
                              yaw_sigma=er.placement_yaw_sigma, table_sigma=gc.table_sigma, arm_sigma=er.arm_sigma,
-                             contact_sigma=max(er.encoder_sigma, 1e-5), n_samples=gc.n_samples)
+                             contact_sigma=max(er.encoder_sigma, 1e-5), n_samples=gc.n_samples,
+                             estimator=config.estimator)
     centers_C = graph.centers_C()
     record = {"offset_m": [], "nees": [], "rotation_error_rad": [],
               "orientations_kept": sum(v.detection is not None for v in cube_views)}

@@ -14,6 +14,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, estimator_field
 from manipgraph.scenarios.config import MethodList, ObjectSpec, ScenarioConfig, ordered
 
 METHODS = ("image", "seed_icp", "seed_icp_height_filter", "graph", "graph_two_gelsight")
@@ -79,10 +80,12 @@ class GraphConfig(ScenarioConfig):
     point_kernel: Literal["huber", "cauchy", "none"] = Field("huber", description=(
         "per-point IRLS kernel of the tactile patch factor ('none': plain least squares)"))
     point_k: float = Field(1.345, gt=0, description="per-point kernel width (whitened units)")
-    solver: Literal["dogleg", "lm", "gauss_newton"] = Field("dogleg", description=(
-        "batch solver: Powell's dogleg (default; its trust region shrinks where a 20 µm-σ patch makes "
-        "Levenberg–Marquardt's bounded damping too weak to stop a bad first step)"))
-    max_iterations: int = Field(50, ge=1, le=1000, description="solver iterations")
+
+
+# Powell's dogleg: its trust region shrinks where a 20 µm-σ patch makes Levenberg–Marquardt's bounded damping too
+# weak to stop a bad first step (docs/scenarios/can.md); an online kind tracks the trial as one step.
+CanEstimator = estimator_field(EstimatorConfig(kind="dogleg", batch=BatchSettings(max_iterations=50)),
+                               "the estimator of the graph methods (docs/estimators.md)")
 
 
 class CanConfig(ScenarioConfig):
@@ -102,3 +105,4 @@ class CanConfig(ScenarioConfig):
     gelsight: GelSightConfig = GelSightConfig()
     seed_icp: SeedIcpConfig = SeedIcpConfig()
     graph: GraphConfig = GraphConfig()
+    estimator: CanEstimator

@@ -39,7 +39,7 @@ from manipgraph.records import PoseDetection, TactilePatch
 from manipgraph.scenarios.can.config import CanConfig
 from manipgraph.scenarios.can.world import W_T_C, Observations, can_model
 from manipgraph.scenarios.config import ObjectSpec
-from manipgraph.tracking.graph import Observation, Touch, build, smooth
+from manipgraph.tracking.graph import Observation, Touch, build, estimate
 
 CAMERA_SIGMA = 1e-6  # m / rad: the camera extrinsic is known (the thesis neglects its error)
 _MIN_SIGMA = 1e-6  # floor of a configured zero error, so every covariance stays positive definite
@@ -131,10 +131,11 @@ def graph_estimate(config: CanConfig, obs: Observations, pads: int = 1) -> Estim
     (``initial_fit='lateral_surface'``): from the image pose a patch near the rim can lie closer to a cap
     than to the side wall, and the full can's SDF would pull it onto the cap — the thesis's 90° failure
     (§4.3.3); the final solve adds what the rim says about the height.  A recording of the trial exported by
-    :mod:`.export` and read back by ``manipgraph track`` runs exactly this.
+    :mod:`.export` and read back by ``manipgraph track`` runs exactly this.  With an online ``estimator.kind``
+    the estimator takes the trial as one tracking step from the same lateral-surface fit.
     """
-    return smooth(can_model(config.object), [observation(config, obs, pads)], method=config.graph.solver,
-                  max_iterations=config.graph.max_iterations, initial_fit="lateral_surface")
+    return estimate(can_model(config.object), [observation(config, obs, pads)], estimator=config.estimator,
+                    initial_fit="lateral_surface")
 
 
 def build_graph(config: CanConfig, obs: Observations, pads: int, model) -> Graph:

@@ -14,6 +14,8 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
+from manipgraph.estimator_config import estimator_field
+from manipgraph.io.rig import GRASP_ESTIMATOR
 from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
 
 METHODS = ("baseline", "pretouch_reset", "graph_online", "graph_batch")
@@ -90,10 +92,12 @@ class GraphConfig(ScenarioConfig):
         if any(not abs(s) <= 0.02 for s in v):
             raise ValueError(f"each shift must lie within ±0.02 m (a sweep beside the cube sees nothing), got {v}")
         return v
-    relinearize_threshold: float = Field(0.01, ge=0)
-    relinearize_skip: int = Field(1, ge=1, le=100, description=(
-        "updates between iSAM2's relinearisation checks; a trial is ~60 updates, so checking at every one "
-        "(and over every variable) costs little and keeps the online estimate at the relinearised optimum"))
+
+
+# graph_online's estimator and graph_batch's smoother: iSAM2 checking every variable at every update (a trial is
+# ~60 updates, so it costs little and keeps the online estimate at the relinearised optimum), then LM.
+RubiksEstimator = estimator_field(GRASP_ESTIMATOR, "graph_online's estimator and graph_batch's smoother "
+                                                   "(docs/estimators.md)")
 
 
 class RubiksConfig(ScenarioConfig):
@@ -110,6 +114,7 @@ class RubiksConfig(ScenarioConfig):
     errors: ErrorModel = ErrorModel()
     scan: ScanConfig = ScanConfig()
     graph: GraphConfig = GraphConfig()
+    estimator: RubiksEstimator
 
     @field_validator("methods")
     @classmethod

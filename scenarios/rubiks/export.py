@@ -87,6 +87,7 @@ def rig_data(config: RubiksConfig) -> dict:
                     "sigma": e.tof_sigma} for arm in ARM_INDEX],
         "grasps": spec,
         "ground_truth": GROUND_TRUTH,
+        "estimator": config.estimator.model_dump(mode="json"),
     }
 
 

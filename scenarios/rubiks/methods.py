@@ -54,11 +54,6 @@ _WORTH_A_SWEEP = 0.5  # info: a sweep is made only if predicted to leave at most
 _NEAR_BEST = 1.25  # info: sweeps whose predicted risk is within this factor of the best count as equally good
 
 
-def incremental_tracker(config: RubiksConfig):
-    """The iSAM2 tracker of ``graph_online``, relinearising as ``config.graph`` says (full check: a trial is short)."""
-    return grasps.incremental_tracker(grasp_spec(config))
-
-
 def base_covariance(arm: Arm, config: RubiksConfig) -> np.ndarray:
     """Prior covariance of an arm's base pose (body frame): the calibration error is drawn about the
     workspace pivot C, ``W_T_B = W_T_B⁰ · B_T_C · Exp(ξ) · C_T_B``, so Σ_B = Ad(B_T_C) Σ_ξ Ad(B_T_C)ᵀ."""
@@ -208,7 +203,7 @@ class GraphTracker:
         self.config = config
         arms = {arm: ArmModel(cell_arm(arm).arm, cell_arm(arm).W_T_B, base_covariance(arm, config),
                               config.errors.encoder_sigma) for arm in ARM_INDEX}
-        self.core = GraspTracker(cube_model(), arms, grasp_spec(config))
+        self.core = GraspTracker(cube_model(), arms, grasp_spec(config), config.estimator)
         self.event_keys: dict[int, tuple[int, int]] = {}  # event → (X key, holder G key)
         self._scanned: set[int] = set()  # events scanned ("every_regrasp")
         self._scans: dict[int, int] = {}  # event → sweeps made ("info")
@@ -426,8 +421,7 @@ def grasp_spec(config: RubiksConfig) -> GraspsSpec:
     return GraspsSpec(events=EVENTS, planned=PLANNED, pickup_sigma=e.pickup_sigma, turn_slip_sigma=e.turn_slip_sigma,
                       regrasp_sigma=e.regrasp_sigma, regrasp_sigma_rot=e.regrasp_sigma_rot,
                       centring_sigma=2e-3 + 2 * e.calibration_sigma, pinch_sigma=e.pinch_sigma, gate=g.gate,
-                      free_samples=g.free_samples, robust=g.robust, robust_k=g.robust_k,
-                      relinearize_threshold=g.relinearize_threshold, relinearize_skip=g.relinearize_skip)
+                      free_samples=g.free_samples, robust=g.robust, robust_k=g.robust_k)
 
 
 def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) -> ProximityBeams | None:
@@ -436,5 +430,5 @@ def gate_beams(beams: ProximityBeams, S_T_O: gtsam.Pose3, config: RubiksConfig) 
 
 
 def smooth(online: GraphTracker):
-    """``graph_batch``: every factor of the online run, optimised jointly (LM) after the run."""
+    """``graph_batch``: every factor of the online run, optimised jointly after the run (``estimator.smoother``)."""
     return online.core.smooth()

@@ -10,6 +10,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, estimator_field
 from manipgraph.scenarios.config import MethodList, ScenarioConfig
 from manipgraph.units import deg, mm
 
@@ -126,12 +127,14 @@ class GraphConfig(ScenarioConfig):
     prior_rotation: float = Field(0.5, gt=0.0, le=10.0, description="rad: σ of the start as a prior on X")
     prior_translation: float = Field(0.5, gt=0.0, le=10.0, description=(
         "fraction of the object size: σ of the start's translation as a prior on X"))
-    solver: Literal["lm", "gauss_newton", "dogleg"] = Field("lm", description="batch solver")
-    max_iterations: int = Field(30, ge=1, le=1000, description="solver iterations")
-    relative_tol: float = Field(1e-4, gt=0.0, lt=1.0, description=(
-        "relative decrease of the error that ends the solve (the silhouette's correspondences switch below it)"))
     starts: int = Field(3, ge=1, le=8, description=(
         "graph_multistart: the start, its flip about the hand/table axis and about the view axis"))
+
+
+# LM for 30 iterations, ended at a relative decrease of 1e-4 (the silhouette's correspondences switch below it).
+TransparentEstimator = estimator_field(
+    EstimatorConfig(kind="lm", batch=BatchSettings(max_iterations=30, relative_tol=1e-4)),
+    "the estimator of the graph methods, one solve per start (docs/estimators.md)")
 
 
 class TransparentConfig(ScenarioConfig):
@@ -152,6 +155,7 @@ class TransparentConfig(ScenarioConfig):
     depth: DepthConfig = DepthConfig()
     silref: SilrefConfig = SilrefConfig()
     graph: GraphConfig = GraphConfig()
+    estimator: TransparentEstimator
 
     @property
     def object_set(self) -> tuple[str, ...]:

@@ -11,7 +11,7 @@
   :func:`~manipgraph.factors.tactile_contact.tactile_contact` factors on the hand's pose ``G`` with the
   kinematics' prior (the per-scene bias is estimated, not suffered) or
   :func:`~manipgraph.factors.support.supporting_surface`, the start as a loose prior, solved by
-  :class:`~manipgraph.estimators.BatchSmoother`.  Coplanar contacts need no special case: the
+  the configured estimator (``estimator``, LM by default).  Coplanar contacts need no special case: the
   contact rows observe what they observe.  :func:`graph_multistart` solves from the start and its
   flipped alternatives and keeps the lowest whitened error.
 
@@ -31,7 +31,7 @@ from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError
-from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.config import solve
 from manipgraph.estimators.estimate import Report
 from manipgraph.factors.base import noise_model
 from manipgraph.factors.silhouette import silhouette as silhouette_factor
@@ -225,15 +225,13 @@ def graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, silhou
     """One solve of :func:`build_graph` from ``start`` (the start kept when no view detected the object)."""
     if silhouette and all(v.detection is None for v in scene.views[:views]):
         return Outcome(start, ran=False)
-    g = config.graph
+    problem = build_graph(config, scene, start, silhouette=silhouette, cue=cue, views=views)
     try:
-        est = BatchSmoother(g.solver, max_iterations=g.max_iterations, relative_tol=g.relative_tol).solve(
-            build_graph(config, scene, start, silhouette=silhouette, cue=cue, views=views))
+        est = solve(config.estimator, problem)
     except EstimationError:
         return Outcome(start, ran=False)
-    report = est.report()
-    return Outcome(est.pose(X(0)), error=float(report.solver["final_error"]), covariance=est.covariance(X(0)),
-                   report=report)
+    return Outcome(est.pose(X(0)), error=problem.error(est.values()), covariance=est.covariance(X(0)),
+                   report=est.report())
 
 
 def alternatives(scene: Scene, start: gtsam.Pose3, n: int) -> list[gtsam.Pose3]:

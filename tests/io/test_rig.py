@@ -83,3 +83,19 @@ def test_a_grasp_rig_checks_its_cross_references():
         rig_file.parse({**data, "grasps": {**data["grasps"], "pickup_sigma": 2.0}})  # mm given as m
     with pytest.raises(ConfigError, match=r"motion\.model"):
         rig_file.parse({**_can(), "motion": {"model": "constant_velocity"}})
+
+
+def test_the_estimator_keys_apply_on_top_of_the_rig_kinds_default():
+    """A detection rig starts from DETECTION_ESTIMATOR, a grasp rig from GRASP_ESTIMATOR; the keys a rig (or
+    ``--set``) gives change only themselves, and a bad kind is a ConfigError naming the key."""
+    data = _can()
+    data.pop("estimator")
+    assert rig_file.parse(data).estimator == rig_file.DETECTION_ESTIMATOR
+    assert rig_file.load(RIGS / "rubiks.yaml").estimator == rig_file.GRASP_ESTIMATOR
+    switched = rig_file.parse({**data, "estimator": {"kind": "fixed_lag"}}).estimator
+    assert switched.kind == "fixed_lag" and switched.smoother == "dogleg" and switched.batch.max_iterations == 50
+    grasp = rig_file.load(RIGS / "rubiks.yaml", ["estimator.kind=ekf", "estimator.filter.new_sigma_scale=2"])
+    assert grasp.estimator.kind == "ekf" and grasp.estimator.filter.new_sigma_scale == 2.0
+    assert grasp.estimator.isam2 == rig_file.GRASP_ESTIMATOR.isam2
+    with pytest.raises(ConfigError, match=r"estimator\.kind"):
+        rig_file.load(RIGS / "can.yaml", ["estimator.kind=kalman"])

@@ -38,7 +38,7 @@ def test_bad_value_is_a_config_error_naming_the_key():
 @pytest.mark.parametrize(("cls", "item", "key"), [
     (CanConfig, "graph.point_k=Infinity", "graph.point_k"),  # only gt=0: infinity passed before
     (RubiksConfig, "graph.robust_k=-Infinity", "graph.robust_k"),
-    (RubiksConfig, "graph.relinearize_threshold=NaN", "graph.relinearize_threshold"),
+    (RubiksConfig, "estimator.isam2.wildfire_threshold=NaN", "estimator.isam2.wildfire_threshold"),
     (CanConfig, "workspace_center=[0.6, NaN, 0.8]", "workspace_center.1"),  # unconstrained tuple
 ])
 def test_infinity_and_nan_are_one_line_config_errors(cls, item, key):
