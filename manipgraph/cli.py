@@ -70,6 +70,31 @@ def run(
 
 
 @app.command()
+def estimators(
+    scenario: str = typer.Argument(..., help="scenario name (e.g. can)"),
+    kinds: str = typer.Option("lm,gauss_newton,dogleg,gnc,isam2,fixed_lag,ekf,ukf", "--kinds", help=(
+        "comma-separated estimator kinds, each run on the same trials")),
+    trials: int = typer.Option(5, "--trials", "-n", help="trials per kind"),
+    seed: int = typer.Option(0, "--seed", help="sweep seed (the same for every kind)"),
+    out: str = typer.Option(None, "--out", "-o", help="output folder (default runs/SCENARIO-estimators): one "
+                            "sweep folder per kind; re-run to resume"),
+    set_: list[str] = typer.Option([], "--set", help="override a config key for every kind: --set methods=graph"),  # noqa: B008
+    workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
+) -> None:
+    """A filter-vs-smoother study: SCENARIO's sweep under each estimator kind (--set estimator.kind=KIND) on the
+    same trials, one table of the scenario's metrics and the median ms per trial (docs/estimators.md).
+
+    Example: manipgraph estimators can --kinds dogleg,isam2,fixed_lag,ekf,ukf --trials 5 --set methods=graph
+    """
+    from manipgraph.console import console
+    from manipgraph.scenarios.study import estimator_study, study_table
+
+    results = estimator_study(scenario, [k.strip() for k in kinds.split(",") if k.strip()], trials=trials,
+                              out=out or f"runs/{scenario}-estimators", seed=seed, overrides=set_, workers=workers)
+    console().print(study_table(scenario, results))
+
+
+@app.command()
 def demo(
     workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
 ) -> None:

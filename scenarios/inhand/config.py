@@ -11,6 +11,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, estimator_field
 from manipgraph.scenarios.config import MethodList, ScenarioConfig, ordered
 from manipgraph.units import deg, mm
 
@@ -131,7 +132,6 @@ class GraphConfig(ScenarioConfig):
         "px: each pad's contact region is eroded by this much before it becomes patch points — the gel's known "
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
-    max_iterations: int = Field(60, ge=1, le=500, description="Levenberg–Marquardt iterations per hypothesis")
     matcher_prior: float = Field(0.8, gt=0, lt=1, description=(
         "prior probability that the matcher's fine-searched best is the right start, the others sharing the rest "
         "(methods.start_log_prior): template's success on the calibration sweep (seed 0, 16/20)"))
@@ -141,6 +141,11 @@ class GraphConfig(ScenarioConfig):
     start_prior: bool = Field(True, description=(
         "each start also enters as a front-end pose prior, uniform over ±1 coarse grid step around it "
         "(the matcher's suppression neighbourhood: ±5 mm / ±5°)"))
+
+
+# Levenberg–Marquardt, 60 iterations per start.
+InHandEstimator = estimator_field(EstimatorConfig(kind="lm", batch=BatchSettings(max_iterations=60)),
+                                  "the estimator of the graph method, one solve per start (docs/estimators.md)")
 
 
 class InHandConfig(ScenarioConfig):
@@ -159,3 +164,4 @@ class InHandConfig(ScenarioConfig):
     gelsight: GelSightConfig = GelSightConfig()
     matcher: MatcherConfig = MatcherConfig()
     graph: GraphConfig = GraphConfig()
+    estimator: InHandEstimator

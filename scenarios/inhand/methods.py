@@ -19,7 +19,7 @@
   :func:`start_covariance`); each pad's contact region is eroded by
   ``graph.patch_erode_px`` first (the gel reports a larger contact than the
   rigid one: its boundary pixels are not on the object).
-  Solved by Levenberg–Marquardt; the solution with the smallest negative
+  Solved by the configured ``estimator`` (Levenberg–Marquardt by default); the solution with the smallest negative
   log-posterior wins (:func:`best_start`: its sensor factors' whitened error
   less the log prior of its start, :func:`start_log_prior`); its marginal
   covariance is reported.
@@ -39,7 +39,7 @@ from scipy import ndimage
 
 from manipgraph import objects, se3
 from manipgraph.errors import EstimationError, FactorError, MeasurementError
-from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.config import solve
 from manipgraph.estimators.estimate import Report
 from manipgraph.factors import silhouette, tactile_patch
 from manipgraph.frontends.silhouette import mask_to_rays
@@ -205,7 +205,7 @@ def best_start(config: InHandConfig, ho: world.Handover, model, rig: templates.I
         prior = None if covariances is None else covariances[i]
         g = build_graph(config, ho, model, rig, start, prior)
         try:
-            est = BatchSmoother("lm", max_iterations=config.graph.max_iterations).solve(g)
+            est = solve(config.estimator, g)
             err = sensor_error(config, ho, model, rig, est.pose(X(0))) - log_prior[i]
             if best is None or err < best[0]:
                 best = (err, Solution(est.pose(X(0)), est.covariance(X(0)), i, est.report()))

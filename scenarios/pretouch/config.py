@@ -13,6 +13,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from manipgraph.estimator_config import BatchSettings, EstimatorConfig, estimator_field
 from manipgraph.scenarios.config import MethodList, ScenarioConfig
 
 PROPOSALS = ("random", "narf", "learned", "info")
@@ -91,14 +92,13 @@ class GraphConfig(ScenarioConfig):
 
     arm_sigma: float = Field(5e-4, gt=0, le=0.01, description="m: σ of the scanning arm's pose (rad: arm_sigma·2)")
     free_samples: int = Field(4, ge=0, le=20, description="free-space samples per beam")
-    max_iterations: int = Field(20, ge=1, le=500, description="Levenberg–Marquardt iterations")
     starts: int = Field(6, ge=0, le=12, description=(
         "a solve without a warm start also starts along this many principal directions of the Kinect prior's "
         "joint covariance of C(0), X(0) and keeps the lowest-cost solution (0: the Kinect pose only)"))
     start_scales: tuple[float, ...] = Field((1.0, 2.0), min_length=1, description=(
         "the starts lie at ± these multiples of σ along each of those directions, nearest first"))
     screen_iterations: int = Field(6, ge=1, le=500, description=(
-        "Levenberg–Marquardt iterations per start; the lowest-cost start is then refined to max_iterations"))
+        "batch iterations per start; the lowest-cost start is then refined to estimator.batch.max_iterations"))
     accept_cost: float = Field(1.5, gt=0, le=100, description=(
         "no further start is tried once a solution's cost per object hit (2·error / hits) is below this"))
 
@@ -139,6 +139,12 @@ class LineConfig(ScenarioConfig):
     reference_points: int = Field(4000, ge=100, le=100000, description="points of the reference (Kinect Fusion) cloud")
 
 
+# Levenberg–Marquardt, 20 iterations, on a problem the Kinect prior keeps well posed (no observability check).
+PretouchEstimator = estimator_field(
+    EstimatorConfig(kind="lm", batch=BatchSettings(max_iterations=20, check_observability=False)),
+    "the estimator of the scan graph, one solve per scan set (docs/estimators.md)")
+
+
 class PretouchConfig(ScenarioConfig):
     """ToF pre-touch scans of household objects registered to a Kinect cloud, and where to scan."""
 
@@ -155,6 +161,7 @@ class PretouchConfig(ScenarioConfig):
     image: ImageConfig = ImageConfig()
     icp: IcpConfig = IcpConfig()
     graph: GraphConfig = GraphConfig()
+    estimator: PretouchEstimator
     info: InfoConfig = InfoConfig()
     learned: LearnedConfig = LearnedConfig()
     line: LineConfig = LineConfig()

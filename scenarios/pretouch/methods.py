@@ -15,6 +15,7 @@
   scanning arm G(0) with a tight prior, and one proximity-range factor per
   ToF record of every scan — range rows of the hits on the model's SDF and
   free-space rows of every beam, the misses down to the table.  It solves
+  (by the configured ``estimator``, Levenberg–Marquardt by default)
   one scan alone or all scans so far, and gives the object-pose covariance
   the ``info`` proposal plans with.  A solve without a warm start is
   multi-started: the Kinect prior leaves 1–3 cm along its weakest
@@ -37,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError
-from manipgraph.estimators import BatchSmoother
+from manipgraph.estimators.config import solve
 from manipgraph.factors import proximity_range, vision_pose
 from manipgraph.graph import Graph
 from manipgraph.scenarios.pretouch.config import PretouchConfig
@@ -108,9 +109,8 @@ class ScanGraph:
         self._estimate = None
         self._starts: list[gtsam.Values] | None = None
 
-    def _smoother(self, iterations: int | None = None) -> BatchSmoother:
-        return BatchSmoother("lm", max_iterations=iterations or self.config.graph.max_iterations,
-                             check_observability=False)
+    def _solve(self, graph: Graph, initial: gtsam.Values | None = None, iterations: int | None = None):
+        return solve(self.config.estimator, graph, initial, max_iterations=iterations)
 
     def base(self) -> Graph:
         g, w = self.config.graph, self.world
@@ -140,25 +140,25 @@ class ScanGraph:
             for f in self.factors(scan):
                 graph.add(f)
         if initial is not None or not scans:
-            return self._smoother().solve(graph, initial=initial)
+            return self._solve(graph, initial)
         hits = max(1, sum(int(s.beams.returned.sum()) for s in scans))
-        screen = self._smoother(self.config.graph.screen_iterations)
         best, best_cost = None, np.inf
         for start in [None, *self.starts()]:
-            estimate = screen.solve(graph, initial=start)
-            values, cost = estimate.values(), 2.0 * estimate.report().solver["final_error"] / hits
+            estimate = self._solve(graph, start, self.config.graph.screen_iterations)
+            values = estimate.values()
+            cost = 2.0 * graph.error(values) / hits
             if cost < best_cost:
                 best, best_cost = values, cost
             if best_cost <= self.config.graph.accept_cost:
                 break
-        return self._smoother().solve(graph, initial=best)
+        return self._solve(graph, best)
 
     def starts(self) -> list[gtsam.Values]:
         """±``graph.start_scales``·σ along the ``graph.starts`` principal directions of the Kinect prior's joint
         covariance of C(0), X(0), largest first (computed once per world)."""
         if self._starts is None:
             g = self.config.graph
-            prior = self._smoother().solve(self.base())
+            prior = self._solve(self.base())
             values = prior.values()
             lam, vecs = np.linalg.eigh(prior.joint_covariance([C(0), X(0)]))
             self._starts = []
