@@ -70,6 +70,31 @@ def run(
 
 
 @app.command()
+def estimators(
+    scenario: str = typer.Argument(..., help="scenario name (e.g. can)"),
+    kinds: str = typer.Option("lm,gauss_newton,dogleg,gnc,isam2,fixed_lag,ekf,ukf", "--kinds", help=(
+        "comma-separated estimator kinds, each run on the same trials")),
+    trials: int = typer.Option(5, "--trials", "-n", help="trials per kind"),
+    seed: int = typer.Option(0, "--seed", help="sweep seed (the same for every kind)"),
+    out: str = typer.Option(None, "--out", "-o", help="output folder (default runs/SCENARIO-estimators): one "
+                            "sweep folder per kind; re-run to resume"),
+    set_: list[str] = typer.Option([], "--set", help="override a config key for every kind: --set methods=graph"),  # noqa: B008
+    workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
+) -> None:
+    """A filter-vs-smoother study: SCENARIO's sweep under each estimator kind (--set estimator.kind=KIND) on the
+    same trials, one table of the scenario's metrics and the median ms per trial (docs/estimators.md).
+
+    Example: manipgraph estimators can --kinds dogleg,isam2,fixed_lag,ekf,ukf --trials 5 --set methods=graph
+    """
+    from manipgraph.console import console
+    from manipgraph.scenarios.study import estimator_study, study_table
+
+    results = estimator_study(scenario, [k.strip() for k in kinds.split(",") if k.strip()], trials=trials,
+                              out=out or f"runs/{scenario}-estimators", seed=seed, overrides=set_, workers=workers)
+    console().print(study_table(scenario, results))
+
+
+@app.command()
 def demo(
     workers: int = typer.Option(None, "--workers", "-j", help="local worker processes (default: all cores)"),
 ) -> None:
@@ -144,9 +169,11 @@ def track(
     rig: str = typer.Option(..., "--rig", "-r", help="rig file (YAML or TOML): object, sensors, topics, noise"),
     out: str = typer.Option(..., "--out", "-o", help="output folder: online.tum, smoothed.tum, covariances, report"),
     record: bool = typer.Option(False, "--record", help="also write track.rrd, the 3-D recording (manipgraph view)"),
+    set_: list[str] = typer.Option([], "--set", help="override a rig key: --set estimator.kind=fixed_lag"),  # noqa: B008
 ) -> None:
-    """Track the object through a recording: iSAM2 message by message (online), then the batch smoother
-    (smoothed); writes TUM trajectories, 6×6 covariances, report.json and, with ground truth, errors.json.
+    """Track the object through a recording: the rig's online estimator message by message (iSAM2 unless
+    `estimator.kind` says otherwise), then the batch smoother (smoothed); writes TUM trajectories, 6×6
+    covariances, report.json and, with ground truth, errors.json.
 
     Examples:
 
@@ -160,6 +187,8 @@ def track(
 
       manipgraph view runs/can-track/track.rrd
 
+      manipgraph track runs/can.bag2 --rig examples/rigs/can.yaml --out runs/can-ekf --set estimator.kind=ekf
+
     Ctrl-C stops after the current step and writes the online results so far (report.json says interrupted).
     """
     from rich.progress import Progress
@@ -169,7 +198,7 @@ def track(
     from manipgraph.io import rig as rig_file
     from manipgraph.tracking.pipeline import track as track_bag
 
-    spec = rig_file.load(rig)
+    spec = rig_file.load(rig, set_)
     try:
         with Progress(console=console(), transient=True) as bar:
             task = bar.add_task("reading", total=None)
