@@ -44,7 +44,16 @@ import scipy.stats
 
 from manipgraph.errors import ConfigError, EstimationError
 from manipgraph.estimators.contract import Admission, BadFactorPolicy, check_step
-from manipgraph.estimators.estimate import Estimate, Rejection, Report, marginals_joint, residuals
+from manipgraph.estimators.estimate import (
+    Estimate,
+    Rejection,
+    Report,
+    cost_bound,
+    cost_warning,
+    degrees_of_freedom,
+    marginals_joint,
+    residuals,
+)
 from manipgraph.estimators.observability import Unobserved, directional_prior, find_unobserved, tangent_dim, translate
 from manipgraph.factor import Factor
 from manipgraph.graph import Graph, Step, value_at, whitened_chi2
@@ -143,12 +152,13 @@ class BatchSmoother:
             return cache["m"]
 
         rejected = tuple(self.rejected)
+        warnings = self._warnings(solver, degrees_of_freedom(factors, kinds, result, unobserved))
         estimate = Estimate(
             kinds, kinds,
             value=lambda k: value_at(result, k, kinds[k]),
             covariance=lambda k: marginals().marginalCovariance(k),
             joint=lambda keys: marginals_joint(marginals(), keys),
-            report=lambda: Report(residuals(factors, result), unobserved, rejected, solver),
+            report=lambda: Report(residuals(factors, result), unobserved, rejected, solver, warnings),
             fresh=lambda: self._revision == revision,
         )
         self._last = estimate
@@ -203,12 +213,45 @@ class BatchSmoother:
                 result = opt.optimize()
                 solver = {"method": self.method, "iterations": int(opt.iterations())}
         except RuntimeError as exc:
-            raise translate(exc, f"batch {self.method} solve") from None
+            raise translate(exc, f"batch {self.method} solve", self._indeterminate_remedy()) from None
         final = nl.error(result)
         if not np.isfinite(final):
             raise EstimationError(f"batch {self.method} solve diverged (non-finite error); check the initial values "
                                   "and measurements")
         return result, {**solver, "initial_error": float(initial_error), "final_error": float(final)}
+
+    def _indeterminate_remedy(self) -> str:
+        """What to do when GTSAM finds the system indeterminate, naming only options not already set."""
+        if not self.check_observability:
+            return ("leave check_observability=True (the default): unobserved directions then get a weak prior "
+                    "and are named in the report")
+        if self.on_unobserved == "raise":
+            return "add a measurement or a prior on it, or pass on_unobserved='prior' to hold it by a weak one"
+        where = ("the start was checked and its unobserved directions held by weak priors, so the system became "
+                 f"indeterminate at an iterate of {self.method}")
+        lm = "" if self.method == "lm" else "use method='lm' (its damped steps stay where the system is determined) or "
+        return f"{where}; {lm}start from values closer to the solution"
+
+    def _warnings(self, solver: dict, dof: int) -> tuple[str, ...]:
+        """What the solve did wrong, each with what to do: an error that rose, no progress from a start whose
+        cost is far above its degrees of freedom, the iteration limit reached, a final cost far above them."""
+        initial, final, n = solver["initial_error"], solver["final_error"], solver["iterations"]
+        bound = cost_bound(dof)
+        other = "" if self.method == "lm" else "use method='lm' (its steps are damped until the error falls) or "
+        out = []
+        if final > initial * (1.0 + 1e-9) + 1e-12:
+            out.append(f"{self.method} raised the graph's error from {initial:.4g} to {final:.4g} and stopped there: "
+                       f"it diverged from this start; {other}start from values closer to the solution")
+        elif final >= initial * (1.0 - self.relative_tol) and 2.0 * final > bound:
+            out.append(f"{self.method} made no progress ({n} iterations, error {initial:.4g} → {final:.4g}) although "
+                       f"the whitened cost {2.0 * final:.4g} is far above its {dof} degrees of freedom: the start sits "
+                       f"where the linearised steps do not lower the cost; {other}start from values closer to the "
+                       "solution (another hypothesis of the pose)")
+        if n >= self.max_iterations:
+            out.append(f"{self.method} stopped at the iteration limit (max_iterations={self.max_iterations}) before "
+                       f"converging; raise max_iterations")
+        far = None if out else cost_warning(2.0 * final, dof, "try another start")
+        return tuple(out) + ((far,) if far else ())
 
     def _gnc(self, nl: gtsam.NonlinearFactorGraph, values: gtsam.Values, factors: list[Factor], indices: list[int]):
         """Graduated non-convexity with a truncated-least-squares loss (Yang et al. 2020, Alg. 1; the schedule

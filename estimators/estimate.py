@@ -21,12 +21,16 @@ from typing import Any
 
 import gtsam
 import numpy as np
+import scipy.stats
 
 from manipgraph import se3
 from manipgraph.errors import EstimationError
-from manipgraph.estimators.observability import Unobserved
+from manipgraph.estimators.observability import Unobserved, tangent_dim
 from manipgraph.graph import key_name, whitened_residual
 
+# A whitened cost above this χ² quantile of the problem's degrees of freedom (residual rows minus the dimensions
+# of what is estimated) is reported: a correct model at its optimum exceeds it once in a thousand solves.
+COST_QUANTILE = 0.999
 DOWNWEIGHT_K = 1.345  # whitened units: Huber's threshold, beyond which a robust kernel reduces a row's weight
 MOSTLY_DOWN = 0.5  # a family with more than this fraction of its rows beyond DOWNWEIGHT_K is flagged
 
@@ -38,12 +42,15 @@ class FamilyResidual:
     ``beyond_k``: the fraction of the rows of its robust and Python factors whose whitened residual exceeds
     ``DOWNWEIGHT_K`` — the rows a Huber kernel at that threshold down-weights (for a tactile patch with
     per-point Huber weights, whose rows come back as ``√w·u``, exactly its points of weight below 1; about 18 %
-    for rows that follow their noise model); None where the family has no such factor."""
+    for rows that follow their noise model); None where the family has no such factor.  ``robust``: some factor of
+    the family has a robust kernel or weights its own rows (:class:`~manipgraph.factor.Factor` ``reweights``), so
+    rows beyond ``DOWNWEIGHT_K`` are down-weighted; without one they count in full."""
 
     factors: int
     dof: int
     chi2: float
     beyond_k: float | None = None
+    robust: bool = False
 
     @property
     def mostly_down(self) -> bool:
@@ -67,19 +74,25 @@ class Rejection:
 
 @dataclass(frozen=True)
 class Report:
-    """Residuals per factor family, unobserved directions, rejected factors and solver facts."""
+    """Residuals per factor family, unobserved directions, rejected factors, solver facts, and ``warnings``: what
+    went wrong in the solve that produced the estimate (no progress, a rising error, an iteration limit reached, a
+    cost far above its degrees of freedom), each saying what to do; printed first."""
 
     residuals: dict[str, FamilyResidual]
     unobserved: tuple[Unobserved, ...] = ()
     rejected: tuple[Rejection, ...] = ()
     solver: dict[str, Any] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     def __str__(self) -> str:
-        lines = [f"{'family':<20}{'factors':>8}{'dof':>8}{'chi2':>12}{'chi2/dof':>10}"]
+        lines = [f"WARNING: {w}" for w in self.warnings]
+        lines.append(f"{'family':<20}{'factors':>8}{'dof':>8}{'chi2':>12}{'chi2/dof':>10}")
         for fam, r in sorted(self.residuals.items()):
             lines.append(f"{fam:<20}{r.factors:>8}{r.dof:>8}{r.chi2:>12.4g}{r.chi2 / max(r.dof, 1):>10.3g}")
-        lines += [f"{fam}: {100 * r.beyond_k:.0f} % of its rows lie beyond {DOWNWEIGHT_K}σ — a robust kernel "
-                  "down-weights most of this family, so its χ² understates how far it disagrees"
+        lines += [f"{fam}: {100 * r.beyond_k:.0f} % of its rows lie beyond {DOWNWEIGHT_K}σ — " + (
+                  "a robust kernel down-weights most of this family, so its χ² understates how far it disagrees"
+                  if r.robust else "no robust kernel is set, so they count in full: the family disagrees with the "
+                  "estimate (check its σ, or whether the estimate sits in a wrong basin)")
                   for fam, r in sorted(self.residuals.items()) if r.mostly_down]
         lines += [u.message for u in self.unobserved] + [r.message for r in self.rejected]
         lines += [f"{k}: {v}" for k, v in self.solver.items()]
@@ -174,6 +187,30 @@ class Estimate:
             raise EstimationError(f"{key_name(key)} is not a variable of this estimate (unknown or marginalised out)")
 
 
+def cost_bound(dof: int) -> float:
+    """The ``COST_QUANTILE`` χ² quantile of ``dof`` degrees of freedom (an exactly determined problem, dof 0,
+    is held to that of 1: its optimum has cost 0)."""
+    return float(scipy.stats.chi2.ppf(COST_QUANTILE, max(dof, 1)))
+
+
+def cost_warning(cost: float, dof: int, remedy: str) -> str | None:
+    """The warning for a whitened cost ``Σ‖r‖²`` far above its ``dof`` (:func:`cost_bound`), else None."""
+    bound = cost_bound(dof)
+    if not cost > bound:
+        return None
+    return (f"the whitened cost at the estimate, {cost:.4g}, is far above its {dof} degrees of freedom "
+            f"({100 * COST_QUANTILE:g} % bound {bound:.4g}): the estimate may sit in a wrong basin or a σ is too "
+            f"small — see the χ² per family; {remedy}")
+
+
+def degrees_of_freedom(factors: Sequence, kinds: Mapping[int, str], values: gtsam.Values,
+                       unobserved: Sequence[Unobserved]) -> int:
+    """Residual rows of ``factors`` minus the tangent dimensions of the variables ``kinds`` estimates (directions
+    held only by a weak prior, ``unobserved``, are not estimated)."""
+    return (sum(f.factor.dim() for f in factors) + sum(len(u.directions) for u in unobserved)
+            - sum(tangent_dim(kind, getattr(values, f"at{kind}")(k)) for k, kind in kinds.items()))
+
+
 def marginals_joint(marginals: gtsam.Marginals, keys: list[int]) -> np.ndarray:
     """Joint covariance of ``keys`` from gtsam.Marginals, blocks in the order of ``keys``."""
     kv = gtsam.KeyVector(keys)
@@ -190,14 +227,18 @@ def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidu
     χ² per step costs little more than its Python factors' own evaluations; a robust factor is whitened
     by the Gaussian part of its model, one at a time."""
     groups: dict[str, list[gtsam.NonlinearFactor]] = {}
+    tagged: dict[str, list] = {}
     for f in factors:
         groups.setdefault(f.family, []).append(f.factor)
+        tagged.setdefault(f.family, []).append(f)
     out = {}
     for family, members in groups.items():
         gaussian = gtsam.NonlinearFactorGraph()
         chi2, rows, beyond = 0.0, 0, 0
+        reweighted = any(f.reweights for f in tagged[family])
         for factor in members:
             robust = isinstance(getattr(factor, "noiseModel", lambda: None)(), gtsam.noiseModel.Robust)
+            reweighted |= robust
             e = whitened_residual(factor, values) if robust or isinstance(factor, gtsam.CustomFactor) else None
             if e is None:
                 gaussian.add(factor)
@@ -207,5 +248,5 @@ def residuals(factors: Sequence, values: gtsam.Values) -> dict[str, FamilyResidu
             beyond += int(np.count_nonzero(np.abs(e) > DOWNWEIGHT_K))
         chi2 += 2.0 * float(gaussian.error(values))
         out[family] = FamilyResidual(len(members), sum(factor.dim() for factor in members), chi2,
-                                     beyond / rows if rows else None)
+                                     beyond / rows if rows else None, reweighted)
     return out

@@ -79,7 +79,7 @@ from manipgraph.estimators.contract import (
     check_step,
     whitened_shift,
 )
-from manipgraph.estimators.estimate import Estimate, Rejection, Report, residuals
+from manipgraph.estimators.estimate import Estimate, Rejection, Report, cost_warning, degrees_of_freedom, residuals
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
 from manipgraph.factor import Factor
 from manipgraph.graph import Step, value_at, value_kind
@@ -259,11 +259,18 @@ class IncrementalTracker:
 
         def report() -> Report:
             values = isam.calculateEstimate()
-            return Report(residuals([h.factor for h in self._held.values()], values), tuple(self.unobserved),
+            families = residuals([h.factor for h in self._held.values()], values)
+            measured = [h.factor for h in self._held.values() if h.factor.family != "weak_prior"]
+            more = "" if self._step_iterations >= 10 else f", or raise step_iterations (now {self._step_iterations})"
+            far = cost_warning(sum(r.chi2 for fam, r in families.items() if fam != "weak_prior"),
+                               degrees_of_freedom(measured, kinds, values, self.unobserved),
+                               f"call tracker.refine() to iterate to convergence{more}")
+            return Report(families, tuple(self.unobserved),
                           tuple(self.rejected), {"method": "isam2", "steps": self._step, "rebuilds": self.rebuilds,
                                                  "relinearized_variables": self.relinearized_variables,
                                                  "relinearized_factors": self.relinearized_factors,
-                                                 "linearize_python": "tracker" if self._proxy else "gtsam"})
+                                                 "linearize_python": "tracker" if self._proxy else "gtsam"},
+                          (far,) if far else ())
 
         return Estimate(kinds, kinds,
                         value=lambda k: calculate_estimate(isam, k, kinds[k]),

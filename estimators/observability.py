@@ -209,13 +209,16 @@ def indeterminate_key(exc: BaseException) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def translate(exc: BaseException, context: str) -> EstimationError:
-    """GTSAM's RuntimeError as an EstimationError naming the variable (never the bare GTSAM text)."""
+UNOBSERVED_REMEDY = ("add a measurement or a prior on it (BatchSmoother(on_unobserved='prior') adds a weak one "
+                     "and names the directions)")
+
+
+def translate(exc: BaseException, context: str, remedy: str = UNOBSERVED_REMEDY) -> EstimationError:
+    """GTSAM's RuntimeError as an EstimationError naming the variable (never the bare GTSAM text); ``remedy`` is
+    what to do about an indeterminate system (the caller words it from the options it has not set)."""
     key = indeterminate_key(exc)
     if key is not None:
         return EstimationError(f"{context}: the problem is under-constrained near {key_name(key)} — some of its "
-                               "directions are not observed; add a measurement or a prior on it "
-                               "(BatchSmoother(on_unobserved='prior') "
-                               "adds a weak one and names the directions)")
+                               f"directions are not observed; {remedy}")
     first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     return EstimationError(f"{context}: GTSAM failed: {first_line}")

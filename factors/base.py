@@ -76,8 +76,9 @@ def noise_model(*, sigmas: Sequence[float] | np.ndarray | None = None, covarianc
 
 
 def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseModel.Base,
-                  evaluate: Evaluate, family: str) -> Factor:
-    """Wrap ``evaluate`` as a shape-checked :class:`gtsam.CustomFactor`.
+                  evaluate: Evaluate, family: str, *, reweights: bool = False) -> Factor:
+    """Wrap ``evaluate`` as a shape-checked :class:`gtsam.CustomFactor` (``reweights``: ``evaluate`` applies
+    its own robust weights, :class:`~manipgraph.factor.Factor`).
 
     ``evaluate(values, want_H)`` returns ``(r, Hs)`` with ``r`` the unwhitened
     residual of length ``noise.dim()`` and, when ``want_H``, ``Hs[i]`` of shape
@@ -107,7 +108,7 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], noise: gtsam.noiseMo
                 H[i] = J
         return r
 
-    return Factor(family, gtsam.CustomFactor(noise, keys, callback))
+    return Factor(family, gtsam.CustomFactor(noise, keys, callback), reweights)
 
 
 def distinct_keys(family: str, **keys) -> list[int]:

@@ -93,4 +93,4 @@ def tactile_patch(G_key: int, X_key: int, patch: TactilePatch, model, *, mount: 
             kernels.irls_reweight(d, sigma, point_kernel == "cauchy", k, s)
         return d, (points.rows(frames, grad, s) if want_H else None)
 
-    return custom_factor(chain.keys, chain.dims, noise, evaluate, TACTILE_PATCH)
+    return custom_factor(chain.keys, chain.dims, noise, evaluate, TACTILE_PATCH, reweights=point_kernel is not None)

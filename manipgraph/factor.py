@@ -18,10 +18,14 @@ from manipgraph.errors import FactorError
 
 @dataclass(frozen=True)
 class Factor:
-    """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …)."""
+    """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …).
+
+    ``reweights`` says that the factor down-weights its own large residuals inside its evaluation (a tactile
+    patch's per-point IRLS weights), which a GTSAM robust noise model would otherwise be the only sign of."""
 
     family: str
     factor: gtsam.NonlinearFactor
+    reweights: bool = False
 
     @cached_property
     def keys(self) -> tuple[int, ...]:

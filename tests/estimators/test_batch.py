@@ -193,3 +193,59 @@ def test_estimate_refuses_unknown_keys_and_bad_config():
         est.pose(X(7))
     with pytest.raises(ConfigError, match="method"):
         BatchSmoother("newton")
+
+
+# ------------------------------------------------------------------ solvers that fail are reported
+V0 = gtsam.symbol("v", 0)
+
+
+def _scalar_graph(residual, derivative, x0: float) -> mg.Graph:
+    """One scalar variable v0 at ``x0`` under one factor of residual ``residual(x)`` (σ 0.1)."""
+    from manipgraph.factors.base import custom_factor, noise_model
+
+    def evaluate(values, want_H):
+        x = values.atVector(V0)[0]
+        return np.array([residual(x)]), ([np.array([[derivative(x)]])] if want_H else None)
+
+    graph = mg.Graph()
+    graph.add(custom_factor([V0], [1], noise_model(sigmas=[0.1]), evaluate, "probe"))
+    graph.insert(V0, np.array([x0]))
+    return graph
+
+
+def test_a_rising_error_is_reported_with_a_remedy_not_already_set():
+    """Gauss–Newton on atan(x) from x = 2 overshoots (Newton's step on atan diverges beyond |x| ≈ 1.39): GTSAM
+    stops after the error rose and returns the worse point; the report says so and recommends LM."""
+    graph = _scalar_graph(np.arctan, lambda x: 1.0 / (1.0 + x * x), 2.0)
+    report = BatchSmoother("gauss_newton", check_observability=False).solve(graph).report()
+    assert report.solver["final_error"] > report.solver["initial_error"]
+    (warning,) = report.warnings
+    assert "raised the graph's error" in warning and "method='lm'" in warning
+    assert str(report).startswith("WARNING: gauss_newton raised")
+    lm = BatchSmoother(check_observability=False).solve(graph).report()
+    assert lm.warnings == () and lm.solver["final_error"] < 1e-12  # LM converges from the same start
+
+
+def test_no_progress_far_above_the_dof_and_the_iteration_limit_are_reported():
+    """½((cos x + 1)/σ)² has zero gradient at its maximum x = 0: LM takes no step there and returns the start."""
+    stuck = BatchSmoother(check_observability=False).solve(_scalar_graph(lambda x: np.cos(x) + 1.0, np.sin, 0.0))
+    (warning,) = stuck.report().warnings
+    assert stuck.report().solver["iterations"] == 0 and "made no progress" in warning
+    assert "method='lm'" not in warning  # LM is what ran: it is not recommended again
+    graph = _scalar_graph(np.arctan, lambda x: 1.0 / (1.0 + x * x), 2.0)
+    (limit,) = BatchSmoother(max_iterations=1, check_observability=False).solve(graph).report().warnings
+    assert "max_iterations=1" in limit
+
+
+@pytest.mark.parametrize("options,says,not_says", [
+    ({"method": "dogleg"}, "method='lm'", "on_unobserved='prior'"),
+    ({"method": "lm"}, "closer to the solution", "method='lm'"),
+    ({"on_unobserved": "raise"}, "on_unobserved='prior'", "check_observability"),
+    ({"check_observability": False}, "check_observability=True", "on_unobserved"),
+])
+def test_an_indeterminate_system_recommends_only_options_not_set(options, says, not_says):
+    from manipgraph.estimators.observability import translate
+
+    exc = RuntimeError(f"Indeterminate linear system detected while working near variable {X(0)} (Symbol: x0).")
+    message = str(translate(exc, "batch solve", BatchSmoother(**options)._indeterminate_remedy()))
+    assert "near x0" in message and says in message and not_says not in message

@@ -82,7 +82,7 @@ def test_chi2_per_family_is_the_hand_computed_whitened_square():
     r = residuals(factors, values)
     # prior: the translation error over σ, (1, −1, 3), unweighted by the Huber kernel (its Gaussian part)
     assert r["kinematic"] == FamilyResidual(factors=1, dof=6, chi2=pytest.approx(1.0 + 1.0 + 9.0, rel=1e-9),
-                                            beyond_k=pytest.approx(1 / 6))  # only the 3σ row is beyond 1.345σ
+                                            beyond_k=pytest.approx(1 / 6), robust=True)  # the 3σ row alone
     # probe: (1/0.5)² + (2/2)² = 5 from the Python factor; the between factor holds exactly
     assert r["probe"].factors == 2 and r["probe"].dof == 8
     assert r["probe"].chi2 == pytest.approx(5.0, abs=1e-9)
@@ -108,8 +108,7 @@ def test_a_tactile_patch_mostly_down_weighted_is_flagged_though_its_chi2_per_dof
     rng = np.random.default_rng(0)
     p_O = np.column_stack([rng.uniform(-0.015, 0.015, (60, 2)), np.full(60, 0.02)]) + rng.normal(0, 1e-5, (60, 3))
     sigma = 1e-4
-    f = Factor("tactile_patch", tactile_patch(G(0), X(0), TactilePatch(p_S=p_O, sigma=sigma), box,
-                                              mount=gtsam.Pose3()).factor)
+    f = tactile_patch(G(0), X(0), TactilePatch(p_S=p_O, sigma=sigma), box, mount=gtsam.Pose3())
     truth, off = gtsam.Values(), gtsam.Values()
     for v, dz in ((truth, 0.0), (off, 4e-4)):
         v.insert(G(0), gtsam.Pose3())
@@ -122,3 +121,6 @@ def test_a_tactile_patch_mostly_down_weighted_is_flagged_though_its_chi2_per_dof
 
     text = str(Report(residuals([f], off)))
     assert "tactile_patch: 100 % of its rows lie beyond 1.345σ" in text and "understates" in text
+    plain = tactile_patch(G(0), X(0), TactilePatch(p_S=p_O, sigma=sigma), box, mount=gtsam.Pose3(), point_kernel=None)
+    text = str(Report(residuals([plain], off)))  # no kernel at all: the rows count in full, nothing is down-weighted
+    assert "no robust kernel is set" in text and "down-weights" not in text

@@ -175,3 +175,18 @@ def test_python_factors_see_only_their_own_keys_and_the_estimate_follows_plain_i
 
     # relinearised by its own σ (relinearize_sigma), not iSAM2's threshold: as close to the batch optimum
     assert gap(estimates["tracker"], batch) < 0.1 and gap(estimates["gtsam"], batch) < 0.1
+
+
+def test_a_cost_far_above_its_dof_is_reported_with_what_to_do():
+    """Two priors 100 σ apart on one pose: no estimate explains both, and the online report says so, naming
+    refine() and step_iterations (which is below 10)."""
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    far = gtsam.Pose3(gtsam.Rot3(), np.array([1.0, 0.0, 0.0]))
+    tracker = IncrementalTracker()
+    est = tracker.update(Step([gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), noise),
+                               gtsam.PriorFactorPose3(X(0), far, noise)], {X(0): gtsam.Pose3()}))
+    (warning,) = est.report().warnings
+    assert "far above its 6 degrees of freedom" in warning and "refine()" in warning and "step_iterations" in warning
+    consistent = IncrementalTracker().update(Step([gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), noise)],
+                                                  {X(0): gtsam.Pose3()}))
+    assert consistent.report().warnings == ()
