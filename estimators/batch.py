@@ -56,7 +56,7 @@ from manipgraph.estimators.estimate import (
 )
 from manipgraph.estimators.observability import Unobserved, directional_prior, find_unobserved, tangent_dim, translate
 from manipgraph.factor import Factor
-from manipgraph.graph import Graph, Step, value_at, whitened_chi2
+from manipgraph.graph import Graph, Step, key_name, value_at, whitened_chi2
 
 Method = Literal["lm", "gauss_newton", "dogleg", "gnc"]
 _METHODS = ("lm", "gauss_newton", "dogleg", "gnc")
@@ -112,6 +112,10 @@ class BatchSmoother:
         if initial is not None and not isinstance(initial, gtsam.Values):
             raise EstimationError("BatchSmoother.solve: initial must be a gtsam.Values or None, "
                                   f"got {type(initial).__name__}")
+        for i, k in graph.without_values()[:1]:  # a graph built by hand is refused; a step's factor is rejected
+            f = graph.factors[i]
+            raise EstimationError(f"factor {i} ({f.family}) on {[key_name(j) for j in f.keys]} uses {key_name(k)}, "
+                                  f"which has no initial value; insert one with graph.insert({key_name(k)}, …)")
         if graph is not self._graph:
             self._arrived.clear()
         self._revision += 1

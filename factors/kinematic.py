@@ -8,6 +8,9 @@ has covariance ``J Σq Jᵀ`` (J the body Jacobian at ``q_meas − b``, GTSAM or
 [ω; v]).  A floor ``sigma_floor`` (rad, m) is added to its diagonal: with fewer
 than six joints, or at a singular configuration, ``J Σq Jᵀ`` is rank-deficient.
 
+The gripper frame G is the tool link's frame, or a tool-centre point fixed in it: ``tcp`` is ``L_T_G``
+(link → TCP, e.g. the point between the fingertips), and ``FK``, ``J`` above are those of ``L · tcp``.
+
 * :func:`kinematic_pose_factor` — base and offsets known: exactly a
   ``PriorFactorPose3`` on G at ``W_T_Base · FK(q_meas)``.
 * :func:`kinematic_base_factor` — joint offsets known, base pose a variable:
@@ -29,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
+from manipgraph import validate as V
 from manipgraph.errors import FactorError, MeasurementError
 from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
 
@@ -42,14 +46,25 @@ DEFAULT_SIGMA_FLOOR = 1e-6  # rad and m
 
 def kinematic_noise(robot: RobotModel, q: np.ndarray, sigma_q: ArrayLike, link: str | None = None,
                     sigma_floor: float = DEFAULT_SIGMA_FLOOR, *, robust: RobustKind | None = None,
-                    robust_k: float = 1.345) -> tuple[gtsam.Pose3, gtsam.noiseModel.Base]:
+                    robust_k: float = 1.345, tcp: gtsam.Pose3 | None = None
+                    ) -> tuple[gtsam.Pose3, gtsam.noiseModel.Base]:
     """``(B_T_G, N(0, J Σq Jᵀ + σ_floor² I))`` at q; ``sigma_q`` (n,) sigmas or (n, n) covariance;
-    ``robust`` wraps the Gaussian in a kernel, as for every factor."""
+    ``robust`` wraps the Gaussian in a kernel, as for every factor; ``tcp`` (``L_T_G``) the tool-centre point
+    on ``link`` that G stands for (module docstring)."""
     if not np.isfinite(sigma_floor) or sigma_floor <= 0:
         raise FactorError(f"sigma_floor must be a positive number of rad / m, got {sigma_floor}")
-    B_T_G, cov = robot.pose_covariance(q, sigma_q, link)
+    sigmas = np.asarray(sigma_q, dtype=float)
+    sigmas = np.sqrt(np.abs(np.diag(sigmas))) if sigmas.ndim == 2 else sigmas
+    V.plausible(sigmas, f"{KINEMATIC}: sigma_q", V.JOINT_SIGMA, FactorError)
+    B_T_G, cov = robot.pose_covariance(q, sigma_q, link, check_tcp(tcp))
     return B_T_G, noise_model(covariance=cov + sigma_floor ** 2 * np.eye(6), robust=robust, robust_k=robust_k,
                               field=f"{KINEMATIC} noise")
+
+
+def check_tcp(tcp: gtsam.Pose3 | None) -> gtsam.Pose3 | None:
+    """A tool-centre-point offset ``L_T_G``: None, or a proper Pose3 with a translation plausible on a link (m)."""
+    return None if tcp is None else V.pose(tcp, f"{KINEMATIC}: tcp (L_T_G, link → tool-centre point)",
+                                           error=FactorError, quantity=V.LOCAL_LENGTH)
 
 
 def one_reading(robot: RobotModel, q_meas: ArrayLike) -> np.ndarray:
@@ -63,13 +78,12 @@ def one_reading(robot: RobotModel, q_meas: ArrayLike) -> np.ndarray:
 def kinematic_pose_factor(G_key: int, robot: RobotModel, q_meas: ArrayLike, sigma_q: ArrayLike, *,
                           W_T_Base: gtsam.Pose3 | None = None, link: str | None = None,
                           sigma_floor: float = DEFAULT_SIGMA_FLOOR, robust: RobustKind | None = None,
-                          robust_k: float = 1.345) -> Factor:
-    """Prior on G at ``W_T_Base · FK(q_meas)`` with noise J Σq Jᵀ (body frame of G)."""
+                          robust_k: float = 1.345, tcp: gtsam.Pose3 | None = None) -> Factor:
+    """Prior on G at ``W_T_Base · FK(q_meas) · tcp`` with noise J Σq Jᵀ (body frame of G)."""
     q = one_reading(robot, q_meas)
-    if W_T_Base is not None and (not isinstance(W_T_Base, gtsam.Pose3) or not np.all(np.isfinite(W_T_Base.matrix()))):
-        raise FactorError(f"{KINEMATIC}: W_T_Base must be a finite gtsam.Pose3 (the arm base in the world), "
-                          f"got {type(W_T_Base).__name__}")
-    B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor, robust=robust, robust_k=robust_k)
+    if W_T_Base is not None:
+        V.pose(W_T_Base, f"{KINEMATIC}: W_T_Base (the arm base in the world)", error=FactorError)
+    B_T_G, noise = kinematic_noise(robot, q, sigma_q, link, sigma_floor, robust=robust, robust_k=robust_k, tcp=tcp)
     W_T_G = B_T_G if W_T_Base is None else W_T_Base.compose(B_T_G)
     return Factor(KINEMATIC, gtsam.PriorFactorPose3(distinct_keys(KINEMATIC, G_key=G_key)[0], W_T_G, noise))
 
@@ -90,7 +104,8 @@ def kinematic_base_factor(G_key: int, base_key: int, B_T_G: gtsam.Pose3, noise: 
 def kinematic_calibration_factor(G_key: int, base_key: int, offset_key: int, robot: RobotModel,
                                  q_meas: ArrayLike, sigma_q: ArrayLike, *, link: str | None = None,
                                  b0: ArrayLike | None = None, sigma_floor: float = DEFAULT_SIGMA_FLOOR,
-                                 robust: RobustKind | None = None, robust_k: float = 1.345) -> Factor:
+                                 robust: RobustKind | None = None, robust_k: float = 1.345,
+                                 tcp: gtsam.Pose3 | None = None) -> Factor:
     """Factor on (G: Pose3, W_T_Base: Pose3, b: Vector(n)) for one joint reading.
 
     Residual ``r = Log((W_T_Base · FK(q_meas − b))⁻¹ · G)`` (6,), Jacobians
@@ -109,10 +124,10 @@ def kinematic_calibration_factor(G_key: int, base_key: int, offset_key: int, rob
         raise FactorError(f"b0 must be {robot.n_joints} finite joint offsets {list(robot.joint_names)}, "
                           f"got shape {b0_.shape}")
     _, noise = kinematic_noise(robot, robot.check_joints(q - b0_, check_limits=False)[0], sigma_q, link,
-                               sigma_floor, robust=robust, robust_k=robust_k)
+                               sigma_floor, robust=robust, robust_k=robust_k, tcp=tcp)
 
     def evaluate(values: gtsam.Values, want_H: bool):
-        return _calibration_error(robot, link, q, keys, values, want_H)
+        return _calibration_error(robot, link, tcp, q, keys, values, want_H)
 
     return custom_factor(keys, [6, 6, robot.n_joints], noise, evaluate, KINEMATIC)
 
@@ -127,8 +142,8 @@ def joint_offset_prior(offset_key: int, sigma_b: ArrayLike, n: int, mean: ArrayL
     return Factor(KINEMATIC, gtsam.PriorFactorVector(distinct_keys(KINEMATIC, offset_key=offset_key)[0], mu, noise))
 
 
-def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, keys: list[int],
-                       values: gtsam.Values, want_H: bool):
+def _calibration_error(robot: RobotModel, link: str | None, tcp: gtsam.Pose3 | None, q_meas: np.ndarray,
+                       keys: list[int], values: gtsam.Values, want_H: bool):
     G_key, base_key, offset_key = keys
     G = values.atPose3(G_key)
     W_T_Base = values.atPose3(base_key)
@@ -136,7 +151,7 @@ def _calibration_error(robot: RobotModel, link: str | None, q_meas: np.ndarray, 
     if b.shape != q_meas.shape:
         raise FactorError(f"joint-offset variable {gtsam.DefaultKeyFormatter(offset_key)} has {b.size} entries, "
                           f"robot '{robot.name}' has {q_meas.size} joints")
-    F, J_F = robot.jacobian(q_meas - b, link, check_limits=False)
+    F, J_F = robot.jacobian(q_meas - b, link, tcp, check_limits=False)
     E = W_T_Base.compose(F).between(G)
     r = se3.logmap(E)
     if not want_H:

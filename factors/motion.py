@@ -49,6 +49,7 @@ import gtsam
 import numpy as np
 
 from manipgraph import se3
+from manipgraph import validate as V
 from manipgraph.errors import FactorError
 from manipgraph.factors.base import Factor, RobustKind, custom_factor, distinct_keys, noise_model
 
@@ -66,6 +67,9 @@ def grasp_slip(X_key: int, X_next_key: int, G_key: int, G_next_key: int, *,
     slip per step, in the in-hand body frame.
     """
     keys = distinct_keys(GRASP_SLIP, X_key=X_key, X_next_key=X_next_key, G_key=G_key, G_next_key=G_next_key)
+    gaussian = noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, field=f"{GRASP_SLIP}: noise")
+    V.covariance(gaussian.covariance(), f"{GRASP_SLIP}: slip", se3.POSE_DIM, (V.SLIP_SIGMA_R, V.SLIP_SIGMA_T),
+                 error=FactorError)
     noise = noise_model(sigmas=sigmas, covariance=covariance, dim=se3.POSE_DIM, robust=robust, robust_k=robust_k,
                         field=f"{GRASP_SLIP}: noise")
 

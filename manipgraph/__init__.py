@@ -25,11 +25,11 @@ __version__ = "0.1.0"
 
 _SUBMODULES = {"se3", "units", "records", "objects", "metrics", "testing", "factors", "frontends", "sim",
                "estimators", "robots", "scenarios", "graph"}
-_ATTRS = {"Graph": "manipgraph.graph"}
+_ATTRS = {"Graph": "manipgraph.graph", "Step": "manipgraph.graph"}
 
 __all__ = [
     "ConfigError", "EstimationError", "FactorError", "Graph", "ManipgraphError", "MeasurementError", "ModelError",
-    "TrialError",
+    "Step", "TrialError",
     "estimators", "factors", "frontends", "graph", "metrics", "objects", "records", "robots", "scenarios", "se3", "sim",
     "testing", "units",
 ]

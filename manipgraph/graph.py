@@ -27,11 +27,13 @@ import numpy as np
 
 from manipgraph.errors import EstimationError, FactorError, ManipgraphError, MeasurementError
 from manipgraph.factor import Factor
+from manipgraph.validate import rotation_matrix
 
 Value = gtsam.Pose3 | gtsam.Pose2 | gtsam.Rot3 | np.ndarray | float
 _POSES = (gtsam.Pose3, gtsam.Pose2, gtsam.Rot3)
 # The value kind a built-in GTSAM factor expects for all its keys, from its class name (``BetweenFactorPose2``).
-_EXPECTS = re.compile(r"^(?:Prior|Between)Factor(Pose3|Pose2|Rot3|Double)$")
+_EXPECTS = re.compile(r"^(?:Prior|Between)Factor(Pose3|Pose2|Rot3|Double|Point3|Point2|Vector)$")
+_STORED_AS = {"Point3": "Vector", "Point2": "Vector"}  # a point value is inserted as a vector (check_value)
 _TYPE_MISMATCH = re.compile(r'Attempting to retrieve value with key "([^"]*)", type stored in Values is (\S+) '
                             r"but requested type was (\S+)")
 
@@ -79,10 +81,15 @@ def check_key(key: Any, field: str = "key") -> int:
 
 
 def check_value(key: int, value: Any) -> Value:
-    """A validated copy-free value for ``key``: Pose3 / Pose2 / Rot3 / 1-D float vector / float, all finite."""
+    """A validated copy-free value for ``key``: Pose3 / Pose2 / Rot3 (a proper rotation) / 1-D float vector /
+    float, all finite.  GTSAM keeps a Pose3 or Rot3 built from a matrix as given: a rotation that is not
+    orthonormal would scale every point the pose maps."""
     if isinstance(value, _POSES):
-        if not np.all(np.isfinite(value.matrix())):
+        M = np.asarray(value.matrix())
+        if not np.all(np.isfinite(M)):
             raise MeasurementError(f"{key_name(key)}: initial {type(value).__name__} contains NaN or inf")
+        if not isinstance(value, gtsam.Pose2):
+            rotation_matrix(M[:3, :3], f"{key_name(key)}: initial {type(value).__name__}")
         return value
     if isinstance(value, (float, int, np.floating, np.integer)) and not isinstance(value, bool):
         if not np.isfinite(value):
@@ -118,7 +125,7 @@ def type_disagreement(factor: Factor, kinds: Mapping[int, str]) -> str | None:
     if m is None:
         return None
     for k in factor.keys:
-        if k in kinds and kinds[k] != m.group(1):
+        if k in kinds and kinds[k] != _STORED_AS.get(m.group(1), m.group(1)):
             return (f"{key_name(k)} holds a {kinds[k]} but this {type(factor.factor).__name__} expects a {m.group(1)}; "
                     f"use the factor of the value's type")
     return None
@@ -149,6 +156,25 @@ def describe_failure(exc: BaseException) -> str:
     first = text.splitlines()[0] if text else type(exc).__name__
     return f"evaluation failed: {first}" if isinstance(exc, ManipgraphError) else \
         f"evaluation failed: {type(exc).__name__}: {first}"
+
+
+def measurement_failure(factor: Factor) -> str | None:
+    """Why a built-in GTSAM factor's own measurement or noise model cannot be used (NaN or inf in its ``prior()``
+    / ``measured()``, or in its noise model's σ), else None; it is judged without any values."""
+    raw = factor.factor
+    for name in ("prior", "measured"):
+        get = getattr(raw, name, None)
+        if callable(get) and not isinstance(raw, gtsam.CustomFactor):
+            m = get()
+            m = m.matrix() if hasattr(m, "matrix") else m
+            if not np.all(np.isfinite(np.asarray(m, dtype=float))):
+                return f"its {name}() measurement holds NaN or inf; drop the invalid sample before building the factor"
+    noise = getattr(raw, "noiseModel", lambda: None)()
+    if isinstance(noise, gtsam.noiseModel.Robust):
+        noise = noise.noise()
+    if isinstance(noise, gtsam.noiseModel.Gaussian) and not np.all(np.isfinite(noise.R())):
+        return "its noise model holds NaN or inf; build it from finite σ"
+    return None
 
 
 def value_at(values: gtsam.Values, key: int, kind: str) -> Value:
@@ -189,15 +215,36 @@ class Graph:
         self._values = gtsam.Values()
         self._meanings: dict[int, str] = {}
         self._kinds: dict[int, str] = {}
+        self._waiting: dict[int, list[int]] = {}  # key without a value yet → factors added by hand that use it
 
     # ------------------------------------------------------------------ building
     def add(self, factor: Factor | gtsam.NonlinearFactor) -> int:
-        """Add one factor; returns its index in the graph."""
-        self._factors.append(as_factor(factor))
-        return len(self._factors) - 1
+        """Add one factor; returns its index in the graph.
+
+        A factor added by hand is judged at once, before any estimator sees it: its own measurement
+        (:func:`measurement_failure`), the types of the values its keys already hold
+        (:func:`type_disagreement`), and — as soon as every key it uses has an initial value, here or at the
+        :meth:`insert` that completes it — its evaluation there (:func:`evaluation_failure`).  A refused factor
+        is not added."""
+        f = as_factor(factor)
+        index = len(self._factors)
+        reason = measurement_failure(f) or type_disagreement(f, self._kinds)
+        missing = [k for k in f.keys if not self._values.exists(k)]
+        if reason is None and not missing:
+            reason = evaluation_failure(f, self._values)
+        if reason is not None:
+            raise FactorError(f"factor {index} ({f.family}) on {[key_name(k) for k in f.keys]}: {reason}"
+                              + (" at the initial values" if reason.startswith("non-finite") else ""))
+        self._factors.append(f)
+        if missing:
+            self._waiting.setdefault(missing[0], []).append(index)
+        return index
 
     def insert(self, key: int, value: Any, meaning: str | None = None) -> None:
-        """Initial value of a new variable (a key is inserted once; use :meth:`update` to change it)."""
+        """Initial value of a new variable (a key is inserted once; use :meth:`update` to change it).
+
+        Every factor added by hand that this value completes is evaluated here (see :meth:`add`); if one
+        cannot be, the value is not inserted and the error names the factor."""
         key = check_key(key)
         if self._values.exists(key):
             raise EstimationError(f"{key_name(key)} already has an initial value; "
@@ -205,8 +252,32 @@ class Graph:
         value = check_value(key, value)
         self._values.insert(key, value)
         self._kinds[key] = value_kind(value)
+        try:
+            self._judge_waiting(key)
+        except FactorError:
+            self._values.erase(key)
+            del self._kinds[key]
+            raise
         if meaning is not None:
             self.describe(key, meaning)
+
+    def _judge_waiting(self, key: int) -> None:
+        """Evaluate the hand-added factors that waited for ``key``; a factor still missing a key waits for it."""
+        waiting = self._waiting.pop(key, [])
+        moved: dict[int, list[int]] = {}
+        for i in waiting:
+            f = self._factors[i]
+            missing = [k for k in f.keys if not self._values.exists(k)]
+            if missing:
+                moved.setdefault(missing[0], []).append(i)
+                continue
+            reason = type_disagreement(f, self._kinds) or evaluation_failure(f, self._values)
+            if reason is not None:
+                self._waiting[key] = waiting
+                raise FactorError(f"factor {i} ({f.family}) on {[key_name(k) for k in f.keys]}: {reason} "
+                                  f"(judged at graph.insert({key_name(key)}, …); nothing was inserted)")
+        for k, ids in moved.items():
+            self._waiting.setdefault(k, []).extend(ids)
 
     def update(self, key: int, value: Any) -> None:
         """Replace the initial value of an inserted variable (same type)."""
@@ -226,10 +297,14 @@ class Graph:
         if taken:
             raise EstimationError(f"step inserts {', '.join(taken)}, which already have initial values; "
                                   "nothing of this step was added")
-        for key, value in step.values.items():
-            self.insert(key, value)
-        for f in step.factors:
-            self.add(f)
+        for key, value in step.values.items():  # a step's factors follow the estimators' bad-factor policy
+            self._values.insert(key, value)
+            self._kinds[key] = value_kind(value)
+        self._factors.extend(step.factors)
+
+    def without_values(self) -> list[tuple[int, int]]:
+        """``(factor index, key)`` of every factor added by hand that uses a key still without an initial value."""
+        return sorted((i, k) for k, ids in self._waiting.items() for i in ids)
 
     def describe(self, key: int, meaning: str) -> None:
         """Say what ``key`` stands for (shown in reports)."""

@@ -24,6 +24,11 @@ def cm(value: ArrayLike) -> np.ndarray | float:
     return _scale(value, _CM)
 
 
+def mrad(value: ArrayLike) -> np.ndarray | float:
+    """Milliradians → radians."""
+    return _scale(value, 1e-3)
+
+
 def deg(value: ArrayLike) -> np.ndarray | float:
     """Degrees → radians."""
     return _scale(value, np.pi / 180.0)

@@ -61,13 +61,20 @@ POINT_SIGMA = Quantity("the σ of a contact, tactile or proximity point", "m", 0
 POSE_SIGMA_T = Quantity("the translation σ of a pose measurement", "m", 2.0,
                         "that is metres-sized for a pose measurement — give σ in metres "
                         "(e.g. manipgraph.units.mm(5))", SIGMA_FLOOR, _SIGMA_SMALL)
-POSE_SIGMA_R = Quantity("the rotation σ of a pose measurement", "rad", np.pi,
+POSE_SIGMA_R = Quantity("the rotation σ of a pose measurement", "rad", 1.0,
                         DEG_HINT + "; a direction the sensor does not observe goes in unobserved=", SIGMA_FLOOR,
                         _SIGMA_SMALL)
 POINT_COV_SIGMA = Quantity("the σ of a measured position", "m", 2.0,
                            "that is metres-sized for a position measurement — give σ in metres "
                            "(e.g. manipgraph.units.mm(5))", SIGMA_FLOOR, _SIGMA_SMALL)
-JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", np.pi, DEG_HINT)
+JOINT_SIGMA = Quantity("the σ of a joint encoder", "rad", 0.5,
+                      "give σ in radians: degrees convert with manipgraph.units.deg(), milliradians with "
+                      "manipgraph.units.mrad() (an encoder off by half a radian is a broken one)")
+#: A held object's slip in one step: centimetres at most (a larger move is a regrasp, not a slip).
+SLIP_SIGMA_T = Quantity("the translation σ of a slip per step", "m", 0.05, MM_HINT)
+SLIP_SIGMA_R = Quantity("the rotation σ of a slip per step", "rad", 0.5, DEG_HINT)
+#: The side of a tactile pad or the aperture of a sensor.
+SENSOR_SIZE = Quantity("the size of a sensor pad", "m", 0.2, MM_HINT)
 
 
 def array(value, name: str, shape: tuple[int, ...], *, error: type[ManipgraphError] = MeasurementError,

@@ -73,6 +73,16 @@ class RobotModel:
     @classmethod
     def from_urdf(cls, path: str | Path, *, tool_link: str, package_dirs: tuple[str | Path, ...] = (),
                   extra_mimics: tuple[Mimic, ...] = (), device: str = "cpu") -> RobotModel:
+        """Any robot from its URDF file: the path a user's own arm and gripper take (docs/own-robot.md).
+
+        ``tool_link`` is the link a kinematic factor and :meth:`fk` use when they name none (the gripper's base
+        or flange; a tool-centre point beyond it is the ``tcp=`` of the kinematic factors).  Joints with a
+        ``<mimic>`` element follow their driver and are not inputs: ``q`` holds the actuated joints only, in
+        document order (:attr:`joint_names`); ``extra_mimics`` declares couplings a file leaves out (a gripper
+        whose fingers share one motor).  A mesh ``package://pkg/meshes/m.stl`` is looked up as
+        ``pkg/meshes/m.stl`` and ``meshes/m.stl`` under the URDF's folder, each folder of ``package_dirs`` (the
+        folder that holds ``pkg``) and the three folders above the URDF; ``<transmission>`` and the other
+        elements kinematics does not need are ignored.  Units are the URDF's: metres and radians."""
         return cls(load_urdf(path, package_dirs=package_dirs, extra_mimics=extra_mimics),
                    tool_link=tool_link, device=device)
 

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
+from manipgraph import validate as V
 from manipgraph.errors import ModelError
 from manipgraph.robots.model import RobotModel
 from manipgraph.units import mm
@@ -55,6 +56,9 @@ class GelSightPad:
     max_depth: float
     source: str = ""
 
+    def __post_init__(self):
+        _check_sizes(self, "width", "height", "pixel_pitch", "max_depth")
+
     @property
     def image_shape(self) -> tuple[int, int]:
         """(rows, columns) of the depth image."""
@@ -80,8 +84,18 @@ class ContactSensor:
     length: float
     source: str = ""
 
+    def __post_init__(self):
+        _check_sizes(self, "width", "length")
+
 
 Sensor = PinholeCamera | GelSightPad | RangeSensor | ContactSensor
+
+
+def _check_sizes(sensor, *names: str) -> None:
+    """Each named field of ``sensor`` a positive length in metres, plausible for a sensor pad."""
+    for name in names:
+        V.number(getattr(sensor, name), f"{type(sensor).__name__}.{name}", error=ModelError,
+                 quantity=V.SENSOR_SIZE, positive=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,6 +109,8 @@ class Mount:
     L_T_S: gtsam.Pose3
 
     def __post_init__(self):
+        V.pose(self.L_T_S, f"mount '{self.name}': L_T_S", error=ModelError,
+               quantity=V.SCENE_LENGTH if self.robot is None else V.LOCAL_LENGTH)
         if self.robot is None:
             if self.link != "world":
                 raise ModelError(f"mount '{self.name}': without a robot the link must be 'world', got '{self.link}'")
@@ -112,6 +128,17 @@ class Mount:
         """Sensor pose in the world, with the robot's root at ``W_T_B`` (identity when omitted)."""
         B_T_S = self.B_T_S(q)
         return B_T_S if W_T_B is None else W_T_B.compose(B_T_S)
+
+    def G_T_S(self, q: ArrayLike, *, tool_link: str | None = None, tcp: gtsam.Pose3 | None = None) -> gtsam.Pose3:
+        """The sensor's pose in the gripper frame G at joints ``q``: what a contact or tactile factor takes as
+        ``mount=``.  G is ``tool_link`` (default the robot's tool link) times ``tcp`` (``L_T_G``, the same
+        tool-centre point the kinematic factors take), so a pad on a finger moves with the gripper's opening."""
+        if self.robot is None:
+            raise ModelError(f"mount '{self.name}' is fixed in the world: it has no pose in a gripper frame")
+        B_T_G = self.robot.fk(q, tool_link)
+        if tcp is not None:
+            B_T_G = B_T_G.compose(V.pose(tcp, f"mount '{self.name}': tcp", error=ModelError, quantity=V.LOCAL_LENGTH))
+        return B_T_G.between(self.B_T_S(q))
 
     def jacobian(self, q: ArrayLike) -> tuple[gtsam.Pose3, np.ndarray]:
         """``(B_T_S, J)``, J (6, n) the body Jacobian of the sensor frame wrt the robot's joints."""

@@ -75,6 +75,7 @@ DEFAULT_RESOLUTION = 1e-3  # grid spacing: ≤ 0.5 mm interpolation error in the
 MAX_GRID_NODES = 20_000_000
 _UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
 _PLAUSIBLE = (2e-3, 2.0)  # largest extent of a manipulated object, metres
+_TYPICAL_EXTENT = 0.08  # metres: a hand-held object's largest extent, the size a units hint aims for
 _SIGN_RAYS = 3  # rays in the majority vote of the inside test
 _MIN_FILL = 1e-4  # volume / (largest extent)³ below which a closed mesh encloses nothing (a 1 mm plate of 5 cm: 0.02)
 CACHE_ENV = "MANIPGRAPH_SDF_CACHE"
@@ -361,8 +362,12 @@ def _check_extent(mesh: trimesh.Trimesh, units: str, scale: float, name: str) ->
         return
     in_file_units = largest / (_UNITS[units] * scale)
     words = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}
-    fits = [u for u in ("mm", "cm", "m") if lo <= in_file_units * _UNITS[u] * scale <= hi and u != units]
-    hint = (f"it looks like {words[fits[0]]}; pass units={fits[0]!r}" if fits
+    # Of the units that make it plausible, the one that gives the most typical hand-held size (log distance)
+    fits = sorted((u for u in ("mm", "cm", "m") if lo <= in_file_units * _UNITS[u] * scale <= hi and u != units),
+                  key=lambda u: abs(np.log(in_file_units * _UNITS[u] * scale / _TYPICAL_EXTENT)))
+    sized = {u: f"{in_file_units * _UNITS[u] * scale * 1e3:.3g} mm" for u in fits}
+    hint = (f"it looks like {words[fits[0]]} ({sized[fits[0]]} across); pass units={fits[0]!r}"
+            + "".join(f" (or units={u!r} if it is {sized[u]} across)" for u in fits[1:]) if fits
             else "check the file's units and pass units= and scale= accordingly")
     raise ModelError(f"mesh {name!r}: largest extent {largest:.4g} m after converting from units={units!r} "
                      f"(scale {scale:g}) is implausible for a manipulated object "

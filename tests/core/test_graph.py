@@ -44,12 +44,37 @@ def test_duplicate_and_non_finite_values_are_refused():
     assert graph.keys() == [X(0)]
 
 
-def test_nan_measurement_in_a_builtin_factor_is_caught():
+def test_nan_measurement_in_a_builtin_factor_is_refused_when_added():
     graph = mg.Graph()
     graph.insert(X(0), gtsam.Pose3())
-    graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([0.0, np.nan, 0.0])), NOISE))
-    with pytest.raises(EstimationError, match=r"factor 0 \(gtsam\) on \['x0'\]: non-finite error"):
-        graph.validate()
+    with pytest.raises(FactorError, match=r"factor 0 \(gtsam\) on \['x0'\]: its prior\(\) measurement holds NaN"):
+        graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(), np.array([0.0, np.nan, 0.0])), NOISE))
+    assert len(graph) == 0
+
+
+def test_a_factor_added_by_hand_is_judged_when_its_last_value_arrives():
+    """In either order (factor first or value first), a factor that cannot be evaluated at the initial values is
+    refused before any estimator sees it, and a value that would complete such a factor is not inserted."""
+    def nan_user_factor():
+        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1), [X(0), X(1)], lambda this, v, H: np.array([np.nan]))
+
+    graph = mg.Graph()
+    graph.add(nan_user_factor())  # waits for x0 and x1
+    graph.insert(X(0), gtsam.Pose3())  # still waiting for x1
+    with pytest.raises(FactorError, match=r"factor 0 .*non-finite.*graph\.insert\(x1, …\); nothing was inserted"):
+        graph.insert(X(1), gtsam.Pose3())
+    assert graph.keys() == [X(0)] and graph.without_values() == [(0, X(1))]
+    ready = mg.Graph()
+    ready.insert(X(0), gtsam.Pose3())
+    ready.insert(X(1), gtsam.Pose3())
+    with pytest.raises(FactorError, match=r"factor 0 .*non-finite error at the linearisation point.*initial values"):
+        ready.add(nan_user_factor())
+    with pytest.raises(FactorError, match=r"x0 holds a Pose3 but this PriorFactorPoint3 expects a Point3"):
+        ready.add(gtsam.PriorFactorPoint3(X(0), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    with pytest.raises(MeasurementError, match=r"x2: initial Pose3: rotation is not orthonormal"):
+        ready.insert(X(2), gtsam.Pose3(np.diag([1.01, 1.01, 1.01, 1.0])))
+    exact = gtsam.Pose3(gtsam.Rot3.Rodrigues(0.3, -0.2, 0.1), np.zeros(3))
+    ready.insert(X(2), gtsam.Pose3(exact.matrix() + 1e-12))  # rounding is not a skewed rotation
 
 
 def test_keys_have_a_meaning_and_steps_fill_a_graph():

@@ -48,7 +48,7 @@ def test_valid_records_are_read_only_copies():
     (lambda: R.SilhouetteMask(mask=np.ones((4, 4)), K=np.eye(3)), "mask: expected a 2-D boolean"),
     (lambda: R.JointReading(names=("a", "b"), q=[0.0], sigma=0.01), r"q: expected shape \(2,\)"),
     (lambda: R.JointReading(names=("a", "a"), q=[0.0, 0.0], sigma=0.01), "names: duplicate"),
-    (lambda: R.JointReading(names=("a",), q=[0.0], sigma=-1.0), "sigma: every joint"),
+    (lambda: R.JointReading(names=("a",), q=[0.0], sigma=-1e-3), "sigma: every joint"),
     (lambda: R.Plane(n_W=[0, 0, 2.0], offset=0.0), "n_W: directions must be unit"),
     (lambda: R.TactileDepthImage(depth=-np.ones((4, 4)) * 1e-4, pixel_pitch=1e-4, max_depth=2e-3), "depth: indentation"),
     (lambda: R.TactileDepthImage(depth=np.zeros((4, 4)), pixel_pitch=0.1, max_depth=2e-3), "pixel_pitch: .*millimetres"),

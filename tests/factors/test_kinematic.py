@@ -136,7 +136,7 @@ def test_bad_inputs_raise_before_gtsam(arm):
     with pytest.raises(FactorError, match="b0 must be 8 finite"):
         kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q, b0=np.zeros(3))
     with pytest.raises(MeasurementError, match=r"cov_q must be finite with shape \(8,\)"):
-        kinematic_pose_factor(G(0), arm, q, np.ones(5))
+        kinematic_pose_factor(G(0), arm, q, np.full(5, 1e-3))
     with pytest.raises(FactorError, match="sigma_floor"):
         kinematic_pose_factor(G(0), arm, q, SIGMA_Q, sigma_floor=0.0)
     with pytest.raises(FactorError, match="sigma_b: sigmas must be finite and > 0"):
@@ -147,7 +147,7 @@ def test_bad_inputs_raise_before_gtsam(arm):
         kinematic_pose_factor(G(0), arm, np.zeros((2, 8)), SIGMA_Q)
     with pytest.raises(MeasurementError, match="joint sigmas must all be > 0"):
         kinematic_pose_factor(G(0), arm, q, -np.abs(SIGMA_Q))
-    with pytest.raises(FactorError, match="W_T_Base must be a finite gtsam.Pose3"):
+    with pytest.raises(FactorError, match=r"W_T_Base \(the arm base in the world\): expected a gtsam.Pose3"):
         kinematic_pose_factor(G(0), arm, q, SIGMA_Q, W_T_Base=np.eye(4))
     f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q).factor
     v = gtsam.Values()
@@ -156,3 +156,42 @@ def test_bad_inputs_raise_before_gtsam(arm):
     v.insert(B(0), np.zeros(3))
     with pytest.raises(FactorError, match="has 3 entries, robot 'panda' has 8 joints"):
         f.error(v)
+
+
+TCP = gtsam.Pose3(gtsam.Rot3.RzRyRx(0.1, -0.2, 0.3), np.array([0.01, -0.02, 0.15]))  # link → tool-centre point
+
+
+def test_a_tcp_offset_moves_the_prior_and_carries_its_covariance(arm, rng):
+    """G = FK(q)·tcp: the prior's mean is composed with the offset, and its covariance is the tool link's carried
+    to the TCP by the adjoint of tcp⁻¹ (a rigid offset in the link frame; Solà et al. eq. 55)."""
+    q = random_q(arm, rng)
+    plain, offset = (kinematic_pose_factor(G(0), arm, q, SIGMA_Q, tcp=t, sigma_floor=1e-9).factor for t in (None, TCP))
+    assert offset.prior().equals(arm.fk(q).compose(TCP), 1e-12)
+    cov = [np.linalg.inv(f.noiseModel().R().T @ f.noiseModel().R()) for f in (plain, offset)]
+    Ad = se3.adjoint(TCP.inverse())
+    np.testing.assert_allclose(cov[1], Ad @ (cov[0] - 1e-18 * np.eye(6)) @ Ad.T + 1e-18 * np.eye(6),
+                               rtol=1e-6, atol=1e-14)
+
+
+def test_calibration_factor_with_a_tcp_jacobians_and_zero_at_truth(arm):
+    def build(rng):
+        f = kinematic_calibration_factor(G(0), W(0), B(0), arm, random_q(arm, rng), np.full(8, 1e-2), tcp=TCP).factor
+        v = gtsam.Values()
+        v.insert(G(0), se3.random_pose(rng, 1.0, 0.5))
+        v.insert(W(0), se3.random_pose(rng, 1.0, 0.5))
+        v.insert(B(0), rng.normal(0.0, 0.05, 8))
+        return f, v
+
+    assert check_jacobians_random(build, n=20, seed=9, rtol=1e-5, atol=1e-6) == 20
+    q = random_q(arm, np.random.default_rng(3))
+    v = gtsam.Values()
+    v.insert(G(0), arm.fk(q).compose(TCP))
+    v.insert(W(0), gtsam.Pose3())
+    v.insert(B(0), np.zeros(8))
+    f = kinematic_calibration_factor(G(0), W(0), B(0), arm, q, SIGMA_Q, tcp=TCP).factor
+    assert np.abs(f.unwhitenedError(v)).max() < 1e-12
+
+
+def test_a_tcp_in_millimetres_is_refused(arm):
+    with pytest.raises(FactorError, match=r"tcp.*millimetres"):
+        kinematic_pose_factor(G(0), arm, np.zeros(8), SIGMA_Q, tcp=gtsam.Pose3(gtsam.Rot3(), [0.0, 0.0, 150.0]))

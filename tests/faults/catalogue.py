@@ -33,6 +33,8 @@ from pathlib import Path
 
 import gtsam
 import numpy as np
+import pybullet_data
+import trimesh
 
 from manipgraph import records as R
 from manipgraph import se3
@@ -350,6 +352,8 @@ def object_faults() -> list[Fault]:
         Fault("mesh:missing file", load("/nonexistent/mesh.obj"), ModelError, (r"mesh\.obj", r"does not exist")),
         Fault("mesh:units typo", load(_nan_mesh, units="millimetres"), ModelError, (r"units", r"'mm'")),
         Fault("mesh:scale text", load(_nan_mesh, scale="2"), ModelError, (r"scale", r"number")),
+        Fault("mesh:centimetres as metres", load(lambda: trimesh.creation.box(extents=[4.0, 3.0, 2.0])), ModelError,
+              (r"centimetres", r"units='cm'")),
     ]
     for kind, (make, says) in BAD_ARRAYS.items():
         if kind == "none":
@@ -502,6 +506,82 @@ def _run(make, steps):
         est.update(step)
 
 
+@cache
+def _xarm():
+    from manipgraph.robots.model import RobotModel
+
+    return RobotModel.from_urdf(Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_with_gripper.urdf",
+                                tool_link="link6")
+
+
+def robot_faults() -> list[Fault]:
+    """Units a user's own robot rig gets wrong: millimetres and degrees where metres and radians belong."""
+    from manipgraph.factors.kinematic import kinematic_pose_factor
+    from manipgraph.factors.motion import grasp_slip
+    from manipgraph.robots.sensors import ContactSensor, GelSightPad, Mount
+
+    pad = ContactSensor(0.015, 0.02)
+    mm = (r"millimetres", r"units\.mm\(\)")
+    return [
+        Fault("Mount.L_T_S:mm", lambda: Mount("pad", pad, _xarm(), "link6", gtsam.Pose3(gtsam.Rot3(), [0, -26, 45])),
+              ModelError, (r"mount 'pad'", r"L_T_S", *mm)),
+        Fault("ContactSensor:mm", lambda: ContactSensor(15.0, 20.0), ModelError, (r"ContactSensor\.width", *mm)),
+        Fault("GelSightPad:mm", lambda: GelSightPad(18.6, 13.9, 0.058, 1.5), ModelError, (r"GelSightPad\.width", *mm)),
+        Fault("kinematic.sigma_q:2 rad", lambda: kinematic_pose_factor(G0, _xarm(), np.zeros(7), np.full(7, 2.0)),
+              FactorError, (r"sigma_q", r"units\.deg\(\)", r"units\.mrad\(\)")),
+        Fault("kinematic.W_T_Base:500 m", lambda: kinematic_pose_factor(
+            G0, _xarm(), np.zeros(7), np.full(7, 2e-3), W_T_Base=gtsam.Pose3(gtsam.Rot3(), [500.0, 0, 0])),
+            FactorError, (r"W_T_Base", *mm)),
+        Fault("grasp_slip.sigmas:0.2 m", lambda: grasp_slip(X0, X1, G0, gtsam.symbol("g", 1),
+                                                             sigmas=[0.01] * 3 + [0.2] * 3),
+              FactorError, (r"grasp_slip", r"slip", *mm)),
+        Fault("PoseDetection.covariance:rotation σ 3", _record(R.PoseDetection, covariance=np.diag(
+            [3.0 ** 2] * 3 + [0.005 ** 2] * 3)), MeasurementError, (r"covariance", r"degrees", r"units\.deg\(\)")),
+    ]
+
+
+def graph_faults() -> list[Fault]:
+    """What a graph built by hand must refuse before any estimator or GTSAM sees it."""
+    import manipgraph as mg
+    from manipgraph.estimators import BatchSmoother
+
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+
+    def graph(*factors, values=None):
+        g = mg.Graph()
+        for f in factors:
+            g.add(f)
+        for k, v in values or ((X0, gtsam.Pose3()),):
+            g.insert(k, v)
+        return g
+
+    def nan_user_factor():
+        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1), [X0], lambda this, v, H: np.array([np.nan]))
+
+    skewed = np.eye(4)
+    skewed[:3, :3] *= 1.01
+    return [
+        Fault("Graph.add:NaN in a built-in measurement", lambda: graph(gtsam.PriorFactorPose3(
+            X0, gtsam.Pose3(gtsam.Rot3(), [np.nan, 0, 0]), noise)), FactorError, (r"factor 0", r"prior\(\)", r"NaN")),
+        Fault("Graph.insert:NaN in a user factor at the initial values", lambda: graph(nan_user_factor()), FactorError,
+              (r"factor 0", r"x0", r"non-finite", r"nothing was inserted")),
+        Fault("BatchSmoother.solve:a key without an initial value", lambda: BatchSmoother().solve(graph(
+            gtsam.PriorFactorPose3(X0, gtsam.Pose3(), noise), gtsam.BetweenFactorPose3(X0, X1, gtsam.Pose3(), noise))),
+            EstimationError, (r"factor 1", r"x1", r"no initial value", r"graph\.insert")),
+        Fault("Graph.insert:rotation 1 % off orthonormal", lambda: graph(values=((X0, gtsam.Pose3(skewed)),)),
+              MeasurementError, (r"x0", r"not orthonormal", r"orthonormalise")),
+        Fault("Graph.insert:Point3 factor on a pose", lambda: graph(gtsam.PriorFactorPoint3(
+            X0, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 0.01))), FactorError,
+            (r"x0 holds a Pose3", r"PriorFactorPoint3", r"factor of the value's type")),
+        Fault("Graph.insert:Rot3 under a pose factor", lambda: graph(gtsam.PriorFactorPose3(X0, gtsam.Pose3(), noise),
+                                                                    values=((X0, gtsam.Rot3()),)), FactorError,
+              (r"x0 holds a Rot3", r"PriorFactorPose3")),
+        Fault("Graph.insert:a vector under a pose factor", lambda: graph(
+            gtsam.PriorFactorPose3(X0, gtsam.Pose3(), noise), values=((X0, np.zeros(6)),)), FactorError,
+            (r"x0 holds a Vector", r"PriorFactorPose3")),
+    ]
+
+
 def estimator_faults() -> list[Fault]:
     from manipgraph.estimators import BatchSmoother, FixedLagTracker, Step
 
@@ -605,7 +685,7 @@ def cli_faults(tmp: Path) -> list[Fault]:
 
 def all_faults(tmp: Path) -> list[Fault]:
     return (record_faults() + se3_faults() + object_faults() + factor_faults() + frontend_faults()
-            + estimator_faults() + cli_faults(tmp))
+            + robot_faults() + graph_faults() + estimator_faults() + cli_faults(tmp))
 
 
 def main(argv: list[str]) -> None:

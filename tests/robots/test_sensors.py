@@ -1,5 +1,7 @@
 """Sensor mounts, sensor layouts of the seed hands and the two-arm Rubik's cell."""
 
+from pathlib import Path
+
 import gtsam
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ from manipgraph.robots.hands import (
     pr2_fingertip_tof,
     robotiq_inhand_sensors,
 )
-from manipgraph.robots.sensors import GELSIGHT, KINECT_V1, VL6180X_TOF, Mount, RangeSensor
+from manipgraph.robots.sensors import GELSIGHT, KINECT_V1, VL6180X_TOF, ContactSensor, Mount, RangeSensor
 
 
 def beam(mount, q):
@@ -131,3 +133,28 @@ def test_rubiks_cell_home_grippers_face_each_other_around_the_cube():
     delta = gtsam.Pose3(gtsam.Rot3(), np.array([0.003, 0.0, 0.0]))
     moved = cell.left.W_T_G(cell.left.q_home, cell.left.W_T_B * delta)
     assert np.linalg.norm(se3.translation(moved) - se3.translation(G_l)) == pytest.approx(0.003)
+
+
+def test_a_mounts_pose_in_the_tool_frame_follows_the_fingers_not_the_arm():
+    """The xArm6 gripper of pybullet's data: a pad on the left finger (L_T_S 26 mm in, 45 mm out) seen from the
+    gripper base link.  The arm's joints do not move it; closing the gripper (drive_joint, with five mimic joints)
+    brings it towards the gripper's axis; a pad on the tool link itself is just its L_T_S."""
+    import pybullet_data
+
+    from manipgraph.robots.model import RobotModel
+
+    robot = RobotModel.from_urdf(Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_with_gripper.urdf",
+                                 tool_link="xarm_gripper_base_link")
+    L_T_S = se3.pose(np.column_stack([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]), [0.0, -0.026, 0.045])  # +z inwards
+    pad = Mount("left pad", ContactSensor(0.015, 0.02), robot, "left_finger", L_T_S)
+    rng = np.random.default_rng(4)
+    open_, closed = np.r_[robot.random_configuration(rng)[:6], 0.1], np.r_[robot.random_configuration(rng)[:6], 0.8]
+    moved_arm = np.r_[robot.random_configuration(rng)[:6], 0.1]
+    assert pad.G_T_S(open_).equals(pad.G_T_S(moved_arm), 1e-9)
+    y_open, y_closed = pad.G_T_S(open_).translation()[1], pad.G_T_S(closed).translation()[1]
+    assert 0.0 < y_closed < y_open  # the left pad closes towards the axis
+    np.testing.assert_allclose(pad.G_T_S(closed).rotation().matrix()[:, 2], [0.0, -1.0, 0.0], atol=1e-6)  # faces it
+    tcp = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, 0.158]))
+    assert np.allclose(pad.G_T_S(closed, tcp=tcp).translation(), pad.G_T_S(closed).translation() - [0, 0, 0.158])
+    on_tool = Mount("wrist", ContactSensor(0.015, 0.02), robot, "xarm_gripper_base_link", L_T_S)
+    assert on_tool.G_T_S(closed).equals(L_T_S, 1e-9)
