@@ -14,7 +14,7 @@
 Front-ends never simulate: rendering and sensor noise live in :mod:`manipgraph.sim`.
 """
 
-from manipgraph.frontends.camera import depth_to_points, pixel_rays
+from manipgraph.frontends.camera import DepthPoints, depth_to_points, pixel_rays
 from manipgraph.frontends.icp import IcpRegistration, PoseMeasurement
 from manipgraph.frontends.matcher import FeatureMatcher, PoseHypothesis
 from manipgraph.frontends.proximity_model import ProximityCalibration, beam_points
@@ -23,6 +23,6 @@ from manipgraph.frontends.tactile import depth_image_to_patch, pad_grid
 
 __all__ = [
     "IcpRegistration", "PoseMeasurement", "FeatureMatcher", "PoseHypothesis",
-    "ProximityCalibration", "beam_points", "depth_to_points", "pixel_rays",
+    "DepthPoints", "ProximityCalibration", "beam_points", "depth_to_points", "pixel_rays",
     "boundary", "mask_to_rays", "depth_image_to_patch", "pad_grid",
 ]

@@ -31,8 +31,22 @@ def pixels_to_rays(K: ArrayLike, uv: np.ndarray) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
 
-def depth_to_points(depth: ArrayLike, K: ArrayLike, stride: int = 1) -> np.ndarray:
-    """Points ``p_C`` (N, 3) of the valid (> 0) pixels of a depth image (z, metres), every ``stride``-th row/column."""
+class DepthPoints(np.ndarray):
+    """Points ``p_C`` (N, 3) of a depth image in its camera's frame: each lies on its pixel's ray from the camera
+    centre (the origin of C), its noise along that ray — what :class:`~manipgraph.frontends.icp.IcpRegistration`
+    reads to use the range residual (``noise="ray"``) without being told.
+
+    A row selection (a crop, a mask, a stride) is still such a cloud; the result of any arithmetic (a transform
+    into another frame, a shift) is a plain array, since its points are no longer seen from the origin."""
+
+    def __array_wrap__(self, array, context=None, return_scalar=False):
+        out = np.asarray(array).view(np.ndarray)
+        return out[()] if return_scalar else out
+
+
+def depth_to_points(depth: ArrayLike, K: ArrayLike, stride: int = 1) -> DepthPoints:
+    """Points ``p_C`` (N, 3) of the valid (> 0) pixels of a depth image (z, metres), every ``stride``-th row/column,
+    as :class:`DepthPoints` (an array that knows it was seen along rays from the camera centre)."""
     D = np.asarray(depth, dtype=float)
     if D.ndim != 2:
         raise MeasurementError(f"depth must be a 2-D image (H, W) in metres, got shape {D.shape}")
@@ -47,7 +61,7 @@ def depth_to_points(depth: ArrayLike, K: ArrayLike, stride: int = 1) -> np.ndarr
     z = D[::stride, ::stride]
     valid = z > 0
     d_C = pixels_to_rays(K, np.stack([u[valid], v[valid]], axis=-1).astype(float))
-    return d_C * (z[valid] / d_C[:, 2])[:, None]
+    return np.ascontiguousarray(d_C * (z[valid] / d_C[:, 2])[:, None]).view(DepthPoints)
 
 
 def _intrinsics(K: ArrayLike) -> np.ndarray:

@@ -106,6 +106,7 @@ from manipgraph import se3
 from manipgraph import validate as V
 from manipgraph.chain import Frames, SensorPoints
 from manipgraph.errors import ConfigError, EstimationError, MeasurementError
+from manipgraph.frontends.camera import DepthPoints
 from manipgraph.objects.model import ObjectModel, as_points, first_hits, raycasting_scene
 from manipgraph.records import PoseDetection
 
@@ -262,12 +263,16 @@ class IcpRegistration:
 
     # ------------------------------------------------------------------ public
     def register(self, p_M: ArrayLike, M_T_O_init: gtsam.Pose3, sigma: float, *, stamp: float = 0.0,
-                 noise: Noise = "surface") -> PoseMeasurement:
+                 noise: Noise | None = None) -> PoseMeasurement:
         """Pose of the model in frame M from points ``p_M`` (N, 3) with per-point noise ``sigma`` (metres).
 
         ``noise`` says where the noise lies: ``"surface"``, isotropic or unknown (the point-to-surface cost);
         ``"ray"``, along rays from M's origin — a depth camera's cloud in its own frame, σ along the ray (the range
-        residual of the module docstring, 6.: unbiased where the point-to-surface fit is not)."""
+        residual of the module docstring, 6.: unbiased where the point-to-surface fit is not).  By default it is
+        read from the cloud: ``"ray"`` for the points of a depth image in its camera's frame
+        (:class:`~manipgraph.frontends.camera.DepthPoints`, what ``depth_to_points`` returns), else ``"surface"``."""
+        if noise is None:
+            noise = "ray" if isinstance(p_M, DepthPoints) else "surface"
         if noise not in ("surface", "ray"):
             raise ConfigError(f"noise must be 'surface' or 'ray' (a depth camera's cloud in its own frame), "
                               f"got {noise!r}")

@@ -77,7 +77,7 @@ def kinect_fit(config: PretouchConfig, name: str, points: np.ndarray, start: gts
         d = np.abs(m.sdf(se3.inverse_transform_points(fit.M_T_O, points)))
         return float(np.mean(np.minimum(d, 3.0 * sigma) ** 2))
 
-    first = best = icp.register(points, start, sigma)
+    first = best = icp.register(points, start, sigma, noise="surface")
     best_cost = cost(best)
     step = np.array([k.pose_init_rotation] * 3 + [k.pose_init_translation] * 3)
     for scale in k.icp_restarts:
@@ -86,7 +86,7 @@ def kinect_fit(config: PretouchConfig, name: str, points: np.ndarray, start: gts
                 xi = np.zeros(6)
                 xi[axis] = sign * scale * step[axis]
                 try:
-                    fit = icp.register(points, first.M_T_O.compose(se3.expmap(xi)), sigma)
+                    fit = icp.register(points, first.M_T_O.compose(se3.expmap(xi)), sigma, noise="surface")
                 except EstimationError:  # a restart that does not converge is not a candidate
                     continue
                 c = cost(fit)

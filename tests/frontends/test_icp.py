@@ -284,6 +284,25 @@ def test_range_residual_is_unbiased_where_the_point_to_surface_fit_is_not(rng):
             assert abs(z) < 3.5 and chi2.ppf(0.001, 60) / 20 < anees < chi2.ppf(0.999, 60) / 20, (z, anees)
 
 
+def test_a_depth_images_cloud_takes_the_range_residual_by_default(rng):
+    """``depth_to_points`` returns points that know they were seen along rays from the camera centre: ICP uses
+    the unbiased range residual on them unasked, and on the same points after a transform (no longer seen from
+    the origin) the point-to-surface cost; an explicit ``noise=`` still decides."""
+    sphere, C_T_O, cloud = _sphere_view(3e-3, rng)
+    icp = IcpRegistration(sphere)
+    p_C = cloud()
+    default, ray = icp.register(p_C, C_T_O, 3e-3), icp.register(p_C, C_T_O, 3e-3, noise="ray")
+    assert default.M_T_O.equals(ray.M_T_O, 1e-12)
+    cropped = p_C[p_C[:, 0] > -0.01]  # a row selection is still a depth image's cloud
+    assert icp.register(cropped, C_T_O, 3e-3).M_T_O.equals(icp.register(cropped, C_T_O, 3e-3, noise="ray").M_T_O,
+                                                           1e-12)
+    shifted = p_C + np.array([0.0, 0.0, 0.1])  # the camera moved back by 10 cm: not seen from this origin
+    moved = se3.pose(t=[0.0, 0.0, 0.5])
+    plain = icp.register(shifted, moved, 3e-3)
+    assert plain.M_T_O.equals(icp.register(shifted, moved, 3e-3, noise="surface").M_T_O, 1e-12)
+    assert not default.M_T_O.equals(icp.register(p_C, C_T_O, 3e-3, noise="surface").M_T_O, 1e-6)
+
+
 def test_range_rows_match_central_differences(rng):
     """∂rᵢ/∂ξ = (∂dᵢ/∂ξ)/(∇dᵢ·uᵢ) at the hit point (right perturbation of M_T_O) against numerical derivatives
     of the ray-cast range, on the rays usable at every perturbed pose."""
