@@ -37,3 +37,13 @@ def test_readme_cli_overrides_name_real_config_keys():
     for scenario, args in runs:
         sets = re.findall(r"--set (\S+)", args)
         build_config(registry.get(scenario).config_cls, {}, sets)  # raises ConfigError on a stale key
+
+
+def test_own_robot_example_runs():
+    """docs/own-robot.md: a user's own URDF robot (pybullet's xArm6 with its gripper) tracked online over five
+    steps; the block's own asserts check the NEES and the grasp axis' σ at every step."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "own-robot.md").read_text()
+    (block,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    namespace: dict = {}
+    exec(compile(block, "docs/own-robot.md", "exec"), namespace)
+    assert namespace["t"] == 4
