@@ -51,6 +51,7 @@ from manipgraph.estimators.estimate import (
     cost_bound,
     cost_warning,
     degrees_of_freedom,
+    diagnoses,
     marginals_joint,
     residuals,
 )
@@ -162,7 +163,8 @@ class BatchSmoother:
             value=lambda k: value_at(result, k, kinds[k]),
             covariance=lambda k: marginals().marginalCovariance(k),
             joint=lambda keys: marginals_joint(marginals(), keys),
-            report=lambda: Report(residuals(factors, result), unobserved, rejected, solver, warnings),
+            report=lambda: Report(residuals(factors, result), unobserved, rejected, solver,
+                                  warnings + diagnoses(factors, result)),
             fresh=lambda: self._revision == revision,
         )
         self._last = estimate

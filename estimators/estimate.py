@@ -211,6 +211,18 @@ def degrees_of_freedom(factors: Sequence, kinds: Mapping[int, str], values: gtsa
             - sum(tangent_dim(kind, getattr(values, f"at{kind}")(k)) for k, kind in kinds.items()))
 
 
+def diagnoses(factors: Sequence, values: gtsam.Values) -> tuple[str, ...]:
+    """What the factors with a ``diagnose`` (:class:`~manipgraph.factor.Factor`) say about their linearisation at
+    ``values``: one warning each, for the report."""
+    out = []
+    for f in factors:
+        if f.diagnose is not None and all(values.exists(k) for k in f.keys):
+            said = f.diagnose(values)
+            if said:
+                out.append(said)
+    return tuple(out)
+
+
 def marginals_joint(marginals: gtsam.Marginals, keys: list[int]) -> np.ndarray:
     """Joint covariance of ``keys`` from gtsam.Marginals, blocks in the order of ``keys``."""
     kv = gtsam.KeyVector(keys)

@@ -79,7 +79,15 @@ from manipgraph.estimators.contract import (
     check_step,
     whitened_shift,
 )
-from manipgraph.estimators.estimate import Estimate, Rejection, Report, cost_warning, degrees_of_freedom, residuals
+from manipgraph.estimators.estimate import (
+    Estimate,
+    Rejection,
+    Report,
+    cost_warning,
+    degrees_of_freedom,
+    diagnoses,
+    residuals,
+)
 from manipgraph.estimators.observability import Unobserved, find_unobserved, indeterminate_key, translate, weak_prior
 from manipgraph.factor import Factor
 from manipgraph.graph import Step, value_at, value_kind
@@ -270,7 +278,7 @@ class IncrementalTracker:
                                                  "relinearized_variables": self.relinearized_variables,
                                                  "relinearized_factors": self.relinearized_factors,
                                                  "linearize_python": "tracker" if self._proxy else "gtsam"},
-                          (far,) if far else ())
+                          ((far,) if far else ()) + diagnoses([h.factor for h in self._held.values()], values))
 
         return Estimate(kinds, kinds,
                         value=lambda k: calculate_estimate(isam, k, kinds[k]),

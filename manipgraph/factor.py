@@ -7,7 +7,8 @@ depending on any one factor family.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import gtsam
@@ -21,11 +22,15 @@ class Factor:
     """A GTSAM factor tagged with its catalogue family (``"tactile_patch"``, ``"kinematic"``, …).
 
     ``reweights`` says that the factor down-weights its own large residuals inside its evaluation (a tactile
-    patch's per-point IRLS weights), which a GTSAM robust noise model would otherwise be the only sign of."""
+    patch's per-point IRLS weights), which a GTSAM robust noise model would otherwise be the only sign of.
+    ``diagnose(values)``, where given, says why the factor's linearisation at ``values`` misrepresents what it
+    observes (a contact resting on an edge of the model), with the remedy, else None: estimators' reports call
+    it at the estimate."""
 
     family: str
     factor: gtsam.NonlinearFactor
     reweights: bool = False
+    diagnose: Callable[[gtsam.Values], str | None] | None = field(default=None, compare=False)
 
     @cached_property
     def keys(self) -> tuple[int, ...]:

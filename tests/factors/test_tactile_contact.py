@@ -190,3 +190,43 @@ def test_robust_kernel_downweighs_the_whole_factor():
     huber = tactile_contact(G(0), X(0), rec, CUBE, mount=gtsam.Pose3(), robust="huber", robust_k=1.0).factor.error(values)
     assert plain == pytest.approx(0.5 * 10.0**2)
     assert huber == pytest.approx(10.0 - 0.5)
+
+
+def test_edge_curvature_is_zero_on_a_face_and_one_over_the_distance_outside_an_edge():
+    """The level set of a box's distance is flat over a face and a cylinder of radius r about an edge."""
+    from manipgraph.factors.tactile_contact import edge_curvature
+    from manipgraph.objects import Box
+
+    box = Box([0.04, 0.03, 0.02])
+    on_face = np.array([[0.0, 0.015, 0.0], [0.012, 0.0153, -0.004]])
+    np.testing.assert_allclose(edge_curvature(box, on_face), 0.0, atol=1e-3)
+    r = np.array([1e-3, 2e-3])  # outside the edge x = 20 mm, y = 15 mm, at 45°
+    beyond = np.column_stack([0.02 + r / np.sqrt(2), 0.015 + r / np.sqrt(2), [0.0, 0.003]])
+    np.testing.assert_allclose(edge_curvature(box, beyond), 1.0 / r, rtol=1e-3)
+
+
+def test_contacts_without_normals_resting_on_an_edge_are_reported_with_the_remedy():
+    """A pad slid along its face until a contact rests just past the face's edge: the report of the solve says
+    that the covariance overstates what the contacts observe and what to do; on the face it says nothing, and
+    contacts with normals (which observe the face's orientation) are not diagnosed."""
+    from manipgraph.objects import Box
+
+    box = Box([0.04, 0.03, 0.02])
+    sigma = 3e-4
+
+    def report(shift_x: float, normals: bool):
+        p_O = np.array([[x + shift_x, 0.01505, z] for x in (-0.006, 0.006) for z in (-0.005, 0.005)])  # 50 µm out
+        n_S = np.tile([0.0, 1.0, 0.0], (4, 1)) if normals else None
+        graph = mg.Graph(box)
+        graph.add(tactile_contact(G(0), X(0), ContactPoints(p_S=p_O, sigma=sigma, n_S=n_S), box, mount=gtsam.Pose3(),
+                                  sigma_normal=0.02 if normals else None))
+        graph.add(gtsam.PriorFactorPose3(G(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+        graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+        graph.insert(G(0), gtsam.Pose3())
+        graph.insert(X(0), gtsam.Pose3())
+        return mg.estimators.BatchSmoother().solve(graph).report()
+
+    assert report(0.0, normals=False).warnings == ()
+    (warning,) = report(0.0143, normals=False).warnings  # the outer contacts 0.3 mm past the edge x = 20 mm
+    assert "2 of its 4 contacts" in warning and "edge" in warning and "n_S with sigma_normal" in warning
+    assert not any("edge" in w for w in report(0.0143, normals=True).warnings)  # (its cost is reported instead)
