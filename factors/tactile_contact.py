@@ -53,9 +53,10 @@ from manipgraph.factors.base import (
 from manipgraph.records import ContactPoints
 
 TACTILE_CONTACT = "tactile_contact"
-# A contact without a normal whose surface turns within this many of its σ (curvature × σ above 1/this) rests
-# on an edge: its distance row's sideways gradient is the edge's, not the face's (Factor.diagnose).
-EDGE_CURVATURE_SIGMA = 1.0 / 10.0
+# A contact without a normal within this many of its σ of an edge (the surface turning by more than EDGE_ANGLE)
+# rests on it: its distance row's sideways gradient is the edge's, not the face's (Factor.diagnose).
+EDGE_SIGMAS = 3.0
+EDGE_ANGLE = np.radians(30.0)
 HESSIAN_STEP = 1e-7  # metres: resolves the rounded SDF near box edges (curvature 1/distance), well above round-off
 
 
@@ -111,29 +112,31 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
         return factor
 
     def diagnose(values: gtsam.Values) -> str | None:
-        p_O = points.in_object(chain.frames(values))
-        at_edge = int(np.count_nonzero(edge_curvature(model, p_O) * contacts.sigma > EDGE_CURVATURE_SIGMA))
+        at_edge = int(np.count_nonzero(near_edge(model, points.in_object(chain.frames(values)),
+                                                 EDGE_SIGMAS * contacts.sigma)))
         if not at_edge:
             return None
         names = [gtsam.DefaultKeyFormatter(k) for k in chain.keys]
-        return (f"{TACTILE_CONTACT} on {names}: {at_edge} of its {n} contacts lie where the model's surface turns "
-                f"within {1 / EDGE_CURVATURE_SIGMA:g} σ of them (an edge): without normals they constrain sliding "
-                "along the face only through that edge, so the covariance overstates what they observe; give their "
-                "normals (ContactPoints n_S with sigma_normal) or start where the contacts sit on the face (e.g. "
-                "from the planned grasp)")
+        return (f"{TACTILE_CONTACT} on {names}: {at_edge} of its {n} contacts lie within {EDGE_SIGMAS:g} σ of an "
+                "edge of the model, where the surface turns: without normals they constrain sliding along the face "
+                "only through that edge, so the covariance overstates what they observe; give their normals "
+                "(ContactPoints n_S with sigma_normal) or start where the contacts sit on the face (e.g. from the "
+                "planned grasp)")
 
     return Factor(TACTILE_CONTACT, factor.factor, diagnose=diagnose)
 
 
-def edge_curvature(model, p_O: np.ndarray) -> np.ndarray:
-    """How sharply the model's surface turns at each point (N,), 1/m: the largest curvature of the distance field's
-    level set there, ``‖(I − n̂n̂ᵀ) ∇²d (I − n̂n̂ᵀ)‖ / |∇d|`` — 0 on a flat face, 1/r at distance r outside an edge."""
-    grad = model.sdf_and_gradient(p_O)[1]
-    norm = np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
-    nhat = grad / norm[:, None]
-    P = np.eye(3) - nhat[:, :, None] * nhat[:, None, :]
-    H = _gradient_jacobian(model, p_O)
-    return np.linalg.norm(P @ (H + np.transpose(H, (0, 2, 1))) / 2 @ P, ord=2, axis=(1, 2)) / norm
+def near_edge(model, p_O: np.ndarray, radius: float) -> np.ndarray:
+    """Whether the surface turns within ``radius`` of each point (N,): the direction of the distance field's
+    gradient at the point and at any of the six points ``radius`` away along the axes differ by more than
+    ``EDGE_ANGLE`` — an edge or corner nearby, outside (where the field rounds it) or inside (where the nearest
+    face switches); never on a face or a surface whose radius of curvature is well above ``radius``."""
+    n = p_O.shape[0]
+    probes = (p_O[:, None, :] + radius * np.concatenate([np.eye(3), -np.eye(3)])[None]).reshape(6 * n, 3)
+    grads = model.sdf_and_gradient(np.concatenate([p_O, probes]))[1]
+    unit = grads / np.maximum(np.linalg.norm(grads, axis=1), 1e-12)[:, None]
+    cos = np.einsum("nj,nkj->nk", unit[:n], unit[n:].reshape(n, 6, 3))
+    return np.min(cos, axis=1) < np.cos(EDGE_ANGLE)
 
 
 def _gradient_jacobian(model, p_O: np.ndarray) -> np.ndarray:

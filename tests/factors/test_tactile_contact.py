@@ -192,17 +192,18 @@ def test_robust_kernel_downweighs_the_whole_factor():
     assert huber == pytest.approx(10.0 - 0.5)
 
 
-def test_edge_curvature_is_zero_on_a_face_and_one_over_the_distance_outside_an_edge():
-    """The level set of a box's distance is flat over a face and a cylinder of radius r about an edge."""
-    from manipgraph.factors.tactile_contact import edge_curvature
-    from manipgraph.objects import Box
+def test_near_edge_finds_an_edge_within_the_radius_inside_and_outside_but_not_on_a_face_or_a_can():
+    """A box's face is flat until 1 mm of its edge; a 30 mm can's side turns by 1/30 rad per mm."""
+    from manipgraph.factors.tactile_contact import near_edge
+    from manipgraph.objects import Box, Cylinder
 
     box = Box([0.04, 0.03, 0.02])
-    on_face = np.array([[0.0, 0.015, 0.0], [0.012, 0.0153, -0.004]])
-    np.testing.assert_allclose(edge_curvature(box, on_face), 0.0, atol=1e-3)
-    r = np.array([1e-3, 2e-3])  # outside the edge x = 20 mm, y = 15 mm, at 45°
-    beyond = np.column_stack([0.02 + r / np.sqrt(2), 0.015 + r / np.sqrt(2), [0.0, 0.003]])
-    np.testing.assert_allclose(edge_curvature(box, beyond), 1.0 / r, rtol=1e-3)
+    far = np.array([[0.0, 0.015, 0.0], [0.012, 0.0153, -0.004], [0.0, 0.0147, 0.007]])  # ≥ 3 mm from every edge
+    near = np.array([[0.0203, 0.0152, 0.0], [0.0197, 0.0148, 0.0], [0.0, 0.0148, 0.0096]])  # outside, inside, inside
+    assert not near_edge(box, far, 1e-3).any()
+    assert near_edge(box, near, 1e-3).all()
+    can = Cylinder(0.03, 0.1)
+    assert not near_edge(can, np.array([[0.03, 0.0, 0.0], [0.0, -0.0302, 0.02]]), 1e-3).any()
 
 
 def test_contacts_without_normals_resting_on_an_edge_are_reported_with_the_remedy():

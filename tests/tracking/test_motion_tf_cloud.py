@@ -159,7 +159,8 @@ def test_clouds_become_icp_pose_factors(tmp_path):
     assert len(result.online) == 3 and not result.skipped
     # Step 1 has only its cloud: the pose factor is ICP from the previous online estimate, the camera held by TF.
     icp = IcpRegistration(rig.object_model(), max_correspondence_distance=0.01)
-    fit = icp.register(clouds[1], WORLD_T_CAMERA.between(result.online[0]), 1e-3)
+    # (a recorded cloud is registered with the point-to-surface cost: the bag does not say it is a depth image's)
+    fit = icp.register(clouds[1], WORLD_T_CAMERA.between(result.online[0]), 1e-3, noise="surface")
     assert np.abs(se3.local(WORLD_T_CAMERA.compose(fit.M_T_O), result.online[1])).max() < 1e-5
     # The clouds pin the cube far tighter than the 4 mm detection (the cube's symmetries aside: position).
     assert all(np.linalg.norm(se3.translation(T) - se3.translation(E)) < 1.5e-3
