@@ -24,7 +24,7 @@ trial's index and seed (re-running resumes from everything on disk).
 Safety of the folder and the processes:
 
 * ``DIR/.lock`` is held (``flock``, released by the kernel even when the sweep is killed) for the whole
-  sweep: a second sweep into the same folder is a ConfigError instead of duplicate trials;
+  sweep and removed when it ends: a second sweep into the same folder is a ConfigError instead of duplicate trials;
 * the folder is checked (its ``config.json`` and every line of ``trials.jsonl`` against this sweep's digest)
   before ``config.json`` is written, so a refused run leaves the folder as it was;
 * Ctrl-C (SIGINT) stops the sweep: running trials are abandoned, the finished ones stay on disk, and
@@ -178,15 +178,28 @@ def _folder(out: Path) -> Path:
 
 @contextmanager
 def _locked(out: Path):
-    """Hold ``out/.lock`` exclusively for the sweep (the kernel drops it when the process dies)."""
-    with open(out / LOCK_FILE, "a+", encoding="utf-8") as handle:
+    """Hold ``out/.lock`` exclusively for the sweep (the kernel drops it when the process dies); the file is
+    removed when the sweep ends.  A lock taken on a file another sweep removed meanwhile is taken again on
+    the file now at the path, so two sweeps never hold different files of the same name."""
+    path = out / LOCK_FILE
+    while True:
+        handle = open(path, "a+", encoding="utf-8")  # noqa: SIM115 (closed below or by the with block)
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             handle.seek(0)
             holder = handle.read().strip() or "?"
+            handle.close()
             raise ConfigError(f"--out {out}: another sweep (pid {holder}) is writing to this folder; wait for it "
                               "to finish or choose another --out") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(handle.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        handle.close()
+    with handle:
         handle.seek(0)
         handle.truncate()
         handle.write(f"{os.getpid()}\n")
@@ -194,6 +207,7 @@ def _locked(out: Path):
         try:
             yield
         finally:
+            path.unlink(missing_ok=True)  # while still held: a sweep that opens it now finds it removed
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 

@@ -16,7 +16,8 @@ logged item; where computing what is logged costs something itself (a
 marginal covariance, forward kinematics), the caller checks ``enabled`` first.
 
 :func:`serve` hosts rerun's own web viewer (bundled in the ``rerun-sdk``
-wheel, so it works offline) for a recording on localhost.
+wheel) for a recording on localhost, after :func:`verify` has checked the file; the page it serves
+makes no request beyond this machine.
 
 Entity layout (what a reader of the file finds):
 
@@ -40,17 +41,20 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.parse
 import urllib.request
 from collections.abc import Sequence
 from dataclasses import dataclass
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import IO
 
@@ -161,7 +165,7 @@ class Recording:
         rr = _rerun()
         self._rr = rr
         self.path = Path(path)
-        if self.path.suffix != ".rrd":
+        if self.path.suffix.lower() != ".rrd":
             raise ConfigError(f"recording path {self.path}: must end in .rrd (rerun's file format)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rec = rr.RecordingStream(APPLICATION_ID)
@@ -412,13 +416,41 @@ def _blueprint(rr, plots: list[str]):
 
 
 # -------------------------------------------------------------------------------------------------- viewing
+#: what every recording file starts with (rerun's stream header)
+RRD_MAGIC = b"RRF2"
+#: run before the viewer's own script: the page's fetch, XHR and beacons reach only this machine
+#: (the viewer would otherwise ask for telemetry, an examples manifest and the latest release on every load)
+_LOCAL_ONLY = """<script>(() => {
+  const local = (u) => {
+    try {
+      const h = new URL(u instanceof Request ? u.url : String(u), location.href).hostname;
+      return h === location.hostname || h === "localhost" || h === "127.0.0.1" || h === "[::1]";
+    } catch (e) { return false; }
+  };
+  const refuse = (u) => new TypeError("manipgraph view is offline: not fetching " + (u instanceof Request ? u.url : u));
+  const fetch0 = window.fetch.bind(window);
+  window.fetch = (input, init) => local(input) ? fetch0(input, init) : Promise.reject(refuse(input));
+  const open0 = XMLHttpRequest.prototype.open;
+  XMLHttpRequest.prototype.open = function (method, url, ...rest) {
+    if (!local(url)) { throw refuse(url); }
+    return open0.call(this, method, url, ...rest);
+  };
+  const beacon0 = navigator.sendBeacon && navigator.sendBeacon.bind(navigator);
+  navigator.sendBeacon = (url, data) => local(url) && beacon0 ? beacon0(url, data) : false;
+})();</script>"""
+_REMOTE_LINK = re.compile(rb"<link\b[^>]*https?://[^>]*>", re.IGNORECASE)  # the web font's stylesheet and preconnects
+_EMPTY_MANIFEST = "examples_manifest.json"  # served as [] (the welcome screen's examples)
+
+
 @dataclass
 class Viewer:
-    """A running web viewer (a child process); :meth:`close` stops it."""
+    """A running web viewer: the rerun child process and the page server in front of it; :meth:`close` stops
+    both."""
 
     url: str
     process: subprocess.Popen
     log: IO[bytes]  # the viewer's own output
+    page: ThreadingHTTPServer | None = None
 
     def wait(self) -> None:
         """Block until the viewer exits or the user presses Ctrl-C."""
@@ -428,6 +460,10 @@ class Viewer:
             pass
 
     def close(self) -> None:
+        if self.page is not None:
+            self.page.shutdown()
+            self.page.server_close()
+            self.page = None
         if self.process.poll() is None:
             self.process.terminate()
             try:
@@ -454,36 +490,127 @@ def viewer_binary() -> Path:
     return binary
 
 
+def verify(path: str | Path) -> Path:
+    """``path`` if it is a complete rerun recording, else a :class:`ConfigError` of one line saying what is wrong
+    (no such file, a folder, not ``.rrd``, empty, not a recording, truncated or corrupt: rerun's own
+    ``rrd verify``, which must also count the file as verified)."""
+    path = Path(path)
+    hint = "write one with `manipgraph run SCENARIO --record`"
+    if not path.exists():
+        raise ConfigError(f"{path}: no such file ({hint})")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder; give a recording in it (DIR/trial_<i>.rrd)")
+    if path.suffix.lower() != ".rrd":
+        raise ConfigError(f"{path}: not an .rrd file (a rerun recording; {hint})")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(RRD_MAGIC))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+    if not head:
+        raise ConfigError(f"{path}: empty file (0 bytes), not a recording ({hint})")
+    if head != RRD_MAGIC:
+        raise ConfigError(f"{path}: not a rerun recording (it does not start with rerun's header; {hint})")
+    done = subprocess.run([str(viewer_binary()), "rrd", "verify", str(path)], capture_output=True, text=True,
+                          stdin=subprocess.DEVNULL, timeout=600)
+    said = " ".join(f"{done.stdout} {done.stderr}".split())
+    if done.returncode != 0 or "1 file verified without error" not in said:
+        reason = said.replace(f'"{path}": ', "").replace(f"{path}: ", "")[:300] or f"exit status {done.returncode}"
+        raise ConfigError(f"{path}: truncated or corrupt recording (rerun rrd verify: {reason}); record it again")
+    return path
+
+
 def serve(path: str | Path, *, host: str = "127.0.0.1", web_port: int | None = None, grpc_port: int | None = None,
           timeout: float = 60.0) -> Viewer:
-    """Serve recording ``path`` in rerun's bundled web viewer on ``host``; returns once the page answers.
+    """Serve recording ``path`` (checked by :func:`verify` first) in rerun's bundled web viewer on ``host``;
+    returns once the page answers.
 
-    The viewer binary hosts the recording over gRPC (``grpc_port``) and the viewer's page over HTTP
-    (``web_port``); both default to free ports.  Open :attr:`Viewer.url` in a browser."""
-    path = Path(path)
-    if not path.is_file() or path.suffix != ".rrd":
-        raise ConfigError(f"{path}: not an .rrd recording (write one with `manipgraph run SCENARIO --record`)")
+    The viewer binary hosts the recording over gRPC (``grpc_port``) and the viewer's files over HTTP on a
+    private port; a page server on ``web_port`` hands them to the browser, with the viewer's page changed so
+    that nothing it runs reaches beyond this machine (no telemetry, no release check, no examples manifest,
+    no web font).  Both ports default to free ones.  Open :attr:`Viewer.url` in a browser."""
+    path = verify(path)
+    files_port = _free_port(host)
     web_port, grpc_port = web_port or _free_port(host), grpc_port or _free_port(host)
     cmd = [str(viewer_binary()), "--serve-web", "--bind", host, "--port", str(grpc_port),
-           "--web-viewer-port", str(web_port), "--hide-welcome-screen", str(path)]
+           "--web-viewer-port", str(files_port), "--hide-welcome-screen", str(path)]
     log = tempfile.TemporaryFile()  # not a pipe: a viewer that runs for hours must never block on a full one
     process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                env={**os.environ, "RUST_LOG": "warn"}, preexec_fn=_die_with_parent)
     source = urllib.parse.quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
-    viewer = Viewer(f"http://{host}:{web_port}/?url={source}", process, log)
+    manifest = urllib.parse.quote(f"http://{host}:{web_port}/{_EMPTY_MANIFEST}", safe="")
+    viewer = Viewer(f"http://{host}:{web_port}/?url={source}&manifest_url={manifest}&hide_welcome_screen",
+                    process, log)
+    files = f"http://{host}:{files_port}"
     deadline = time.monotonic() + timeout
     while True:
         if process.poll() is not None:
             log.seek(0)
-            output = log.read().decode(errors="replace").strip()[-500:]
+            output = " ".join(log.read().decode(errors="replace").split())[-500:]
             log.close()
             raise ConfigError(f"the rerun viewer exited ({process.returncode}) serving {path}: {output}")
-        if _answers(f"http://{host}:{web_port}/") and _listening(host, grpc_port):
-            return viewer
+        if _answers(f"{files}/") and _listening(host, grpc_port):
+            break
         if time.monotonic() > deadline:
             viewer.close()
-            raise ConfigError(f"the rerun viewer did not answer on {host}:{web_port} within {timeout:.0f} s")
+            raise ConfigError(f"the rerun viewer did not answer on {host}:{files_port} within {timeout:.0f} s")
         time.sleep(0.1)
+    try:
+        viewer.page = ThreadingHTTPServer((host, web_port), _page_handler(files))
+    except OSError as exc:
+        viewer.close()
+        raise ConfigError(f"--port {web_port}: cannot serve the viewer there ({exc.strerror}); choose another "
+                          "port or leave --port out") from None
+    viewer.page.daemon_threads = True
+    threading.Thread(target=viewer.page.serve_forever, name="manipgraph-viewer-page", daemon=True).start()
+    return viewer
+
+
+def offline_page(html: bytes) -> bytes:
+    """The viewer's ``index.html`` with its links to other hosts (the web font) removed and :data:`_LOCAL_ONLY`
+    run first."""
+    html = _REMOTE_LINK.sub(b"", html)
+    head = re.search(rb"<head[^>]*>", html, re.IGNORECASE)
+    at = head.end() if head else 0
+    return html[:at] + _LOCAL_ONLY.encode() + html[at:]
+
+
+def _page_handler(files: str) -> type[BaseHTTPRequestHandler]:
+    """Request handler of the page server: the viewer's files from ``files`` (read once, kept), the page made
+    offline, an empty examples manifest."""
+    cache: dict[str, tuple[str, bytes]] = {}
+    lock = threading.Lock()
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # noqa: N802 (the http.server API)
+            name = urllib.parse.urlsplit(self.path).path.lstrip("/") or "index.html"
+            if name == _EMPTY_MANIFEST:
+                return self._send("application/json", b"[]")
+            with lock:
+                if name not in cache:
+                    try:
+                        with urllib.request.urlopen(f"{files}/{urllib.parse.quote(name)}", timeout=60) as r:
+                            body, ctype = r.read(), r.headers.get("Content-Type", "application/octet-stream")
+                    except urllib.error.HTTPError as exc:
+                        return self.send_error(exc.code)
+                    except (urllib.error.URLError, OSError):
+                        return self.send_error(502, "the rerun viewer stopped")
+                    cache[name] = (ctype, offline_page(body) if name == "index.html" else body)
+                ctype, body = cache[name]
+            self._send(ctype, body)
+
+        def _send(self, ctype: str, body: bytes) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, format: str, *args) -> None:  # noqa: A002 (the http.server API)
+            pass
+
+    return Handler
 
 
 def _die_with_parent() -> None:

@@ -135,7 +135,9 @@ def test_a_second_sweep_into_a_locked_folder_is_refused(tmp_path):
     with runner._locked(runner._folder(tmp_path)):
         with pytest.raises(ConfigError, match=rf"--out {tmp_path}: another sweep \(pid {os.getpid()}\)"):
             run_sweep("rubiks", trials=1, out=tmp_path, overrides=TINY, workers=1, progress=False)
+        assert (tmp_path / runner.LOCK_FILE).exists()
     assert not (tmp_path / TRIALS_FILE).exists() and not (tmp_path / runner.CONFIG_FILE).exists()
+    assert not (tmp_path / runner.LOCK_FILE).exists()  # removed when the holder ended
 
 
 def test_a_refused_run_does_not_rewrite_config_json(tmp_path, monkeypatch):

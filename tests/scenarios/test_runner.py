@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from manipgraph.errors import ConfigError, ManipgraphError, TrialError
-from manipgraph.scenarios import harness, registry
+from manipgraph.scenarios import harness, registry, runner
 from manipgraph.scenarios.config import ScenarioConfig
 from manipgraph.scenarios.runner import TRIALS_FILE, run_sweep, trial_seed
 
@@ -35,6 +35,7 @@ def test_sweep_writes_config_trials_summary_and_figures(tmp_path):
     assert {"solved_rate", "mean_turns_completed", "median_rmsd_m", "p95_rmsd_m"} <= set(summary["methods"]["baseline"])
     for png in res.figures:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (tmp_path / runner.LOCK_FILE).exists()  # the sweep's lock went with it
 
 
 def test_rerun_reuses_and_extends_and_refuses_another_config(tmp_path):
