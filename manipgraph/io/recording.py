@@ -63,7 +63,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
-from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.errors import ConfigError, ManipgraphError, MeasurementError
 from manipgraph.objects.model import ObjectModel, as_points
 from manipgraph.records import ProximityBeams
 
@@ -74,7 +74,11 @@ BLUE = (40, 110, 230, 255)  # an estimate, unless the caller colours it
 #: a no-return beam left out, a return left out (gated / rejected)
 BEAM_COLORS = {"hit": (40, 200, 80, 255), "free": (60, 140, 255, 255), "none": (230, 60, 60, 255),
                "rejected": (250, 170, 0, 255)}
+ROBOT = (200, 200, 210, 255)  # robots and grippers
 SIGMA = 3.0  # the position ellipsoid's radius in standard deviations
+#: plots/chi2_per_dof/<family>/<estimator>: a family's χ² over its dof (about 1 where it agrees with the rest)
+CHI2_PER_DOF = "chi2_per_dof"
+MAX_SERIES = 6  # series on one plot axis before a group is split into tabs
 #: counters among an estimator report's ``solver`` facts that become an event when they grow: key → (text, level);
 #: ``{new}`` is the growth since the last report of that estimator, ``{total}`` the count so far
 SOLVER_EVENTS = {"rebuilds": ("iSAM2 rebuilt from the kept factors after a failed update ({total} so far)", "WARN"),
@@ -171,10 +175,17 @@ class Recording:
         self._rec = rr.RecordingStream(APPLICATION_ID)
         self._rec.set_log_time_enabled(False)
         self._rec.set_log_tick_enabled(False)
-        self._rec.save(self.path, default_blueprint=_blueprint(rr, [_name(p) for p in plots]))
+        self._plots = [_name(p) for p in plots]
+        self._rec.save(self.path)  # the layout follows at close(), made from what was logged
         self._rec.send_recording_name(name)
         self._rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._static: set[str] = set()
+        self._views: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}  # title → (shown, hidden) names
+        self._extent: dict[str, tuple[np.ndarray, float]] = {}  # object path → (first position, mesh radius)
+        self._cameras: list[str] = []
+        self._links: dict[str, list[str]] = {}  # robot path → its links with a mesh
+        self._series_colors: dict[str, tuple[int, ...]] = {}
+        self._active: str | None = None  # the view shown first
         self._rows: dict[tuple[str, str], _Rows] = {}
         self._buffered = 0
         self._step, self._stamp = 0, None
@@ -191,21 +202,62 @@ class Recording:
 
     # ---------------------------------------------------------------- geometry
     def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
-                    color: Sequence[int] = BLUE) -> None:
-        """``model``'s mesh at ``W_T_O``; with ``covariance`` (6×6 body frame) its 3σ position ellipsoid."""
+                    color: Sequence[int] = BLUE, outline: bool = False) -> None:
+        """``model``'s mesh at ``W_T_O``; with ``covariance`` (6×6 body frame) its 3σ position ellipsoid.
+        ``outline`` draws the mesh's edges (its creases) instead of its faces: a true pose drawn so shows
+        through the solid estimate that overlaps it."""
         path = f"world/{_name(name)}"
         if path not in self._static:
             mesh = model.mesh
-            self._rec.log(f"{path}/mesh", self._rr.Mesh3D(
-                vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
-                triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
-                vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color), static=True)
+            if outline:
+                self._rec.log(f"{path}/mesh", self._rr.LineStrips3D(
+                    np.asarray(mesh.vertices, dtype=np.float32)[creases(mesh)], colors=color, radii=0.0004),
+                    static=True)
+            else:
+                self._rec.log(f"{path}/mesh", self._rr.Mesh3D(
+                    vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
+                    vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color),
+                    static=True)
             self._static.add(path)
+            self._extent[path] = (W_T_O.translation(), float(np.max(np.linalg.norm(mesh.vertices, axis=1))))
         self._pose(path, W_T_O)
         if covariance is not None:
             half, quat = position_ellipsoid(covariance)
             self._buffer(f"{path}/sigma3", self._rr.Ellipsoids3D, 1, half_sizes=half[None], quaternions=quat[None],
                          colors=_rgba(_ELLIPSOID_COLOR, 1), line_radii=np.full(1, 0.0003))
+
+    def robot(self, name: str, model, q: ArrayLike, W_T_B: gtsam.Pose3, color: Sequence[int] = ROBOT) -> None:
+        """A robot or gripper drawn from its URDF: every link with visual geometry as its mesh, at joint values
+        ``q`` with the model's root link at ``W_T_B`` (``model``: a :class:`manipgraph.robots.model.RobotModel`,
+        or anything with its ``links``, ``visual_mesh`` and ``fk_links``)."""
+        root = f"world/{_name(name)}"
+        if root not in self._static:
+            self._links[root] = []
+            for link in model.links:
+                try:
+                    mesh = model.visual_mesh(link)
+                except ManipgraphError:  # a link without <visual> geometry
+                    continue
+                self._rec.log(f"{root}/{link}", self._rr.Mesh3D(
+                    vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
+                    vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color),
+                    static=True)
+                self._links[root].append(link)
+            self._static.add(root)
+        links = self._links[root]
+        if not links:
+            return
+        B_T_L = model.fk_links(q, links)
+        W = W_T_B.matrix()
+        for link in links:
+            M = W @ np.asarray(B_T_L[link]).reshape(4, 4)
+            self._buffer(f"{root}/{link}", self._rr.Transform3D, 1, translation=M[None, :3, 3], mat3x3=M[None, :3, :3])
+
+    def clear(self, name: str) -> None:
+        """From this step on, ``world/<name>`` and everything under it is gone (a method whose run ended)."""
+        self._rec.log(f"world/{_name(name)}", self._rr.Clear(recursive=True))
 
     def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
         """A coordinate frame (gripper, sensor) drawn as its axes, ``axis_length`` metres long."""
@@ -223,8 +275,10 @@ class Recording:
         rows, cols = (int(s) for s in shape)
         if path not in self._static:
             self._rec.log(f"{path}/image", self._rr.Pinhole(image_from_camera=_matrix(K, "K", (3, 3)),
-                                                            resolution=[cols, rows]), static=True)
+                                                            resolution=[cols, rows], image_plane_distance=0.05),
+                          static=True)
             self._static.add(path)
+            self._cameras.append(path)
         self._pose(path, W_T_C)
         if depth is not None:
             self._rec.log(f"{path}/image", self._rr.DepthImage(
@@ -266,10 +320,26 @@ class Recording:
         kinds = np.where(beams.returned, np.where(keep, "hit", "rejected"), np.where(keep, "free", "none"))
         self.beams(name, origins, ends, kinds.tolist())
 
+    # ---------------------------------------------------------------- layout
+    def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
+             active: bool = False) -> None:
+        """A 3-D view of its own, titled ``title`` (a ``/`` in it nests the view in tabs: ``"mug/line"``), showing
+        the entities ``show`` (names as given to the other methods, each with everything under it; None: the
+        whole world) less ``hide``; ``active``: the view the viewer opens on (default: the first one).  Without
+        any view the recording shows the whole world in one."""
+        shown = None if show is None else tuple(_name(n) for n in show)
+        self._views[_name(title)] = (shown, tuple(_name(n) for n in hide))
+        if active:
+            self._active = title
+
     # ---------------------------------------------------------------- plots and events
-    def scalar(self, name: str, value: float) -> None:
-        """One sample of the time series ``plots/<name>``."""
-        self._buffer(f"plots/{_name(name)}", self._rr.Scalars, 1, scalars=np.array([float(value)]))
+    def scalar(self, name: str, value: float, color: Sequence[int] | None = None) -> None:
+        """One sample of the time series ``plots/<name>``; ``color`` (RGBA, given once) draws the series in the
+        colour of what it measures in the 3-D views."""
+        path = f"plots/{_name(name)}"
+        if color is not None:
+            self._series_colors[path] = tuple(int(c) for c in color)
+        self._buffer(path, self._rr.Scalars, 1, scalars=np.array([float(value)]))
 
     def event(self, text: str, level: str = "INFO") -> None:
         """A text entry in the event log (regrasp, rejection, rebuild, failure)."""
@@ -285,6 +355,8 @@ class Recording:
         for family, r in sorted(report.residuals.items()):
             self.scalar(f"chi2/{name}/{family}", r.chi2)
             self.scalar(f"dof/{name}/{family}", r.dof)
+            if r.dof > 0:
+                self.scalar(f"{CHI2_PER_DOF}/{family}/{name}", r.chi2 / r.dof)
         for key, (text, level) in SOLVER_EVENTS.items():
             total = report.solver.get(key)
             if total is None:
@@ -316,9 +388,15 @@ class Recording:
         self._buffered = 0
 
     def close(self) -> None:
-        """Send everything to the file and close it (idempotent)."""
+        """Send everything to the file, then the layout made from what was logged, and close it (idempotent)."""
         if self._open:
+            series = sorted({path for (path, kind) in self._rows if kind == "Scalars"})
+            for path in series:  # a series of one step is still seen: a marker at every sample
+                color = self._series_colors.get(path)
+                self._rec.log(path, self._rr.SeriesLines(widths=1.5, colors=color),
+                              self._rr.SeriesPoints(marker_sizes=2.5, colors=color), static=True)
             self.flush()
+            self._rec.send_blueprint(self._blueprint([p.removeprefix("plots/") for p in series]))
             self._rec.flush()
             self._rec.disconnect()
             self._open = False
@@ -329,6 +407,51 @@ class Recording:
     def __exit__(self, *exc) -> bool:
         self.close()
         return False
+
+    def _blueprint(self, series: list[str]):
+        """The layout: the 3-D views (as tabs, with a tab per camera image) beside the plots (a tab per plot group,
+        :func:`plot_views`) over the event log; the time panel open."""
+        rrb = self._rr.blueprint
+        views = self._views or {"scene": (None, ())}
+        tabs: dict = {}
+        for title, (shown, hidden) in views.items():
+            parts = title.split("/")
+            node = tabs
+            for part in parts[:-1]:
+                node = node.setdefault(part, {})
+            contents = (["+ world/**"] if shown is None else [f"+ world/{n}/**" for n in shown]) + \
+                [f"- world/{n}/**" for n in hidden]
+            node[parts[-1]] = rrb.Spatial3DView(origin="world", contents=contents, name=parts[-1],
+                                                eye_controls=self._eye(shown, hidden))
+        for path in self._cameras:
+            tabs[f"{path.removeprefix('world/')} image"] = rrb.Spatial2DView(
+                origin=f"{path}/image", name=f"{path.removeprefix('world/')} image")
+        plots = plot_views(rrb, series, self._plots)
+        right = [rrb.Tabs(*plots, name="plots")] if plots else []
+        return rrb.Blueprint(
+            rrb.Horizontal(_tabs(rrb, tabs, "scene", self._active),
+                           rrb.Vertical(*right, rrb.TextLogView(origin="events", name="events"),
+                                        row_shares=[3, 1] if right else None),
+                           column_shares=[3, 2]),
+            rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="expanded"))
+
+    def _eye(self, shown: tuple[str, ...] | None, hidden: tuple[str, ...]):
+        """A camera looking at the objects a view shows (at their first poses), from the front-left and above,
+        far enough for all of them to fit; None where the view shows no object."""
+        def inside(path: str) -> bool:
+            name = path.removeprefix("world/")
+            under = lambda n: name == n or name.startswith(f"{n}/")  # noqa: E731
+            return (shown is None or any(under(n) for n in shown)) and not any(under(n) for n in hidden)
+
+        objects = [v for p, v in self._extent.items() if inside(p)]
+        if not objects:
+            return None
+        centres = np.array([c for c, _ in objects])
+        target = centres.mean(axis=0)
+        reach = max(float(np.linalg.norm(c - target)) + r for c, r in objects)
+        eye = target + 5.0 * max(reach, 0.02) * np.array([0.75, -0.5, 0.45]) / np.linalg.norm([0.75, -0.5, 0.45])
+        return self._rr.blueprint.EyeControls3D(position=eye, look_target=target, eye_up=(0.0, 0.0, 1.0))
 
     def _pose(self, path: str, W_T_X: gtsam.Pose3) -> None:
         M = W_T_X.matrix()
@@ -360,7 +483,17 @@ class NullRecording:
         pass
 
     def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
-                    color: Sequence[int] = BLUE) -> None:
+                    color: Sequence[int] = BLUE, outline: bool = False) -> None:
+        pass
+
+    def robot(self, name: str, model, q: ArrayLike, W_T_B: gtsam.Pose3, color: Sequence[int] = ROBOT) -> None:
+        pass
+
+    def clear(self, name: str) -> None:
+        pass
+
+    def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
+             active: bool = False) -> None:
         pass
 
     def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
@@ -380,7 +513,7 @@ class NullRecording:
                   used: ArrayLike | None = None) -> None:
         pass
 
-    def scalar(self, name: str, value: float) -> None:
+    def scalar(self, name: str, value: float, color: Sequence[int] | None = None) -> None:
         pass
 
     def event(self, text: str, level: str = "INFO") -> None:
@@ -402,17 +535,55 @@ class NullRecording:
 NULL = NullRecording()
 
 
-def _blueprint(rr, plots: list[str]):
-    """The default layout: the 3-D scene beside the time series and the event log; the time panel open."""
-    rrb = rr.blueprint
-    series = [rrb.TimeSeriesView(origin=f"plots/{p}", name=p) for p in plots] or [
-        rrb.TimeSeriesView(origin="plots", name="plots")]
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin="world", name="scene"),
-                       rrb.Vertical(*series, rrb.TextLogView(origin="events", name="events")),
-                       column_shares=[3, 2]),
-        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="expanded"))
+def creases(mesh, angle: float = np.radians(20.0)) -> np.ndarray:
+    """Vertex index pairs (n, 2) of ``mesh``'s creases: edges whose two faces meet at more than ``angle``, and
+    edges of one face only (an open mesh's border) — a cube's 12 edges, a cylinder's two rims."""
+    sharp = mesh.face_adjacency_edges[mesh.face_adjacency_angles > angle]
+    edges = np.sort(mesh.edges_sorted, axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    return np.concatenate([sharp, unique[counts == 1]]).reshape(-1, 2)
+
+
+def plot_views(rrb, series: list[str], groups: Sequence[str]) -> list:
+    """Time-series views of the scalar ``series`` (names under ``plots/``): one per group of ``groups`` (the first
+    name component; every series in one group when ``groups`` is empty) that holds any, χ² per dof as a view
+    per factor family (a sensor at a time), and a group of more than :data:`MAX_SERIES` series split on its
+    next name component into tabs, so each axis holds a few comparable series."""
+    def split(prefix: str, names: list[str], title: str, force: bool = False):
+        depth = prefix.count("/") + 1
+        nexts = sorted({n.split("/")[depth] for n in names if n.count("/") > depth})
+        if (len(names) <= MAX_SERIES and not force) or not nexts:
+            return rrb.TimeSeriesView(origin=f"plots/{prefix}", name=title,
+                                      plot_legend=rrb.PlotLegend(corner="LeftTop"))
+        return rrb.Tabs(*(split(f"{prefix}/{n}", [m for m in names if m.startswith(f"{prefix}/{n}/")], n)
+                          for n in nexts), name=title)
+
+    out = []
+    wanted = [g for g in groups if g not in ("chi2", "dof")] if groups else ["."]
+    for group in wanted:
+        if group == ".":
+            names = [n for n in series if n.split("/")[0] not in ("chi2", "dof", CHI2_PER_DOF)]
+            if names:
+                out.append(rrb.TimeSeriesView(origin="plots", contents=[f"+ plots/{n}" for n in names],
+                                              name="plots", plot_legend=rrb.PlotLegend(corner="LeftTop")))
+            continue
+        names = [n for n in series if n.startswith(f"{group}/")]
+        if names:
+            out.append(split(group, names, group))
+    names = [n for n in series if n.startswith(f"{CHI2_PER_DOF}/")]
+    if names:
+        out.append(split(CHI2_PER_DOF, names, "χ²/dof", force=True))
+    return out
+
+
+def _tabs(rrb, node: dict, name: str, active: str | None = None):
+    """Nested tabs of a tree of views (one view alone is not put in tabs); ``active``: the title (``a/b``) of the
+    view each level opens on."""
+    first, _, rest = (active or "").partition("/")
+    items = [_tabs(rrb, v, k, rest if k == first else None) if isinstance(v, dict) else v for k, v in node.items()]
+    if len(items) == 1 and not isinstance(next(iter(node.values())), dict):
+        return items[0]
+    return rrb.Tabs(*items, name=name, active_tab=list(node).index(first) if first in node else None)
 
 
 # -------------------------------------------------------------------------------------------------- viewing

@@ -77,7 +77,7 @@ def log_observations(record, can, setup: world.Setup, obs: world.Observations) -
     """The recording of a can trial (one step): the can at its true pose, the image estimate, each GelSight's
     frame and its contact patch in the world."""
     record.step(0)
-    record.object_pose("true/can", can, setup.W_T_O, color=GREY)
+    record.object_pose("true/can", can, setup.W_T_O, color=GREY, outline=True)
     for i, touch in enumerate(obs.touches):
         record.frame(f"gelsight_{i}", touch.W_T_S, axis_length=0.02)
         if touch.patch is not None:
@@ -88,7 +88,9 @@ def log_observations(record, can, setup: world.Setup, obs: world.Observations) -
 
 def log_estimate(record, can, method: str, W_T_O_true, W_T_O, estimate=None) -> None:
     """``method``'s can pose and its position and rotation errors; for a graph method (``estimate``, its
-    :class:`~manipgraph.estimators.estimate.Estimate`) the 3σ ellipsoid and the χ² per factor family."""
+    :class:`~manipgraph.estimators.estimate.Estimate`) the 3σ ellipsoid and the χ² per factor family; in a 3-D
+    view of its own beside the true can and the pads."""
+    record.view(method, hide=[m for m in METHODS if m != method])
     record.step(0)
     record.object_pose(f"{method}/can", can, W_T_O, covariance=None if estimate is None else estimate.covariance(X(0)))
     record.scalar(f"position_error/{method}", position_error(W_T_O_true, W_T_O))

@@ -102,11 +102,15 @@ def tip_errors(sub: world.Subject, G_T_true, G_T_est) -> dict:
 
 
 def log_handover(record, config: InHandConfig, ho: world.Handover, model) -> None:
-    """The handover: the true in-hand pose, the palm cameras and their masks, the pads and their patches."""
+    """The handover: the true in-hand pose, the Robotiq 2F-85 (its URDF's meshes) closed to the handover's
+    opening, the palm cameras and their masks, the pads and their patches."""
+    from manipgraph.robots.assets import robotiq_2f_85
+
     record.step(0)
-    record.object_pose("true/object", model, ho.G_T_O, color=GREY)
-    record.frame("gripper", gtsam.Pose3())
+    record.object_pose("true/object", model, ho.G_T_O, color=GREY, outline=True)
     rig = world.config_rig(config)
+    hand = robotiq_2f_85()
+    record.robot("gripper", hand, [_finger_joint(hand, rig, ho.gap)], gtsam.Pose3())
     for cam in rig.cameras:
         view, mask = cam.scaled(config.camera.observed_factor), ho.masks[cam.name]
         record.camera(cam.name, view.G_T_C, view.K, view.shape, mask=None if mask is None else mask.mask)
@@ -124,7 +128,9 @@ def log_handover(record, config: InHandConfig, ho: world.Handover, model) -> Non
 
 
 def log_estimate(record, model, method: str, G_T_O, cov, report, row: dict) -> None:
-    """``method``'s in-hand pose (the template match or the graph's, with its ellipsoid), errors and χ²."""
+    """``method``'s in-hand pose (the template match or the graph's, with its ellipsoid), errors and χ², in a
+    3-D view of its own beside the handover."""
+    record.view(method, hide=[m for m in METHODS if m != method])
     record.step(0)
     record.object_pose(f"{method}/object", model, G_T_O, covariance=cov, color=_COLORS[method])
     record.scalar(f"position_error/{method}", row["position_error_m"])
@@ -133,6 +139,20 @@ def log_estimate(record, model, method: str, G_T_O, cov, report, row: dict) -> N
         record.scalar(f"nees/{method}", row["nees"])
     if report is not None:
         record.report(method, report)
+
+
+def _finger_joint(hand, rig, gap: float) -> float:
+    """The 2F-85's finger joint at which its pads (``rig.pads``, tabulated over the opening) are ``gap`` apart:
+    the pads' origins by forward kinematics over the stroke, interpolated."""
+    from manipgraph.robots.hands import robotiq_inhand_sensors
+    from manipgraph.sim.templates import FINGER_JOINT_MAX
+
+    q = np.linspace(0.0, FINGER_JOINT_MAX, 81)
+    pads = {m.name: m for m in robotiq_inhand_sensors(hand)}
+    origins = [np.array([se3.translation(B_T_L.compose(pads[p.name].L_T_S))
+                         for B_T_L in hand.fk_batch(q[:, None], pads[p.name].link)]) for p in rig.pads]
+    gaps = np.linalg.norm(origins[0] - origins[1], axis=1)  # falls as the hand closes
+    return float(np.interp(gap, gaps[::-1], q[::-1]))
 
 
 def _success(p: np.ndarray, w: np.ndarray) -> float:

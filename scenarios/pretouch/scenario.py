@@ -20,14 +20,16 @@ correct region was matched: the scan points land within ``line.match_tolerance``
 (mean distance) of where the true alignment puts them.
 
 A recorded trial (:mod:`manipgraph.io.recording`) has one step per scan (step 0: the Kinect alone;
-``line``: its one scan, under the proposal name ``line``); per object ``OBJ`` (each in its own world, all
-on the table's origin): the object at its true pose (grey) and at the Kinect's, the true and the believed
+``line``: its one scan, under the proposal name ``line``); per object ``OBJ`` and proposal ``P`` a 3-D
+view of its own, ``OBJ/P`` (the objects all stand on the table's origin): the object at its true pose (its
+grey edges) and at the Kinect's, the true and the believed
 camera, the Kinect cloud as the believed camera places it; per proposal method ``P`` and scan: the ToF
 beams coloured by what the graph made of them (:data:`manipgraph.io.recording.BEAM_COLORS`: a return as a
 range row, a beam without one as free space, or left out; the beams that reached the table apart,
 ``tof_table``), the graph's object pose (``OBJ/P/graph``: for regions the fusion of every scan so far)
 with its 3σ ellipsoid and its corrected camera, the errors ``error/OBJ/P/<icp|graph|fused>`` and that
-graph's χ² per factor family (``chi2/OBJ/P/<family>``); a scan that missed the object is an event.
+graph's χ² per factor family (``chi2/OBJ/P/<family>``, over its dof ``chi2_per_dof/<family>/OBJ/P``); a
+scan that missed the object is an event.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ from manipgraph.scenarios.registry import Column, Scenario
 from manipgraph.sim.scans import Rectangle
 
 _KINECT = (160, 80, 210, 255)  # the Kinect-only object pose in the recording
+_SHARED = ("truth", "kinect", "camera_true", "camera_believed", "kinect_cloud")  # what log_world draws of an object
 
 
 def objects_of(config: PretouchConfig) -> tuple[str, ...]:
@@ -151,7 +154,7 @@ def log_world(record, w: world.ObjectWorld) -> None:
     """Step 0 of object ``w``: its true and Kinect poses, the true and believed camera, the Kinect cloud."""
     record.step(0)
     m = world.model(w.name)
-    record.object_pose(f"{w.name}/truth", m, w.W_T_O, color=GREY)
+    record.object_pose(f"{w.name}/truth", m, w.W_T_O, color=GREY, outline=True)
     record.object_pose(f"{w.name}/kinect", m, w.W_T_O_kinect, color=_KINECT)
     record.frame(f"{w.name}/camera_true", w.W_T_C, axis_length=0.1)
     record.frame(f"{w.name}/camera_believed", w.W_T_C_nominal, axis_length=0.1)
@@ -165,6 +168,7 @@ def log_scan(record, config: PretouchConfig, w: world.ObjectWorld, proposal: str
     every scan so far), the estimators' ``errors`` and the graph's report."""
     name = f"{w.name}/{proposal}"
     free = config.graph.free_samples > 0  # no-return beams enter as free space only with free-space samples
+    record.view(name, show=[f"{w.name}/{shared}" for shared in _SHARED] + [name])
     record.step(k)
     record.proximity(f"{name}/tof", gtsam.Pose3(), scan.beams, used=scan.beams.returned | free)
     if scan.table is not None:

@@ -94,11 +94,14 @@ def run_trial(config: TransparentConfig, seed: int, record=None) -> dict:
     return {"params": params, "methods": harness.run_methods(config.methods, table)}
 
 
+_SHARED = ("true", "start", "hand_reported", "contacts", "table")  # log_scene's names every method's view shows
+
+
 def log_scene(record, scene: world.Scene, start_adds: list[float]) -> None:
     """The scene at step 0 (truth, cameras with their masks, the contacts or the table) and each start at its
     step."""
     record.step(0)
-    record.object_pose("true/object", scene.model, scene.W_T_O, color=GREY)
+    record.object_pose("true/object", scene.model, scene.W_T_O, color=GREY, outline=True)
     for k, view in enumerate(scene.views):
         image = view.view.visible
         record.camera(f"camera_{k}", view.W_T_C, image.K, image.mask.shape,
@@ -118,7 +121,10 @@ def log_scene(record, scene: world.Scene, start_adds: list[float]) -> None:
 
 
 def log_run(record, model, method: str, i: int, outcome: methods.Outcome, adds: float) -> None:
-    """``method``'s refinement from start ``i``: its pose (and ellipsoid), ADD-S and χ² per factor family."""
+    """``method``'s refinement from start ``i``: its pose (and ellipsoid), ADD-S and χ² per factor family, in a
+    3-D view of its own beside the truth, the start and the contacts or the table (the cameras' masks have
+    their own views)."""
+    record.view(method, show=[method, *_SHARED])
     record.step(i)
     record.object_pose(f"{method}/object", model, outcome.W_T_O, covariance=outcome.covariance,
                        color=to_rgba(_COLORS.get(method, "tab:gray")))

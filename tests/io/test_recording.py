@@ -7,6 +7,8 @@ import inspect
 import gtsam
 import numpy as np
 import pytest
+import rerun.blueprint as rrb
+import trimesh
 from gtsam.symbol_shorthand import C, G, X
 
 from manipgraph import se3
@@ -122,6 +124,9 @@ def test_a_report_becomes_chi2_and_dof_per_family_and_solver_events(tmp_path):
         assert [v[0] for v in rows["Scalars:scalars"]] == [reports[t].residuals[family].chi2 for t in steps]
         assert [v[0] for v in data[f"/plots/dof/isam2/{family}"]["Scalars:scalars"]] == \
             [reports[t].residuals[family].dof for t in steps]
+        per_dof = data[f"/plots/{recording.CHI2_PER_DOF}/{family}/isam2"]  # what the χ²/dof views plot
+        assert [v[0] for v in per_dof["Scalars:scalars"]] == \
+            pytest.approx([reports[t].residuals[family].chi2 / reports[t].residuals[family].dof for t in steps])
     assert reports[-1].solver["rebuilds"] == 1
     events = dict(zip((e[0] for e in data["/events"]["TextLog:text"]), data["/events"]["step"]))
     assert events["isam2: iSAM2 rebuilt from the kept factors after a failed update (1 so far)"] == 6
@@ -165,8 +170,43 @@ def test_bad_input_is_refused_with_the_field_named(tmp_path, call, error, match)
 def test_paths_that_are_not_recordings_are_refused(tmp_path):
     with pytest.raises(ConfigError, match=".rrd"):
         Recording(tmp_path / "r.txt")
-    with pytest.raises(ConfigError, match="not an .rrd"):
+    with pytest.raises(ConfigError, match="missing.rrd: no such file"):
         serve(tmp_path / "missing.rrd")
+
+
+def test_creases_of_a_box_are_its_twelve_edges_and_of_a_cylinder_its_rims():
+    box = trimesh.creation.box(extents=(0.1, 0.2, 0.3))
+    edges = recording.creases(box)
+    lengths = np.sort(np.linalg.norm(box.vertices[edges[:, 0]] - box.vertices[edges[:, 1]], axis=1))
+    np.testing.assert_allclose(lengths, np.repeat([0.1, 0.2, 0.3], 4), atol=1e-12)  # no face diagonal
+    can = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=48)
+    ends = can.vertices[recording.creases(can)]
+    np.testing.assert_allclose(np.abs(ends[..., 2]), 0.05, atol=1e-12)  # both rims, no side seam
+    assert len(ends) == 2 * 48
+
+
+def _views(container) -> list:
+    """Every time-series view under a blueprint container, depth first."""
+    if isinstance(container, rrb.View):
+        return [container]
+    return [v for c in container.contents for v in _views(c)]
+
+
+def test_plot_views_put_few_comparable_series_on_an_axis():
+    methods = [f"m{i}" for i in range(3)]
+    objects = [f"obj{i}" for i in range(4)]
+    series = ([f"position_error/{m}" for m in methods]
+              + [f"error/{o}/{p}/{e}" for o in objects for p in ("a", "b", "c") for e in ("icp", "graph", "fused")]
+              + [f"{recording.CHI2_PER_DOF}/{f}/{m}" for f in ("vision", "tactile") for m in methods]
+              + [f"chi2/{m}/vision" for m in methods] + [f"dof/{m}/vision" for m in methods])
+    views = recording.plot_views(rrb, series, ["position_error", "error", "chi2", "dof", "nees"])
+    names = [v.name for v in views]
+    assert names == ["position_error", "error", "χ²/dof"]  # no view of its own for raw χ², dof, an empty group
+    assert isinstance(views[0], rrb.TimeSeriesView)  # three series: one axis
+    error = _views(views[1])
+    assert len(error) == len(objects) * 3  # 36 series: a tab per object, in it a tab per proposal
+    chi2 = _views(views[2])
+    assert [v.name for v in chi2] == ["tactile", "vision"]  # a sensor at a time, though only 6 series
 
 
 def test_the_viewer_binary_ships_with_the_sdk():

@@ -85,8 +85,8 @@ def test_a_recorded_inhand_trial_shows_the_handover_and_both_estimates(tmp_path,
 
     config = build_config(InHandConfig, overrides=SMALL)
     result, data = _recorded(tmp_path, "inhand", seed=0, **config.model_dump())
-    assert {"/world/true/object/mesh", "/world/gripper", "/world/palm_camera_1/image", "/world/gelsight_left",
-            "/world/template/object", "/world/graph/object/sigma3"} <= set(data)
+    assert {"/world/true/object/mesh", "/world/gripper/base_link_inertia", "/world/palm_camera_1/image",
+            "/world/gelsight_left", "/world/template/object", "/world/graph/object/sigma3"} <= set(data)
     assert any(k.startswith("/world/gelsight_") and k.endswith("_patch") for k in data)
     for m, rec in result["methods"].items():
         assert data[f"/plots/position_error/{m}"]["Scalars:scalars"] == [[rec["position_error_m"]]]

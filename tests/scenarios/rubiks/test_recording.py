@@ -35,12 +35,12 @@ def test_recording_does_not_change_the_trial(recorded):
 def test_entity_paths_are_those_of_every_method(recorded):
     _, result, data = recorded
     for m in ONLINE:
-        for entity in ("truth", "truth/mesh", "estimate", "estimate/mesh", "holder"):
+        for entity in ("truth", "truth/mesh", "estimate", "estimate/mesh", "holder/gripper_pole"):
             assert f"/world/{m}/{entity}" in data
         for plot in ("rmsd_xz", "position_error", "rotation_error"):
             assert f"/plots/{plot}/{m}" in data
     for m in ("pretouch_reset", "graph_online"):  # the methods that scan
-        assert {f"/world/{m}/scanner", f"/world/{m}/tof"} <= set(data)
+        assert {f"/world/{m}/scanner/gripper_pole", f"/world/{m}/tof"} <= set(data)
     assert "/world/baseline/tof" not in data
     assert {"/world/graph_online/estimate/sigma3", "/plots/nees/graph_online"} <= set(data)
     assert "/plots/nees/baseline" not in data  # no covariance, no NEES
@@ -77,11 +77,16 @@ def test_chi2_per_family_and_the_smoothed_poses_are_logged(recorded):
     assert rows["step"] == list(range(1, events + 1, scene.CHI2_EVERY))
     dof = [v[0] for v in rows["Scalars:scalars"]]
     assert dof == sorted(dof) and dof[-1] > dof[0]
-    # graph_batch: the smoothed cube at every event beside the online one, its per-event error the trial's
-    assert data["/world/graph_online/smoothed"]["step"] == list(range(1, events + 1))
-    assert "/world/graph_online/smoothed/sigma3" in data
+    # graph_batch: the smoothed cube at every event of the online run beside that run's truth, its per-event
+    # error the trial's, and the same series as every other method
+    assert data["/world/graph_batch/estimate"]["step"] == list(range(1, events + 1))
+    assert data["/world/graph_batch/truth"]["Transform3D:translation"] == \
+        data["/world/graph_online/truth"]["Transform3D:translation"]
+    assert "/world/graph_batch/estimate/sigma3" in data
     logged = [v[0] for v in data["/plots/rmsd_xz/graph_batch"]["Scalars:scalars"]]
     assert logged == result["methods"]["graph_batch"]["rmsd_m"]
+    for plot in ("position_error", "rotation_error", "nees"):
+        assert data[f"/plots/{plot}/graph_batch"]["step"] == list(range(1, events + 1))
     assert data["/plots/chi2/graph_batch/kinematic"]["step"] == [events]
     assert not any(m in ("baseline", "pretouch_reset") for m in {k.split("/")[3] for k in data if "/chi2/" in k})
 
