@@ -11,12 +11,14 @@ Every request the page makes is counted: none may go to a host other than this m
 Marked ``browser``: it takes minutes (the software renderer, and a shared machine), so the default suite
 leaves it out and ``.ci/run`` runs it on its own (``make test-browser``).  One small trial per scenario.
 The screenshots are saved under ``$MANIPGRAPH_ARTIFACTS`` (default ``test-artifacts/``) as
-``viewer_<scenario>.png``.
+``viewer_<scenario>.png``, with what was seen of each (seconds to draw, coloured fraction, outbound
+requests) in ``viewer_seen.json``.
 """
 
 from __future__ import annotations
 
 import io
+import json
 import os
 import time
 import urllib.parse
@@ -40,7 +42,7 @@ SOFTWARE_GL = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1280, "height": 800}
 # The 3-D view of the recording's layout (left 3/5 of the page, below the top bar and the view tabs, above the
 # time panel), as fractions of the page, with a margin so no panel edge or label falls inside.
-REGION = (slice(0.12, 0.70), slice(0.02, 0.57))  # rows, columns
+REGION = (slice(0.12, 0.70), slice(0.17, 0.57))  # rows, columns (clear of the panels the viewer opens while loading)
 COLOURED = 80  # a pixel is coloured when its largest and smallest channel differ by more than this
 THRESHOLD = 0.005  # fraction of coloured pixels in the region that means "the scene is drawn"
 TIMEOUT = 300.0  # s a recording may take to appear
@@ -122,16 +124,19 @@ def browser():
 
 def test_every_scenarios_recording_is_drawn_offline_and_an_empty_one_is_not(recordings, browser, tmp_path):
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    waits, failures = {}, []
+    waits, seen, failures = {}, {}, []
     for scenario, path in recordings.items():
         drawn, png, waited, remote = wait_for_scene(browser, path, TIMEOUT)
         shot = ARTIFACTS / f"viewer_{scenario}.png"
         shot.write_bytes(png)
         waits[scenario] = waited
+        seen[scenario] = {"drawn": drawn, "seconds": round(waited, 1), "coloured": round(coloured_fraction(png), 4),
+                          "outbound_requests": len(remote)}
         if not drawn:
             failures.append(f"{scenario}: no scene after {waited:.0f} s (see {shot})")
         if remote:
             failures.append(f"{scenario}: {len(remote)} request(s) left the machine: {sorted(set(remote))}")
+    (ARTIFACTS / "viewer_seen.json").write_text(json.dumps(seen, indent=1))
     assert not failures, "; ".join(failures)
     empty = tmp_path / "empty.rrd"
     Recording(empty).close()
