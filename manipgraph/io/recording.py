@@ -16,7 +16,8 @@ logged item; where computing what is logged costs something itself (a
 marginal covariance, forward kinematics), the caller checks ``enabled`` first.
 
 :func:`serve` hosts rerun's own web viewer (bundled in the ``rerun-sdk``
-wheel, so it works offline) for a recording on localhost.
+wheel) for a recording on localhost, after :func:`verify` has checked the file; the page it serves
+makes no request beyond this machine.
 
 Entity layout (what a reader of the file finds):
 
@@ -40,17 +41,20 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.parse
 import urllib.request
 from collections.abc import Sequence
 from dataclasses import dataclass
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import IO
 
@@ -59,7 +63,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from manipgraph import se3
-from manipgraph.errors import ConfigError, MeasurementError
+from manipgraph.errors import ConfigError, ManipgraphError, MeasurementError
 from manipgraph.objects.model import ObjectModel, as_points
 from manipgraph.records import ProximityBeams
 
@@ -70,7 +74,11 @@ BLUE = (40, 110, 230, 255)  # an estimate, unless the caller colours it
 #: a no-return beam left out, a return left out (gated / rejected)
 BEAM_COLORS = {"hit": (40, 200, 80, 255), "free": (60, 140, 255, 255), "none": (230, 60, 60, 255),
                "rejected": (250, 170, 0, 255)}
+ROBOT = (200, 200, 210, 255)  # robots and grippers
 SIGMA = 3.0  # the position ellipsoid's radius in standard deviations
+#: plots/chi2_per_dof/<family>/<estimator>: a family's χ² over its dof (about 1 where it agrees with the rest)
+CHI2_PER_DOF = "chi2_per_dof"
+MAX_SERIES = 6  # series on one plot axis before a group is split into tabs
 #: counters among an estimator report's ``solver`` facts that become an event when they grow: key → (text, level);
 #: ``{new}`` is the growth since the last report of that estimator, ``{total}`` the count so far
 SOLVER_EVENTS = {"rebuilds": ("iSAM2 rebuilt from the kept factors after a failed update ({total} so far)", "WARN"),
@@ -161,16 +169,23 @@ class Recording:
         rr = _rerun()
         self._rr = rr
         self.path = Path(path)
-        if self.path.suffix != ".rrd":
+        if self.path.suffix.lower() != ".rrd":
             raise ConfigError(f"recording path {self.path}: must end in .rrd (rerun's file format)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rec = rr.RecordingStream(APPLICATION_ID)
         self._rec.set_log_time_enabled(False)
         self._rec.set_log_tick_enabled(False)
-        self._rec.save(self.path, default_blueprint=_blueprint(rr, [_name(p) for p in plots]))
+        self._plots = [_name(p) for p in plots]
+        self._rec.save(self.path)  # the layout follows at close(), made from what was logged
         self._rec.send_recording_name(name)
         self._rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._static: set[str] = set()
+        self._views: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}  # title → (shown, hidden) names
+        self._extent: dict[str, tuple[np.ndarray, float]] = {}  # object path → (first position, mesh radius)
+        self._cameras: list[str] = []
+        self._links: dict[str, list[str]] = {}  # robot path → its links with a mesh
+        self._series_colors: dict[str, tuple[int, ...]] = {}
+        self._active: str | None = None  # the view shown first
         self._rows: dict[tuple[str, str], _Rows] = {}
         self._buffered = 0
         self._step, self._stamp = 0, None
@@ -187,21 +202,62 @@ class Recording:
 
     # ---------------------------------------------------------------- geometry
     def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
-                    color: Sequence[int] = BLUE) -> None:
-        """``model``'s mesh at ``W_T_O``; with ``covariance`` (6×6 body frame) its 3σ position ellipsoid."""
+                    color: Sequence[int] = BLUE, outline: bool = False) -> None:
+        """``model``'s mesh at ``W_T_O``; with ``covariance`` (6×6 body frame) its 3σ position ellipsoid.
+        ``outline`` draws the mesh's edges (its creases) instead of its faces: a true pose drawn so shows
+        through the solid estimate that overlaps it."""
         path = f"world/{_name(name)}"
         if path not in self._static:
             mesh = model.mesh
-            self._rec.log(f"{path}/mesh", self._rr.Mesh3D(
-                vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
-                triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
-                vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color), static=True)
+            if outline:
+                self._rec.log(f"{path}/mesh", self._rr.LineStrips3D(
+                    np.asarray(mesh.vertices, dtype=np.float32)[creases(mesh)], colors=color, radii=0.0004),
+                    static=True)
+            else:
+                self._rec.log(f"{path}/mesh", self._rr.Mesh3D(
+                    vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
+                    vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color),
+                    static=True)
             self._static.add(path)
+            self._extent[path] = (W_T_O.translation(), float(np.max(np.linalg.norm(mesh.vertices, axis=1))))
         self._pose(path, W_T_O)
         if covariance is not None:
             half, quat = position_ellipsoid(covariance)
             self._buffer(f"{path}/sigma3", self._rr.Ellipsoids3D, 1, half_sizes=half[None], quaternions=quat[None],
                          colors=_rgba(_ELLIPSOID_COLOR, 1), line_radii=np.full(1, 0.0003))
+
+    def robot(self, name: str, model, q: ArrayLike, W_T_B: gtsam.Pose3, color: Sequence[int] = ROBOT) -> None:
+        """A robot or gripper drawn from its URDF: every link with visual geometry as its mesh, at joint values
+        ``q`` with the model's root link at ``W_T_B`` (``model``: a :class:`manipgraph.robots.model.RobotModel`,
+        or anything with its ``links``, ``visual_mesh`` and ``fk_links``)."""
+        root = f"world/{_name(name)}"
+        if root not in self._static:
+            self._links[root] = []
+            for link in model.links:
+                try:
+                    mesh = model.visual_mesh(link)
+                except ManipgraphError:  # a link without <visual> geometry
+                    continue
+                self._rec.log(f"{root}/{link}", self._rr.Mesh3D(
+                    vertex_positions=np.asarray(mesh.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(mesh.faces, dtype=np.uint32),
+                    vertex_normals=np.asarray(mesh.vertex_normals, dtype=np.float32), albedo_factor=color),
+                    static=True)
+                self._links[root].append(link)
+            self._static.add(root)
+        links = self._links[root]
+        if not links:
+            return
+        B_T_L = model.fk_links(q, links)
+        W = W_T_B.matrix()
+        for link in links:
+            M = W @ np.asarray(B_T_L[link]).reshape(4, 4)
+            self._buffer(f"{root}/{link}", self._rr.Transform3D, 1, translation=M[None, :3, 3], mat3x3=M[None, :3, :3])
+
+    def clear(self, name: str) -> None:
+        """From this step on, ``world/<name>`` and everything under it is gone (a method whose run ended)."""
+        self._rec.log(f"world/{_name(name)}", self._rr.Clear(recursive=True))
 
     def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
         """A coordinate frame (gripper, sensor) drawn as its axes, ``axis_length`` metres long."""
@@ -219,8 +275,10 @@ class Recording:
         rows, cols = (int(s) for s in shape)
         if path not in self._static:
             self._rec.log(f"{path}/image", self._rr.Pinhole(image_from_camera=_matrix(K, "K", (3, 3)),
-                                                            resolution=[cols, rows]), static=True)
+                                                            resolution=[cols, rows], image_plane_distance=0.05),
+                          static=True)
             self._static.add(path)
+            self._cameras.append(path)
         self._pose(path, W_T_C)
         if depth is not None:
             self._rec.log(f"{path}/image", self._rr.DepthImage(
@@ -262,10 +320,26 @@ class Recording:
         kinds = np.where(beams.returned, np.where(keep, "hit", "rejected"), np.where(keep, "free", "none"))
         self.beams(name, origins, ends, kinds.tolist())
 
+    # ---------------------------------------------------------------- layout
+    def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
+             active: bool = False) -> None:
+        """A 3-D view of its own, titled ``title`` (a ``/`` in it nests the view in tabs: ``"mug/line"``), showing
+        the entities ``show`` (names as given to the other methods, each with everything under it; None: the
+        whole world) less ``hide``; ``active``: the view the viewer opens on (default: the first one).  Without
+        any view the recording shows the whole world in one."""
+        shown = None if show is None else tuple(_name(n) for n in show)
+        self._views[_name(title)] = (shown, tuple(_name(n) for n in hide))
+        if active:
+            self._active = title
+
     # ---------------------------------------------------------------- plots and events
-    def scalar(self, name: str, value: float) -> None:
-        """One sample of the time series ``plots/<name>``."""
-        self._buffer(f"plots/{_name(name)}", self._rr.Scalars, 1, scalars=np.array([float(value)]))
+    def scalar(self, name: str, value: float, color: Sequence[int] | None = None) -> None:
+        """One sample of the time series ``plots/<name>``; ``color`` (RGBA, given once) draws the series in the
+        colour of what it measures in the 3-D views."""
+        path = f"plots/{_name(name)}"
+        if color is not None:
+            self._series_colors[path] = tuple(int(c) for c in color)
+        self._buffer(path, self._rr.Scalars, 1, scalars=np.array([float(value)]))
 
     def event(self, text: str, level: str = "INFO") -> None:
         """A text entry in the event log (regrasp, rejection, rebuild, failure)."""
@@ -281,6 +355,8 @@ class Recording:
         for family, r in sorted(report.residuals.items()):
             self.scalar(f"chi2/{name}/{family}", r.chi2)
             self.scalar(f"dof/{name}/{family}", r.dof)
+            if r.dof > 0:
+                self.scalar(f"{CHI2_PER_DOF}/{family}/{name}", r.chi2 / r.dof)
         for key, (text, level) in SOLVER_EVENTS.items():
             total = report.solver.get(key)
             if total is None:
@@ -312,9 +388,15 @@ class Recording:
         self._buffered = 0
 
     def close(self) -> None:
-        """Send everything to the file and close it (idempotent)."""
+        """Send everything to the file, then the layout made from what was logged, and close it (idempotent)."""
         if self._open:
+            series = sorted({path for (path, kind) in self._rows if kind == "Scalars"})
+            for path in series:  # a series of one step is still seen: a marker at every sample
+                color = self._series_colors.get(path)
+                self._rec.log(path, self._rr.SeriesLines(widths=1.5, colors=color),
+                              self._rr.SeriesPoints(marker_sizes=2.5, colors=color), static=True)
             self.flush()
+            self._rec.send_blueprint(self._blueprint([p.removeprefix("plots/") for p in series]))
             self._rec.flush()
             self._rec.disconnect()
             self._open = False
@@ -325,6 +407,51 @@ class Recording:
     def __exit__(self, *exc) -> bool:
         self.close()
         return False
+
+    def _blueprint(self, series: list[str]):
+        """The layout: the 3-D views (as tabs, with a tab per camera image) beside the plots (a tab per plot group,
+        :func:`plot_views`) over the event log; the time panel open."""
+        rrb = self._rr.blueprint
+        views = self._views or {"scene": (None, ())}
+        tabs: dict = {}
+        for title, (shown, hidden) in views.items():
+            parts = title.split("/")
+            node = tabs
+            for part in parts[:-1]:
+                node = node.setdefault(part, {})
+            contents = (["+ world/**"] if shown is None else [f"+ world/{n}/**" for n in shown]) + \
+                [f"- world/{n}/**" for n in hidden]
+            node[parts[-1]] = rrb.Spatial3DView(origin="world", contents=contents, name=parts[-1],
+                                                eye_controls=self._eye(shown, hidden))
+        for path in self._cameras:
+            tabs[f"{path.removeprefix('world/')} image"] = rrb.Spatial2DView(
+                origin=f"{path}/image", name=f"{path.removeprefix('world/')} image")
+        plots = plot_views(rrb, series, self._plots)
+        right = [rrb.Tabs(*plots, name="plots")] if plots else []
+        return rrb.Blueprint(
+            rrb.Horizontal(_tabs(rrb, tabs, "scene", self._active),
+                           rrb.Vertical(*right, rrb.TextLogView(origin="events", name="events"),
+                                        row_shares=[3, 1] if right else None),
+                           column_shares=[3, 2]),
+            rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="expanded"))
+
+    def _eye(self, shown: tuple[str, ...] | None, hidden: tuple[str, ...]):
+        """A camera looking at the objects a view shows (at their first poses), from the front-left and above,
+        far enough for all of them to fit; None where the view shows no object."""
+        def inside(path: str) -> bool:
+            name = path.removeprefix("world/")
+            under = lambda n: name == n or name.startswith(f"{n}/")  # noqa: E731
+            return (shown is None or any(under(n) for n in shown)) and not any(under(n) for n in hidden)
+
+        objects = [v for p, v in self._extent.items() if inside(p)]
+        if not objects:
+            return None
+        centres = np.array([c for c, _ in objects])
+        target = centres.mean(axis=0)
+        reach = max(float(np.linalg.norm(c - target)) + r for c, r in objects)
+        eye = target + 5.0 * max(reach, 0.02) * np.array([0.75, -0.5, 0.45]) / np.linalg.norm([0.75, -0.5, 0.45])
+        return self._rr.blueprint.EyeControls3D(position=eye, look_target=target, eye_up=(0.0, 0.0, 1.0))
 
     def _pose(self, path: str, W_T_X: gtsam.Pose3) -> None:
         M = W_T_X.matrix()
@@ -356,7 +483,17 @@ class NullRecording:
         pass
 
     def object_pose(self, name: str, model: ObjectModel, W_T_O: gtsam.Pose3, covariance: ArrayLike | None = None,
-                    color: Sequence[int] = BLUE) -> None:
+                    color: Sequence[int] = BLUE, outline: bool = False) -> None:
+        pass
+
+    def robot(self, name: str, model, q: ArrayLike, W_T_B: gtsam.Pose3, color: Sequence[int] = ROBOT) -> None:
+        pass
+
+    def clear(self, name: str) -> None:
+        pass
+
+    def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
+             active: bool = False) -> None:
         pass
 
     def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
@@ -376,7 +513,7 @@ class NullRecording:
                   used: ArrayLike | None = None) -> None:
         pass
 
-    def scalar(self, name: str, value: float) -> None:
+    def scalar(self, name: str, value: float, color: Sequence[int] | None = None) -> None:
         pass
 
     def event(self, text: str, level: str = "INFO") -> None:
@@ -398,27 +535,93 @@ class NullRecording:
 NULL = NullRecording()
 
 
-def _blueprint(rr, plots: list[str]):
-    """The default layout: the 3-D scene beside the time series and the event log; the time panel open."""
-    rrb = rr.blueprint
-    series = [rrb.TimeSeriesView(origin=f"plots/{p}", name=p) for p in plots] or [
-        rrb.TimeSeriesView(origin="plots", name="plots")]
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin="world", name="scene"),
-                       rrb.Vertical(*series, rrb.TextLogView(origin="events", name="events")),
-                       column_shares=[3, 2]),
-        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="expanded"))
+def creases(mesh, angle: float = np.radians(20.0)) -> np.ndarray:
+    """Vertex index pairs (n, 2) of ``mesh``'s creases: edges whose two faces meet at more than ``angle``, and
+    edges of one face only (an open mesh's border) — a cube's 12 edges, a cylinder's two rims."""
+    sharp = mesh.face_adjacency_edges[mesh.face_adjacency_angles > angle]
+    edges = np.sort(mesh.edges_sorted, axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    return np.concatenate([sharp, unique[counts == 1]]).reshape(-1, 2)
+
+
+def plot_views(rrb, series: list[str], groups: Sequence[str]) -> list:
+    """Time-series views of the scalar ``series`` (names under ``plots/``): one per group of ``groups`` (the first
+    name component; every series in one group when ``groups`` is empty) that holds any, χ² per dof as a view
+    per factor family (a sensor at a time), and a group of more than :data:`MAX_SERIES` series split on its
+    next name component into tabs, so each axis holds a few comparable series."""
+    def split(prefix: str, names: list[str], title: str, force: bool = False):
+        depth = prefix.count("/") + 1
+        nexts = sorted({n.split("/")[depth] for n in names if n.count("/") > depth})
+        if (len(names) <= MAX_SERIES and not force) or not nexts:
+            return rrb.TimeSeriesView(origin=f"plots/{prefix}", name=title,
+                                      plot_legend=rrb.PlotLegend(corner="LeftTop"))
+        return rrb.Tabs(*(split(f"{prefix}/{n}", [m for m in names if m.startswith(f"{prefix}/{n}/")], n)
+                          for n in nexts), name=title)
+
+    out = []
+    wanted = [g for g in groups if g not in ("chi2", "dof")] if groups else ["."]
+    for group in wanted:
+        if group == ".":
+            names = [n for n in series if n.split("/")[0] not in ("chi2", "dof", CHI2_PER_DOF)]
+            if names:
+                out.append(rrb.TimeSeriesView(origin="plots", contents=[f"+ plots/{n}" for n in names],
+                                              name="plots", plot_legend=rrb.PlotLegend(corner="LeftTop")))
+            continue
+        names = [n for n in series if n.startswith(f"{group}/")]
+        if names:
+            out.append(split(group, names, group))
+    names = [n for n in series if n.startswith(f"{CHI2_PER_DOF}/")]
+    if names:
+        out.append(split(CHI2_PER_DOF, names, "χ²/dof", force=True))
+    return out
+
+
+def _tabs(rrb, node: dict, name: str, active: str | None = None):
+    """Nested tabs of a tree of views (one view alone is not put in tabs); ``active``: the title (``a/b``) of the
+    view each level opens on."""
+    first, _, rest = (active or "").partition("/")
+    items = [_tabs(rrb, v, k, rest if k == first else None) if isinstance(v, dict) else v for k, v in node.items()]
+    if len(items) == 1 and not isinstance(next(iter(node.values())), dict):
+        return items[0]
+    return rrb.Tabs(*items, name=name, active_tab=list(node).index(first) if first in node else None)
 
 
 # -------------------------------------------------------------------------------------------------- viewing
+#: what every recording file starts with (rerun's stream header)
+RRD_MAGIC = b"RRF2"
+#: run before the viewer's own script: the page's fetch, XHR and beacons reach only this machine
+#: (the viewer would otherwise ask for telemetry, an examples manifest and the latest release on every load)
+_LOCAL_ONLY = """<script>(() => {
+  const local = (u) => {
+    try {
+      const h = new URL(u instanceof Request ? u.url : String(u), location.href).hostname;
+      return h === location.hostname || h === "localhost" || h === "127.0.0.1" || h === "[::1]";
+    } catch (e) { return false; }
+  };
+  const refuse = (u) => new TypeError("manipgraph view is offline: not fetching " + (u instanceof Request ? u.url : u));
+  const fetch0 = window.fetch.bind(window);
+  window.fetch = (input, init) => local(input) ? fetch0(input, init) : Promise.reject(refuse(input));
+  const open0 = XMLHttpRequest.prototype.open;
+  XMLHttpRequest.prototype.open = function (method, url, ...rest) {
+    if (!local(url)) { throw refuse(url); }
+    return open0.call(this, method, url, ...rest);
+  };
+  const beacon0 = navigator.sendBeacon && navigator.sendBeacon.bind(navigator);
+  navigator.sendBeacon = (url, data) => local(url) && beacon0 ? beacon0(url, data) : false;
+})();</script>"""
+_REMOTE_LINK = re.compile(rb"<link\b[^>]*https?://[^>]*>", re.IGNORECASE)  # the web font's stylesheet and preconnects
+_EMPTY_MANIFEST = "examples_manifest.json"  # served as [] (the welcome screen's examples)
+
+
 @dataclass
 class Viewer:
-    """A running web viewer (a child process); :meth:`close` stops it."""
+    """A running web viewer: the rerun child process and the page server in front of it; :meth:`close` stops
+    both."""
 
     url: str
     process: subprocess.Popen
     log: IO[bytes]  # the viewer's own output
+    page: ThreadingHTTPServer | None = None
 
     def wait(self) -> None:
         """Block until the viewer exits or the user presses Ctrl-C."""
@@ -428,6 +631,10 @@ class Viewer:
             pass
 
     def close(self) -> None:
+        if self.page is not None:
+            self.page.shutdown()
+            self.page.server_close()
+            self.page = None
         if self.process.poll() is None:
             self.process.terminate()
             try:
@@ -454,36 +661,127 @@ def viewer_binary() -> Path:
     return binary
 
 
+def verify(path: str | Path) -> Path:
+    """``path`` if it is a complete rerun recording, else a :class:`ConfigError` of one line saying what is wrong
+    (no such file, a folder, not ``.rrd``, empty, not a recording, truncated or corrupt: rerun's own
+    ``rrd verify``, which must also count the file as verified)."""
+    path = Path(path)
+    hint = "write one with `manipgraph run SCENARIO --record`"
+    if not path.exists():
+        raise ConfigError(f"{path}: no such file ({hint})")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder; give a recording in it (DIR/trial_<i>.rrd)")
+    if path.suffix.lower() != ".rrd":
+        raise ConfigError(f"{path}: not an .rrd file (a rerun recording; {hint})")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(RRD_MAGIC))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+    if not head:
+        raise ConfigError(f"{path}: empty file (0 bytes), not a recording ({hint})")
+    if head != RRD_MAGIC:
+        raise ConfigError(f"{path}: not a rerun recording (it does not start with rerun's header; {hint})")
+    done = subprocess.run([str(viewer_binary()), "rrd", "verify", str(path)], capture_output=True, text=True,
+                          stdin=subprocess.DEVNULL, timeout=600)
+    said = " ".join(f"{done.stdout} {done.stderr}".split())
+    if done.returncode != 0 or "1 file verified without error" not in said:
+        reason = said.replace(f'"{path}": ', "").replace(f"{path}: ", "")[:300] or f"exit status {done.returncode}"
+        raise ConfigError(f"{path}: truncated or corrupt recording (rerun rrd verify: {reason}); record it again")
+    return path
+
+
 def serve(path: str | Path, *, host: str = "127.0.0.1", web_port: int | None = None, grpc_port: int | None = None,
           timeout: float = 60.0) -> Viewer:
-    """Serve recording ``path`` in rerun's bundled web viewer on ``host``; returns once the page answers.
+    """Serve recording ``path`` (checked by :func:`verify` first) in rerun's bundled web viewer on ``host``;
+    returns once the page answers.
 
-    The viewer binary hosts the recording over gRPC (``grpc_port``) and the viewer's page over HTTP
-    (``web_port``); both default to free ports.  Open :attr:`Viewer.url` in a browser."""
-    path = Path(path)
-    if not path.is_file() or path.suffix != ".rrd":
-        raise ConfigError(f"{path}: not an .rrd recording (write one with `manipgraph run SCENARIO --record`)")
+    The viewer binary hosts the recording over gRPC (``grpc_port``) and the viewer's files over HTTP on a
+    private port; a page server on ``web_port`` hands them to the browser, with the viewer's page changed so
+    that nothing it runs reaches beyond this machine (no telemetry, no release check, no examples manifest,
+    no web font).  Both ports default to free ones.  Open :attr:`Viewer.url` in a browser."""
+    path = verify(path)
+    files_port = _free_port(host)
     web_port, grpc_port = web_port or _free_port(host), grpc_port or _free_port(host)
     cmd = [str(viewer_binary()), "--serve-web", "--bind", host, "--port", str(grpc_port),
-           "--web-viewer-port", str(web_port), "--hide-welcome-screen", str(path)]
+           "--web-viewer-port", str(files_port), "--hide-welcome-screen", str(path)]
     log = tempfile.TemporaryFile()  # not a pipe: a viewer that runs for hours must never block on a full one
     process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                env={**os.environ, "RUST_LOG": "warn"}, preexec_fn=_die_with_parent)
     source = urllib.parse.quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
-    viewer = Viewer(f"http://{host}:{web_port}/?url={source}", process, log)
+    manifest = urllib.parse.quote(f"http://{host}:{web_port}/{_EMPTY_MANIFEST}", safe="")
+    viewer = Viewer(f"http://{host}:{web_port}/?url={source}&manifest_url={manifest}&hide_welcome_screen",
+                    process, log)
+    files = f"http://{host}:{files_port}"
     deadline = time.monotonic() + timeout
     while True:
         if process.poll() is not None:
             log.seek(0)
-            output = log.read().decode(errors="replace").strip()[-500:]
+            output = " ".join(log.read().decode(errors="replace").split())[-500:]
             log.close()
             raise ConfigError(f"the rerun viewer exited ({process.returncode}) serving {path}: {output}")
-        if _answers(f"http://{host}:{web_port}/") and _listening(host, grpc_port):
-            return viewer
+        if _answers(f"{files}/") and _listening(host, grpc_port):
+            break
         if time.monotonic() > deadline:
             viewer.close()
-            raise ConfigError(f"the rerun viewer did not answer on {host}:{web_port} within {timeout:.0f} s")
+            raise ConfigError(f"the rerun viewer did not answer on {host}:{files_port} within {timeout:.0f} s")
         time.sleep(0.1)
+    try:
+        viewer.page = ThreadingHTTPServer((host, web_port), _page_handler(files))
+    except OSError as exc:
+        viewer.close()
+        raise ConfigError(f"--port {web_port}: cannot serve the viewer there ({exc.strerror}); choose another "
+                          "port or leave --port out") from None
+    viewer.page.daemon_threads = True
+    threading.Thread(target=viewer.page.serve_forever, name="manipgraph-viewer-page", daemon=True).start()
+    return viewer
+
+
+def offline_page(html: bytes) -> bytes:
+    """The viewer's ``index.html`` with its links to other hosts (the web font) removed and :data:`_LOCAL_ONLY`
+    run first."""
+    html = _REMOTE_LINK.sub(b"", html)
+    head = re.search(rb"<head[^>]*>", html, re.IGNORECASE)
+    at = head.end() if head else 0
+    return html[:at] + _LOCAL_ONLY.encode() + html[at:]
+
+
+def _page_handler(files: str) -> type[BaseHTTPRequestHandler]:
+    """Request handler of the page server: the viewer's files from ``files`` (read once, kept), the page made
+    offline, an empty examples manifest."""
+    cache: dict[str, tuple[str, bytes]] = {}
+    lock = threading.Lock()
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # noqa: N802 (the http.server API)
+            name = urllib.parse.urlsplit(self.path).path.lstrip("/") or "index.html"
+            if name == _EMPTY_MANIFEST:
+                return self._send("application/json", b"[]")
+            with lock:
+                if name not in cache:
+                    try:
+                        with urllib.request.urlopen(f"{files}/{urllib.parse.quote(name)}", timeout=60) as r:
+                            body, ctype = r.read(), r.headers.get("Content-Type", "application/octet-stream")
+                    except urllib.error.HTTPError as exc:
+                        return self.send_error(exc.code)
+                    except (urllib.error.URLError, OSError):
+                        return self.send_error(502, "the rerun viewer stopped")
+                    cache[name] = (ctype, offline_page(body) if name == "index.html" else body)
+                ctype, body = cache[name]
+            self._send(ctype, body)
+
+        def _send(self, ctype: str, body: bytes) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, format: str, *args) -> None:  # noqa: A002 (the http.server API)
+            pass
+
+    return Handler
 
 
 def _die_with_parent() -> None:
