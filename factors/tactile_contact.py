@@ -15,6 +15,12 @@ Residual, per contact i, with ``p_O = W_T_O⁻¹ W_T_G G_T_S p_S``:
   small errors its norm is the angle between them (2 effective degrees of
   freedom; the component along the normal is second order).
 
+Where a contact rests within a few σ of an edge of the model (the surface turning under it: outside, where the
+distance field rounds the edge, or inside, where the nearest face switches), its rows constrain sliding along
+the face through the edge alone — a one-sided limit that a Gaussian linearisation reports as a two-sided
+measurement.  The factor's ``diagnose`` (:class:`~manipgraph.factor.Factor`) says so in the estimators'
+reports at the estimate, with the remedy (:func:`near_edge`).
+
 Coplanar contacts (a parallel grasp) need no special treatment here.  SilRef
 (eq. 3) projects coplanar contacts onto their plane and down-weights the
 out-of-plane distance because its L2 loss drifts along unconstrained axes; in a
@@ -108,8 +114,9 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
         return r, [np.vstack([J_d, J_n]) for J_d, J_n in zip(points.rows(frames, grad), J_normals)]
 
     factor = custom_factor(chain.keys, chain.dims, noise, evaluate, TACTILE_CONTACT)
-    if n_S is not None:
-        return factor
+    remedy = ("start where the contacts sit on the face (e.g. from the planned grasp)" if n_S is not None else
+              "give their normals (ContactPoints n_S with sigma_normal) or start where the contacts sit on the face "
+              "(e.g. from the planned grasp)")
 
     def diagnose(values: gtsam.Values) -> str | None:
         at_edge = int(np.count_nonzero(near_edge(model, points.in_object(chain.frames(values)),
@@ -118,10 +125,8 @@ def tactile_contact(G_key: int, X_key: int, contacts: ContactPoints, model, *, m
             return None
         names = [gtsam.DefaultKeyFormatter(k) for k in chain.keys]
         return (f"{TACTILE_CONTACT} on {names}: {at_edge} of its {n} contacts lie within {EDGE_SIGMAS:g} σ of an "
-                "edge of the model, where the surface turns: without normals they constrain sliding along the face "
-                "only through that edge, so the covariance overstates what they observe; give their normals "
-                "(ContactPoints n_S with sigma_normal) or start where the contacts sit on the face (e.g. from the "
-                "planned grasp)")
+                "edge of the model, where the surface turns: they constrain sliding along the face only through "
+                f"that edge, so the covariance overstates what they observe; {remedy}")
 
     return Factor(TACTILE_CONTACT, factor.factor, diagnose=diagnose)
 

@@ -208,8 +208,8 @@ def test_near_edge_finds_an_edge_within_the_radius_inside_and_outside_but_not_on
 
 def test_contacts_without_normals_resting_on_an_edge_are_reported_with_the_remedy():
     """A pad slid along its face until a contact rests just past the face's edge: the report of the solve says
-    that the covariance overstates what the contacts observe and what to do; on the face it says nothing, and
-    contacts with normals (which observe the face's orientation) are not diagnosed."""
+    that the covariance overstates what the contacts observe and what to do (measured normals are not
+    recommended where they are given); on the face it says nothing."""
     from manipgraph.objects import Box
 
     box = Box([0.04, 0.03, 0.02])
@@ -230,4 +230,5 @@ def test_contacts_without_normals_resting_on_an_edge_are_reported_with_the_remed
     assert report(0.0, normals=False).warnings == ()
     (warning,) = report(0.0143, normals=False).warnings  # the outer contacts 0.3 mm past the edge x = 20 mm
     assert "2 of its 4 contacts" in warning and "edge" in warning and "n_S with sigma_normal" in warning
-    assert not any("edge" in w for w in report(0.0143, normals=True).warnings)  # (its cost is reported instead)
+    with_normals = [w for w in report(0.0143, normals=True).warnings if "edge" in w]
+    assert len(with_normals) == 1 and "n_S" not in with_normals[0] and "planned grasp" in with_normals[0]
