@@ -107,7 +107,7 @@ class MatcherConfig(ScenarioConfig):
 class GraphConfig(ScenarioConfig):
     """The factor graph per hypothesis: silhouettes from both cameras, tactile patches from both pads."""
 
-    hypotheses: int = Field(3, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
+    hypotheses: int = Field(5, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
     silhouette_sigma: float = Field(mm(1.0), gt=0, le=0.02, description=(
         "m: RMS ray–point distance of a silhouette as a whole (covers the mask noise)"))
     silhouette_point_weight: float = Field(1.0, ge=0, le=1, description=(
@@ -123,6 +123,20 @@ class GraphConfig(ScenarioConfig):
         "with camera.occlude, the silhouette factors know the fingers (their boxes at the measured opening, in "
         "each palm camera's frame; factors.silhouette occluders): a model sample behind a finger is not seen, "
         "not lost from the mask"))
+    mask_faults: int = Field(1, ge=0, le=4, description=(
+        "lost discs per palm-camera mask that the silhouette likelihood allows (factors.silhouette faults: a "
+        "max-mixture of 'mask right' and 'a part lost'); 0 is the fault-unaware model"))
+    fault_radius: float = Field(1.0, gt=0, le=2, description=(
+        "a lost disc's radius as a fraction of the silhouette's larger half-extent (the segmenter's failure size; "
+        "the simulation's mask_noise.dropout_fraction)"))
+    fault_margin_px: float = Field(4.0, ge=0, le=20, description=(
+        "px at the observed resolution added to a lost disc's radius: the boundary noise's reach (mask_noise.grow_px)"))
+    boundary_px: int = Field(4, ge=0, le=10, description=(
+        "px at the observed resolution: each palm-camera mask's boundary may be grown or eroded as a whole by up to "
+        "this much (factors.silhouette boundary_px: one offset per view in the max-mixture; mask_noise.grow_px); "
+        "0 with mask_faults 0 is the fault-unaware model"))
+    fault_prior: float = Field(0.5, gt=0, lt=1, description=(
+        "probability that a mask lost a part (a disc is excused when its points cost more than ln((1 − p)/p))"))
     patch_sigma: float = Field(1e-4, gt=0, le=5e-3, description=(
         "m: σ of each tactile-patch point (covers the gel and the pixel grid, not only the depth noise)"))
     pixel_noise: float = Field(2e-5, gt=0, le=1e-3, description=(
@@ -132,9 +146,10 @@ class GraphConfig(ScenarioConfig):
         "px: each pad's contact region is eroded by this much before it becomes patch points — the gel's known "
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
-    matcher_prior: float = Field(0.8, gt=0, lt=1, description=(
+    matcher_prior: float = Field(0.3, gt=0, lt=1, description=(
         "prior probability that the matcher's fine-searched best is the right start, the others sharing the rest "
-        "(methods.start_log_prior): template's success on the calibration sweep (seed 0, 16/20)"))
+        "(methods.start_log_prior); with the fault-aware silhouettes the images decide between the starts, so "
+        "the matcher's best is favoured only by a factor of about 2 over each of the others"))
     flip_starts: bool = Field(False, description=(
         "series B: each start also turned end for end (methods.flip).  Off: under the calibrated drop-out the "
         "sensor factors prefer the wrong end more often than the matcher's features do (docs/scenarios/inhand.md)"))

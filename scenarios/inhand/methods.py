@@ -266,7 +266,9 @@ def build_graph(config: InHandConfig, ho: world.Handover, model, rig: templates.
                      if gc.occluders and config.camera.occlude else [])
         g.add(silhouette(C(k + 1), X(0), rays, model, n_samples=gc.silhouette_samples,
                          image=(view.K, view.shape), point_weight=gc.silhouette_point_weight,
-                         scale=gc.silhouette_scale, occluders=occluders))
+                         scale=gc.silhouette_scale, occluders=occluders, faults=gc.mask_faults,
+                         fault_radius=gc.fault_radius, fault_margin_px=gc.fault_margin_px,
+                         fault_prior=gc.fault_prior, boundary_px=gc.boundary_px))
     for pad in rig.pads:
         if pad.name not in used:
             continue

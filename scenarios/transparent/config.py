@@ -127,6 +127,10 @@ class GraphConfig(ScenarioConfig):
     prior_rotation: float = Field(0.5, gt=0.0, le=10.0, description="rad: σ of the start as a prior on X")
     prior_translation: float = Field(0.5, gt=0.0, le=10.0, description=(
         "fraction of the object size: σ of the start's translation as a prior on X"))
+    occluders: bool = Field(True, description=(
+        "TBot: the silhouette factors know the hand (its palm and phalanges as boxes at the measured joints, placed "
+        "by the reported hand pose; factors.silhouette occluders): a model sample behind a finger is not seen, not "
+        "lost from the mask"))
     starts: int = Field(3, ge=1, le=8, description=(
         "graph_multistart: the start, its flip about the hand/table axis and about the view axis"))
 

@@ -206,7 +206,10 @@ def build_graph(config: TransparentConfig, scene: Scene, start: gtsam.Pose3, *, 
             continue
         graph.insert(C(k), view.W_T_C)
         graph.add(gtsam.PriorFactorPose3(C(k), view.W_T_C, noise_model(sigmas=[CAMERA_SIGMA], dim=6)))
-        graph.add(silhouette_factor(C(k), X(0), view.rays, scene.model, n_samples=g.samples, seed=1))
+        C_T_G = None if scene.W_T_G_reported is None else view.W_T_C.between(scene.W_T_G_reported)
+        occluders = [box.expressed_in(C_T_G) for box in scene.hand_boxes_G] if g.occluders and C_T_G is not None else []
+        graph.add(silhouette_factor(C(k), X(0), view.rays, scene.model, n_samples=g.samples, seed=1,
+                                    occluders=occluders))
     if cue and scene.plane_W is not None:
         graph.add(supporting_surface(X(0), scene.plane_W, scene.model, sigma=g.sigma_surface,
                                      beta=config.silref.beta))

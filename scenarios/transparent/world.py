@@ -22,6 +22,7 @@ import numpy as np
 from manipgraph import objects, se3
 from manipgraph.errors import MeasurementError
 from manipgraph.frontends.silhouette import mask_to_rays
+from manipgraph.geometry import OrientedBox
 from manipgraph.objects import ObjectModel
 from manipgraph.records import ContactPoints, Plane, SilhouetteMask, SilhouetteRays
 from manipgraph.robots.hands import four_finger_contacts, four_finger_hand
@@ -80,6 +81,7 @@ class Scene:
     plane_W: Plane | None  # the table (KeyPose)
     starts: tuple[gtsam.Pose3, ...]
     start_labels: tuple[tuple[float, float], ...]  # (rotation rad, translation fraction) per start
+    hand_boxes_G: tuple[OrientedBox, ...] = ()  # TBot: the palm and phalanges at the measured joints, hand frame
 
     def __post_init__(self):
         if not self.views or not all(isinstance(v, CameraView) for v in self.views):
@@ -161,7 +163,8 @@ def build(config: TransparentConfig, rng: Streams) -> Scene:
     else:
         plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
     starts, labels = noisy_starts(config, W_T_O, float(model.extent.max()), rng("starts"))
-    return Scene(name, W_T_O, tuple(views), measured, W_T_G, plane, starts, labels)
+    hand = tuple(OrientedBox(se3.rotation(T), se3.translation(T), box.extent / 2.0) for box, T in occluders)
+    return Scene(name, W_T_O, tuple(views), measured, W_T_G, plane, starts, labels, hand)
 
 
 def depth_model(config: TransparentConfig) -> sim.TransparentDepth:

@@ -1,9 +1,12 @@
 """Silhouette factor (SilRef eq. 1): zero at the true silhouette, convergence, Jacobians, fixed dimension, bad input."""
 
+import dataclasses
+
 import gtsam
 import numpy as np
 import pytest
 from gtsam.symbol_shorthand import C, X
+from scipy import ndimage
 
 import manipgraph as mg
 from manipgraph import se3
@@ -270,3 +273,115 @@ _BOX = OrientedBox(np.eye(3), np.zeros(3), np.full(3, 0.01))
 def test_bad_occluders_are_refused_naming_the_field(occluders, msg, box):
     with pytest.raises(FactorError, match=msg):
         silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), box, occluders=occluders)
+
+
+def _mask_less_a_disc(model, W_T_C, W_T_O, fraction, stride=2):
+    """The rendered 640 × 480 mask of ``model`` less a disc centred on its centroid pixel, of radius ``fraction`` ×
+    the silhouette's larger half-extent (a segmenter that lost a part), and the rays of what is left."""
+    mask = render_silhouette(Raycaster(model), W_T_C.between(W_T_O), K, (480, 640))
+    v, u = np.nonzero(mask.mask)
+    radius = fraction * max(np.ptp(v), np.ptp(u)) / 2.0
+    rows, cols = np.mgrid[0:480, 0:640]
+    lost = (rows - v.mean()) ** 2 + (cols - u.mean()) ** 2 <= radius ** 2
+    kept = dataclasses.replace(mask, mask=mask.mask & ~lost)
+    return mask_to_rays(kept, SIGMA, stride=stride), lost
+
+
+def test_a_lost_disc_is_excused_and_an_intact_mask_costs_as_before(rng, box):
+    """A mask that lost a disc of half the silhouette's half-extent: with one fault allowed (radius that
+    fraction, 3 px margin) the truth costs what an intact mask's truth costs (the lost points excused), without
+    it the lost disc is charged; on the intact mask the fault model changes the loss little at the truth and
+    not at all 3 mm / 3° away, where no disc holds the misfit."""
+    W_T_C, W_T_O = _view(rng)
+    lost_rays, lost = _mask_less_a_disc(box, W_T_C, W_T_O, 0.5)
+    intact = _rendered_rays(box, W_T_C, W_T_O)
+    assert lost.sum() > 1000
+    image = (K, (480, 640))
+
+    def cost(rays, T=W_T_O, **kw):
+        return silhouette(C(0), X(0), rays, box, n_samples=2000, image=image, scale=0.002,
+                          **kw).factor.error(_values(W_T_C, T))
+    fault = dict(faults=1, fault_radius=0.5, fault_margin_px=3.0)
+    assert cost(lost_rays) > 50.0 * cost(intact)
+    assert cost(lost_rays, **fault) < 2.0 * cost(intact) + 1e-6
+    assert cost(intact, **fault) <= cost(intact)
+    far = W_T_O.compose(se3.expmap(np.r_[np.radians([3.0, 0.0, 0.0]), [0.003, 0.0, 0.0]]))
+    assert cost(intact, far, **fault) > 0.5 * cost(intact, far) > 10.0 * cost(intact)
+
+
+def test_a_fault_that_costs_less_than_its_prior_odds_is_not_excused(rng, box):
+    """ln((1 − p)/p) is the threshold: a fault prior so small that no lost disc's cost exceeds it leaves the
+    loss exactly the fault-unaware one; at p = 0.5 the disc is taken."""
+    W_T_C, W_T_O = _view(rng)
+    rays, _ = _mask_less_a_disc(box, W_T_C, W_T_O, 0.5)
+    image = (K, (480, 640))
+
+    def cost(**kw):
+        return silhouette(C(0), X(0), rays, box, n_samples=2000, image=image, **kw).factor.error(
+            _values(W_T_C, W_T_O))
+    unaware = cost()
+    assert np.log((1 - 1e-300) / 1e-300) > unaware  # the threshold exceeds the whole lost disc's cost
+    assert cost(faults=1, fault_radius=0.5, fault_margin_px=3.0, fault_prior=1e-300) == unaware
+    assert cost(faults=1, fault_radius=0.5, fault_margin_px=3.0, fault_prior=0.5) < 0.1 * unaware
+
+
+def test_silhouette_jacobians_with_faults(rng, box):
+    """A lost disc excused at every evaluation: the Jacobians of the rows left (the choice held constant)."""
+    def build(rng):
+        W_T_C, W_T_O, d_C = _noisy_view(rng, box)
+        d_C = d_C[d_C[:, 0] < np.median(d_C[:, 0])]  # half the mask lost: a large misfit for the disc to take
+        f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
+                       seed=int(rng.integers(1000)), scale=0.002, image=(K, (480, 640)), faults=2,
+                       fault_radius=0.3)
+        return f.factor, _values(W_T_C, W_T_O)
+
+    assert check_jacobians_random(build, n=6, seed=17, step=1e-7) == 6
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(faults=-1), "faults must be an int ≥ 0"),
+    (dict(faults=1.5), "faults must be an int ≥ 0"),
+    (dict(faults=1, image=None), r"faults > 0 or boundary_px > 0 needs image=\(K, \(H, W\)\)"),
+    (dict(boundary_px=2, image=None), r"faults > 0 or boundary_px > 0 needs image"),
+    (dict(boundary_px=-1), "boundary_px must be an int ≥ 0"),
+    (dict(faults=1, fault_radius=0.0), "fault_radius must be a positive fraction"),
+    (dict(faults=1, fault_margin_px=-1.0), "fault_margin_px must be a number of pixels ≥ 0"),
+    (dict(faults=1, fault_prior=1.0), r"fault_prior must be a probability in \(0, 1\)"),
+])
+def test_bad_fault_settings_are_refused_naming_the_field(kw, msg, box):
+    kw = {"image": (K, (480, 640)), **kw}
+    with pytest.raises(FactorError, match=msg):
+        silhouette(C(0), X(0), SilhouetteRays(d_C=[[0.0, 0.0, 1.0]], sigma=SIGMA), box, **kw)
+
+
+@pytest.mark.parametrize("grow", [3, -3])
+def test_a_grown_or_eroded_mask_is_excused_within_the_boundary_offset(rng, box, grow):
+    """The rendered mask dilated (eroded) by 3 px as a whole: the fault-unaware loss charges the truth for the
+    rim of mask pixels off the object (of visible points off the mask); with boundary_px 3 the truth costs
+    almost nothing, and a pose 4 mm / 4° away still costs several times the truth under either model."""
+    W_T_C, W_T_O = _view(rng)
+    mask = render_silhouette(Raycaster(box), W_T_C.between(W_T_O), K, (480, 640))
+    changed = (ndimage.binary_dilation if grow > 0 else ndimage.binary_erosion)(mask.mask, iterations=abs(grow))
+    rays = mask_to_rays(dataclasses.replace(mask, mask=changed), SIGMA)
+    image = (K, (480, 640))
+
+    def cost(T=W_T_O, **kw):
+        return silhouette(C(0), X(0), rays, box, n_samples=3000, image=image, scale=0.002,
+                          **kw).factor.error(_values(W_T_C, T))
+    far = W_T_O.compose(se3.expmap(np.r_[np.radians([0.0, 4.0, 0.0]), [0.004, 0.0, 0.0]]))
+    assert cost() > 0.01
+    assert cost(boundary_px=3) < 0.1 * cost()  # the samples' rounding to pixels leaves a few half a pixel beyond
+    assert cost(far, boundary_px=3) > 0.1 * cost(far)
+    assert cost(far, boundary_px=3) > 3.0 * cost(boundary_px=3)
+
+
+def test_silhouette_jacobians_with_a_boundary_offset(rng, box):
+    """The boundary offset chosen at every evaluation: the Jacobians of the rows left."""
+    def build(rng):
+        W_T_C, W_T_O, d_C = _noisy_view(rng, box)
+        f = silhouette(C(0), X(0), SilhouetteRays(d_C=d_C, sigma=SIGMA), box, n_samples=80,
+                       seed=int(rng.integers(1000)), scale=0.002, image=(K, (480, 640)), boundary_px=2, faults=1,
+                       fault_radius=0.3)
+        return f.factor, _values(W_T_C, W_T_O)
+
+    assert check_jacobians_random(build, n=6, seed=19, step=1e-7) == 6

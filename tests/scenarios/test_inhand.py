@@ -20,6 +20,9 @@ SMALL = ["matcher.encoder=pca", "matcher.coarse_angle=0.4", "matcher.coarse_leng
          "matcher.penetrations=[0.0006]", "matcher.fine_window=2", "graph.hypotheses=2"]
 MILD = ["mask_noise.dropout_probability=0", "mask_noise.refraction_dropout_probability=0", "mask_noise.grow_px=2",
         "gelsight.contact_grow_px=0", "graph.patch_erode_px=0"]
+#: Without a start prior: a boundary offset that excuses every silhouette row at a close fit leaves the slide along
+#: the tube to the pads alone (a singular covariance), so these refine with the lost-disc component only.
+NO_START_PRIOR = ["graph.boundary_px=0"]
 
 
 def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
@@ -27,7 +30,7 @@ def test_graph_recovers_a_flipped_test_tube_from_its_top_k():
     correct one second, the graph picks the correct one by whitened error and refines it — when the masks keep
     the tube's ends (no lost part: a lost end leaves the flip unobservable) and the two starts are equally
     probable a priori (``graph.matcher_prior`` 0.5: the likelihood alone decides)."""
-    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
+    config = build_config(InHandConfig, overrides=[*MILD, *NO_START_PRIOR, "graph.matcher_prior=0.5"])
     model = objects.get("test_tube")
     rig = world.config_rig(config)
     params = np.array([0.3, 0.01, 0.001, 5e-4])
@@ -52,7 +55,7 @@ def test_flip_alternative_recovers_a_tube_the_matcher_turned_end_for_end():
     the pads.  Which of the two ends the graph then *chooses* is not asserted: here the two solutions' sensor
     errors differ by 0.01–0.07 whitened units, either sign over noise draws (docs/scenarios/inhand.md,
     Diagnosis), which is why ``graph.flip_starts`` is off by default."""
-    config = build_config(InHandConfig, overrides=[*MILD, "graph.matcher_prior=0.5"])
+    config = build_config(InHandConfig, overrides=[*MILD, *NO_START_PRIOR, "graph.matcher_prior=0.5"])
     model, rig = objects.get("test_tube"), world.config_rig(config)
     params = np.array([-0.5, -0.012, 0.002, 7e-4])
     ho = world.handover(harness.Trial(config, 9), TUBE, params)
