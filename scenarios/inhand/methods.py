@@ -8,7 +8,10 @@
   (non-maximum suppressed) as starts (:func:`starts`); per start one factor graph over the in-hand pose ``X(0) = G_T_O``
   (frame G = the gripper): a silhouette factor per palm camera that sees the
   object (SilRef's ray–point loss on the full-resolution mask, with a
-  Geman–McClure kernel on each ray–point pair; with ``camera.occlude`` and
+  Geman–McClure kernel on each ray–point pair, and per view the max-mixture
+  of a right mask, a boundary grown or eroded as a whole and a lost disc —
+  ``graph.boundary_px``, ``graph.mask_faults`` — so that a mask that lost
+  most of the object stops pulling; with ``camera.occlude`` and
   ``graph.occluders`` the fingers' boxes at the measured opening hide the
   model samples behind them, as they hide the object from the mask), a
   tactile-patch factor per GelSight pad in contact, each at its pad pose from
