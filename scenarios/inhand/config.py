@@ -107,7 +107,7 @@ class MatcherConfig(ScenarioConfig):
 class GraphConfig(ScenarioConfig):
     """The factor graph per hypothesis: silhouettes from both cameras, tactile patches from both pads."""
 
-    hypotheses: int = Field(5, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
+    hypotheses: int = Field(3, ge=1, le=10, description="template top-k (coarse, non-maximum suppressed) as starts")
     silhouette_sigma: float = Field(mm(1.0), gt=0, le=0.02, description=(
         "m: RMS ray–point distance of a silhouette as a whole (covers the mask noise)"))
     silhouette_point_weight: float = Field(1.0, ge=0, le=1, description=(
@@ -146,10 +146,10 @@ class GraphConfig(ScenarioConfig):
         "px: each pad's contact region is eroded by this much before it becomes patch points — the gel's known "
         "over-reported contact boundary (set it to the sensor's contact-area growth, gelsight.contact_grow_px)"))
     patch_stride: int = Field(4, ge=1, le=16, description="every stride-th depth pixel becomes a patch point")
-    matcher_prior: float = Field(0.3, gt=0, lt=1, description=(
+    matcher_prior: float = Field(0.8, gt=0, lt=1, description=(
         "prior probability that the matcher's fine-searched best is the right start, the others sharing the rest "
-        "(methods.start_log_prior); with the fault-aware silhouettes the images decide between the starts, so "
-        "the matcher's best is favoured only by a factor of about 2 over each of the others"))
+        "(methods.start_log_prior): template's success on the calibration sweep (seed 0, 16/20); weaker, the "
+        "silhouettes pick series B's tubes end for end even on intact masks (docs/scenarios/inhand.md)"))
     flip_starts: bool = Field(False, description=(
         "series B: each start also turned end for end (methods.flip).  Off: under the calibrated drop-out the "
         "sensor factors prefer the wrong end more often than the matcher's features do (docs/scenarios/inhand.md)"))

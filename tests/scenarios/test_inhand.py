@@ -257,3 +257,14 @@ def test_graph_silhouettes_excuse_what_the_fingers_hide():
         g = methods.build_graph(config, ho, objects.get(sub.name), world.config_rig(config), ho.G_T_O)
         err[on] = np.array([f.factor.error(g.initial()) for f in g.factors if f.family == "silhouette"])
     assert len(err[True]) == 2 and np.all(err[True] < 0.25 * err[False])
+
+
+def test_defaults_are_the_fault_aware_silhouettes_sized_by_the_calibrated_mask_noise():
+    """A user who changes nothing gets the fault-aware model, its boundary offset the segmentation's calibrated
+    reach and its lost disc the calibrated drop-out's size; the switch off is both counts at 0."""
+    config = InHandConfig()
+    g, n = config.graph, config.mask_noise
+    assert g.mask_faults == 1 and g.boundary_px == n.grow_px == g.fault_margin_px
+    assert g.fault_radius == n.dropout_fraction and 0.0 < g.fault_prior < 1.0
+    off = build_config(InHandConfig, overrides=["graph.mask_faults=0", "graph.boundary_px=0"])
+    assert (off.graph.mask_faults, off.graph.boundary_px) == (0, 0)
