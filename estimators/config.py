@@ -6,8 +6,7 @@ everywhere (``--set estimator.kind=fixed_lag``, a rig's ``estimator: {kind: fixe
 * :func:`get_estimator` — the estimator ``config.kind`` names, with its section's settings;
 * :func:`batch_smoother` — the batch smoother of a whole-history solve (``config.batch_method``);
 * :func:`solve` — a whole :class:`~manipgraph.graph.Graph` by the configured estimator: a batch kind solves it,
-  an online kind takes it as one step (its online answer to everything measured at once);
-* :func:`require` — a scenario's statement of the kinds that apply to it (a ConfigError naming them otherwise).
+  an online kind takes it as one step (its online answer to everything measured at once).
 
 The schema and its defaults are in :mod:`manipgraph.estimator_config` (the core: the rig file uses it).
 """
@@ -28,14 +27,7 @@ from manipgraph.estimators.fixed_lag import FixedLagTracker
 from manipgraph.estimators.incremental import IncrementalTracker
 from manipgraph.graph import Graph, Step, value_at
 
-__all__ = ["EstimatorConfig", "KINDS", "BATCH_KINDS", "get_estimator", "batch_smoother", "solve", "require"]
-
-
-def require(config: EstimatorConfig, applicable: Sequence[str], where: str) -> None:
-    """Refuse a kind that does not apply to ``where`` (a scenario, a rig), naming the kinds that do."""
-    if config.kind not in applicable:
-        raise ConfigError(f"estimator.kind: {config.kind!r} does not apply to {where}; the kinds that apply are "
-                          f"{', '.join(applicable)}")
+__all__ = ["EstimatorConfig", "KINDS", "BATCH_KINDS", "get_estimator", "batch_smoother", "solve"]
 
 
 def batch_smoother(config: EstimatorConfig, max_iterations: int | None = None) -> BatchSmoother:

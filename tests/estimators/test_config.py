@@ -20,7 +20,7 @@ from manipgraph.estimator_config import (
     estimator_field,
 )
 from manipgraph.estimators import BatchSmoother, FilterBaseline, FixedLagTracker, IncrementalTracker
-from manipgraph.estimators.config import KINDS, batch_smoother, get_estimator, require, solve
+from manipgraph.estimators.config import KINDS, batch_smoother, get_estimator, solve
 from manipgraph.graph import Graph, Step
 
 SECTIONS = [(BatchSettings, BatchSmoother.__init__, {}), (Isam2Settings, IncrementalTracker.__init__, {}),
@@ -94,13 +94,6 @@ def test_solve_by_every_kind_gives_the_least_squares_answer(kind):
     for i in range(3):
         assert np.allclose(est.value(X(i)), expected[i], atol=1e-5), kind
     assert np.allclose(est.covariance(X(2)), cov[2, 2] * np.eye(2), rtol=1e-4), kind
-
-
-def test_require_names_the_kinds_that_apply():
-    with pytest.raises(ConfigError, match=r"'ekf' does not apply to the test scenario; the kinds that apply are "
-                                          r"lm, isam2"):
-        require(EstimatorConfig(kind="ekf"), ("lm", "isam2"), "the test scenario")
-    require(EstimatorConfig(kind="isam2"), ("lm", "isam2"), "the test scenario")
 
 
 def test_a_field_applies_given_keys_on_top_of_its_default():
