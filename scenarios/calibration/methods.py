@@ -258,7 +258,8 @@ class GraphCalibration:
                 graph.add(tactile_contact(key, X(i), contact, self.model, mount=mounts[s].B_T_S(closing.q)))
 
     def centers_C(self) -> np.ndarray:
-        """Each cube's centre in the camera frame from its view alone, visible-side bias removed (k, 3)."""
+        """Each cube's centre in the camera frame from its view alone, visible-side bias removed (k, 3): the
+        reference of the offset metric, solved by LM whatever estimator the graph method is configured with."""
         out = []
         for i, view in enumerate(self.views):
             graph = Graph(self.model)
