@@ -182,10 +182,12 @@ class Recording:
         self._static: set[str] = set()
         self._views: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}  # title → (shown, hidden) names
         self._extent: dict[str, tuple[np.ndarray, float]] = {}  # object path → (first position, mesh radius)
+        self._frame_extent: dict[str, tuple[np.ndarray, float]] = {}  # frame path → (first position, axis length)
         self._cameras: list[str] = []
         self._links: dict[str, list[str]] = {}  # robot path → its links with a mesh
         self._series_colors: dict[str, tuple[int, ...]] = {}
         self._active: str | None = None  # the view shown first
+        self._focus: dict[str, tuple[str, ...]] = {}  # view title → the names its camera frames
         self._rows: dict[tuple[str, str], _Rows] = {}
         self._buffered = 0
         self._step, self._stamp = 0, None
@@ -265,6 +267,7 @@ class Recording:
         if path not in self._static:
             self._rec.log(path, self._rr.TransformAxes3D(float(axis_length)), static=True)
             self._static.add(path)
+            self._frame_extent[path] = (W_T_F.translation(), float(axis_length))
         self._pose(path, W_T_F)
 
     def camera(self, name: str, W_T_C: gtsam.Pose3, K: ArrayLike, shape: tuple[int, int],
@@ -322,13 +325,16 @@ class Recording:
 
     # ---------------------------------------------------------------- layout
     def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
-             active: bool = False) -> None:
+             active: bool = False, focus: Sequence[str] | None = None) -> None:
         """A 3-D view of its own, titled ``title`` (a ``/`` in it nests the view in tabs: ``"mug/line"``), showing
         the entities ``show`` (names as given to the other methods, each with everything under it; None: the
-        whole world) less ``hide``; ``active``: the view the viewer opens on (default: the first one).  Without
-        any view the recording shows the whole world in one."""
+        whole world) less ``hide``; ``active``: the view the viewer opens on (default: the first one).  Its
+        camera frames the first poses of the objects it shows, or of ``focus`` (objects and frames, by name).
+        Without any view the recording shows the whole world in one."""
         shown = None if show is None else tuple(_name(n) for n in show)
         self._views[_name(title)] = (shown, tuple(_name(n) for n in hide))
+        if focus is not None:
+            self._focus[_name(title)] = tuple(_name(n) for n in focus)
         if active:
             self._active = title
 
@@ -421,8 +427,10 @@ class Recording:
                 node = node.setdefault(part, {})
             contents = (["+ world/**"] if shown is None else [f"+ world/{n}/**" for n in shown]) + \
                 [f"- world/{n}/**" for n in hidden]
+            focus = self._focus.get(title)
             node[parts[-1]] = rrb.Spatial3DView(origin="world", contents=contents, name=parts[-1],
-                                                eye_controls=self._eye(shown, hidden))
+                                                eye_controls=self._eye(shown, hidden) if focus is None
+                                                else self._eye(focus, (), frames=True))
         for path in self._cameras:
             tabs[f"{path.removeprefix('world/')} image"] = rrb.Spatial2DView(
                 origin=f"{path}/image", name=f"{path.removeprefix('world/')} image")
@@ -436,15 +444,17 @@ class Recording:
             rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
             rrb.TimePanel(state="expanded"))
 
-    def _eye(self, shown: tuple[str, ...] | None, hidden: tuple[str, ...]):
-        """A camera looking at the objects a view shows (at their first poses), from the front-left and above,
-        far enough for all of them to fit; None where the view shows no object."""
+    def _eye(self, shown: tuple[str, ...] | None, hidden: tuple[str, ...], frames: bool = False):
+        """A camera looking at the objects (``frames``: and the frames) among ``shown`` less ``hidden`` (at their
+        first poses), from the front-left and above, far enough for all of them to fit; None where there is
+        none."""
         def inside(path: str) -> bool:
             name = path.removeprefix("world/")
             under = lambda n: name == n or name.startswith(f"{n}/")  # noqa: E731
             return (shown is None or any(under(n) for n in shown)) and not any(under(n) for n in hidden)
 
-        objects = [v for p, v in self._extent.items() if inside(p)]
+        extents = {**self._extent, **self._frame_extent} if frames else self._extent
+        objects = [v for p, v in extents.items() if inside(p)]
         if not objects:
             return None
         centres = np.array([c for c, _ in objects])
@@ -493,7 +503,7 @@ class NullRecording:
         pass
 
     def view(self, title: str, show: Sequence[str] | None = None, hide: Sequence[str] = (),
-             active: bool = False) -> None:
+             active: bool = False, focus: Sequence[str] | None = None) -> None:
         pass
 
     def frame(self, name: str, W_T_F: gtsam.Pose3, axis_length: float = 0.03) -> None:
@@ -547,12 +557,14 @@ def creases(mesh, angle: float = np.radians(20.0)) -> np.ndarray:
 def plot_views(rrb, series: list[str], groups: Sequence[str]) -> list:
     """Time-series views of the scalar ``series`` (names under ``plots/``): one per group of ``groups`` (the first
     name component; every series in one group when ``groups`` is empty) that holds any, χ² per dof as a view
-    per factor family (a sensor at a time), and a group of more than :data:`MAX_SERIES` series split on its
-    next name component into tabs, so each axis holds a few comparable series."""
+    per factor family (a sensor at a time), and a group of more than :data:`MAX_SERIES` series, or of series
+    the legend would give one name (it shows the last name component), split on its next name component into
+    tabs, so each axis holds a few comparable series that the legend tells apart."""
     def split(prefix: str, names: list[str], title: str, force: bool = False):
         depth = prefix.count("/") + 1
         nexts = sorted({n.split("/")[depth] for n in names if n.count("/") > depth})
-        if (len(names) <= MAX_SERIES and not force) or not nexts:
+        leaves = [n.rsplit("/", 1)[-1] for n in names]  # what the legend calls each series
+        if (len(names) <= MAX_SERIES and len(set(leaves)) == len(leaves) and not force) or not nexts:
             return rrb.TimeSeriesView(origin=f"plots/{prefix}", name=title,
                                       plot_legend=rrb.PlotLegend(corner="LeftTop"))
         return rrb.Tabs(*(split(f"{prefix}/{n}", [m for m in names if m.startswith(f"{prefix}/{n}/")], n)
