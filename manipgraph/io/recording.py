@@ -23,11 +23,16 @@ Entity layout (what a reader of the file finds):
 
 * ``world/<name>`` — a pose (``Transform3D``) for objects, frames and cameras;
   ``world/<name>/mesh`` (static ``Mesh3D``), ``world/<name>/sigma3``
-  (``Ellipsoids3D`` in the object frame), ``world/<name>/image`` (``Pinhole``,
-  ``DepthImage`` / ``SegmentationImage``); ``world/<name>`` for points and beams;
+  (``Ellipsoids3D`` in the object frame; a true pose's ``mesh`` may be its creases, ``LineStrips3D``),
+  ``world/<name>/image`` (``Pinhole``, ``DepthImage`` / ``SegmentationImage``); ``world/<name>`` for
+  points and beams; ``world/<robot>/<link>`` — a robot's link mesh (static) at its pose;
 * ``plots/<name>`` — ``Scalars``; ``events`` — ``TextLog``;
-* from an estimator's report (:meth:`Recording.report`): ``plots/chi2/<estimator>/<family>`` and
-  ``plots/dof/<estimator>/<family>``.
+* from an estimator's report (:meth:`Recording.report`): ``plots/chi2/<estimator>/<family>``,
+  ``plots/dof/<estimator>/<family>`` and ``plots/chi2_per_dof/<family>/<estimator>`` (what the views plot).
+
+The layout (the blueprint) is written at :meth:`Recording.close`, from what was logged: the 3-D views the
+caller declared (:meth:`Recording.view`) as tabs, a tab per camera image, the plot groups as tabs
+(:func:`plot_views`) over the event log.
 
 A name must not lie under a posed name (it would inherit that pose); names are
 ``/``-separated, e.g. ``graph_online/cube``.
@@ -157,8 +162,9 @@ class Recording:
     trial; the columnar path costs a few microseconds per row.  Meshes, frame axes and camera
     intrinsics are logged once, as static data; images are logged as they come.
 
-    ``plots`` names the groups of scalars shown in their own time-series view (``scalar("error/x", …)`` is in
-    group ``error``); without it every scalar shares one view.  Use as a context manager, or call
+    ``plots`` names the groups of scalars shown in their own time-series tab (``scalar("error/x", …)`` is in
+    group ``error``; :func:`plot_views` splits a large one); without it every scalar shares one view.  χ² per
+    dof from :meth:`report` always gets its own tab.  Use as a context manager, or call
     :meth:`close`: the file is complete only after it.
     """
 
@@ -396,7 +402,7 @@ class Recording:
     def close(self) -> None:
         """Send everything to the file, then the layout made from what was logged, and close it (idempotent)."""
         if self._open:
-            series = sorted({path for (path, kind) in self._rows if kind == "Scalars"})
+            series = list(dict.fromkeys(path for (path, kind) in self._rows if kind == "Scalars"))  # as logged
             for path in series:  # a series of one step is still seen: a marker at every sample
                 color = self._series_colors.get(path)
                 self._rec.log(path, self._rr.SeriesLines(widths=1.5, colors=color),
@@ -555,14 +561,15 @@ def creases(mesh, angle: float = np.radians(20.0)) -> np.ndarray:
 
 
 def plot_views(rrb, series: list[str], groups: Sequence[str]) -> list:
-    """Time-series views of the scalar ``series`` (names under ``plots/``): one per group of ``groups`` (the first
-    name component; every series in one group when ``groups`` is empty) that holds any, χ² per dof as a view
-    per factor family (a sensor at a time), and a group of more than :data:`MAX_SERIES` series, or of series
-    the legend would give one name (it shows the last name component), split on its next name component into
-    tabs, so each axis holds a few comparable series that the legend tells apart."""
+    """Time-series views of the scalar ``series`` (names under ``plots/``, in the order their tabs take): one per
+    group of ``groups`` (the first name component; every series in one group when ``groups`` is empty) that
+    holds any, χ² per dof as a view per factor family (a sensor at a time), and a group of more than
+    :data:`MAX_SERIES` series, or of series the legend would give one name (it shows the last name component),
+    split on its next name component into tabs, so each axis holds a few comparable series that the legend
+    tells apart."""
     def split(prefix: str, names: list[str], title: str, force: bool = False):
         depth = prefix.count("/") + 1
-        nexts = sorted({n.split("/")[depth] for n in names if n.count("/") > depth})
+        nexts = list(dict.fromkeys(n.split("/")[depth] for n in names if n.count("/") > depth))  # as logged
         leaves = [n.rsplit("/", 1)[-1] for n in names]  # what the legend calls each series
         if (len(names) <= MAX_SERIES and len(set(leaves)) == len(leaves) and not force) or not nexts:
             return rrb.TimeSeriesView(origin=f"plots/{prefix}", name=title,

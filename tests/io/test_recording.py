@@ -206,7 +206,7 @@ def test_plot_views_put_few_comparable_series_on_an_axis():
     error = _views(views[1])
     assert len(error) == len(objects) * 3  # 36 series: a tab per object, in it a tab per proposal
     chi2 = _views(views[2])
-    assert [v.name for v in chi2] == ["tactile", "vision"]  # a sensor at a time, though only 6 series
+    assert [v.name for v in chi2] == ["vision", "tactile"]  # a sensor at a time, though only 6 series
     # two proposals of one object are 6 series, but the legend would call two of them "icp": split
     two = recording.plot_views(rrb, [f"error/o/{p}/{e}" for p in ("a", "b") for e in ("icp", "graph", "fused")],
                                ["error"])
