@@ -180,3 +180,126 @@ def grid_sdf(p: np.ndarray, origin: np.ndarray, spacing: float, values: np.ndarr
             gy = by / off if by != 0.0 else gy
             gz = bz / off if bz != 0.0 else gz
         g[n, 0], g[n, 1], g[n, 2] = gx, gy, gz
+
+
+# Kinematic trees (manipgraph.robots.model).  A *plan* is the list of joints that one query runs, parents
+# before children: ``steps`` (S, 4) int64 rows (parent step or -1 for the root link, kind 0 fixed / 1 revolute /
+# 2 prismatic, driving actuated joint, output slot or -1) and ``geometry`` (S, 17) float64 rows (the parent →
+# child transform at zero as its top 3 × 4 block, row-major; the unit axis in the child frame; the mimic
+# multiplier and offset: the joint's value is ``multiplier · q[driver] + offset``, 1 and 0 when actuated).
+# Few arguments on purpose: a compiled call's overhead grows with every array it is passed.
+
+
+@_jit
+def _first_bad_joint(Q: np.ndarray, limits: np.ndarray, check_limits: bool) -> int:
+    """Flat index of the first non-finite (or, with ``check_limits``, outside ``limits`` (n, 2)) entry of ``Q``;
+    -1 if none."""
+    B, n = Q.shape
+    for b in range(B):
+        for i in range(n):
+            x = Q[b, i]
+            if not np.isfinite(x) or (check_limits and (x < limits[i, 0] or x > limits[i, 1])):
+                return b * n + i
+    return -1
+
+
+@_jit
+def _tree_pass(q: np.ndarray, steps: np.ndarray, geometry: np.ndarray, frames: np.ndarray, w: np.ndarray,
+               p: np.ndarray) -> None:
+    """The pose (3 × 4) after every step into ``frames`` (S, 3, 4); for a movable joint, its world axis ``w[s]``
+    and origin ``p[s]``."""
+    for s in range(steps.shape[0]):
+        parent, kind = steps[s, 0], steps[s, 1]
+        g, T = geometry[s], frames[s]
+        if parent < 0:
+            for r in range(3):
+                for c in range(4):
+                    T[r, c] = g[4 * r + c]
+        else:
+            P = frames[parent]
+            for r in range(3):  # T = P · O
+                for c in range(4):
+                    T[r, c] = P[r, 0] * g[c] + P[r, 1] * g[4 + c] + P[r, 2] * g[8 + c] + (P[r, 3] if c == 3 else 0.0)
+        if kind == 0:
+            continue
+        value = g[15] * q[steps[s, 2]] + g[16]
+        ax, ay, az = g[12], g[13], g[14]
+        for r in range(3):
+            w[s, r] = T[r, 0] * ax + T[r, 1] * ay + T[r, 2] * az
+            p[s, r] = T[r, 3]
+        if kind == 2:
+            for r in range(3):
+                T[r, 3] += value * w[s, r]
+            continue
+        # Rodrigues: T[:, :3] ← T[:, :3] · (I + sin θ [a]× + (1 − cos θ) [a]×²)
+        st, vt = np.sin(value), 1.0 - np.cos(value)
+        R00, R01, R02 = 1.0 - vt * (ay * ay + az * az), vt * ax * ay - st * az, vt * ax * az + st * ay
+        R10, R11, R12 = vt * ax * ay + st * az, 1.0 - vt * (ax * ax + az * az), vt * ay * az - st * ax
+        R20, R21, R22 = vt * ax * az - st * ay, vt * ay * az + st * ax, 1.0 - vt * (ax * ax + ay * ay)
+        for r in range(3):
+            a0, a1, a2 = T[r, 0], T[r, 1], T[r, 2]
+            T[r, 0] = a0 * R00 + a1 * R10 + a2 * R20
+            T[r, 1] = a0 * R01 + a1 * R11 + a2 * R21
+            T[r, 2] = a0 * R02 + a1 * R12 + a2 * R22
+
+
+@_jit
+def _store(T: np.ndarray, out: np.ndarray) -> None:
+    for r in range(3):
+        for c in range(4):
+            out[r, c] = T[r, c]
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@_jit
+def tree_fk(Q: np.ndarray, limits: np.ndarray, check_limits: bool, steps: np.ndarray, geometry: np.ndarray,
+            out: np.ndarray) -> int:
+    """Root → link poses of the plan's output slots for each configuration ``Q`` (B, n) into ``out``
+    (B, K, 4, 4); returns -1, or the flat index of the first bad entry of ``Q`` (non-finite, or outside
+    ``limits`` with ``check_limits``) before computing anything."""
+    bad = _first_bad_joint(Q, limits, check_limits)
+    if bad >= 0:
+        return bad
+    S = steps.shape[0]
+    frames, w, p = np.empty((S, 3, 4)), np.empty((S, 3)), np.empty((S, 3))
+    for b in range(Q.shape[0]):
+        _tree_pass(Q[b], steps, geometry, frames, w, p)
+        for s in range(S):
+            if steps[s, 3] >= 0:
+                _store(frames[s], out[b, steps[s, 3]])
+    return -1
+
+
+@_jit
+def tree_jacobian(Q: np.ndarray, limits: np.ndarray, check_limits: bool, steps: np.ndarray, geometry: np.ndarray,
+                  out_T: np.ndarray, out_J: np.ndarray) -> int:
+    """Pose ``out_T`` (B, 4, 4) and body Jacobian ``out_J`` (B, 6, n) in [ω; v] of the link after the plan's
+    last step (a root → link path): ``T(q + dq) ≈ T(q) Exp(J dq)``.  A revolute joint with world axis w at p
+    gives the column ``Rᵀ [w; w × (p_L − p)]``, a prismatic one ``Rᵀ [0; w]``, added to its driver's column
+    times the multiplier.  Returns as :func:`tree_fk`."""
+    bad = _first_bad_joint(Q, limits, check_limits)
+    if bad >= 0:
+        return bad
+    S = steps.shape[0]
+    frames, w, p = np.empty((S, 3, 4)), np.empty((S, 3)), np.empty((S, 3))
+    for b in range(Q.shape[0]):
+        _tree_pass(Q[b], steps, geometry, frames, w, p)
+        T, J = frames[S - 1], out_J[b]
+        _store(T, out_T[b])
+        J[:, :] = 0.0
+        for s in range(S):
+            kind = steps[s, 1]
+            if kind == 0:
+                continue
+            wx, wy, wz = w[s, 0], w[s, 1], w[s, 2]
+            if kind == 1:
+                dx, dy, dz = T[0, 3] - p[s, 0], T[1, 3] - p[s, 1], T[2, 3] - p[s, 2]
+                vx, vy, vz = wy * dz - wz * dy, wz * dx - wx * dz, wx * dy - wy * dx
+            else:
+                vx, vy, vz = wx, wy, wz
+                wx, wy, wz = 0.0, 0.0, 0.0
+            k, mult = steps[s, 2], geometry[s, 15]
+            for r in range(3):
+                J[r, k] += mult * (T[0, r] * wx + T[1, r] * wy + T[2, r] * wz)
+                J[3 + r, k] += mult * (T[0, r] * vx + T[1, r] * vy + T[2, r] * vz)
+    return -1

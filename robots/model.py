@@ -1,17 +1,29 @@
-"""Robot kinematics on pytorch-kinematics, spoken in GTSAM's conventions.
+"""Robot kinematics of a URDF tree, spoken in GTSAM's conventions, on two exact float64 paths.
 
-:class:`RobotModel` wraps a pytorch-kinematics chain (float64, CPU or GPU) of a
-:class:`~manipgraph.robots.urdf.UrdfDescription` and adds mimic joints: the
-public joint vector ``q`` holds the **actuated** joints only (document order);
-every mimic joint follows ``multiplier · q[driver] + offset``.
+:class:`RobotModel` evaluates one :class:`~manipgraph.robots.urdf.UrdfDescription`
+and adds mimic joints: the public joint vector ``q`` holds the **actuated**
+joints only (document order); every mimic joint follows
+``multiplier · q[driver] + offset``.  Two backends compute the same thing:
+
+* ``"compiled"`` (the default on the CPU) — the tree's joints in compiled loops
+  (:func:`manipgraph.kernels.tree_fk`, :func:`~manipgraph.kernels.tree_jacobian`)
+  over the configurations of one call: microseconds for one configuration, the
+  per-step case of every kinematic factor, sensor mount and scene step;
+* ``"torch"`` (the default on another device) — a pytorch-kinematics chain, for
+  batched work on a GPU.
+
+Both take every joint origin and axis from the float64 parse
+(:class:`~manipgraph.robots.urdf.JointSpec`): pytorch-kinematics itself rounds
+URDF origins to float32 before any cast, so its chain's offsets and axes are
+replaced by the parsed ones.
 
 Jacobians are body-frame (right-perturbation) Jacobians in GTSAM's tangent
 order [ω; v]::
 
     T(q + dq) ≈ T(q) · Exp(J(q) dq),      J = [Rᵀ J_ω ; Rᵀ J_v] · M
 
-where ``[J_v; J_ω]`` is pytorch-kinematics' world-frame geometric Jacobian of
-the link origin and ``M`` the (all joints × actuated joints) mimic map.  Poses
+where ``[J_v; J_ω]`` is the world-frame geometric Jacobian of the link origin
+and ``M`` the (all movable joints × actuated joints) mimic map.  Poses
 are relative to the URDF root link (call it ``B``, the robot base).
 
 Bad joint vectors raise :class:`~manipgraph.errors.MeasurementError` naming
@@ -23,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import gtsam
 import numpy as np
@@ -30,25 +43,36 @@ import pytorch_kinematics as pk
 import torch
 import trimesh
 from numpy.typing import ArrayLike
+from pytorch_kinematics.transforms import Transform3d
 
-from manipgraph import se3
-from manipgraph.errors import MeasurementError, ModelError
+from manipgraph import kernels, se3
+from manipgraph.errors import ConfigError, MeasurementError, ModelError
 from manipgraph.robots.urdf import Mimic, UrdfDescription, load_urdf, parse_urdf
 
 LIMIT_TOLERANCE = 1e-6  # rad or m beyond a URDF limit still accepted (encoder rounding)
+
+
+Backend = Literal["auto", "compiled", "torch"]
 
 
 class RobotModel:
     """Forward kinematics, Jacobians and joint-noise propagation of one URDF model.
 
     ``tool_link`` is the link used when a call names none (``panda_grasptarget``
-    for the Panda).  ``device`` is a torch device ("cpu", "cuda").
+    for the Panda).  ``device`` is a torch device ("cpu", "cuda") for the torch
+    backend; ``backend="auto"`` is the compiled one on the CPU and torch elsewhere.
     """
 
-    def __init__(self, description: UrdfDescription, *, tool_link: str, device: str = "cpu"):
+    def __init__(self, description: UrdfDescription, *, tool_link: str, device: str = "cpu",
+                 backend: Backend = "auto"):
+        if backend not in ("auto", "compiled", "torch"):
+            raise ConfigError(f"backend: unknown {backend!r}; choose 'auto', 'compiled' or 'torch'")
         self.description = description
         self.device = torch.device(device)
-        self._chain = pk.build_chain_from_urdf(description.skeleton).to(dtype=torch.float64, device=self.device)
+        if backend == "compiled" and self.device.type != "cpu":
+            raise ConfigError(f"backend 'compiled' runs on the CPU, not on device '{device}'; use backend='torch'")
+        self.backend = ("compiled" if self.device.type == "cpu" else "torch") if backend == "auto" else backend
+        self._chain = _float64_chain(description, self.device)
         self._pk_joints = list(self._chain.get_joint_parameter_names())
         actuated = description.actuated_joints
         self.joint_names: tuple[str, ...] = tuple(j.name for j in actuated)
@@ -67,12 +91,14 @@ class RobotModel:
         self.mimic_offset = c
         self._M = torch.as_tensor(M, dtype=torch.float64, device=self.device)
         self._c = torch.as_tensor(c, dtype=torch.float64, device=self.device)
+        limits = np.c_[self.lower - LIMIT_TOLERANCE, self.upper + LIMIT_TOLERANCE]
+        self._tree = _Tree(description, self._pk_joints, M, c, limits)
         self._serial: dict[str, tuple[pk.SerialChain, list[int]]] = {}
         self.tool_link = self._check_link(tool_link)
 
     @classmethod
     def from_urdf(cls, path: str | Path, *, tool_link: str, package_dirs: tuple[str | Path, ...] = (),
-                  extra_mimics: tuple[Mimic, ...] = (), device: str = "cpu") -> RobotModel:
+                  extra_mimics: tuple[Mimic, ...] = (), device: str = "cpu", backend: Backend = "auto") -> RobotModel:
         """Any robot from its URDF file: the path a user's own arm and gripper take (docs/own-robot.md).
 
         ``tool_link`` is the link a kinematic factor and :meth:`fk` use when they name none (the gripper's base
@@ -82,14 +108,15 @@ class RobotModel:
         whose fingers share one motor).  A mesh ``package://pkg/meshes/m.stl`` is looked up as
         ``pkg/meshes/m.stl`` and ``meshes/m.stl`` under the URDF's folder, each folder of ``package_dirs`` (the
         folder that holds ``pkg``) and the three folders above the URDF; ``<transmission>`` and the other
-        elements kinematics does not need are ignored.  Units are the URDF's: metres and radians."""
+        elements kinematics does not need are ignored.  Units are the URDF's: metres and radians.  ``backend``
+        as for the constructor."""
         return cls(load_urdf(path, package_dirs=package_dirs, extra_mimics=extra_mimics),
-                   tool_link=tool_link, device=device)
+                   tool_link=tool_link, device=device, backend=backend)
 
     @classmethod
     def from_urdf_string(cls, text: str, *, tool_link: str, extra_mimics: tuple[Mimic, ...] = (),
-                         device: str = "cpu") -> RobotModel:
-        return cls(parse_urdf(text, extra_mimics=extra_mimics), tool_link=tool_link, device=device)
+                         device: str = "cpu", backend: Backend = "auto") -> RobotModel:
+        return cls(parse_urdf(text, extra_mimics=extra_mimics), tool_link=tool_link, device=device, backend=backend)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -139,26 +166,31 @@ class RobotModel:
 
     def all_joint_values(self, q: ArrayLike, *, check_limits: bool = True) -> dict[str, np.ndarray]:
         """Every movable joint (mimic joints included) for ``q``: name → (B,) values."""
-        Q = self._all(self.check_joints(q, check_limits=check_limits)).cpu().numpy()
+        Q = self.check_joints(q, check_limits=check_limits) @ self.mimic_map.T + self.mimic_offset
         return {name: Q[:, i] for i, name in enumerate(self._pk_joints)}
 
     # ------------------------------------------------------------ kinematics
     def fk_matrices(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> np.ndarray:
         """``B_T_L`` as (B, 4, 4) homogeneous matrices for B configurations (one batched FK)."""
         link = self._check_link(link or self.tool_link)
+        if self.backend == "compiled":
+            return self._compiled_fk(q, (link,), check_limits)[:, 0]
         Q = self.check_joints(q, check_limits=check_limits)
-        idx = self._chain.frame_to_idx[link]
         with torch.no_grad():
-            T = self._chain.forward_kinematics_tensor(self._all(Q))[idx]
+            T = self._chain.forward_kinematics_tensor(self._all(Q))[self._chain.frame_to_idx[link]]
         return T.cpu().numpy()
 
     def fk_links(self, q: ArrayLike, links: Sequence[str], *, check_limits: bool = True) -> dict[str, np.ndarray]:
         """``B_T_L`` (B, 4, 4) of every link in ``links`` from one batched FK (one pass over the tree for all)."""
-        idx = {link: self._chain.frame_to_idx[self._check_link(link)] for link in links}
+        links = tuple(self._check_link(link) for link in links)
+        if self.backend == "compiled":
+            unique = tuple(dict.fromkeys(links))
+            T = self._compiled_fk(q, unique, check_limits)
+            return {link: T[:, k] for k, link in enumerate(unique)}
         Q = self.check_joints(q, check_limits=check_limits)
         with torch.no_grad():
             T = self._chain.forward_kinematics_tensor(self._all(Q))
-        return {link: T[i].cpu().numpy() for link, i in idx.items()}
+        return {link: T[self._chain.frame_to_idx[link]].cpu().numpy() for link in links}
 
     def fk_batch(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> list[gtsam.Pose3]:
         """``B_T_L`` as Pose3 for each of B configurations."""
@@ -166,19 +198,22 @@ class RobotModel:
 
     def fk(self, q: ArrayLike, link: str | None = None, *, check_limits: bool = True) -> gtsam.Pose3:
         """``B_T_L`` for one configuration ``q`` of shape (n,)."""
-        return self.fk_batch(self._single(q), link, check_limits=check_limits)[0]
+        return gtsam.Pose3(self.fk_matrices(self._single(q), link, check_limits=check_limits)[0])
 
     def jacobian_batch(self, q: ArrayLike, link: str | None = None, L_T_X: gtsam.Pose3 | None = None, *,
                        check_limits: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """``B_T_X`` (B, 4, 4) and body Jacobians (B, 6, n) in [ω; v] of frame X = L · L_T_X."""
         link = self._check_link(link or self.tool_link)
-        Q = self.check_joints(q, check_limits=check_limits)
-        serial, cols = self._serial_chain(link)
-        with torch.no_grad():
-            J_world, T = serial.jacobian(self._all(Q)[:, cols], ret_eef_pose=True)  # [v; ω] world, (B, 6, m)
-            Rt = T[:, :3, :3].transpose(1, 2)
-            J_body = torch.cat([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], dim=1) @ self._M[cols]
-        T_np, J_np = T.cpu().numpy(), J_body.cpu().numpy()
+        if self.backend == "compiled":
+            T_np, J_np = self._compiled_jacobian(q, link, check_limits)
+        else:
+            Q = self.check_joints(q, check_limits=check_limits)
+            serial, cols = self._serial_chain(link)
+            with torch.no_grad():
+                J_world, T = serial.jacobian(self._all(Q)[:, cols], ret_eef_pose=True)  # [v; ω] world, (B, 6, m)
+                Rt = T[:, :3, :3].transpose(1, 2)
+                J_body = torch.cat([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], dim=1) @ self._M[cols]
+            T_np, J_np = T.cpu().numpy(), J_body.cpu().numpy()
         if L_T_X is not None:
             T_np = T_np @ L_T_X.matrix()
             J_np = se3.adjoint(L_T_X.inverse()) @ J_np
@@ -272,3 +307,102 @@ class RobotModel:
             serial = pk.SerialChain(self._chain, link, dtype=torch.float64, device=self.device)
             self._serial[link] = (serial, [self._pk_joints.index(n) for n in serial.get_joint_parameter_names()])
         return self._serial[link]
+
+    def _batch(self, q: ArrayLike) -> np.ndarray:
+        Q = np.asarray(q, dtype=np.float64)
+        if Q.ndim == 1:
+            Q = Q[None]
+        if Q.ndim != 2 or Q.shape[1] != self.n_joints or not Q.flags.c_contiguous:
+            Q = np.ascontiguousarray(self.check_joints(q, check_limits=False))
+        return Q
+
+    def _plan(self, links: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        plan = self._tree.plans.get(links)
+        return self._tree.plan(tuple(self._check_link(link) for link in links)) if plan is None else plan
+
+    def _compiled_fk(self, q: ArrayLike, links: tuple[str, ...], check_limits: bool) -> np.ndarray:
+        Q = self._batch(q)
+        steps, geometry = self._plan(links)
+        out = np.empty((Q.shape[0], len(links), 4, 4))
+        if kernels.tree_fk(Q, self._tree.limits, check_limits, steps, geometry, out) >= 0:
+            self.check_joints(Q, check_limits=check_limits)  # raises, naming the joint
+        return out
+
+    def _compiled_jacobian(self, q: ArrayLike, link: str, check_limits: bool) -> tuple[np.ndarray, np.ndarray]:
+        Q = self._batch(q)
+        steps, geometry = self._plan((link,))
+        T, J = np.empty((Q.shape[0], 4, 4)), np.empty((Q.shape[0], 6, self.n_joints))
+        if kernels.tree_jacobian(Q, self._tree.limits, check_limits, steps, geometry, T, J) >= 0:
+            self.check_joints(Q, check_limits=check_limits)
+        return T, J
+
+
+class _Tree:
+    """The URDF's joints as the plans of :func:`manipgraph.kernels.tree_fk`: the joints one query runs, in
+    breadth-first order, with the float64 origins and axes of the parse and the mimic maps
+    (``q_all = M q + c`` over ``movable``)."""
+
+    def __init__(self, description: UrdfDescription, movable: list[str], M: np.ndarray, c: np.ndarray,
+                 limits: np.ndarray):
+        self.root = description.root_link
+        children: dict[str, list] = {}
+        for j in description.joints:
+            children.setdefault(j.parent, []).append(j)
+        self.order, frontier = [], [self.root]
+        while frontier:
+            level = [j for link in frontier for j in children.get(link, [])]
+            self.order += level
+            frontier = [j.child for j in level]
+        self.incoming = {j.child: j for j in self.order}
+        self.limits = np.ascontiguousarray(limits, dtype=np.float64)  # (n, 2), tolerance included
+        self.driver = {name: int(np.argmax(M[i] != 0.0)) for i, name in enumerate(movable)}  # actuated driver
+        self.multiplier = {name: float(M[i, self.driver[name]]) for i, name in enumerate(movable)}
+        self.offset = {name: float(c[i]) for i, name in enumerate(movable)}
+        self.plans: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+    def plan(self, links: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """``(steps, geometry)`` for the root → link paths of ``links`` (output slot k: ``links[k]``; the root
+        link as a fixed identity step); a path's target is its plan's last step."""
+        on_path = set()
+        for link in links:
+            while link in self.incoming:
+                on_path.add(link)
+                link = self.incoming[link].parent
+        kinds = {"fixed": 0, "revolute": 1, "continuous": 1, "prismatic": 2}
+        slot = {link: k for k, link in reversed(list(enumerate(links)))}
+        index: dict[str, int] = {}
+        steps, geometry = [], []
+        if self.root in slot:
+            index[self.root] = 0
+            steps.append((-1, 0, 0, slot[self.root]))
+            geometry.append(np.r_[np.eye(4)[:3].ravel(), np.zeros(3), 1.0, 0.0])
+        for j in self.order:
+            if j.child not in on_path:
+                continue
+            index[j.child] = len(steps)
+            movable = j.type != "fixed"
+            steps.append((index.get(j.parent, -1), kinds[j.type], self.driver[j.name] if movable else 0,
+                          slot.get(j.child, -1)))
+            geometry.append(np.r_[j.P_T_C.matrix()[:3].ravel(), j.axis, self.multiplier.get(j.name, 1.0),
+                                  self.offset.get(j.name, 0.0)])
+        plan = (np.array(steps, dtype=np.int64).reshape(-1, 4), np.array(geometry, dtype=np.float64).reshape(-1, 17))
+        self.plans[links] = plan
+        return plan
+
+
+def _float64_chain(description: UrdfDescription, device: torch.device) -> pk.Chain:
+    """The pytorch-kinematics chain of ``description`` with every joint origin and axis from the float64 parse
+    (its URDF reader rounds origins to float32 before any cast)."""
+    specs = {j.name: j for j in description.joints}
+    parsed = pk.build_chain_from_urdf(description.skeleton)
+    stack = [parsed._root]
+    while stack:
+        frame = stack.pop()
+        spec = specs.get(frame.joint.name)
+        if spec is not None:
+            frame.joint.offset = Transform3d(matrix=torch.tensor(spec.P_T_C.matrix(), dtype=torch.float64))
+            frame.joint.axis = torch.tensor(spec.axis, dtype=torch.float64)
+        if frame.link.offset is not None:  # the skeleton's links have no origin: an identity
+            frame.link.offset = frame.link.offset.to("cpu", dtype=torch.float64)
+        stack.extend(frame.children)
+    return pk.Chain(parsed._root, dtype=torch.float64, device=device)

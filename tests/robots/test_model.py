@@ -1,15 +1,32 @@
 """Forward kinematics, Jacobians, joint-noise propagation and input checks of RobotModel."""
 
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
 import gtsam
 import numpy as np
 import pybullet as pb
+import pybullet_data
 import pytest
 import torch
 
 from manipgraph import se3
-from manipgraph.errors import MeasurementError, ModelError
-from manipgraph.robots.assets import PANDA_URDF, panda, pr2_gripper, robotiq_2f_85
+from manipgraph.errors import ConfigError, MeasurementError, ModelError
+from manipgraph.robots.assets import (
+    PANDA_URDF,
+    PR2_GRIPPER_MIMIC,
+    PR2_GRIPPER_URDF,
+    ROBOTIQ_2F85_URDF,
+    panda,
+    pr2_gripper,
+    robotiq_2f_85,
+)
 from manipgraph.robots.hands import four_finger_hand
+from manipgraph.robots.model import RobotModel
+from manipgraph.robots.urdf import Mimic
+
+BACKENDS = ("compiled", "torch")
 
 
 def random_q(robot, rng, margin=0.9):
@@ -185,3 +202,151 @@ def test_unknown_link_and_bad_covariance(arm):
         arm.pose_covariance(np.zeros(8), np.ones(3))
     with pytest.raises(MeasurementError, match="use the \\*_batch methods"):
         arm.fk(np.zeros((2, 8)))
+
+
+# ---------------------------------------------------------------- exact float64 reference
+# Read from the URDF text here, independently of manipgraph.robots.urdf: every joint's origin as
+# Rz(yaw) Ry(pitch) Rx(roll) with its xyz, the motion about / along the unit axis, mimic joints as
+# multiplier · driver + offset; FK the plain product along the root → link path, the body Jacobian
+# column of joint j the adjoint of (joint frame → link)⁻¹ applied to its unit twist.
+
+def _rot(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _homogeneous(R, p):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+class ReferenceTree:
+    def __init__(self, path, extra_mimics=()):
+        text = re.sub(r"(</?|\s)drake:", r"\1drake_", Path(path).read_text())  # undeclared namespace prefix
+        root = ET.fromstring(text)
+        self.joints = {}
+        for e in root.findall("joint"):
+            o = e.find("origin")
+            xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
+            r, p, y = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
+            R = _rot([0, 0, 1], y) @ _rot([0, 1, 0], p) @ _rot([1, 0, 0], r)
+            axis = e.find("axis")
+            m = e.find("mimic")
+            self.joints[e.find("child").get("link")] = dict(
+                name=e.get("name"), type=e.get("type"), parent=e.find("parent").get("link"),
+                origin=_homogeneous(R, xyz),
+                axis=np.array([float(v) for v in (axis.get("xyz") if axis is not None else "1 0 0").split()]),
+                mimic=None if m is None else (m.get("joint"), float(m.get("multiplier", 1)), float(m.get("offset", 0))))
+        for joint, driver, mult, off in extra_mimics:
+            next(j for j in self.joints.values() if j["name"] == joint)["mimic"] = (driver, mult, off)
+
+    def value(self, joint, q):  # q: name → actuated value
+        if joint["mimic"] is None:
+            return q[joint["name"]]
+        driver, mult, off = joint["mimic"]
+        return mult * self.value(next(j for j in self.joints.values() if j["name"] == driver), q) + off
+
+    def path(self, link):
+        out = []
+        while link in self.joints:
+            out.insert(0, self.joints[link])
+            link = self.joints[link]["parent"]
+        return out
+
+    def fk_and_jacobian(self, q, link, actuated):
+        T, frames = np.eye(4), []
+        for j in self.path(link):
+            T = T @ j["origin"]
+            if j["type"] != "fixed":
+                a = j["axis"] / np.linalg.norm(j["axis"])
+                x = self.value(j, q)
+                T = T @ (_homogeneous(_rot(a, x), np.zeros(3)) if j["type"] != "prismatic"
+                         else _homogeneous(np.eye(3), a * x))
+                frames.append((j, T.copy(), a))
+        J = np.zeros((6, len(actuated)))
+        for j, T_j, a in frames:
+            L_T_j = np.linalg.inv(T) @ T_j
+            R, p = L_T_j[:3, :3], L_T_j[:3, 3]
+            P = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+            Ad = np.block([[R, np.zeros((3, 3))], [P @ R, R]])  # [ω; v]
+            twist = np.r_[a, 0, 0, 0] if j["type"] != "prismatic" else np.r_[0, 0, 0, a]
+            driver, mult = (j["name"], 1.0) if j["mimic"] is None else j["mimic"][:2]
+            J[:, actuated.index(driver)] += mult * Ad @ twist
+        return T, J
+
+
+PYBULLET = Path(pybullet_data.getDataPath())
+REFERENCE_ROBOTS = {  # name: (URDF, extra mimics, links checked)
+    "panda": (PANDA_URDF, (), ("panda_grasptarget", "panda_link4", "panda_leftfinger", "panda_rightfinger")),
+    "pr2_gripper": (PR2_GRIPPER_URDF, tuple((m.joint, m.driver, m.multiplier, m.offset) for m in PR2_GRIPPER_MIMIC),
+                    ("left_tip", "right_tip")),
+    "robotiq_2f_85": (ROBOTIQ_2F85_URDF, (), ("left_inner_finger_pad", "right_inner_finger_pad", "right_outer_finger")),
+    "xarm6_with_gripper": (PYBULLET / "xarm" / "xarm6_with_gripper.urdf", (),
+                           ("link6", "left_finger", "right_finger", "right_inner_knuckle")),
+    "kuka_iiwa": (PYBULLET / "kuka_iiwa" / "model.urdf", (), ("lbr_iiwa_link_7", "lbr_iiwa_link_3")),
+}
+_MODELS = {}
+
+
+def reference_model(name, backend):
+    if (name, backend) not in _MODELS:
+        path, extra, _ = REFERENCE_ROBOTS[name]
+        _MODELS[name, backend] = RobotModel.from_urdf(path, tool_link=REFERENCE_ROBOTS[name][2][0], backend=backend,
+                                                      extra_mimics=tuple(Mimic(*m) for m in extra))
+    return _MODELS[name, backend]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name", list(REFERENCE_ROBOTS))
+def test_fk_and_jacobian_equal_the_float64_reference(name, backend, rng):
+    path, extra, links = REFERENCE_ROBOTS[name]
+    robot, ref = reference_model(name, backend), ReferenceTree(path, extra)
+    assert robot.backend == backend
+    Q = np.stack([robot.random_configuration(rng) for _ in range(4)])
+    for link in links:
+        batch = robot.fk_matrices(Q, link)
+        T_b, J_b = robot.jacobian_batch(Q, link)
+        for k, q in enumerate(Q):
+            T_ref, J_ref = ref.fk_and_jacobian(dict(zip(robot.joint_names, q)), link, list(robot.joint_names))
+            np.testing.assert_allclose(robot.fk(q, link).matrix(), T_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(batch[k], T_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(T_b[k], T_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(J_b[k], J_ref, rtol=0, atol=1e-12)
+
+
+def test_panda_joint_origins_are_exact_on_both_backends():
+    # The URDF's 0.333 m to joint 2: float32 would make it 0.3330000042915344.
+    for backend in BACKENDS:
+        T = reference_model("panda", backend).fk_matrices(np.zeros(8), "panda_link1", check_limits=False)[0]
+        assert T[2, 3] == 0.333
+
+
+def test_fk_links_with_the_root_and_repeats(arm, rng):
+    Q = np.stack([random_q(arm, rng) for _ in range(3)])
+    out = arm.fk_links(Q, ["panda_link0", "panda_hand", "panda_link0"])
+    assert list(out) == ["panda_link0", "panda_hand"]
+    np.testing.assert_array_equal(out["panda_link0"], np.broadcast_to(np.eye(4), (3, 4, 4)))
+    np.testing.assert_allclose(out["panda_hand"], arm.fk_matrices(Q, "panda_hand"), atol=1e-15)
+    T, J = arm.jacobian(Q[0], "panda_link0")
+    assert T.equals(gtsam.Pose3(), 0.0) and not J.any()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_joints_raise_on_both_backends(backend):
+    robot = reference_model("panda", backend)
+    with pytest.raises(MeasurementError, match="joint 'panda_joint2' .* is inf"):
+        robot.jacobian(np.r_[0, np.inf, 0, -1, 0, 1, 0, 0])
+    with pytest.raises(MeasurementError, match=r"joint 'panda_joint4' .* = 0.5 is outside its limits"):
+        robot.fk_matrices(np.tile(np.r_[0, 0, 0, 0.5, 0, 1, 0, 0], (3, 1)))
+    assert robot.fk_matrices(np.r_[0, 0, 0, 0.5, 0, 1, 0, 0], check_limits=False).shape == (1, 4, 4)
+
+
+def test_backend_choice_is_checked():
+    description = panda().description
+    with pytest.raises(ConfigError, match="backend: unknown 'numpy'"):
+        RobotModel(description, tool_link="panda_hand", backend="numpy")
+    with pytest.raises(ConfigError, match="runs on the CPU"):
+        RobotModel(description, tool_link="panda_hand", backend="compiled", device="cuda")
+    assert RobotModel(description, tool_link="panda_hand").backend == "compiled"
