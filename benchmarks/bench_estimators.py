@@ -23,10 +23,12 @@ Public pose graphs (GTSAM's ``gtsam/Data``, loaded by :mod:`manipgraph.io.g2o`):
 * ``sphere2500 batch solve`` — ``BatchSmoother()`` defaults (observability check on) against GTSAM's LM with
   its default parameters from the same odometry start; the final errors and their relative difference are in
   the row (``final_error``, ``gtsam_final_error``);
-* ``sphere2500 gnc, 5 % outliers`` — ``BatchSmoother("gnc", known_inliers=("odometry", "anchor"))`` with
-  random loop closures added (5 % of the loop closures, :mod:`manipgraph.sim.pose_graph`) against
-  ``gtsam.GncLMOptimizer`` with the same known inliers; the row holds the outliers flagged, the true loop
-  closures rejected and the clean graph's error at each solution.
+* ``sphere2500[:N] gnc, 5 % outliers`` — the first N poses (1,000 and, outside ``--quick``, all 2,500) with
+  5 % false loop closures added (random rotation, translation uniform in ±10 m,
+  :mod:`manipgraph.sim.pose_graph`): ``BatchSmoother("gnc")`` with its defaults against
+  ``gtsam.GncLMOptimizer`` (default parameters, the odometry and the anchor as known inliers, GTSAM having no
+  families); the row holds the outliers flagged, the true loop closures rejected, the clean graph's error at
+  each solution and their relative difference.
 
 ``ratio`` = baseline / value (> 1: faster than the baseline).  The machine is shared: compare ratios, which
 are measured in the same run.
@@ -58,6 +60,8 @@ FILTER_STEPS = 200
 WINDOW = 50
 BATCH_SAMPLES = 3
 OUTLIER_FRACTION = 0.05
+OUTLIER_RANGE_M = 10.0  # false loop closures' translation, uniform in ± this per axis
+GNC_SIZES = (1000, 2500)  # first poses of sphere2500 in the GNC rows
 RAW_PRIOR_EVERY = 50
 MS = 1e3
 DATA = os.path.join(os.path.dirname(gtsam.__file__), "Data")
@@ -179,7 +183,49 @@ def _nonlinear(graph: Graph) -> gtsam.NonlinearFactorGraph:
     return nl
 
 
-def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict]:
+def first_poses(graph: Graph, n: int | None) -> Graph:
+    """The sub-graph of the poses with keys below ``n`` and the factors among them (all of it for None)."""
+    if n is None:
+        return graph
+    values, out = graph.initial(), Graph()
+    for k in graph.keys():
+        if k < n:
+            out.insert(k, values.atPose3(k))
+    for f in graph.factors:
+        if all(k < n for k in f.keys):
+            out.add(f)
+    return out
+
+
+def gnc_row(clean: Graph, label: str) -> dict:
+    """``BatchSmoother("gnc")`` (defaults) against ``gtsam.GncLMOptimizer`` on ``clean`` with 5 % false loop
+    closures; both solutions scored on the clean graph."""
+    dirty, injected = with_random_loop_closures(clean, OUTLIER_FRACTION, seed=0, translation_range=OUTLIER_RANGE_M)
+    t0 = time.perf_counter()
+    robust = BatchSmoother("gnc").solve(dirty)
+    ours_s = time.perf_counter() - t0
+    params = gtsam.GncLMParams()
+    params.setKnownInliers([i for i, f in enumerate(dirty.factors) if f.family in ("odometry", "anchor")])
+    t0 = time.perf_counter()
+    optimizer = gtsam.GncLMOptimizer(_nonlinear(dirty), dirty.initial(), params)
+    theirs = optimizer.optimize()
+    gtsam_s = time.perf_counter() - t0
+    flagged = set(robust.report().solver["outlier_factors"])
+    gtsam_flagged = set(np.flatnonzero(np.asarray(optimizer.getWeights()) < 0.5).tolist())
+    injected_set = set(injected)
+    ours, ref = clean.error(robust.values()), clean.error(theirs)
+    return {**row(f"{label} gnc, {round(100 * OUTLIER_FRACTION)} % outliers", ours_s, "s",
+                  "gtsam GncLMOptimizer (odometry known inliers)", gtsam_s, lower_is_better=True),
+            "injected": len(injected), "flagged_injected": len(flagged & injected_set),
+            "true_rejected": len(flagged - injected_set),
+            "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
+            "gtsam_true_rejected": len(gtsam_flagged - injected_set),
+            "clean_error_at_solution": ours, "gtsam_clean_error_at_solution": ref,
+            "relative_difference": abs(ours - ref) / max(ref, np.finfo(float).tiny),
+            "iterations": robust.report().solver["iterations"]}
+
+
+def pose_graph_rows(name: str = "sphere2500.txt", gnc_sizes: tuple[int | None, ...] = GNC_SIZES) -> list[dict]:
     clean = g2o.load(os.path.join(DATA, name))
     label = name.split(".")[0]
     nl = _nonlinear(clean)
@@ -194,35 +240,13 @@ def pose_graph_rows(name: str = "sphere2500.txt", gnc: bool = True) -> list[dict
                    lower_is_better=True),
              "final_error": ours, "gtsam_final_error": ref, "relative_difference": abs(ours - ref) / ref,
              "unobserved": len(est.report().unobserved)}]
-    if not gnc:
-        return rows
-    dirty, injected = with_random_loop_closures(clean, OUTLIER_FRACTION, seed=0)
-    trusted = ("odometry", "anchor")
-    t0 = time.perf_counter()
-    robust = BatchSmoother("gnc", known_inliers=trusted).solve(dirty)
-    ours_s = time.perf_counter() - t0
-    params = gtsam.GncLMParams()
-    params.setKnownInliers([i for i, f in enumerate(dirty.factors) if f.family in trusted])
-    t0 = time.perf_counter()
-    optimizer = gtsam.GncLMOptimizer(_nonlinear(dirty), dirty.initial(), params)
-    theirs = optimizer.optimize()
-    gtsam_s = time.perf_counter() - t0
-    flagged = set(robust.report().solver["outlier_factors"])
-    gtsam_flagged = set(np.flatnonzero(np.asarray(optimizer.getWeights()) < 0.5).tolist())
-    injected_set = set(injected)
-    rows.append({**row(f"{label} gnc, {round(100 * OUTLIER_FRACTION)} % outliers", ours_s, "s",
-                       "gtsam GncLMOptimizer (same known inliers)", gtsam_s, lower_is_better=True),
-                 "injected": len(injected), "flagged_injected": len(flagged & injected_set),
-                 "true_rejected": len(flagged - injected_set),
-                 "gtsam_flagged_injected": len(gtsam_flagged & injected_set),
-                 "gtsam_true_rejected": len(gtsam_flagged - injected_set),
-                 "clean_error_at_solution": clean.error(robust.values()),
-                 "gtsam_clean_error_at_solution": float(nl.error(theirs)), "clean_final_error": ours})
+    for n in gnc_sizes:
+        rows.append(gnc_row(first_poses(clean, n), label if n is None else f"{label}[:{n}]"))
     return rows
 
 
 def run(quick: bool = False) -> list[dict]:
     """Every row; ``quick``: 20 and 50 steps and the 5-pose ``pose3example`` graph (a smoke run)."""
     if quick:
-        return tracking_rows((20, 50)) + pose_graph_rows("pose3example.txt")
+        return tracking_rows((20, 50)) + pose_graph_rows("pose3example.txt", (None,))
     return tracking_rows() + pose_graph_rows()

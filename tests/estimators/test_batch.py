@@ -12,7 +12,9 @@ from manipgraph.estimators import BatchSmoother
 from manipgraph.estimators.consistency import anees_bounds, crlb, efficiency_bounds, nees, pose_error, rmse
 from manipgraph.factors.base import Factor
 from manipgraph.factors.tactile_contact import tactile_contact
+from manipgraph.io import g2o
 from manipgraph.records import ContactPoints
+from manipgraph.sim.pose_graph import with_random_loop_closures
 from manipgraph.sim.workload import tracking_problem
 
 DESIGN_SEED = 11
@@ -92,6 +94,33 @@ def test_gnc_and_robust_kernels_survive_ten_percent_gross_outliers():
     assert np.all(_object_errors(gnc, dirty) < 2.0 * reference)
     assert np.all(_object_errors(plain.solve(cauchy.graph()), cauchy) < 2.0 * reference)
     assert gnc.report().solver["outliers"] == {"vision_pose": 3}  # exactly the injected ones
+
+
+def _sphere2500_prefix(n):
+    """The first ``n`` poses of GTSAM's sphere2500 and the factors among them."""
+    full = g2o.load(f"{gtsam.__path__[0]}/Data/sphere2500.txt")
+    values, graph = full.initial(), mg.Graph()
+    for k in full.keys():
+        if k < n:
+            graph.insert(k, values.atPose3(k))
+    for f in full.factors:
+        if all(k < n for k in f.keys):
+            graph.add(f)
+    return graph
+
+
+def test_gnc_defaults_reject_exactly_the_false_loop_closures_and_end_at_the_clean_optimum():
+    clean = _sphere2500_prefix(120)
+    dirty, injected = with_random_loop_closures(clean, 0.05, seed=0, translation_range=10.0)
+    assert len(injected) >= 3
+    est = BatchSmoother("gnc").solve(dirty)  # defaults: the anchor and the odometry chain trusted
+    assert est.report().solver["outlier_factors"] == sorted(injected)
+    optimum = gtsam.LevenbergMarquardtOptimizer(clean.factor_graph(), clean.initial(),
+                                                gtsam.LevenbergMarquardtParams()).optimize()
+    assert clean.error(est.values()) == pytest.approx(clean.error(optimum), rel=1e-9)
+    # without the chain trusted, false loop closures outvote odometry edges
+    untrusted = BatchSmoother("gnc", known_inliers=()).solve(dirty).report().solver["outlier_factors"]
+    assert set(untrusted) != set(injected)
 
 
 def _single_face_graph():
