@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 
-def median_time(fn: Callable[[], Any], repeats: int, inner: int = 1) -> float:
-    """Median wall time of one call of ``fn``, in seconds, over ``repeats`` blocks of ``inner`` calls
-    (after one warm-up call)."""
+def block_times(fn: Callable[[], Any], repeats: int, inner: int = 1) -> np.ndarray:
+    """Wall time of one call of ``fn``, in seconds, in each of ``repeats`` blocks of ``inner`` calls (after one
+    warm-up call).  Their minimum is what the code costs with the least interference from other processes."""
     fn()
     times = []
     for _ in range(repeats):
@@ -20,7 +20,12 @@ def median_time(fn: Callable[[], Any], repeats: int, inner: int = 1) -> float:
         for _ in range(inner):
             fn()
         times.append((time.perf_counter() - t0) / inner)
-    return float(np.median(times))
+    return np.array(times)
+
+
+def median_time(fn: Callable[[], Any], repeats: int, inner: int = 1) -> float:
+    """Median of :func:`block_times`: the wall time of one call of ``fn``, in seconds."""
+    return float(np.median(block_times(fn, repeats, inner)))
 
 
 def step_latencies(estimator, steps: Iterable) -> np.ndarray:

@@ -1,13 +1,16 @@
 """Kinematics of the Panda (pybullet's URDF, tool ``panda_grasptarget``) against Pinocchio in the same process.
 
-Rows (one thread each, the same configurations; times are medians of blocks of calls):
+Rows (one thread each — torch set to one for the run —, the same configurations; times are medians of blocks
+of calls, the single-configuration rows also give the fastest block of each, ``best_us`` and
+``baseline_best_us``: on a loaded machine the medians measure the other processes):
 
 * single-configuration FK — ``RobotModel.fk`` (a ``gtsam.Pose3``) and ``fk_matrices`` of one configuration (a
   4×4 array) against Pinocchio's ``forwardKinematics`` + ``updateFramePlacement``; each row holds the largest
   difference from Pinocchio's float64 placement over the configurations (``max_abs_difference``);
-* single-configuration Jacobian — ``RobotModel.jacobian`` (pose and body Jacobian) against Pinocchio's
-  ``computeFrameJacobian`` (``LOCAL``), with the largest difference between the two Jacobians (the mimic
-  finger's column folded into its driver's, the rows in GTSAM's [ω; v] order);
+* single-configuration Jacobian — ``RobotModel.jacobian`` (Pose3 and body Jacobian) and ``jacobian_batch`` of
+  one configuration (4×4 and Jacobian arrays) against Pinocchio's ``computeFrameJacobian`` (``LOCAL``), with
+  the largest difference between the two Jacobians (the mimic finger's column folded into its driver's, the
+  rows in GTSAM's [ω; v] order);
 * batched FK and Jacobians over 10,000 configurations — poses/s of one ``fk_matrices`` / ``jacobian_batch`` call
   on each backend against a Python loop of Pinocchio calls;
 * the kinematic calibration factor's linearisation (one joint reading, one step of a tracker) on the compiled
@@ -24,8 +27,9 @@ import time
 import gtsam
 import numpy as np
 import pinocchio as pin
+import torch
 
-from benchmarks._timing import median_time, row
+from benchmarks._timing import block_times, median_time, row
 from manipgraph.factors.kinematic import kinematic_calibration_factor
 from manipgraph.robots.assets import PANDA_TOOL, PANDA_URDF, panda
 from manipgraph.robots.model import RobotModel
@@ -65,6 +69,15 @@ class _Pinocchio:
 
 
 def run(quick: bool = False) -> list[dict]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # one thread each, as Pinocchio and the compiled loops
+    try:
+        return _rows(quick)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _rows(quick: bool) -> list[dict]:
     robot, torch_robot = panda(), RobotModel.from_urdf(PANDA_URDF, tool_link=PANDA_TOOL, backend="torch")
     reference = _Pinocchio(robot)
     rng = np.random.default_rng(0)
@@ -75,18 +88,22 @@ def run(quick: bool = False) -> list[dict]:
     q, qp = Q[0], QP[0]
     rows = []
 
+    def single(name: str, fn, baseline: str, baseline_fn, difference: float) -> dict:
+        ours, theirs = US * block_times(fn, repeats, inner), US * block_times(baseline_fn, repeats, inner)
+        return {**row(name, float(np.median(ours)), "us", baseline, float(np.median(theirs)), lower_is_better=True),
+                "best_us": float(ours.min()), "baseline_best_us": float(theirs.min()),
+                "max_abs_difference": float(difference)}
+
     fk_diff = max(np.abs(robot.fk_matrices(Q[k])[0] - reference.fk(QP[k]).homogeneous).max() for k in range(20))
-    t_pin_fk = median_time(lambda: reference.fk(qp), repeats, inner)
-    for label, fn in (("Pose3", lambda: robot.fk(q)), ("4x4", lambda: robot.fk_matrices(q))):
-        rows.append({**row(f"robots.fk single panda {label}", US * median_time(fn, repeats, inner), "us",
-                           "pinocchio forwardKinematics + updateFramePlacement", US * t_pin_fk, lower_is_better=True),
-                     "max_abs_difference": float(fk_diff)})
+    pin_fk = "pinocchio forwardKinematics + updateFramePlacement"
+    rows.append(single("robots.fk single panda Pose3", lambda: robot.fk(q), pin_fk, lambda: reference.fk(qp), fk_diff))
+    rows.append(single("robots.fk single panda 4x4", lambda: robot.fk_matrices(q), pin_fk, lambda: reference.fk(qp),
+                       fk_diff))
     J_diff = max(np.abs(robot.jacobian(Q[k])[1] - reference.body_jacobian(QP[k])).max() for k in range(20))
-    t_pin_j = median_time(lambda: reference.jacobian(qp), repeats, inner)
-    rows.append({**row("robots.jacobian single panda (Pose3, J)", US * median_time(lambda: robot.jacobian(q), repeats,
-                                                                                 inner),
-                       "us", "pinocchio computeFrameJacobian (LOCAL)", US * t_pin_j, lower_is_better=True),
-                 "max_abs_difference": float(J_diff)})
+    rows.append(single("robots.jacobian single panda (Pose3, J)", lambda: robot.jacobian(q),
+                       "pinocchio computeFrameJacobian (LOCAL)", lambda: reference.jacobian(qp), J_diff))
+    rows.append(single("robots.jacobian single panda (4x4, J)", lambda: robot.jacobian_batch(q),
+                       "pinocchio computeFrameJacobian (LOCAL)", lambda: reference.jacobian(qp), J_diff))
 
     t0 = time.perf_counter()
     for x in QP:
