@@ -33,6 +33,7 @@ the joint (count, NaN, limits); unknown links raise
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -94,6 +95,7 @@ class RobotModel:
         limits = np.c_[self.lower - LIMIT_TOLERANCE, self.upper + LIMIT_TOLERANCE]
         self._tree = _Tree(description, self._pk_joints, M, c, limits)
         self._serial: dict[str, tuple[pk.SerialChain, list[int]]] = {}
+        self._scratch = threading.local()
         self.tool_link = self._check_link(tool_link)
 
     @classmethod
@@ -320,21 +322,39 @@ class RobotModel:
         plan = self._tree.plans.get(links)
         return self._tree.plan(tuple(self._check_link(link) for link in links)) if plan is None else plan
 
+    def _buffers(self, shapes: tuple[tuple[int, ...], ...]) -> tuple[np.ndarray, ...]:
+        """This thread's arrays of ``shapes`` for a single configuration: a compiled call given arrays it has
+        not seen pays for their allocation again (page faults under load); these are reused, results copied out."""
+        store = self._scratch.__dict__
+        if shapes not in store:
+            store[shapes] = tuple(np.empty(shape) for shape in shapes)
+        return store[shapes]
+
     def _compiled_fk(self, q: ArrayLike, links: tuple[str, ...], check_limits: bool) -> np.ndarray:
         Q = self._batch(q)
         steps, geometry = self._plan(links)
-        out = np.empty((Q.shape[0], len(links), 4, 4))
-        if kernels.tree_fk(Q, self._tree.limits, check_limits, steps, geometry, out) >= 0:
+        shape = (Q.shape[0], len(links), 4, 4)
+        if Q.shape[0] == 1:
+            Q_in, out = self._buffers((Q.shape, shape))
+            Q_in[:] = Q
+        else:
+            Q_in, out = Q, np.empty(shape)
+        if kernels.tree_fk(Q_in, self._tree.limits, check_limits, steps, geometry, out) >= 0:
             self.check_joints(Q, check_limits=check_limits)  # raises, naming the joint
-        return out
+        return out.copy() if Q_in is not Q else out
 
     def _compiled_jacobian(self, q: ArrayLike, link: str, check_limits: bool) -> tuple[np.ndarray, np.ndarray]:
         Q = self._batch(q)
         steps, geometry = self._plan((link,))
-        T, J = np.empty((Q.shape[0], 4, 4)), np.empty((Q.shape[0], 6, self.n_joints))
-        if kernels.tree_jacobian(Q, self._tree.limits, check_limits, steps, geometry, T, J) >= 0:
+        shapes = ((Q.shape[0], 4, 4), (Q.shape[0], 6, self.n_joints))
+        if Q.shape[0] == 1:
+            Q_in, T, J = self._buffers((Q.shape, *shapes))
+            Q_in[:] = Q
+        else:
+            Q_in, (T, J) = Q, (np.empty(shape) for shape in shapes)
+        if kernels.tree_jacobian(Q_in, self._tree.limits, check_limits, steps, geometry, T, J) >= 0:
             self.check_joints(Q, check_limits=check_limits)
-        return T, J
+        return (T.copy(), J.copy()) if Q_in is not Q else (T, J)
 
 
 class _Tree:
