@@ -48,7 +48,8 @@ class BatchSettings(_Section):
     absolute_tol: float = Field(1e-5, ge=0, description="absolute error decrease that ends the solve")
     check_observability: bool = Field(True, description=(
         "look for unobserved directions first and hold them by a weak prior (estimators.observability)"))
-    known_inliers: tuple[str, ...] = Field((), description="gnc: factor families never down-weighted")
+    known_inliers: tuple[str, ...] = Field(("anchor", "odometry"), description=(
+        "gnc: factor families never down-weighted (by default a pose graph's gauge prior and odometry chain)"))
     gnc_inlier_probability: float = Field(0.99, gt=0, lt=1, description="gnc: χ² quantile of an inlier")
 
 
