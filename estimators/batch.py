@@ -18,8 +18,8 @@ are binary — so the estimate is the inliers' own optimum, not a surrogate's.
 Factors named in ``known_inliers`` — by family or by their index in the graph
 (``graph.add`` returns it) — are never down-weighted; by default the gauge
 anchor and the odometry chain of a pose graph (``"anchor"``, ``"odometry"``,
-:mod:`manipgraph.io.g2o`), the measurements the GNC paper's pose-graph
-benchmarks trust: without them a false loop closure can outvote the chain.
+:mod:`manipgraph.io.g2o`), the measurements robust pose-graph benchmarks
+customarily trust: without them false loop closures can outvote the chain.
 A built-in factor is reweighted in C++
 (``cloneWithNewNoiseModel``, as GTSAM's GNC does); a Python factor, which GTSAM
 cannot clone, through a whitened wrapper.
