@@ -9,12 +9,11 @@ Perception", RA-L 2020) with a truncated-least-squares loss and the schedule of
 residuals at the *initial values* (a start that does not trust the outliers:
 the non-robust optimum has already bent the trajectory towards them), weights
 from the current solution, ``μ ← 1.4 μ`` until the weights are binary or the
-cost stops changing.  A surrogate's solution only has to place the residuals
-for the next weights: each is a short LM descent (``GNC_INNER_ITERATIONS``), the
-first from the initial values, each later one from the previous surrogate's
-solution; the result is then one full LM solve over the inliers from the
-initial values — what GTSAM's last surrogate solve computes once the weights
-are binary — so the estimate is the inliers' own optimum, not a surrogate's.
+cost stops changing, every surrogate solved from the initial values.  When GNC
+stops on the cost with weights not yet binary, one more LM solve over the
+inliers (weight ≥ 0.5) from the initial values gives the estimate: the inliers'
+own optimum, which is what the last surrogate already is once the weights are
+binary.
 Factors named in ``known_inliers`` — by family or by their index in the graph
 (``graph.add`` returns it) — are never down-weighted; by default the gauge
 anchor and the odometry chain of a pose graph (``"anchor"``, ``"odometry"``,
@@ -74,7 +73,6 @@ GNC_MU_MIN = 1e-6  # floor of the first μ (GncOptimizer::initializeMu)
 GNC_MU_STEP = 1.4  # gtsam.GncParams' default μ factor per outer iteration
 GNC_COST_TOL = 1e-5  # relative change of the weighted cost that ends GNC (GncParams.relativeCostTol)
 GNC_WEIGHTS_TOL = 1e-4  # weights within this of 0 or 1 count as binary (GncParams.weightsTol)
-GNC_INNER_ITERATIONS = 2  # LM iterations per surrogate (the final solve over the inliers runs to convergence)
 GNC_KNOWN_INLIERS = ("anchor", "odometry")  # families never down-weighted unless known_inliers says otherwise
 
 
@@ -280,14 +278,15 @@ class BatchSmoother:
                       if f.family not in self.known_inliers and indices[j] not in self.known_inliers]
         base = [nl.at(i) for i in range(nl.size())]
         cbar2 = {i: float(scipy.stats.chi2.ppf(self.gnc_inlier_probability, base[i].dim())) for i in candidates}
-        # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu, floored at 1e-6), the first
-        # weights from the non-robust optimum, the first surrogate descended from the initial values: a start at
-        # the non-robust optimum, already bent towards the outliers, rejects true loop closures
+        # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu, floored at 1e-6), weights from
+        # the current solution, and every surrogate solved from the initial values again (GncOptimizer::optimize):
+        # a warm start from the non-robust optimum, already bent towards the outliers, rejects true loop closures,
+        # and so do short warm-started descents on all of sphere2500
         worst = max((whitened_chi2(base[i], values) / cbar2[i] for i in candidates), default=0.0)
         mu = max(1.0 / (2.0 * worst - 1.0), GNC_MU_MIN) if worst > 1.0 else np.inf
         current = self._lm(nl, values)
         weights = {i: 1.0 for i in candidates}
-        iterations, previous, start = 0, np.inf, values
+        iterations, previous, binary = 0, np.inf, True
         while np.isfinite(mu) and iterations < self.max_iterations:
             iterations += 1
             r2 = {i: whitened_chi2(base[i], current) for i in candidates}
@@ -302,14 +301,14 @@ class BatchSmoother:
                     weighted.add(f)
                 elif w > 0.0:
                     weighted.add(_weighted(f, w, dims))
-            current = start = self._lm(weighted, start, GNC_INNER_ITERATIONS)
+            current = self._lm(weighted, values)
             cost = weighted.error(current)
             binary = all(min(w, 1.0 - w) < GNC_WEIGHTS_TOL for w in weights.values())
             if binary or abs(previous - cost) <= GNC_COST_TOL * max(cost, np.finfo(float).tiny):
                 break
             previous = cost
             mu *= GNC_MU_STEP
-        if np.isfinite(mu):
+        if not binary:
             inliers = gtsam.NonlinearFactorGraph()
             for i, f in enumerate(base):
                 if weights.get(i, 1.0) >= 0.5:
@@ -322,11 +321,9 @@ class BatchSmoother:
                 outliers[factors[i].family] = outliers.get(factors[i].family, 0) + 1
         return current, {"method": "gnc", "iterations": iterations, "outliers": outliers, "outlier_factors": flagged}
 
-    def _lm(self, nl, values, max_iterations: int | None = None):
+    def _lm(self, nl, values):
         params = gtsam.LevenbergMarquardtParams()
         self._configure(params)
-        if max_iterations is not None:
-            params.setMaxIterations(min(max_iterations, self.max_iterations))
         return gtsam.LevenbergMarquardtOptimizer(nl, values, params).optimize()
 
     def _configure(self, params) -> None:
