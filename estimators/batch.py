@@ -9,9 +9,17 @@ Perception", RA-L 2020) with a truncated-least-squares loss and the schedule of
 residuals at the *initial values* (a start that does not trust the outliers:
 the non-robust optimum has already bent the trajectory towards them), weights
 from the current solution, ``μ ← 1.4 μ`` until the weights are binary or the
-cost stops changing.  Factors named in ``known_inliers`` — by family (e.g.
-``"kinematic"``) or by their index in the graph (``graph.add`` returns it) —
-are never down-weighted.  A built-in factor is reweighted in C++
+cost stops changing, every surrogate solved from the initial values.  When GNC
+stops on the cost with weights not yet binary, one more LM solve over the
+inliers (weight ≥ 0.5) from the initial values gives the estimate: the inliers'
+own optimum, which is what the last surrogate already is once the weights are
+binary.
+Factors named in ``known_inliers`` — by family or by their index in the graph
+(``graph.add`` returns it) — are never down-weighted; by default the gauge
+anchor and the odometry chain of a pose graph (``"anchor"``, ``"odometry"``,
+:mod:`manipgraph.io.g2o`), the measurements robust pose-graph benchmarks
+customarily trust: without them false loop closures can outvote the chain.
+A built-in factor is reweighted in C++
 (``cloneWithNewNoiseModel``, as GTSAM's GNC does); a Python factor, which GTSAM
 cannot clone, through a whitened wrapper.
 
@@ -65,6 +73,7 @@ GNC_MU_MIN = 1e-6  # floor of the first μ (GncOptimizer::initializeMu)
 GNC_MU_STEP = 1.4  # gtsam.GncParams' default μ factor per outer iteration
 GNC_COST_TOL = 1e-5  # relative change of the weighted cost that ends GNC (GncParams.relativeCostTol)
 GNC_WEIGHTS_TOL = 1e-4  # weights within this of 0 or 1 count as binary (GncParams.weightsTol)
+GNC_KNOWN_INLIERS = ("anchor", "odometry")  # families never down-weighted unless known_inliers says otherwise
 
 
 class BatchSmoother:
@@ -72,7 +81,7 @@ class BatchSmoother:
 
     def __init__(self, method: Method = "lm", *, max_iterations: int = 100, relative_tol: float = 1e-5,
                  absolute_tol: float = 1e-5, on_unobserved: Literal["prior", "raise"] = "prior",
-                 check_observability: bool = True, known_inliers: Sequence[str | int] = (),
+                 check_observability: bool = True, known_inliers: Sequence[str | int] = GNC_KNOWN_INLIERS,
                  gnc_inlier_probability: float = 0.99, on_bad_factor: BadFactorPolicy = "reject"):
         if method not in _METHODS:
             raise ConfigError(f"method: unknown {method!r}; choose one of {_METHODS}")
@@ -270,13 +279,14 @@ class BatchSmoother:
         base = [nl.at(i) for i in range(nl.size())]
         cbar2 = {i: float(scipy.stats.chi2.ppf(self.gnc_inlier_probability, base[i].dim())) for i in candidates}
         # μ₀ from the residuals at the initial values (GncOptimizer::initializeMu, floored at 1e-6), weights from
-        # the current solution, and every inner solve from the initial values again (GncOptimizer::optimize): a
-        # warm start from the non-robust optimum, already bent towards the outliers, rejects true loop closures
+        # the current solution, and every surrogate solved from the initial values again (GncOptimizer::optimize):
+        # a warm start from the non-robust optimum, already bent towards the outliers, rejects true loop closures,
+        # and so do short warm-started descents on all of sphere2500
         worst = max((whitened_chi2(base[i], values) / cbar2[i] for i in candidates), default=0.0)
         mu = max(1.0 / (2.0 * worst - 1.0), GNC_MU_MIN) if worst > 1.0 else np.inf
         current = self._lm(nl, values)
         weights = {i: 1.0 for i in candidates}
-        iterations, previous = 0, np.inf
+        iterations, previous, binary = 0, np.inf, True
         while np.isfinite(mu) and iterations < self.max_iterations:
             iterations += 1
             r2 = {i: whitened_chi2(base[i], current) for i in candidates}
@@ -298,6 +308,12 @@ class BatchSmoother:
                 break
             previous = cost
             mu *= GNC_MU_STEP
+        if not binary:
+            inliers = gtsam.NonlinearFactorGraph()
+            for i, f in enumerate(base):
+                if weights.get(i, 1.0) >= 0.5:
+                    inliers.add(f)
+            current = self._lm(inliers, values)
         flagged = sorted(indices[i] for i, w in weights.items() if w < 0.5)
         outliers: dict[str, int] = {}
         for i, w in weights.items():
