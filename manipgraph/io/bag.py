@@ -20,10 +20,12 @@ message                                    record
                                            each reading carries ``W_T_F`` of its frame
 =========================================  ===========================================================
 
-Covariances: ROS orders a pose covariance (x, y, z, rx, ry, rz); GTSAM orders its
-tangent [ω; v] (rotation first).  Both are read as the body-frame covariance of
-the pose (GTSAM's right perturbation) and permuted at this boundary
-(:func:`ros_to_gtsam_covariance`), nowhere else.
+Covariances: a ``geometry_msgs/PoseWithCovariance`` carries its covariance in ROS order (x, y, z, rx, ry,
+rz) about the axes of the message's header frame (REP 103: the position error and the rotation error about
+the fixed axes of the parent); the library's is [ω; v] (rotation first) in the pose's body frame (GTSAM's
+right perturbation).  :func:`ros_to_gtsam_covariance` converts at this boundary, at the message's own pose,
+and :func:`gtsam_to_ros_covariance` back (both :func:`manipgraph.se3.cov_from_ros` / ``cov_to_ros``),
+nowhere else; docs/io.md, "Covariances", is the one description.
 
 Messages are merged across topics by the bag's log time (the writers log each
 message at its header stamp), one at a time: memory does not grow with the
@@ -63,15 +65,15 @@ _ENCODINGS = {"32FC1": np.dtype("<f4"), "64FC1": np.dtype("<f8")}
 _FIELD_TYPES = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
 
 
-def ros_to_gtsam_covariance(cov_ros) -> np.ndarray:
-    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz order) as GTSAM's 6×6 [ω; v] matrix
-    (:func:`manipgraph.se3.cov_from_ros`, the order only)."""
-    return se3.cov_from_ros(cov_ros)
+def ros_to_gtsam_covariance(cov_ros, parent_T_child: gtsam.Pose3) -> np.ndarray:
+    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz; about the header frame's axes) of the message's
+    pose ``parent_T_child`` as the library's 6×6 body-frame [ω; v] covariance (:func:`manipgraph.se3.cov_from_ros`)."""
+    return se3.cov_from_ros(cov_ros, parent_T_child)
 
 
-def gtsam_to_ros_covariance(cov: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order."""
-    return se3.cov_to_ros(cov).ravel()
+def gtsam_to_ros_covariance(cov: np.ndarray, parent_T_child: gtsam.Pose3) -> np.ndarray:
+    """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order about the header frame's axes."""
+    return se3.cov_to_ros(cov, parent_T_child).ravel()
 
 
 def stamp_seconds(stamp) -> float:
@@ -343,12 +345,12 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 
         return str(msg.data)
     if kind == "detection":
         p = msg.pose
-        return PoseDetection(_pose_of(p.pose.position, p.pose.orientation), ros_to_gtsam_covariance(p.covariance),
-                             stamp=stamp)
+        C_T_O = _pose_of(p.pose.position, p.pose.orientation)
+        return PoseDetection(C_T_O, ros_to_gtsam_covariance(p.covariance, C_T_O), stamp=stamp)
     if kind in ("pad_pose", "ground_truth", "planned", "base"):
         if kind in ("pad_pose", "base"):
             pose = _pose_of(msg.pose.pose.position, msg.pose.pose.orientation)
-            cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance), "covariance", 6)
+            cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance, pose), "covariance", 6)
         else:
             pose, cov = _pose_of(msg.pose.position, msg.pose.orientation), None
         if not np.all(np.isfinite(pose.matrix())):
@@ -477,9 +479,10 @@ class BagWriter:
         self._write("/tf_static" if static else "/tf", self.types["tf2_msgs/msg/TFMessage"](transforms=tfs), stamp)
 
     def pose_with_covariance(self, topic: str, frame: str, stamp: float, T: gtsam.Pose3, cov: np.ndarray) -> None:
-        """``PoseWithCovarianceStamped``: ``frame_T_B`` with its body-frame [ω; v] 6×6 covariance."""
+        """``PoseWithCovarianceStamped``: ``frame_T_B`` with its body-frame [ω; v] 6×6 covariance (written, as ROS
+        has it, about the axes of ``frame``)."""
         pwc = self.types["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(T),
-                                                                  covariance=gtsam_to_ros_covariance(cov))
+                                                                  covariance=gtsam_to_ros_covariance(cov, T))
         self._write(topic, self.types["geometry_msgs/msg/PoseWithCovarianceStamped"](
             header=self._header(stamp, frame), pose=pwc), stamp)
 

@@ -1,6 +1,7 @@
 """Bag readers and writers: every standard message comes back as its record; each defect of a recording is the
 named MeasurementError, or a reported skip where the rig says so."""
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -48,7 +49,7 @@ def test_messages_come_back_as_their_records(tmp_path, fmt):
     det = readings[0]
     assert np.abs(se3.local(det.record.C_T_O, cam_T_O)).max() < 1e-15
     assert np.abs(se3.local(det.W_T_F, W_T_cam)).max() < 1e-15
-    assert np.array_equal(det.record.covariance, cov)  # ROS order (x y z rx ry rz) and back, exactly
+    assert np.allclose(det.record.covariance, cov, rtol=0, atol=1e-15 * np.abs(cov).max())  # written and read back
     assert readings[1].record.range[0] == pytest.approx(0.05, abs=1e-8)
     assert readings[2].record.names == ("j1", "j2") and np.array_equal(readings[2].record.q, [0.1, -0.2])
     assert np.allclose(readings[3].record.p_S, points, atol=1e-7)  # float32 cloud
@@ -56,8 +57,18 @@ def test_messages_come_back_as_their_records(tmp_path, fmt):
 
 def test_covariance_order_is_rotation_first():
     ros = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).ravel()  # x y z rx ry rz
-    assert np.array_equal(np.diag(bag.ros_to_gtsam_covariance(ros)), [4, 5, 6, 1, 2, 3])
-    assert np.array_equal(bag.gtsam_to_ros_covariance(bag.ros_to_gtsam_covariance(ros)), ros)
+    identity = gtsam.Pose3()
+    assert np.array_equal(np.diag(bag.ros_to_gtsam_covariance(ros, identity)), [4, 5, 6, 1, 2, 3])
+    assert np.array_equal(bag.gtsam_to_ros_covariance(bag.ros_to_gtsam_covariance(ros, identity), identity), ros)
+
+
+def test_covariance_is_carried_from_the_header_frame_to_the_body_frame():
+    """A pose turned 90° about z of its header frame: σ along the header's x is σ along the body's −y."""
+    ros = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])  # x y z rx ry rz about the header frame's axes
+    T = gtsam.Pose3(gtsam.Rot3.Rz(np.pi / 2), np.array([0.1, 0.2, 0.3]))
+    cov = bag.ros_to_gtsam_covariance(ros.ravel(), T)
+    assert np.allclose(np.diag(cov), [5, 4, 6, 2, 1, 3], atol=1e-12)  # [ω; v] about the body's axes
+    assert np.allclose(bag.gtsam_to_ros_covariance(cov, T), ros.ravel(), atol=1e-12)
 
 
 def test_millimetre_cloud_is_refused(tmp_path):
