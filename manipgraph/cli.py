@@ -211,6 +211,8 @@ def track(
     shown = console()
     for line in result.skipped:
         shown.print(f"skipped: {line}")
+    for line in result.rejected:
+        shown.print(f"rejected: {line}")
     if result.errors:
         table = Table(title=f"errors against ground truth over {len(result.stamps)} steps (mm, mrad)")
         for column in ("estimate", "ATE", "RPE", *(f"|{a}|" for a in ("x", "y", "z", "roll", "pitch", "yaw"))):

@@ -69,6 +69,16 @@ def local(T1: gtsam.Pose3, T2: gtsam.Pose3) -> np.ndarray:
     return logmap(T1.between(T2))
 
 
+def interpolate(T0: gtsam.Pose3, T1: gtsam.Pose3, s: float) -> gtsam.Pose3:
+    """The pose a fraction ``s`` along the constant-twist path from ``T0`` to ``T1``:
+    ``T0 · Exp(s · Log(T0⁻¹ T1))`` (exact at ``s`` = 0 and 1)."""
+    if s == 0.0:
+        return T0
+    if s == 1.0:
+        return T1
+    return T0.compose(gtsam.Pose3.Expmap(s * gtsam.Pose3.Logmap(T0.between(T1))))
+
+
 def skew(v: ArrayLike) -> np.ndarray:
     """Cross-product matrix ``[v]×`` for one (3,) vector or a batch (N, 3) → (N, 3, 3)."""
     v_ = np.asarray(v, dtype=float)

@@ -37,7 +37,7 @@ configuration's kind names.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Literal
 
@@ -49,9 +49,10 @@ from manipgraph.errors import MeasurementError
 from manipgraph.estimator_config import BATCH_KINDS, EstimatorConfig
 from manipgraph.estimators import BatchSmoother
 from manipgraph.estimators.config import batch_smoother, get_estimator
-from manipgraph.estimators.estimate import Estimate
+from manipgraph.estimators.estimate import Estimate, Rejection
 from manipgraph.factor import Factor
 from manipgraph.factors import noise_model, tactile_patch, vision_pose, vision_pose_known
+from manipgraph.factors.vision import VISION_POSE
 from manipgraph.graph import Graph, Step
 from manipgraph.io.rig import DETECTION_ESTIMATOR, MotionSpec
 from manipgraph.records import PoseDetection, TactilePatch
@@ -78,19 +79,26 @@ class Touch:
 @dataclass(frozen=True)
 class View:
     """A further pose measurement of the step: ``detection`` ``C_T_O`` by camera ``camera`` at ``W_T_C`` (a
-    depth camera's cloud registered by ICP, say), with the camera prior's σ (None: the extrinsic is known)."""
+    depth camera's cloud registered by ICP, say), with the camera prior's σ (None: the extrinsic is known), the
+    factor's robust kernel (None: Gaussian) and the χ² gate's false-rejection probability (None: no gate)."""
 
     camera: int
     W_T_C: gtsam.Pose3
     detection: PoseDetection
     camera_sigma: float | None = 1e-6
+    robust: str | None = None
+    robust_k: float = 1.345
+    gate: float | None = None
 
 
 @dataclass(frozen=True)
 class Observation:
     """What one step measures: a detection ``C_T_O`` by camera ``camera`` at world pose ``W_T_C`` (a prior of
-    σ ``camera_sigma`` m/rad; None: the extrinsic is known, no camera variable), further ``views`` of other
-    cameras, and the touches of the step."""
+    σ ``camera_sigma`` m/rad; None: the extrinsic is known, no camera variable; ``robust``, ``robust_k``,
+    ``gate`` as for a :class:`View`), further ``views`` of other cameras, and the touches of the step.
+
+    ``rejected``: the views the online gate left out (0: the detection, ``i``: ``views[i - 1]``), so the batch
+    solve leaves them out too; ``initial``: where ``X(t)`` starts when the detection is one of them."""
 
     stamp: float
     W_T_C: gtsam.Pose3
@@ -99,6 +107,16 @@ class Observation:
     camera: int = 0
     camera_sigma: float | None = 1e-6
     views: tuple[View, ...] = ()
+    robust: str | None = None
+    robust_k: float = 1.345
+    gate: float | None = None
+    rejected: tuple[int, ...] = ()
+    initial: gtsam.Pose3 | None = None
+
+    def all_views(self) -> tuple[View, ...]:
+        """The detection as view 0, then ``views``."""
+        return (View(self.camera, self.W_T_C, self.detection, self.camera_sigma, self.robust, self.robust_k,
+                     self.gate), *self.views)
 
 
 MOTION = "constant_pose"  # the family of the motion model's factors
@@ -125,17 +143,20 @@ def step(t: int, obs: Observation, model, *, cameras_seen: set[int], bodies: lis
     factors: list = []
     if motion is not None and motion.model != "none" and previous is not None:
         factors.append(motion_factor(t, obs.stamp - previous, motion))
-    values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O)
-    for view in (View(obs.camera, obs.W_T_C, obs.detection, obs.camera_sigma), *obs.views):
+    values[X(t)] = obs.W_T_C.compose(obs.detection.C_T_O) if obs.initial is None else obs.initial
+    for i, view in enumerate(obs.all_views()):
+        if i in obs.rejected:
+            continue
         if view.camera_sigma is None:
-            factors.append(vision_pose_known(X(t), view.W_T_C, view.detection))
+            factors.append(vision_pose_known(X(t), view.W_T_C, view.detection, robust=view.robust,
+                                             robust_k=view.robust_k))
             continue
         cam = C(view.camera)
         if view.camera not in cameras_seen:
             values[cam] = view.W_T_C
             factors.append(gtsam.PriorFactorPose3(cam, view.W_T_C, noise_model(sigmas=[view.camera_sigma], dim=6)))
             cameras_seen.add(view.camera)
-        factors.append(vision_pose(cam, X(t), view.detection))
+        factors.append(vision_pose(cam, X(t), view.detection, robust=view.robust, robust_k=view.robust_k))
     keys: dict[int, int] = {}
     for touch in obs.touches:
         if touch.body not in keys:
@@ -210,8 +231,39 @@ def estimate(model, observations: Sequence[Observation], *, estimator: Estimator
         return smooth(model, observations, estimator=estimator, initial_fit=initial_fit, motion=motion)
     online = OnlineTracker(model, estimator=estimator, initial_fit=initial_fit, motion=motion, cameras=cameras)
     for obs in observations:
-        last = online.update(obs)
+        last, _ = online.update(obs)
     return last
+
+
+def gate(obs: Observation, W_T_X: gtsam.Pose3, cov_X: np.ndarray) -> tuple[Observation, list[str]]:
+    """The χ² gate of each view of ``obs`` against the prediction ``W_T_X`` (body-frame covariance ``cov_X``).
+
+    A view measures ``z = W_T_C · C_T_O``; its innovation ``e = Log(W_T_X⁻¹ z)`` has, to first order, the
+    covariance ``S = Σ_X + Σ_z + Ad(C_T_O⁻¹) Σ_C Ad(C_T_O⁻¹)ᵀ`` (the camera's prior σ bounds its uncertainty);
+    a view with ``eᵀ S⁻¹ e`` above the χ²(6) quantile of ``1 − gate`` is rejected.  Returns the observation with
+    ``rejected`` set (and, when the detection is rejected, ``initial`` at the prediction) and one reason per
+    rejected view."""
+    from scipy.stats import chi2
+
+    rejected, reasons = [], []
+    for i, view in enumerate(obs.all_views()):
+        if view.gate is None:
+            continue
+        C_T_O = view.detection.C_T_O
+        e = gtsam.Pose3.Logmap(W_T_X.between(view.W_T_C.compose(C_T_O)))
+        S = cov_X + view.detection.covariance
+        if view.camera_sigma is not None:
+            Ad = np.asarray(C_T_O.inverse().AdjointMap())
+            S = S + view.camera_sigma ** 2 * Ad @ Ad.T
+        d2, limit = float(e @ np.linalg.solve(S, e)), float(chi2.isf(view.gate, 6))
+        if d2 > limit:
+            rejected.append(i)
+            reasons.append(f"camera {view.camera}: χ² {d2:.4g} against the prediction beyond the gate {limit:.4g} "
+                           f"(χ²(6) at p = {view.gate:g}; {1e3 * np.linalg.norm(e[3:]):.1f} mm, "
+                           f"{1e3 * np.linalg.norm(e[:3]):.1f} mrad off)")
+    if not rejected:
+        return obs, reasons
+    return replace(obs, rejected=tuple(rejected), initial=W_T_X if 0 in rejected else None), reasons
 
 
 class OnlineTracker:
@@ -220,7 +272,10 @@ class OnlineTracker:
 
     With ``initial_fit`` the step's new variables start from the batch solve of that step alone on the
     lateral surface (as :func:`smooth` starts the whole sequence).  The extrinsics ``C(0)`` … ``C(cameras − 1)``
-    are variables of the whole sequence (a fixed-lag window or a filter keeps them)."""
+    are variables of the whole sequence (a fixed-lag window or a filter keeps them).  With a motion model, each
+    view with a ``gate`` is tested against the step's prediction (:func:`gate`: the previous estimate, its
+    covariance grown by the random walk's over the time between the steps); :attr:`rejected` lists what the gate
+    left out and :meth:`update` returns the observation as the graph got it (for the batch solve)."""
 
     def __init__(self, model, *, estimator: EstimatorConfig = DETECTION_ESTIMATOR, initial_fit: InitialFit = "none",
                  motion: MotionSpec | None = None, cameras: int = 1):
@@ -230,17 +285,32 @@ class OnlineTracker:
         self.tracker = get_estimator(estimator, persistent=[C(k) for k in range(cameras)])
         self._seen: set[int] = set()
         self._bodies = [0]
+        self._estimate: Estimate | None = None
+        self.rejected: list[Rejection] = []
         self.steps = 0
 
-    def update(self, obs: Observation) -> Estimate:
+    def _gated(self, obs: Observation) -> Observation:
+        if self._estimate is None or self.motion is None or self.motion.model == "none":
+            return obs
+        if all(v.gate is None for v in obs.all_views()):
+            return obs
+        t, dt = self.steps - 1, obs.stamp - self._previous
+        Q = dt * np.diag([self.motion.sigma_rot ** 2] * 3 + [self.motion.sigma_trans ** 2] * 3)
+        gated, reasons = gate(obs, self._estimate.pose(X(t)), self._estimate.covariance(X(t)) + Q)
+        self.rejected += [Rejection(self.steps, VISION_POSE, (X(self.steps),), r) for r in reasons]
+        return gated
+
+    def update(self, obs: Observation) -> tuple[Estimate, Observation]:
+        obs = self._gated(obs)
         s = step(self.steps, obs, self.model, cameras_seen=self._seen, bodies=self._bodies, motion=self.motion,
                  previous=self._previous)
         self._previous = obs.stamp
-        if self.initial_fit == "lateral_surface":
+        if self.initial_fit == "lateral_surface" and (len(obs.rejected) <= len(obs.views) or obs.touches):
             alone = Graph(lateral_surface(self.model))
             alone.add_step(step(self.steps, obs, lateral_surface(self.model), cameras_seen=set(),
                                 bodies=[self._bodies[0] - len({t.body for t in obs.touches})]))
             fitted = self._fit.solve(alone)
             s = Step(s.factors, {k: fitted.value(k) for k in s.values}, stamp=s.stamp)
         self.steps += 1
-        return self.tracker.update(s)
+        self._estimate = self.tracker.update(s)
+        return self._estimate, obs

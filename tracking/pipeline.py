@@ -34,6 +34,7 @@ is re-raised.
 from __future__ import annotations
 
 import json
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,53 +67,57 @@ class TrackResult:
     stamps: list[float] = field(default_factory=list)
     online: list[gtsam.Pose3] = field(default_factory=list)
     smoothed: list[gtsam.Pose3] = field(default_factory=list)
-    truth: list[gtsam.Pose3] = field(default_factory=list)
+    truth: list[gtsam.Pose3] = field(default_factory=list)  # at the steps ``truth_steps``
+    truth_steps: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
     messages: int = 0
     errors: dict | None = None
     interrupted: bool = False
 
 
-def _step_of(rig: Rig, readings: list[Reading], skipped: list[str], prediction: gtsam.Pose3 | None = None,
-             icp: dict | None = None) -> tuple[Observation | None, gtsam.Pose3 | None]:
-    """One step's readings → an :class:`Observation` (``None`` when it has no detection) and the true pose.
+DRIVING = ("detection", "cloud")  # the kinds of reading that can define a detection rig's steps
+MEMBERS = ("detection", "cloud", "depth", "pad_pose")  # the kinds a detection rig's step gathers
 
-    A cloud is registered by ICP (``icp``: rig cloud name → registration) from the step's detection if it has
-    one, else from ``prediction`` (the last estimate)."""
-    stamp = readings[0].stamp
-    by: dict[tuple[str, str], Reading] = {}
-    for r in readings:
-        if (r.sensor, r.kind) in by:
-            raise MeasurementError(f"topic {r.topic}: two messages ({by[(r.sensor, r.kind)].stamp:.9f} s and "
-                                   f"{r.stamp:.9f} s) within one step of step_window {rig.step_window} s; "
-                                   "shorten the rig's step_window")
-        by[(r.sensor, r.kind)] = r
-    truth = by.get(("ground_truth", "ground_truth"))
-    cams = [(i, by[(c.name, "detection")]) for i, c in enumerate(rig.cameras) if (c.name, "detection") in by]
-    if len(cams) > 1:
-        raise MeasurementError(f"step at {stamp:.9f} s: detections from {len(cams)} cameras; one per step is tracked")
-    views = []
+
+def _step_of(rig: Rig, driver: Reading, members: list[Reading], skipped: list[str],
+             prediction: gtsam.Pose3 | None = None, icp: dict | None = None) -> Observation | None:
+    """One step's readings → an :class:`Observation` (``None`` when no pose sensor measured it).
+
+    ``driver`` is the step sensor's reading (its stamp is the step's), ``members`` the other sensors' readings
+    gathered to it.  Every camera detection and registered cloud is a view; the driver's, when it has one, is
+    the observation's own.  A cloud is registered by ICP (``icp``: rig cloud name → registration) from the
+    step's first detection if it has one, else from ``prediction`` (the last estimate)."""
+    stamp = driver.stamp
+    by = {(r.sensor, r.kind): r for r in (driver, *members)}
+    views: list[View] = []
+    for i, c in enumerate(rig.cameras):
+        det = by.get((c.name, "detection"))
+        if det is not None:
+            views.append(View(i, det.W_T_F, det.record, None if c.extrinsic == "known" else c.extrinsic_sigma,
+                              *_robust(c)))
+    first = views[0] if views else None
     for j, c in enumerate(rig.clouds):
         cloud = by.get((c.name, "cloud"))
         if cloud is None:
             continue
-        start = cams[0][1].W_T_F.compose(cams[0][1].record.C_T_O) if cams else prediction
+        start = first.W_T_C.compose(first.detection.C_T_O) if first is not None else prediction
         if start is None:
-            skipped.append(f"topic {cloud.topic} at {stamp:.9f} s: a cloud with neither a detection nor an earlier "
-                           "estimate to start ICP from; the cloud is skipped")
+            skipped.append(f"topic {cloud.topic} at {cloud.stamp:.9f} s: a cloud with neither a detection nor an "
+                           "earlier estimate to start ICP from; the cloud is skipped")
             continue
         try:
             fit = icp[c.name].register(cloud.record.p_S, cloud.W_T_F.between(start), c.sigma, stamp=stamp)
         except MeasurementError as exc:
             if rig.policy.bad_measurement == "raise":
-                raise MeasurementError(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}") from None
-            skipped.append(f"topic {cloud.topic} at {stamp:.9f} s: ICP: {exc}")
+                raise MeasurementError(f"topic {cloud.topic} at {cloud.stamp:.9f} s: ICP: {exc}") from None
+            skipped.append(f"topic {cloud.topic} at {cloud.stamp:.9f} s: ICP: {exc}")
             continue
         views.append(View(len(rig.cameras) + j, cloud.W_T_F, fit.as_detection(),
-                          None if c.extrinsic == "known" else c.extrinsic_sigma))
-    if not cams and not views:
+                          None if c.extrinsic == "known" else c.extrinsic_sigma, *_robust(c)))
+    if not views:
         skipped.append(f"step at {stamp:.9f} s: no detection from any camera or cloud; the step is skipped")
-        return None, None
+        return None
     touches = []
     for body, t in enumerate(rig.tactile):
         image, pose = by.get((t.name, "depth")), by.get((t.name, "pad_pose"))
@@ -129,25 +134,24 @@ def _step_of(rig: Rig, readings: list[Reading], skipped: list[str], prediction: 
                              TactilePatch(patch.p_S, max(t.patch_sigma, patch.sigma), patch.sensor),
                              body=body, point_kernel=None if t.point_kernel == "none" else t.point_kernel,
                              point_k=t.point_k))
-    if cams:
-        index, det = cams[0]
-        cam = rig.cameras[index]
-        obs = Observation(stamp, det.W_T_F, det.record, tuple(touches), camera=index,
-                          camera_sigma=None if cam.extrinsic == "known" else cam.extrinsic_sigma, views=tuple(views))
-    else:
-        first, *rest = views
-        obs = Observation(stamp, first.W_T_C, first.detection, tuple(touches), camera=first.camera,
-                          camera_sigma=first.camera_sigma, views=tuple(rest))
-    return obs, None if truth is None else truth.record.pose
+    names = [c.name for c in (*rig.cameras, *rig.clouds)]  # a view's camera index → its sensor
+    own = next((v for v in views if names[v.camera] == driver.sensor), views[0])
+    main, *rest = [own] + [v for v in views if v is not own]
+    return Observation(stamp, main.W_T_C, main.detection, tuple(touches), camera=main.camera,
+                       camera_sigma=main.camera_sigma, views=tuple(rest), robust=main.robust,
+                       robust_k=main.robust_k, gate=main.gate)
+
+
+def _robust(spec) -> tuple[str | None, float, float | None]:
+    """A pose sensor's (kernel, kernel width, gate) as a :class:`View` takes them."""
+    return None if spec.kernel == "none" else spec.kernel, spec.kernel_k, spec.gate
 
 
 def groups(reader: BagReader) -> Iterator[list[Reading]]:
-    """The reader's stream in steps: the readings stamped within ``rig.step_window`` of each step's first one."""
+    """The reader's stream in steps: the readings stamped within ``rig.step_window`` of each step's first one
+    (a grasp rig's steps: events with the readings stamped with them)."""
     pending: list[Reading] = []
     for reading in reader:
-        if pending and reading.stamp < pending[0].stamp:
-            raise MeasurementError(f"topic {reading.topic}: stamp {reading.stamp:.9f} s arrives after the step "
-                                   f"at {pending[0].stamp:.9f} s; log each message at its header stamp")
         if pending and reading.stamp > pending[0].stamp + reader.rig.step_window:
             yield pending
             pending = []
@@ -156,17 +160,118 @@ def groups(reader: BagReader) -> Iterator[list[Reading]]:
         yield pending
 
 
+class _Truth:
+    """Ground-truth samples, interpolated on SE(3) at a step's stamp (rig ``ground_truth_tolerance``)."""
+
+    def __init__(self, rig: Rig):
+        self.tolerance = rig.ground_truth_tolerance
+        self.samples: deque[tuple[float, gtsam.Pose3]] = deque()
+
+    def add(self, reading: Reading) -> None:
+        self.samples.append((reading.stamp, reading.record.pose))
+
+    def at(self, t: float) -> tuple[gtsam.Pose3 | None, str]:
+        """The true pose at ``t`` (None, and why, when no samples lie around it within the tolerance); samples
+        before the one at or before ``t`` are dropped (steps come in stamp order)."""
+        samples = self.samples
+        while len(samples) >= 2 and samples[1][0] <= t:
+            samples.popleft()
+        if samples and samples[0][0] == t:
+            return samples[0][1], ""
+        if len(samples) < 2 or samples[0][0] > t:
+            side = "before its first" if samples and samples[0][0] > t else "after its last"
+            return None, (f"the step lies {side} ground-truth sample, which the truth is never extrapolated "
+                          "beyond")
+        (t0, T0), (t1, T1) = samples[0], samples[1]
+        if t - t0 > self.tolerance or t1 - t > self.tolerance:
+            return None, (f"the ground-truth samples around it ({t0:.9f} s, {t1:.9f} s) lie beyond the rig's "
+                          f"ground_truth_tolerance {self.tolerance} s")
+        return se3.interpolate(T0, T1, (t - t0) / (t1 - t0)), ""
+
+
+def steps(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Reading, list[Reading], gtsam.Pose3 | None]]:
+    """A detection rig's stream in steps: (the step sensor's reading, the other sensors' readings gathered to
+    it, the true pose at its stamp or None).
+
+    A step is one reading of the rig's ``step_sensor`` (by default: of any camera or cloud, a reading of another
+    one within ``step_window`` after it joining its step); every other reading a step uses (detections of other
+    cameras, clouds, pad poses and images) joins the step reading nearest to it within ``step_window`` (per
+    sensor the nearest one; the others are listed as skipped).  The truth is
+    interpolated at the step's stamp (:class:`_Truth`), or refused under the ``missing_truth`` policy.  A step
+    closes once the stream has passed every stamp that could still join it."""
+    rig = reader.rig
+    window = rig.step_window
+    driving = {rig.step_sensor} if rig.step_sensor is not None else {s.name for s in (*rig.cameras, *rig.clouds)}
+    name = rig.step_sensor or "camera or cloud"
+    truth = _Truth(rig) if rig.ground_truth is not None else None
+    wait = max(window, rig.ground_truth_tolerance if truth is not None else 0.0)
+    drivers: deque[Reading] = deque()
+    others: deque[Reading] = deque()
+    unused: dict[str, int] = {}
+
+    def close(d: Reading, nxt: Reading | None):
+        near: dict[tuple[str, str], Reading] = {}
+        while others and others[0].stamp <= d.stamp + window:
+            o = others[0]
+            if nxt is not None and abs(o.stamp - nxt.stamp) < abs(o.stamp - d.stamp):
+                break
+            others.popleft()
+            if abs(o.stamp - d.stamp) > window:
+                skipped.append(f"topic {o.topic} at {o.stamp:.9f} s: no {name} reading within step_window "
+                               f"({window} s); the reading is skipped")
+                continue
+            key = (o.sensor, o.kind)
+            if key in near:
+                loser = o if abs(o.stamp - d.stamp) >= abs(near[key].stamp - d.stamp) else near[key]
+                skipped.append(f"topic {loser.topic} at {loser.stamp:.9f} s: a second reading within step_window "
+                               f"of the step at {d.stamp:.9f} s; the nearer one is used")
+                if loser is o:
+                    continue
+            near[key] = o
+        true = None
+        if truth is not None:
+            true, why = truth.at(d.stamp)
+            if true is None:
+                reader._defect(rig.policy.missing_truth, f"step at {d.stamp:.9f} s: no true pose on "
+                                                         f"{rig.ground_truth}: {why}")
+        return d, list(near.values()), true
+
+    for r in reader:
+        if r.kind == "ground_truth" and truth is not None:
+            truth.add(r)
+        elif r.kind in DRIVING and r.sensor in driving:
+            if (rig.step_sensor is None and drivers and r.sensor != drivers[-1].sensor
+                    and r.stamp - drivers[-1].stamp <= window):
+                others.append(r)  # another pose sensor within the window: it joins the step
+            else:
+                drivers.append(r)
+        elif r.kind in MEMBERS:
+            others.append(r)
+        else:
+            unused[r.topic] = unused.get(r.topic, 0) + 1
+        while drivers and r.stamp > drivers[0].stamp + (wait if len(drivers) > 1 else max(wait, 2 * window)):
+            d = drivers.popleft()
+            yield close(d, drivers[0] if drivers else None)
+    while drivers:
+        d = drivers.popleft()
+        yield close(d, drivers[0] if drivers else None)
+    skipped.extend(f"topic {o.topic} at {o.stamp:.9f} s: no {name} reading within step_window ({window} s); the "
+                   "reading is skipped" for o in others)
+    skipped.extend(f"topic {topic}: {n} message(s) read and validated; a detection rig makes no factor of them"
+                   for topic, n in unused.items())
+
+
 def observations(reader: BagReader, skipped: list[str], predict: Callable[[], gtsam.Pose3 | None] = lambda: None
                  ) -> Iterator[tuple[Observation, gtsam.Pose3 | None]]:
-    """Group the reader's stream into steps (``rig.step_window``) and yield them as observations; ``predict()``
-    gives the estimate a step's cloud registration starts from when the step has no detection."""
+    """The reader's stream in steps (:func:`steps`) as observations; ``predict()`` gives the estimate a step's
+    cloud registration starts from when the step has no detection."""
     from manipgraph.frontends.icp import IcpRegistration
 
     model = reader.rig.object_model() if reader.rig.clouds else None
     icp = {c.name: IcpRegistration(model, max_correspondence_distance=c.max_correspondence_distance)
            for c in reader.rig.clouds}
-    for readings in groups(reader):
-        obs, truth = _step_of(reader.rig, readings, skipped, predict(), icp)
+    for driver, members, truth in steps(reader, skipped):
+        obs = _step_of(reader.rig, driver, members, skipped, predict(), icp)
         if obs is not None:
             yield obs, truth
 
@@ -183,11 +288,14 @@ class _DetectionRun:
     def steps(self, reader: BagReader, skipped: list[str]):
         last: list[gtsam.Pose3 | None] = [None]  # the latest online estimate (a cloud's ICP starts from it)
         for obs, truth in observations(reader, skipped, lambda: last[0]):
-            estimate = self.online.update(obs)
+            estimate, obs = self.online.update(obs)
             t = len(self.seen)
             self.seen.append(obs)
             last[0] = estimate.pose(X(t))
             yield obs.stamp, last[0], estimate.covariance(X(t)), truth, obs
+
+    def rejected(self) -> list[str]:
+        return [r.message for r in self.online.rejected]
 
     def report(self):
         return self.online.tracker.estimate().report()
@@ -304,6 +412,9 @@ class _GraspRun:
         tracker.scan(arm, q, _sweep(beams, self.ranges[self.arms[arm].tof].sigma) if beams else None)
         return stamp, tracker.W_T_O(), tracker.covariance(), truth, None
 
+    def rejected(self) -> list[str]:
+        return []
+
     def report(self):
         return self.tracker.tracker.estimate().report()
 
@@ -345,6 +456,10 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
                 online_cov.append(cov)
                 if truth is not None:
                     result.truth.append(truth)
+                    result.truth_steps.append(t)
+                elif rig.ground_truth is not None and rig.grasps is not None:
+                    result.skipped.append(f"step at {stamp:.9f} s: no true pose on {rig.ground_truth}; its errors "
+                                          "are left out")
                 if recording.enabled:
                     _record_step(recording, model, t, stamp, obs, pose, cov, truth)
                     recording.report("online", run.report())
@@ -355,6 +470,9 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
         for line in reader.skipped + result.skipped:
             recording.event(f"skipped: {line}", level="WARN")
         result.skipped = reader.skipped + result.skipped
+        result.rejected = run.rejected()
+        for line in result.rejected:
+            recording.event(f"rejected: {line}", level="WARN")
         result.messages = reader.messages_read
         if not result.stamps:
             what = rig.grasps.events if rig.grasps is not None else [c.topic for c in rig.cameras]
@@ -364,20 +482,24 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
         tum.write_trajectory(out / "online.tum", result.stamps, result.online, frame=frame)
         tum.write_covariances(out / "online_cov.npz", result.stamps, online_cov, frame=frame)
         report = {"interrupted": result.interrupted, "steps": n, "messages": result.messages,
-                  "skipped": result.skipped, "online": _report_dict(run.report())}
+                  "skipped": result.skipped, "rejected": result.rejected, "online": _report_dict(run.report())}
+        report["online"]["rejected"] += result.rejected
         if not result.interrupted:
             smoothed, keys = run.smooth()
             result.smoothed = [smoothed.pose(k) for k in keys[:n]]
             if recording.enabled:
-                _record_smoothed(recording, model, result.stamps, smoothed, keys[:n], result.truth)
+                _record_smoothed(recording, model, result.stamps, smoothed, keys[:n],
+                                 dict(zip(result.truth_steps, result.truth)))
             tum.write_trajectory(out / "smoothed.tum", result.stamps, result.smoothed, frame=frame)
             tum.write_covariances(out / "smoothed_cov.npz", result.stamps,
                                   [smoothed.covariance(k) for k in keys[:n]], frame=frame)
             report["smoothed"] = _report_dict(smoothed.report())
-        if len(result.truth) == n:
-            tum.write_trajectory(out / "ground_truth.tum", result.stamps, result.truth, frame=frame)
-            result.errors = {name: _errors(result.truth, poses)
+        if result.truth:
+            at = result.truth_steps
+            tum.write_trajectory(out / "ground_truth.tum", [result.stamps[i] for i in at], result.truth, frame=frame)
+            result.errors = {name: _errors(result.truth, [poses[i] for i in at])
                              for name, poses in (("online", result.online), ("smoothed", result.smoothed)) if poses}
+            report["errors_over_steps"] = len(at)
             _write_json(out / "errors.json", result.errors)
         _write_json(out / "report.json", report)
     finally:
@@ -413,14 +535,14 @@ def _record_step(recording: Recording, model, t: int, stamp: float, obs: Observa
 
 
 def _record_smoothed(recording: Recording, model, stamps: list[float], smoothed, keys: list[int],
-                     truth: list[gtsam.Pose3]) -> None:
+                     truth: dict[int, gtsam.Pose3]) -> None:
     """The batch solve of the whole sequence (object key ``keys[t]`` at step ``t``) on the recording's timeline,
     beside the online estimate."""
     for t, (stamp, key) in enumerate(zip(stamps, keys)):
         recording.step(t, stamp)
         W_T_O = smoothed.pose(key)
         recording.object_pose("smoothed/object", model, W_T_O, covariance=smoothed.covariance(key), color=SMOOTHED)
-        if len(truth) == len(stamps):
+        if t in truth:
             recording.scalar("error/smoothed/position", position_error(truth[t], W_T_O))
             recording.scalar("error/smoothed/rotation", rotation_error(truth[t], W_T_O))
     recording.report("smoothed", smoothed.report())

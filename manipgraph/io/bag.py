@@ -42,6 +42,9 @@ reads back as the records it was made from (bit for bit with the 64FC1 encoding)
 
 from __future__ import annotations
 
+import heapq
+import sqlite3
+import tempfile
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -199,9 +202,7 @@ class TfTree:
                     f"{self.tolerance} s; transforms are interpolated, never extrapolated")
             return T0
         t1, T1 = nxt
-        if t == t1:
-            return T1
-        return T0.compose(gtsam.Pose3.Expmap(((t - t0) / (t1 - t0)) * gtsam.Pose3.Logmap(T0.between(T1))))
+        return se3.interpolate(T0, T1, 1.0 if t == t1 else (t - t0) / (t1 - t0))
 
 
 class BagReader:
@@ -245,52 +246,119 @@ class BagReader:
         self.skipped.append(message)
 
     def __iter__(self) -> Iterator[Reading]:
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-
         policy = self.rig.policy
-        try:
-            reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        except Exception as exc:  # rosbags' reader errors carry no common base
-            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: {exc}"
-                                   ) from None
-        with reader:
-            present = {c.topic: c.msgtype for c in reader.connections}
-            for topic, msgtype in self.rig.topics().items():
-                if topic not in present:
-                    self._defect(policy.missing_topic, f"topic {topic}: named in the rig but absent from {self.path}")
-                elif present[topic] != msgtype:
-                    raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
-            wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
-            self.total = sum(c.msgcount for c in wanted)
-            tf = TfTree(self.rig.world_frame, self.rig.tf_tolerance)
-            last: dict[str, float] = {}
-            held: deque[tuple[str, object, float]] = deque()  # messages waiting for /tf to reach their stamp
-            for connection, log_ns, raw in reader.messages(connections=wanted):
-                msg = reader.deserialize(raw, connection.msgtype)
-                self.messages_read += 1
-                topic = connection.topic
-                if topic in TF_TOPICS:
-                    tf.add(msg, static=topic == "/tf_static")
-                else:  # std_msgs/String has no header: its log time is its stamp
-                    stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
-                    if topic in last and stamp <= last[topic]:
-                        same = stamp == last[topic]
-                        self._defect(policy.duplicate_stamp if same else policy.out_of_order,
-                                     f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} "
-                                     f"the previous one ({last[topic]:.9f} s); messages on a topic must arrive in "
-                                     "strictly increasing stamp order")
-                        continue
-                    last[topic] = stamp
-                    held.append((topic, msg, stamp))
-                while held and self._ready(*held[0], tf):
-                    reading = self._reading(*held.popleft(), tf)
-                    if reading is not None:
-                        yield reading
-            while held:  # the recording ended: what still waits for /tf is looked up within the tolerance
+        tf = TfTree(self.rig.world_frame, self.rig.tf_tolerance)
+        last: dict[str, float] = {}
+        released = -np.inf  # the newest stamp the reorder buffer has let through
+        newest = -np.inf  # the newest stamp seen
+        pending: list[tuple[float, int, str, object]] = []  # the reorder buffer: a heap by header stamp
+        held: deque[tuple[str, object, float]] = deque()  # messages waiting for /tf to reach their stamp
+        window = self.rig.reorder_window
+
+        def release(stamp: float, topic: str, msg) -> None:
+            nonlocal released
+            if topic in last and stamp <= last[topic] or stamp < released:
+                previous = last.get(topic, released) if stamp <= last.get(topic, -np.inf) else released
+                same = stamp == previous
+                self._defect(policy.duplicate_stamp if same else policy.out_of_order,
+                             f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} the "
+                             f"previous one ({previous:.9f} s) and arrived beyond the rig's reorder_window "
+                             f"({window} s); messages must arrive within reorder_window of their stamp's order")
+                return
+            last[topic] = released = stamp
+            held.append((topic, msg, stamp))
+
+        def ready() -> Iterator[Reading]:
+            while held and self._ready(*held[0], tf):
                 reading = self._reading(*held.popleft(), tf)
                 if reading is not None:
                     yield reading
+
+        for topic, msgtype, log_ns, raw in self._messages():
+            msg = self._deserialize(raw, msgtype)
+            self.messages_read += 1
+            if topic in TF_TOPICS:
+                tf.add(msg, static=topic == "/tf_static")
+            else:  # std_msgs/String has no header: its log time is its stamp
+                stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
+                heapq.heappush(pending, (stamp, self.messages_read, topic, msg))
+                newest = max(newest, stamp)
+                while pending and pending[0][0] <= newest - window:
+                    stamp, _, topic, msg = heapq.heappop(pending)
+                    release(stamp, topic, msg)
+            yield from ready()
+        while pending:  # the recording ended: the reorder buffer empties, in stamp order
+            stamp, _, topic, msg = heapq.heappop(pending)
+            release(stamp, topic, msg)
+        yield from ready()
+        while held:  # what still waits for /tf is looked up within the tolerance
+            reading = self._reading(*held.popleft(), tf)
+            if reading is not None:
+                yield reading
+
+    def _messages(self) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, message type, log time ns, raw bytes) of every message on the topics read, in log order; a
+        recording that cannot be read to its end is the ``damaged`` policy's (module docstring)."""
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        typestore = get_typestore(Stores.ROS2_HUMBLE)
+        self._deserialize = typestore.deserialize_cdr
+        try:
+            reader = AnyReader([self.path], default_typestore=typestore)
+            reader.open()
+        except Exception as exc:  # rosbags' reader errors carry no common base
+            if self.path.is_dir() and (any(self.path.glob("*.db3")) or any(self.path.glob("*.mcap"))):
+                yield from self._salvage(_one_line(exc))
+                return
+            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: "
+                                   f"{_one_line(exc)}") from None
+        self._deserialize = reader.deserialize
+        try:
+            self._check_topics({c.topic: c.msgtype for c in reader.connections})
+            wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
+            self.total = sum(c.msgcount for c in wanted)
+            read, log_ns = 0, 0
+            try:
+                for connection, log_ns, raw in reader.messages(connections=wanted):
+                    read += 1
+                    yield connection.topic, connection.msgtype, log_ns, raw
+            except Exception as exc:  # a corrupt chunk or page in an indexed recording
+                self._damaged(_one_line(exc), read, log_ns)
+        finally:
+            reader.close()
+
+    def _check_topics(self, present: dict[str, str]) -> None:
+        for topic, msgtype in self.rig.topics().items():
+            if topic not in present:
+                self._defect(self.rig.policy.missing_topic, f"topic {topic}: named in the rig but absent from "
+                                                            f"{self.path}")
+            elif present[topic] != msgtype:
+                raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
+
+    def _damaged(self, reason: str, read: int, log_ns: int) -> None:
+        """A recording readable only to its ``read``-th message (log time ``log_ns``): one line, or tracked so far."""
+        where = f"{read} messages readable, to log time {log_ns * 1e-9:.3f} s" if read else "no message readable"
+        self._defect(self.rig.policy.damaged, f"bag {self.path}: damaged ({reason}); {where}"
+                     + (" (policy.damaged: skip tracks them)" if read and self.rig.policy.damaged == "raise" else ""))
+
+    def _salvage(self, reason: str) -> Iterator[tuple[str, str, int, bytes]]:
+        """A ROS 2 bag rosbags cannot open (cut: no index, no footer): its messages read in file order up to
+        the damage, under the ``damaged`` policy (raise: one line saying how far it could be read)."""
+        if self.rig.policy.damaged == "raise":
+            read, log_ns = 0, 0
+            for row in _salvage_rows(self.path):
+                read, log_ns = read + 1, row[2]
+            self._damaged(reason, read, log_ns)
+        rows = _salvage_rows(self.path)
+        present, read, log_ns = {}, 0, 0
+        for topic, msgtype, log_ns, raw in rows:
+            present[topic] = msgtype
+            if topic in self._sensors or topic in TF_TOPICS:
+                read += 1
+                yield topic, msgtype, log_ns, raw
+        self._check_topics(present)
+        self._damaged(reason, read, log_ns)
 
     def _frames(self, topic: str, msg) -> tuple[str, str | None] | None:
         """(frame, parent) a message's record needs from TF (parent None: the world), or None."""
@@ -398,6 +466,79 @@ def _cloud_points(msg) -> np.ndarray:
     pts = np.frombuffer(data[: n * msg.point_step], dtype=dtype)
     p = np.stack([pts["x"], pts["y"], pts["z"]], axis=1).astype(float)
     return p[np.all(np.isfinite(p), axis=1)] if not msg.is_dense else p
+
+
+def _one_line(exc: Exception) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _salvage_rows(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, type, log ns, raw) of a cut ROS 2 bag folder, in file order, up to where it breaks off."""
+
+    for db in sorted(path.glob("*.db3")):
+        data = db.read_bytes()
+        page = int.from_bytes(data[16:18], "big") or 65536  # the sqlite header: page size, page count
+        pages = int.from_bytes(data[28:32], "big")
+        with tempfile.TemporaryDirectory() as tmp:  # padded to its declared size, sqlite reads the pages left
+            copy = Path(tmp) / db.name
+            copy.write_bytes(data + b"\0" * max(0, page * pages - len(data)))
+            del data
+            con = sqlite3.connect(f"file:{copy}?mode=ro", uri=True)
+            try:
+                topics = {i: (name, kind) for i, name, kind in con.execute("SELECT id, name, type FROM topics")}
+                for topic_id, log_ns, raw in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+                    yield (*topics[topic_id], log_ns, raw)
+            except sqlite3.DatabaseError:
+                return
+            finally:
+                con.close()
+    for file in sorted(path.glob("*.mcap")):
+        data = file.read_bytes()
+        if data[:8] != _MCAP_MAGIC:
+            return
+        yield from _mcap_records(memoryview(data)[8:], {}, {})
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_records(buf: memoryview, schemas: dict, channels: dict) -> Iterator[tuple[str, str, int, bytes]]:
+    """The messages of MCAP records in ``buf`` (a file after its magic, or a chunk's records), in file order,
+    up to the first record the buffer cuts off; an uncompressed chunk cut off is read as far as it goes."""
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    def string(b: memoryview, at: int) -> tuple[str, int]:
+        n = int.from_bytes(b[at:at + 4], "little")
+        return bytes(b[at + 4:at + 4 + n]).decode(), at + 4 + n
+
+    at = 0
+    while at + 9 <= len(buf):
+        op, size = buf[at], int.from_bytes(buf[at + 1:at + 9], "little")
+        body = buf[at + 9:at + 9 + size]
+        cut = len(body) < size
+        at += 9 + size
+        if op == 0x03 and not cut:  # schema: id, name, encoding, data
+            schemas[int.from_bytes(body[:2], "little")] = string(body, 2)[0]
+        elif op == 0x04 and not cut:  # channel: id, schema id, topic, ...
+            topic, _ = string(body, 4)
+            channels[int.from_bytes(body[:2], "little")] = (topic, schemas.get(int.from_bytes(body[2:4], "little")))
+        elif op == 0x05 and not cut:  # message: channel, sequence, log time, publish time, data
+            topic, msgtype = channels[int.from_bytes(body[:2], "little")]
+            yield topic, msgtype, int.from_bytes(body[6:14], "little"), bytes(body[22:])
+        elif op == 0x06 and len(body) >= 32:  # chunk: start, end, size, crc, compression, records
+            compression, i = string(body, 28)
+            n = int.from_bytes(body[i:i + 8], "little")
+            records = body[i + 8:i + 8 + n]
+            if compression == "":
+                yield from _mcap_records(records, schemas, channels)
+            elif len(records) == n:
+                size = int.from_bytes(body[16:24], "little")
+                crc = int.from_bytes(body[24:28], "little")
+                yield from _mcap_records(memoryview(decompress(bytes(records), compression, size, crc)), schemas,
+                                         channels)
+        if cut:
+            return
 
 
 class BagWriter:

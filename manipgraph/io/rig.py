@@ -66,7 +66,27 @@ class ObjectSpec(_Strict):
         return self
 
 
-class CameraSpec(_Strict):
+Kernel = Literal["none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"]
+
+
+class _Robust(_Strict):
+    """Outlier handling of a pose sensor (a camera's detections, a depth camera's registered clouds).
+
+    ``gate``: with a motion model, each reading is tested against the online prediction of its step (the
+    previous estimate carried by the random walk), with the covariance of the prediction, of the reading and of
+    the camera prior: a squared Mahalanobis distance beyond the χ²(6) quantile of ``1 − gate`` rejects the
+    reading (left out of the online and the smoothed graph, listed in report.json and on stdout); None: no gate.
+    Without a motion model a step has no prediction and nothing is gated.  ``kernel``: a robust kernel on the
+    reading's factor (whitened width ``kernel_k``) for what the gate lets through."""
+
+    gate: float | None = Field(1e-6, gt=0, lt=0.5, description=(
+        "probability that a reading which agrees with the model is rejected (χ²(6) gate against the prediction; "
+        "needs a motion model); null: no gate"))
+    kernel: Kernel = Field("none", description="robust kernel of the reading's pose factor")
+    kernel_k: float = Field(1.345, gt=0, description="the kernel's width (whitened units)")
+
+
+class CameraSpec(_Robust):
     """A camera publishing object detections (``geometry_msgs/PoseWithCovarianceStamped`` in its frame)."""
 
     name: str
@@ -118,7 +138,7 @@ class JointsSpec(_Strict):
     sigma: float = Field(..., gt=0, le=0.1, description="rad (or m for prismatic joints): encoder noise")
 
 
-class CloudSpec(_Strict):
+class CloudSpec(_Robust):
     """A depth camera's point cloud (``sensor_msgs/PointCloud2``, float32/float64 x, y, z in metres), registered
     to the object by ICP (:class:`manipgraph.frontends.icp.IcpRegistration`, point-to-plane, with its covariance)
     from the step's prediction; the result is a pose measurement of the camera frame like a detection."""
@@ -209,6 +229,12 @@ class Policy(_Strict):
     missing_frame: Action = Field("raise", description="a header.frame_id TF cannot place in the world")
     missing_topic: Action = Field("raise", description="a topic the rig names that the recording lacks")
     bad_measurement: Action = Field("raise", description="a message whose record fails validation (NaN, mm, …)")
+    missing_truth: Action = Field("raise", description=(
+        "a step whose true pose cannot be interpolated within ground_truth_tolerance ('skip': its errors are left "
+        "out, listed)"))
+    damaged: Action = Field("raise", description=(
+        "a recording that cannot be read to its end (cut, corrupt): 'skip' tracks what was readable and lists "
+        "how far that was"))
 
 
 class Rig(_Strict):
@@ -229,9 +255,19 @@ class Rig(_Strict):
     tf_tolerance: float = Field(0.0, ge=0.0, le=1.0, description=(
         "s: how far a lookup may lie outside the stamps of a /tf transform (held at the nearest one); beyond it "
         "the reading is refused (missing_frame policy); between two stamps transforms are interpolated on SE(3)"))
+    ground_truth_tolerance: float = Field(0.1, ge=0.0, le=10.0, description=(
+        "s: the truth at a step's stamp is interpolated on SE(3) between the ground-truth samples around it, "
+        "each at most this far from the stamp; beyond it the step's truth is refused (missing_truth policy)"))
+    step_sensor: str | None = Field(None, description=(
+        "name of the camera or cloud whose readings define the steps (a step's stamp is its reading's); "
+        "null: any camera's or cloud's reading starts a step, another one's within step_window joins it"))
     step_window: float = Field(0.0, ge=0.0, le=1.0, description=(
-        "s: a step gathers the messages stamped within this window after its first one (0: one exact stamp); "
-        "a topic may appear once per step"))
+        "s: a step gathers the other sensors' readings stamped within this window of its step-sensor reading "
+        "(each to the nearest step; 0: the exact stamp); in a grasp rig, the messages within this window after "
+        "a step's first one"))
+    reorder_window: float = Field(0.5, ge=0.0, le=10.0, description=(
+        "s: the reader re-sorts messages by header stamp within this window of the newest stamp seen (a bag "
+        "logged in arrival order); a message later than that is out of order (out_of_order policy)"))
     estimator: EstimatorConfig = Field(DETECTION_ESTIMATOR, description=(
         "the online estimator and the smoother of the whole recording (manipgraph.estimator_config); the keys "
         "given apply on top of DETECTION_ESTIMATOR, or GRASP_ESTIMATOR for a rig with grasps"))
@@ -270,6 +306,10 @@ class Rig(_Strict):
                                  f"{arm.gripper_frame!r}")
         if self.arms and self.robot is None:
             raise ValueError("arms: name the robot they belong to (`robot`)")
+        pose_sensors = [s.name for s in (*self.cameras, *self.clouds)]
+        if self.step_sensor is not None and self.step_sensor not in pose_sensors:
+            raise ValueError(f"step_sensor: {self.step_sensor!r} is not a camera or cloud of the rig "
+                             f"(have {pose_sensors})")
         return self
 
     def topics(self) -> dict[str, str]:

@@ -106,8 +106,8 @@ def write(path: Path, n: int = 200, *, seed: int = 0, dt: float = 0.1, outliers:
         W_T_O = interpolate(grid, walk, t) if truth_grid or jitter else walk[k]
         C_T_O = W_T_C.between(W_T_O)
         theta, delta = rng.normal(0.0, SIGMA_R), rng.normal(0.0, SIGMA_T)  # about / along the camera's axes
+        u = rng.normal(size=3)  # drawn at every step: the variants share every other draw
         if k in outliers:
-            u = rng.normal(size=3)
             delta = delta + outlier_m * u / np.linalg.norm(u)
         meas = gtsam.Pose3(gtsam.Rot3.Expmap(theta).compose(C_T_O.rotation()), C_T_O.translation() + delta)
         out.stamps.append(float(t))

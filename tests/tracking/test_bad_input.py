@@ -14,11 +14,21 @@ from .bags import rewrite
 from .conftest import CAN_RIG
 
 
-def test_shuffled_topic_is_refused(can_bag, can_rig, tmp_path):
+def test_shuffled_topic_is_refused_beyond_the_reorder_window(can_bag, can_rig, tmp_path):
     bad = rewrite(can_bag, tmp_path / "shuffled", shuffle="/gelsight_0/pose")
-    with pytest.raises(MeasurementError, match=r"topic /gelsight_0/pose: stamp .* is older than the previous one"):
-        track(bad, can_rig, tmp_path / "out")
+    strict = can_rig.model_copy(update={"reorder_window": 0.0})
+    with pytest.raises(MeasurementError, match=r"topic /gelsight_0/pose: stamp .* is older than the previous one"
+                                               r".*reorder_window"):
+        track(bad, strict, tmp_path / "out")
     assert not (tmp_path / "out" / "online.tum").exists()
+
+
+def test_shuffled_topic_within_the_reorder_window_tracks_as_the_ordered_one(can_bag, can_rig, can_tracked, tmp_path):
+    """The four steps span 0.3 s, inside the default 0.5 s window: the reader puts the pad poses back in order."""
+    shuffled = track(rewrite(can_bag, tmp_path / "shuffled", shuffle="/gelsight_0/pose"), can_rig, tmp_path / "out")
+    assert shuffled.stamps == can_tracked.stamps and not shuffled.skipped
+    for a, b in zip(shuffled.smoothed, can_tracked.smoothed):
+        assert a.equals(b, 1e-12)
 
 
 def test_missing_camera_frame_is_refused(can_bag, can_rig, tmp_path):
@@ -28,8 +38,11 @@ def test_missing_camera_frame_is_refused(can_bag, can_rig, tmp_path):
 
 
 def test_ctrl_c_leaves_the_online_steps_done(can_bag, can_rig, tmp_path):
-    def interrupt(done, total):
-        if done > 8:  # after the second step
+    calls = []
+
+    def interrupt(done, total):  # called after every step
+        calls.append(done)
+        if len(calls) == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):

@@ -89,15 +89,30 @@ def _staggered(path, seed, offsets):
 
 
 def test_step_window_gathers_sensors_stamped_apart(can_rig, tmp_path):
-    from manipgraph.errors import MeasurementError
 
     seed = SEEDS[1]
     path = _staggered(tmp_path / "b", seed, [0.0])
     windowed = can_rig.model_copy(update={"step_window": 0.01})
     result = track(path, windowed, tmp_path / "w")
     assert np.abs(se3.local(_scenario_estimate(seed, 1), result.smoothed[0])).max() < 1e-9
-    exact = track(path, can_rig, tmp_path / "e")  # exact stamps: the pad's step has no detection
-    assert len(exact.smoothed) == 1 and any("no detection" in s for s in exact.skipped)
+    exact = track(path, can_rig, tmp_path / "e")  # exact stamps: the pad's readings join no detection
+    assert len(exact.smoothed) == 1
+    assert sum("no camera or cloud reading within step_window" in s for s in exact.skipped) == 2
     assert np.abs(se3.local(_scenario_estimate(seed, 1), exact.smoothed[0])).max() > 1e-6  # image only
-    with pytest.raises(MeasurementError, match="two messages .* within one step"):
-        track(_staggered(tmp_path / "c", seed, [0.0, 0.002]), windowed, tmp_path / "c_out")
+
+
+def test_a_step_is_a_step_sensor_reading_and_the_pad_joins_the_nearest(can_rig, tmp_path):
+    """Two detections 2 ms apart are two steps; the pad, 4 ms after the first, joins the second (2 ms)."""
+    from manipgraph.errors import MeasurementError
+
+    seed = SEEDS[1]
+    windowed = can_rig.model_copy(update={"step_window": 0.01})
+    path = _staggered(tmp_path / "c", seed, [0.0, 0.002])
+    with pytest.raises(MeasurementError, match=r"step at 0.002000000 s: no true pose .* after its last"):
+        track(path, windowed, tmp_path / "raise")
+    lenient = windowed.model_copy(update={"policy": windowed.policy.model_copy(update={"missing_truth": "skip"})})
+    result = track(path, lenient, tmp_path / "c_out")
+    assert result.stamps == [0.0, 0.002] and result.truth_steps == [0]
+    assert any("step at 0.002000000 s: no true pose" in s for s in result.skipped)
+    assert np.abs(se3.local(_scenario_estimate(seed, 1), result.smoothed[1])).max() < 1e-9  # with the touch
+    assert np.abs(se3.local(_scenario_estimate(seed, 1), result.smoothed[0])).max() > 1e-6  # image only
