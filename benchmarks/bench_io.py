@@ -6,8 +6,9 @@ detection, the GelSight pad's pose and its 60 × 80 64FC1 depth image, and the t
 To keep the benchmark within minutes on a small machine each step repeats one rendered trial at its own stamp
 (ray casting a trial costs ~0.3 s and is the simulator's cost, not the reader's).
 
-* reader: ``BagReader`` over ``SHORT`` and ``LONG`` steps — messages/s (baseline: rosbags' own
-  ``AnyReader`` deserialising the same messages) and Python peak memory (tracemalloc) at both lengths; the
+* reader: ``BagReader`` over ``SHORT`` and ``LONG`` steps — messages/s, the best of ``PASSES`` passes
+  alternated with as many of the baseline (rosbags' own ``AnyReader`` deserialising every message of the same
+  bag), and Python peak memory (tracemalloc) at both lengths; the
   ratio long/short must stay ≤ 1.5 (streaming: memory does not grow with the bag's length).
 * track: ``track`` (iSAM2 per step, then the batch smoother) over ``TRACK`` steps, messages/s against the
   reader alone on the same bag; its peak memory at ``TRACK / 2`` and ``TRACK`` steps is the estimator's own
@@ -38,6 +39,7 @@ from manipgraph.tracking.pipeline import track
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT, LONG, TRACK = 500, 5000, 100
+PASSES = 3
 SEED = 7
 
 
@@ -91,11 +93,15 @@ def run(quick: bool = False) -> list[dict]:
         _read(bags[short], rig)  # warm-up: imports, typestore
         peaks = {}
         for n in (short, long):
-            messages, seconds = _read(bags[n], rig)
-            base_messages, base_seconds = _rosbags(bags[n])
-            rows.append(row(f"io: BagReader over {n} steps ({messages} messages)", messages / seconds, "msg/s",
-                            "rosbags AnyReader + deserialize, same bag", base_messages / base_seconds,
-                            lower_is_better=False))
+            rates = {"reader": [], "rosbags": []}
+            for _ in range(PASSES):  # alternated, best of each: the two see the same load on a shared machine
+                passes = (("reader", lambda n=n: _read(bags[n], rig)), ("rosbags", lambda n=n: _rosbags(bags[n])))
+                for name, fn in passes:
+                    messages, seconds = fn()
+                    rates[name].append(messages / seconds)
+            rows.append(row(f"io: BagReader over {n} steps ({messages} messages, best of {PASSES})",
+                            max(rates["reader"]), "msg/s", "rosbags AnyReader + deserialize, same bag",
+                            max(rates["rosbags"]), lower_is_better=False))
             peaks[n] = _peak(lambda n=n: _read(bags[n], rig))
         rows.append(row(f"io: BagReader peak memory at {long} steps", peaks[long], "MB",
                         f"same at {short} steps (streaming: ratio ≥ 1/1.5)", peaks[short], lower_is_better=True))

@@ -24,7 +24,8 @@ app = typer.Typer(
          "Examples:\n\n"
          "  manipgraph objects                      # the built-in object catalogue\n\n"
          "  manipgraph demo                         # the main job on its embedded default\n\n"
-         "  manipgraph track BAG --rig RIG --out DIR  # a recording to TUM trajectories with covariances",
+         "  manipgraph track BAG --rig RIG --out DIR  # a recording to TUM trajectories with covariances\n\n"
+         "  manipgraph rig --schema                  # every rig key: its type, default and meaning",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -223,6 +224,33 @@ def track(
                           *(f"{1e3 * e[f'mae_{a}']:.3f}" for a in ("x", "y", "z", "roll", "pitch", "yaw")))
         shown.print(table)
     shown.print(f"{len(result.stamps)} steps from {result.messages} messages; wrote {result.out}")
+
+
+@app.command()
+def rig(
+    path: str = typer.Argument(None, help="a rig file to check (YAML or TOML)"),
+    schema: bool = typer.Option(False, "--schema", help="print the rig file's reference (every key, type, default)"),
+) -> None:
+    """Check a rig file, or print the reference of every rig key (generated from the rig's models; docs/rig.md).
+
+    Examples:
+
+      manipgraph rig --schema
+
+      manipgraph rig examples/rigs/can.yaml
+    """
+    from manipgraph.console import console
+    from manipgraph.errors import ConfigError
+    from manipgraph.io import rig as rig_file
+
+    if schema:
+        typer.echo(rig_file.reference())
+        return
+    if path is None:
+        raise ConfigError("rig: give a rig file to check, or --schema for the reference of every key")
+    spec = rig_file.load(path)
+    sensors = [s.name for group in (spec.cameras, spec.tactile, spec.ranges, spec.joints, spec.clouds) for s in group]
+    console().print(f"{path}: a valid rig ({len(sensors)} sensors: {', '.join(sensors) or 'none'})")
 
 
 @app.command()

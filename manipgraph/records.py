@@ -30,7 +30,7 @@ from manipgraph import validate as V
 from manipgraph.errors import MeasurementError
 
 _UNIT_TOL = 1e-6
-_INDENTATION = V.Quantity("a GelSight indentation depth", "m", 0.05, V.MM_HINT)
+INDENTATION = V.Quantity("a GelSight indentation depth", "m", 0.05, V.MM_HINT)
 _PIXEL_PITCH = V.Quantity("a tactile pixel pitch", "m", 0.01, V.MM_HINT)
 
 
@@ -57,6 +57,16 @@ def _unit_vectors(arr: np.ndarray, name: str) -> None:
 def _number(value, name: str) -> float:
     """A finite real number or a MeasurementError naming the field (never a bare TypeError/ValueError)."""
     return V.number(value, name)
+
+
+def trusted(cls, **fields):
+    """A record of ``cls`` built from ``fields`` that the caller has checked as its constructor would (every
+    field given, already converted): a reader that validates a block of messages at once
+    (:func:`manipgraph.validate.covariances_accepted`) builds each record without checking it a second time."""
+    record = object.__new__(cls)
+    for name, value in fields.items():
+        object.__setattr__(record, name, value)
+    return record
 
 
 def _stamp(value: float, name: str = "stamp") -> float:
@@ -194,10 +204,10 @@ class TactileDepthImage:
             raise MeasurementError("depth: empty image")
         if d.min() < 0.0:
             raise MeasurementError("depth: indentation must be ≥ 0 m")
-        V.plausible(d, "depth", _INDENTATION)
+        V.plausible(d, "depth", INDENTATION)
         object.__setattr__(self, "depth", d)
         object.__setattr__(self, "pixel_pitch", _positive(self.pixel_pitch, "pixel_pitch", _PIXEL_PITCH))
-        object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", _INDENTATION))
+        object.__setattr__(self, "max_depth", _positive(self.max_depth, "max_depth", INDENTATION))
         object.__setattr__(self, "stamp", _stamp(self.stamp))
         ell = float(self.correlation_length)
         if not (np.isfinite(ell) and 0.0 <= ell <= 0.01):

@@ -168,6 +168,36 @@ def rotation_matrix(R: np.ndarray, name: str, error: type[ManipgraphError] = Mea
                     "rotation (gtsam.Rot3.Rodrigues, manipgraph.se3.pose) or orthonormalise it first")
 
 
+def covariances_accepted(cov: np.ndarray, sigmas: tuple[Quantity, ...] = ()) -> np.ndarray:
+    """For an (N, d, d) stack: which matrices :func:`covariance` accepts (finite, symmetric, positive definite,
+    σ plausible per block of ``sigmas``), by the same tests vectorised over the stack.  A reader checks a block
+    of messages at once and passes a refused one through :func:`covariance` for its message."""
+    cov = np.asarray(cov, dtype=float)
+    ok = np.isfinite(cov).all(axis=(1, 2))
+    if not ok.any():
+        return ok
+    safe = np.where(ok[:, None, None], cov, np.eye(cov.shape[1]))
+    scale = np.abs(safe).max(axis=(1, 2))
+    asym = np.abs(safe - safe.transpose(0, 2, 1)) - (1e-12 + 1e-9 * scale)[:, None, None] - 1e-5 * np.abs(
+        safe.transpose(0, 2, 1))  # np.allclose(cov, cov.T, atol=…) in covariance
+    ok &= (asym <= 0.0).all(axis=(1, 2))
+    ok &= np.linalg.eigvalsh(safe).min(axis=1) > 0.0
+    sigma = np.sqrt(np.abs(np.diagonal(safe, axis1=1, axis2=2)))
+    for k, quantity in enumerate(sigmas):
+        block = sigma[:, 3 * k:3 * k + 3]
+        ok &= block.max(axis=1) <= quantity.high
+        if quantity.low:
+            ok &= block.min(axis=1) >= quantity.low
+    return ok
+
+
+def rotations_accepted(R: np.ndarray) -> np.ndarray:
+    """For an (N, 3, 3) stack: which matrices :func:`rotation_matrix` accepts (RᵀR = I, det R > 0), vectorised."""
+    R = np.asarray(R, dtype=float)
+    err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)) - (_ROTATION_TOL + 1e-5 * np.eye(3))  # np.allclose(RᵀR, I)
+    return np.isfinite(R).all(axis=(1, 2)) & (err <= 0.0).all(axis=(1, 2)) & (np.linalg.det(R) >= 0)
+
+
 def pose(value, name: str, *, error: type[ManipgraphError] = MeasurementError,
          quantity: Quantity | None = SCENE_LENGTH) -> gtsam.Pose3:
     """A finite ``gtsam.Pose3`` with a proper rotation and a translation plausible as ``quantity``."""

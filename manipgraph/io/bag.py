@@ -43,6 +43,7 @@ reads back as the records it was made from (bit for bit with the 64FC1 encoding)
 from __future__ import annotations
 
 import heapq
+import itertools
 import sqlite3
 import tempfile
 from collections import deque
@@ -58,7 +59,15 @@ from manipgraph import se3
 from manipgraph import validate as V
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.io.rig import Rig
-from manipgraph.records import JointReading, PointCloud, PoseDetection, ProximityBeams, TactileDepthImage
+from manipgraph.records import (
+    INDENTATION,
+    JointReading,
+    PointCloud,
+    PoseDetection,
+    ProximityBeams,
+    TactileDepthImage,
+    trusted,
+)
 
 Format = Literal["ros2", "mcap", "ros1"]
 FORMATS: tuple[str, ...] = ("ros2", "mcap", "ros1")
@@ -77,6 +86,57 @@ def ros_to_gtsam_covariance(cov_ros, parent_T_child: gtsam.Pose3) -> np.ndarray:
 def gtsam_to_ros_covariance(cov: np.ndarray, parent_T_child: gtsam.Pose3) -> np.ndarray:
     """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order about the header frame's axes."""
     return se3.cov_to_ros(cov, parent_T_child).ravel()
+
+
+BLOCK = 64  # messages deserialised and converted together (the reader's vectorised conversions)
+_BATCHED = ("detection", "pad_pose", "base", "ground_truth", "planned")  # kinds converted a block at a time
+_ROS_ORDER = np.r_[3:6, 0:3]  # ROS [x, y, z, rot x, rot y, rot z] → [ω; v]
+
+
+#: pose messages read as their float64s straight from little-endian CDR: type → how many (pose 7, covariance 36)
+_NUMBERS = {"geometry_msgs/msg/PoseWithCovarianceStamped": 43, "geometry_msgs/msg/PoseStamped": 7}
+
+
+@dataclass(frozen=True, slots=True)
+class _Time:
+    sec: int
+    nanosec: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Header:
+    stamp: _Time
+    frame_id: str
+
+
+@dataclass(frozen=True, slots=True)
+class _Numbers:
+    """A pose message as its header and its float64s (x y z qx qy qz qw, then a covariance's 36), with its bytes
+    for rosbags where the block's check refuses it."""
+
+    header: _Header
+    values: np.ndarray
+    raw: object
+    msgtype: str
+
+
+def _numbers(msg, covariance: bool) -> np.ndarray:
+    """The float64s of a pose message (:class:`_Numbers`, or a rosbags message)."""
+    if isinstance(msg, _Numbers):
+        return msg.values
+    pose = msg.pose.pose if covariance else msg.pose
+    p, o = pose.position, pose.orientation
+    head = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+    return np.array(head + list(msg.pose.covariance) if covariance else head, dtype=float)
+
+
+def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (w, x, y, z) → (N, 3, 3) rotation matrices, as Eigen forms them (a quaternion that is
+    not of unit norm gives a matrix that is not a rotation, which the check then refuses)."""
+    w, x, y, z = q.T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
 
 
 def stamp_seconds(stamp) -> float:
@@ -274,19 +334,22 @@ class BagReader:
                 if reading is not None:
                     yield reading
 
-        for topic, msgtype, log_ns, raw in self._messages():
-            msg = self._deserialize(raw, msgtype)
-            self.messages_read += 1
-            if topic in TF_TOPICS:
-                tf.add(msg, static=topic == "/tf_static")
-            else:  # std_msgs/String has no header: its log time is its stamp
-                stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
-                heapq.heappush(pending, (stamp, self.messages_read, topic, msg))
-                newest = max(newest, stamp)
-                while pending and pending[0][0] <= newest - window:
-                    stamp, _, topic, msg = heapq.heappop(pending)
-                    release(stamp, topic, msg)
-            yield from ready()
+        messages = self._messages()
+        while block := [(topic, log_ns, self._decode(raw, msgtype))
+                        for topic, msgtype, log_ns, raw in itertools.islice(messages, BLOCK)]:
+            records = self._block_records(block)
+            for i, (topic, log_ns, msg) in enumerate(block):
+                self.messages_read += 1
+                if topic in TF_TOPICS:
+                    tf.add(msg, static=topic == "/tf_static")
+                else:  # std_msgs/String has no header: its log time is its stamp
+                    stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
+                    heapq.heappush(pending, (stamp, self.messages_read, topic, (msg, records.get(i))))
+                    newest = max(newest, stamp)
+                    while pending and pending[0][0] <= newest - window:
+                        stamp, _, topic, msg = heapq.heappop(pending)
+                        release(stamp, topic, msg)
+                yield from ready()
         while pending:  # the recording ended: the reorder buffer empties, in stamp order
             stamp, _, topic, msg = heapq.heappop(pending)
             release(stamp, topic, msg)
@@ -303,7 +366,7 @@ class BagReader:
         from rosbags.typesys import Stores, get_typestore
 
         typestore = get_typestore(Stores.ROS2_HUMBLE)
-        self._deserialize = typestore.deserialize_cdr
+        self._deserialize, self._cdr = typestore.deserialize_cdr, self.path.is_dir()
         try:
             reader = AnyReader([self.path], default_typestore=typestore)
             reader.open()
@@ -367,11 +430,85 @@ class BagReader:
             return msg.header.frame_id, spec.mount_frame
         return (msg.header.frame_id, None) if kind in ("detection", "range", "cloud") else None
 
-    def _ready(self, topic: str, msg, stamp: float, tf: TfTree) -> bool:
-        frames = self._frames(topic, msg)
+    def _decode(self, raw, msgtype: str):
+        """A message from its bytes: a pose message of a ROS 2 recording as its numbers (:class:`_Numbers`: the
+        fixed layout read straight from the CDR bytes), any other through rosbags."""
+        count = _NUMBERS.get(msgtype)
+        if count is None or not self._cdr or raw[1] != 1:  # 1: little-endian CDR
+            return self._deserialize(raw, msgtype)
+        n = int.from_bytes(raw[12:16], "little")  # header: stamp (8 bytes), frame_id (length, chars + NUL)
+        start = 4 + (((12 + n) + 7) & ~7)  # the pose's float64s, aligned to 8 in the payload after 4 bytes
+        values = np.frombuffer(raw, "<f8", count, start)
+        time = _Time(int.from_bytes(raw[4:8], "little", signed=True), int.from_bytes(raw[8:12], "little"))
+        return _Numbers(_Header(time, bytes(raw[16:15 + n]).decode()), values, raw, msgtype)
+
+    def _ready(self, topic: str, item, stamp: float, tf: TfTree) -> bool:
+        frames = self._frames(topic, item[0])
         return frames is None or tf.covers(frames[0], stamp, frames[1])
 
-    def _reading(self, topic: str, msg, stamp: float, tf: TfTree) -> Reading | None:
+    def _block_records(self, block: list[tuple[str, int, object]]) -> dict[int, object]:
+        """The records of a block's pose messages, converted and checked at once (vectorised): index in the
+        block → record.  A message the check refuses is left to :func:`_record`, which names what is wrong."""
+        out: dict[int, object] = {}
+        groups: dict[str, list[int]] = {}
+        for i, (topic, _, _) in enumerate(block):
+            kind = self._sensors[topic][1] if topic in self._sensors else None
+            if kind in _BATCHED:
+                groups.setdefault(kind, []).append(i)
+            elif kind == "depth":
+                record = self._depth_record(topic, block[i][2])
+                if record is not None:
+                    out[i] = record
+        for kind, index in groups.items():
+            msgs = [block[i][2] for i in index]
+            covariance = kind in ("detection", "pad_pose", "base")
+            values = np.stack([_numbers(m, covariance) for m in msgs])  # x y z qx qy qz qw [covariance]
+            t, q = values[:, :3], values[:, [6, 3, 4, 5]]
+            stamps = np.array([stamp_seconds(m.header.stamp) for m in msgs])
+            R = _quaternion_matrices(q)
+            ok = V.rotations_accepted(R) & np.isfinite(t).all(axis=1) & (stamps >= 0.0) if kind == "detection" \
+                else np.isfinite(R).all(axis=(1, 2)) & np.isfinite(t).all(axis=1)
+            if kind == "detection":
+                ok &= np.abs(t).max(axis=1) <= V.SCENE_LENGTH.high
+            if covariance:
+                cov = values[:, 7:].reshape(-1, 6, 6)[:, _ROS_ORDER][:, :, _ROS_ORDER]
+                J = np.zeros((len(msgs), 6, 6))
+                J[:, :3, :3] = J[:, 3:, 3:] = R.transpose(0, 2, 1)  # about the header's axes → the body's
+                cov = J @ cov @ J.transpose(0, 2, 1)
+                ok &= V.covariances_accepted(cov, (V.POSE_SIGMA_R, V.POSE_SIGMA_T) if kind == "detection" else ())
+            for j in np.flatnonzero(ok):
+                i, (w, qx, qy, qz) = index[j], q[j].tolist()
+                T = gtsam.Pose3(gtsam.Rot3.Quaternion(w, qx, qy, qz), t[j])
+                if kind == "detection":
+                    cov[j].setflags(write=False)
+                    out[i] = trusted(PoseDetection, C_T_O=T, covariance=cov[j], stamp=float(stamps[j]),
+                                     unobserved=None)
+                else:
+                    out[i] = PoseReading(T, cov[j] if covariance else None, float(stamps[j]))
+        return out
+
+    def _depth_record(self, topic: str, msg) -> TactileDepthImage | None:
+        """A depth image's record when it passes :class:`TactileDepthImage`'s checks (its pitch and depth limit are
+        the rig's, checked to the record's bounds by the rig); None leaves it to :func:`_record`."""
+        sensor, _, spec = self._sensors[topic]
+        if msg.encoding not in _ENCODINGS:
+            return None
+        try:
+            depth = _depth(msg)
+        except MeasurementError:
+            return None
+        stamp = stamp_seconds(msg.header.stamp)
+        if not (depth.size and np.isfinite(depth.sum()) and depth.min() >= 0.0 and depth.max() <= INDENTATION.high
+                and stamp >= 0.0):
+            return None
+        depth.setflags(write=False)
+        return trusted(TactileDepthImage, depth=depth, pixel_pitch=float(spec.pixel_pitch),
+                       max_depth=float(spec.max_depth), sensor=sensor, stamp=stamp, correlation_length=0.0)
+
+    def _reading(self, topic: str, item, stamp: float, tf: TfTree) -> Reading | None:
+        msg, record = item
+        if record is None and isinstance(msg, _Numbers):  # refused by the block's check: rosbags' message says why
+            msg = self._deserialize(msg.raw, msg.msgtype)
         sensor, kind, spec = self._sensors[topic]
         policy = self.rig.policy
         frames = self._frames(topic, msg)
@@ -399,7 +536,8 @@ class BagReader:
             return None
         try:
             mounted = kind == "range" and spec.mount_frame is not None
-            record = _record(kind, msg, spec, sensor, stamp, P_T_F if mounted else None)
+            if record is None:
+                record = _record(kind, msg, spec, sensor, stamp, P_T_F if mounted else None)
         except MeasurementError as exc:
             self._defect(policy.bad_measurement, f"topic {topic} at {stamp:.9f} s: {exc}")
             return None
@@ -425,15 +563,7 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 
             raise MeasurementError("pose: contains NaN or inf")
         return PoseReading(pose, cov, stamp)
     if kind == "depth":
-        dtype = _ENCODINGS[msg.encoding].newbyteorder(">" if msg.is_bigendian else "<")
-        row = msg.width * dtype.itemsize
-        if msg.step < row or len(msg.data) < msg.step * msg.height:
-            raise MeasurementError(f"image: {len(msg.data)} bytes, step {msg.step} cannot hold "
-                                   f"{msg.height}×{msg.width} {msg.encoding}")
-        data = np.frombuffer(np.asarray(msg.data, dtype=np.uint8).tobytes(), dtype=np.uint8)
-        rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
-        depth = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width).astype(float)
-        return TactileDepthImage(depth, spec.pixel_pitch, spec.max_depth, sensor=sensor, stamp=stamp)
+        return TactileDepthImage(_depth(msg), spec.pixel_pitch, spec.max_depth, sensor=sensor, stamp=stamp)
     if kind == "range":  # +inf: no return (REP 117); the beam is free space up to max_range
         value, max_range = float(msg.range), float(msg.max_range)
         returned = bool(np.isfinite(value))
@@ -446,6 +576,18 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 
     if kind == "joints":
         return JointReading(tuple(msg.name), np.asarray(msg.position, dtype=float), spec.sigma, stamp=stamp)
     return PointCloud(_cloud_points(msg), sensor=sensor, stamp=stamp)
+
+
+def _depth(msg) -> np.ndarray:
+    """A 32FC1 / 64FC1 image's pixels (metres) as a float64 array (rows of ``step`` bytes, either byte order)."""
+    dtype = _ENCODINGS[msg.encoding].newbyteorder(">" if msg.is_bigendian else "<")
+    row = msg.width * dtype.itemsize
+    if msg.step < row or len(msg.data) < msg.step * msg.height:
+        raise MeasurementError(f"image: {len(msg.data)} bytes, step {msg.step} cannot hold "
+                               f"{msg.height}×{msg.width} {msg.encoding}")
+    data = np.asarray(msg.data, dtype=np.uint8)  # rosbags' own array: no copy
+    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
+    return np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width).astype(float)
 
 
 def _cloud_points(msg) -> np.ndarray:

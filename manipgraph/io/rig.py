@@ -31,7 +31,7 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
@@ -89,8 +89,8 @@ class _Robust(_Strict):
 class CameraSpec(_Robust):
     """A camera publishing object detections (``geometry_msgs/PoseWithCovarianceStamped`` in its frame)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     frame: str = Field(..., description="TF frame of the camera; the detections' header.frame_id must name it")
     extrinsic: Literal["estimated", "known"] = Field("estimated", description=(
         "'estimated': the extrinsic W_T_C is one variable over the recording with a prior at its TF pose; "
@@ -104,8 +104,8 @@ class TactileSpec(_Strict):
     """A GelSight-style pad: depth images (``sensor_msgs/Image``, 32FC1 or 64FC1, metres of indentation)
     and its proprioceptive pose (``PoseWithCovarianceStamped`` in the world frame)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     pose_topic: str = Field(..., description="the pad pose W_T_S with its covariance, stamped as the images")
     pixel_pitch: float = Field(..., gt=0, le=0.01, description="m per pixel of the published image")
     max_depth: float = Field(..., gt=0, le=0.05, description=(
@@ -121,9 +121,9 @@ class RangeSpec(_Strict):
     """A ToF / proximity sensor (``sensor_msgs/Range``): one beam along +z of its frame.  A range of +inf is
     "no return" (REP 117): the beam is free space up to ``max_range``."""
 
-    name: str
-    topic: str
-    frame: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    frame: str = Field(..., description="TF frame of its readings (header.frame_id)")
     sigma: float = Field(..., gt=0, le=0.1, description="m: range noise")
     mount_frame: str | None = Field(None, description=(
         "TF frame the beam is expressed in (e.g. the gripper carrying the sensor, whose pose is estimated); "
@@ -133,8 +133,8 @@ class RangeSpec(_Strict):
 class JointsSpec(_Strict):
     """Encoder readings (``sensor_msgs/JointState``)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     sigma: float = Field(..., gt=0, le=0.1, description="rad (or m for prismatic joints): encoder noise")
 
 
@@ -143,9 +143,9 @@ class CloudSpec(_Robust):
     to the object by ICP (:class:`manipgraph.frontends.icp.IcpRegistration`, point-to-plane, with its covariance)
     from the step's prediction; the result is a pose measurement of the camera frame like a detection."""
 
-    name: str
-    topic: str
-    frame: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    frame: str = Field(..., description="TF frame of its readings (header.frame_id)")
     sigma: float = Field(2e-3, gt=0, le=0.05, description="m: per-point noise of the cloud")
     max_correspondence_distance: float = Field(0.01, gt=0, le=0.25, description=(
         "m: ICP's correspondence radius (how far the prediction may be off)"))
@@ -193,18 +193,21 @@ class GraspsSpec(_Strict):
     gate: float = Field(0.016, gt=0, le=0.05, description=(
         "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
-    robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = "huber"
+    robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = Field("huber", description=(
+        "robust kernel of the proximity factor"))
     robust_k: float = Field(1.345, gt=0, description="robust kernel width of the proximity factor (whitened)")
 
 
 class MotionSpec(_Strict):
-    """How the object moves between two steps of a detection recording (the process model).
+    """How the object moves between two steps of a detection recording (the process model), e.g.
+    ``motion: {model: constant_pose, sigma_rot: 0.05, sigma_trans: 0.01}``.
 
     'none': steps are independent re-detections.  'constant_pose': a random walk,
     ``X(t+1) = X(t) · Exp(ξ)``, ξ ~ N(0, Δt · diag(σ_rot², σ_rot², σ_rot², σ_trans², σ_trans², σ_trans²))
     in the object's body frame (a Wiener process on the pose: the variance grows with the time between steps)."""
 
-    model: Literal["none", "constant_pose"] = "none"
+    model: Literal["none", "constant_pose"] = Field("none", description=(
+        "'none': independent steps; 'constant_pose': the random walk above"))
     sigma_rot: float = Field(0.05, gt=0, le=10.0, description="rad/√s: rotation process noise density")
     sigma_trans: float = Field(0.01, gt=0, le=10.0, description="m/√s: translation process noise density")
 
@@ -238,19 +241,20 @@ class Policy(_Strict):
 
 
 class Rig(_Strict):
-    """One recording's setup (see the module docstring)."""
+    """One recording's setup: the object, the world frame, the sensors with their topics, frames and noise, the
+    robot, the motion model, the ground truth and how stamps are matched, the estimator and the defect policy."""
 
-    object: ObjectSpec
+    object: ObjectSpec = Field(..., description="the tracked object")
     world_frame: str = Field("world", description="root frame of /tf and /tf_static; trajectories are in it")
-    cameras: tuple[CameraSpec, ...] = ()
-    tactile: tuple[TactileSpec, ...] = ()
-    ranges: tuple[RangeSpec, ...] = ()
-    joints: tuple[JointsSpec, ...] = ()
-    clouds: tuple[CloudSpec, ...] = ()
-    robot: RobotSpec | None = None
-    arms: tuple[ArmSpec, ...] = ()
-    grasps: GraspsSpec | None = None
-    motion: MotionSpec = MotionSpec()
+    cameras: tuple[CameraSpec, ...] = Field((), description="cameras publishing object detections")
+    tactile: tuple[TactileSpec, ...] = Field((), description="GelSight-style pads (depth images and pad poses)")
+    ranges: tuple[RangeSpec, ...] = Field((), description="ToF / proximity sensors")
+    joints: tuple[JointsSpec, ...] = Field((), description="encoder readings")
+    clouds: tuple[CloudSpec, ...] = Field((), description="depth cameras' point clouds, registered by ICP")
+    robot: RobotSpec | None = Field(None, description="the robot model of a grasp rig")
+    arms: tuple[ArmSpec, ...] = Field((), description="the robot's arms (grasp rig)")
+    grasps: GraspsSpec | None = Field(None, description="grasp events and their noise (an object moved by grasps)")
+    motion: MotionSpec = Field(MotionSpec(), description="the process model between two steps")
     ground_truth: str | None = Field(None, description="PoseStamped topic of the true object pose W_T_O, if any")
     tf_tolerance: float = Field(0.0, ge=0.0, le=1.0, description=(
         "s: how far a lookup may lie outside the stamps of a /tf transform (held at the nearest one); beyond it "
@@ -271,7 +275,7 @@ class Rig(_Strict):
     estimator: EstimatorConfig = Field(DETECTION_ESTIMATOR, description=(
         "the online estimator and the smoother of the whole recording (manipgraph.estimator_config); the keys "
         "given apply on top of DETECTION_ESTIMATOR, or GRASP_ESTIMATOR for a rig with grasps"))
-    policy: Policy = Policy()
+    policy: Policy = Field(Policy(), description="what the reader does with each defect of a recording")
     _source: str | None = PrivateAttr(None)  # the file this rig was read from (set by parse/load)
 
     @model_validator(mode="before")
@@ -341,12 +345,99 @@ class Rig(_Strict):
         return objects.from_mesh(mesh, units=self.object.unit)
 
 
+def _models(annotation) -> list[type[BaseModel]]:
+    """The rig models an annotation holds (a model, a tuple of models, an optional model)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in get_args(annotation) for m in _models(arg)]
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The model whose key ``loc`` names (list indexes skipped), for an unknown key's allowed keys."""
+    model: type[BaseModel] | None = Rig
+    for part in loc:
+        if isinstance(part, int) or model is None:
+            continue
+        field = model.model_fields.get(part)
+        found = _models(field.annotation) if field is not None else []
+        model = found[0] if found else None
+    return model
+
+
+def _problem(error: dict) -> str:
+    where = ".".join(str(p) for p in error["loc"]) or "(rig)"
+    if error["type"] == "extra_forbidden":
+        model = _model_at(error["loc"][:-1])
+        if model is not None:
+            return (f"{where}: unknown key; {_section(model)} takes {', '.join(model.model_fields)} "
+                    "(`manipgraph rig --schema` describes each)")
+    if error["type"] == "model_type":
+        model = _model_at(error["loc"])
+        if model is not None:
+            return (f"{where}: {error['input']!r} is not a section; give a mapping of {', '.join(model.model_fields)}"
+                    f" (e.g. {{{next(iter(model.model_fields))}: …}}; `manipgraph rig --schema`)")
+    return f"{where}: {error['msg']}"
+
+
+def _section(model: type[BaseModel]) -> str:
+    return "the rig" if model is Rig else model.__name__
+
+
+def _type(annotation) -> str:
+    """A field's type as the rig file spells it."""
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin is Literal:
+        return " \\| ".join(f"`{a}`" for a in args)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return f"[{annotation.__name__}](#{annotation.__name__.lower()})"
+    if origin is tuple:
+        return f"list of {_type(args[0])}"
+    if args and type(None) in args:
+        return " \\| ".join(_type(a) for a in args if a is not type(None)) + " \\| null"
+    return {float: "number", int: "integer", str: "text", bool: "true \\| false"}.get(annotation, str(annotation))
+
+
+def _default(value) -> str:
+    if isinstance(value, BaseModel):
+        return "its defaults"
+    text = {None: "null", (): "[]", True: "true", False: "false"}.get(value, value) if not isinstance(
+        value, float) else value
+    return f"`{text}`"
+
+
+def reference() -> str:
+    """The rig file's reference (Markdown), generated from the models themselves: every section, every key
+    with its type, its default (or "required") and its description.  ``docs/rig.md`` is this text (tested)."""
+    lines = ["# The rig file: reference", "",
+             "Generated from the rig's models (`manipgraph/io/rig.py`) by `manipgraph rig --schema`; "
+             "`tests/io/test_rig.py` checks that this page is current.  A rig is YAML or TOML; unknown keys are "
+             "refused with the keys the section takes.", ""]
+    seen: list[type[BaseModel]] = []
+    todo = [Rig]
+    while todo:
+        model = todo.pop(0)
+        if model in seen:
+            continue
+        seen.append(model)
+        doc = " ".join((model.__doc__ or "").split())
+        lines += [f"## {model.__name__}", "", doc, "", "| key | type | default | description |",
+                  "| --- | --- | --- | --- |"]
+        for name, field in model.model_fields.items():
+            default = "required" if field.is_required() else _default(field.default)
+            description = " ".join((field.description or "").split()).replace("|", "\\|")
+            lines.append(f"| `{name}` | {_type(field.annotation)} | {default} | {description} |")
+            todo += _models(field.annotation)
+        lines.append("")
+    return "\n".join(lines)
+
+
 def parse(data: dict, source: str | None = None) -> Rig:
-    """Validate a rig given as a mapping; one ConfigError naming every bad key."""
+    """Validate a rig given as a mapping; one ConfigError naming every bad key (an unknown key with the keys its
+    section takes)."""
     try:
         rig = Rig.model_validate(data)
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '(rig)'}: {e['msg']}" for e in exc.errors())
+        problems = "; ".join(_problem(e) for e in exc.errors())
         raise ConfigError(f"rig{f' {source}' if source else ''}: {problems}") from None
     rig._source = source
     return rig

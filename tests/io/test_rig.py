@@ -23,7 +23,7 @@ def _can():
 def test_a_typo_names_the_key():
     data = _can()
     data["tactile"][0]["pixel_pich"] = data["tactile"][0].pop("pixel_pitch")
-    with pytest.raises(ConfigError, match=r"tactile\.0\.pixel_pich.*[Ee]xtra") as err:
+    with pytest.raises(ConfigError, match=r"tactile\.0\.pixel_pich: unknown key; TactileSpec takes .*pixel_pitch") as err:
         rig_file.parse(data)
     assert "tactile.0.pixel_pitch" in str(err.value)  # the key it should have been is missing, and said so
 
@@ -99,3 +99,41 @@ def test_the_estimator_keys_apply_on_top_of_the_rig_kinds_default():
     assert grasp.estimator.isam2 == rig_file.GRASP_ESTIMATOR.isam2
     with pytest.raises(ConfigError, match=r"estimator\.kind"):
         rig_file.load(RIGS / "can.yaml", ["estimator.kind=kalman"])
+
+
+def test_the_reference_page_is_current():
+    """docs/rig.md is the generated reference; regenerate it with `manipgraph rig --schema > docs/rig.md`."""
+    page = (RIGS.parents[1] / "docs" / "rig.md").read_text()
+    assert page.strip() == rig_file.reference().strip()
+
+
+def test_the_reference_names_every_key_of_every_section():
+    text = rig_file.reference()
+    for model in (rig_file.Rig, rig_file.CameraSpec, rig_file.MotionSpec, rig_file.Policy, rig_file.GraspsSpec):
+        assert f"## {model.__name__}" in text
+        for name, field in model.model_fields.items():
+            assert f"| `{name}` |" in text and field.description, (model.__name__, name)
+    assert "| `gate` | number \\| null | `1e-06` |" in text  # type and default as a rig file writes them
+
+
+def test_an_unknown_key_lists_the_keys_its_section_takes():
+    data = _can()
+    data["cameras"][0]["gaet"] = 1e-6
+    with pytest.raises(ConfigError, match=r"cameras\.0\.gaet: unknown key; CameraSpec takes gate, kernel, kernel_k, "
+                                          r"name, topic, frame, extrinsic, extrinsic_sigma"):
+        rig_file.parse(data)
+    with pytest.raises(ConfigError, match=r"solvr: unknown key; the rig takes object, world_frame, cameras"):
+        rig_file.parse({**_can(), "solvr": {}})
+    with pytest.raises(ConfigError, match=r"motion: 'constant_pose' is not a section; give a mapping of model, "
+                                          r"sigma_rot, sigma_trans"):
+        rig_file.parse({**_can(), "motion": "constant_pose"})
+
+
+def test_cli_rig_schema_prints_the_reference(capsys, monkeypatch):
+    import sys
+
+    from manipgraph.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["manipgraph", "rig", "--schema"])
+    main()
+    assert capsys.readouterr().out.strip() == rig_file.reference().strip()
