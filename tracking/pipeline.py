@@ -37,6 +37,7 @@ import json
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import gtsam
@@ -44,7 +45,7 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
-from manipgraph.errors import MeasurementError
+from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.io import tum
 from manipgraph.io.bag import BagReader, Reading
@@ -77,17 +78,19 @@ class TrackResult:
 
 
 DRIVING = ("detection", "cloud")  # the kinds of reading that can define a detection rig's steps
-MEMBERS = ("detection", "cloud", "depth", "pad_pose")  # the kinds a detection rig's step gathers
+MEMBERS = ("detection", "cloud", "depth", "pad_pose", "contact")  # the kinds a detection rig's step gathers
 
 
 def _step_of(rig: Rig, driver: Reading, members: list[Reading], skipped: list[str],
-             prediction: gtsam.Pose3 | None = None, icp: dict | None = None) -> Observation | None:
+             prediction: gtsam.Pose3 | None = None, icp: dict | None = None, robot=None) -> Observation | None:
     """One step's readings → an :class:`Observation` (``None`` when no pose sensor measured it).
 
     ``driver`` is the step sensor's reading (its stamp is the step's), ``members`` the other sensors' readings
     gathered to it.  Every camera detection and registered cloud is a view; the driver's, when it has one, is
     the observation's own.  A cloud is registered by ICP (``icp``: rig cloud name → registration) from the
-    step's first detection if it has one, else from ``prediction`` (the last estimate)."""
+    step's first detection if it has one, else from ``prediction`` (the last estimate).  A contact sensor's
+    points are a touch at the pose the URDF ``robot`` gives its mount at the step's joint reading
+    (:func:`_contacts`)."""
     stamp = driver.stamp
     by = {(r.sensor, r.kind): r for r in (driver, *members)}
     views: list[View] = []
@@ -134,12 +137,58 @@ def _step_of(rig: Rig, driver: Reading, members: list[Reading], skipped: list[st
                              TactilePatch(patch.p_S, max(t.patch_sigma, patch.sigma), patch.sensor),
                              body=body, point_kernel=None if t.point_kernel == "none" else t.point_kernel,
                              point_k=t.point_k))
+    touches += _contacts(rig, robot, by, stamp, skipped)
     names = [c.name for c in (*rig.cameras, *rig.clouds)]  # a view's camera index → its sensor
     own = next((v for v in views if names[v.camera] == driver.sensor), views[0])
     main, *rest = [own] + [v for v in views if v is not own]
     return Observation(stamp, main.W_T_C, main.detection, tuple(touches), camera=main.camera,
                        camera_sigma=main.camera_sigma, views=tuple(rest), robust=main.robust,
                        robust_k=main.robust_k, gate=main.gate)
+
+
+def _mount(pose6) -> gtsam.Pose3:
+    """A rig's (x, y, z, rotation vector) as a pose."""
+    return gtsam.Pose3(gtsam.Rot3.Expmap(np.asarray(pose6[3:], dtype=float)), np.asarray(pose6[:3], dtype=float))
+
+
+def _contacts(rig: Rig, robot, by: dict, stamp: float, skipped: list[str]) -> list[Touch]:
+    """The step's contact readings as touches: each link carrying a sensor is one pose variable at
+    ``W_T_B · FK(q, link)`` with the joint noise carried to it (J Σq Jᵀ: the kinematic factor of the joint
+    reading with q marginalised; the sensors on one link share it, so the reading is counted once), each
+    sensor's points a tactile patch at its ``mount`` in that link."""
+    if not rig.contacts:
+        return []
+    spec = rig.robot
+    joints = by.get((spec.joints, "joints"))
+    sigma = next(j.sigma for j in rig.joints if j.name == spec.joints)
+    touches = []
+    links = sorted({spec.tool_link if c.link == "tcp" else c.link for c in rig.contacts})  # one pose per link
+    for c in rig.contacts:
+        reading = by.get((c.name, "contact"))
+        if reading is None:
+            continue
+        if joints is None:
+            skipped.append(f"topic {c.topic} at {reading.stamp:.9f} s: no JointState of {spec.joints!r} within "
+                           f"step_window of the step at {stamp:.9f} s; the contact is left out")
+            continue
+        order = {name: i for i, name in enumerate(joints.record.names)}
+        missing = [n for n in robot.joint_names if n not in order]
+        if missing:
+            raise MeasurementError(f"topic {joints.topic} at {joints.stamp:.9f} s: joints {missing} of the URDF "
+                                   f"robot are missing (has {list(joints.record.names)})")
+        q = joints.record.q[[order[n] for n in robot.joint_names]]
+        link, L_T_S = (spec.tool_link, _mount(spec.tcp).compose(_mount(c.mount))) if c.link == "tcp" else (
+            c.link, _mount(c.mount))
+        B_T_L, cov = robot.pose_covariance(q, np.full(robot.n_joints, sigma), link)
+        W_T_B = joints.W_T_F if joints.W_T_F is not None else gtsam.Pose3()
+        p_S = reading.record.p_S
+        if len(p_S) < 3:
+            continue  # fewer than 3 points in contact: nothing touched
+        kernel = None if c.point_kernel == "none" else c.point_kernel
+        touches.append(Touch(W_T_B.compose(B_T_L), cov, TactilePatch(p_S, c.sigma, c.name),
+                             body=len(rig.tactile) + links.index(link), mount=L_T_S, point_kernel=kernel,
+                             point_k=c.point_k))
+    return touches
 
 
 def _robust(spec) -> tuple[str | None, float, float | None]:
@@ -208,6 +257,7 @@ def steps(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Reading, list
     drivers: deque[Reading] = deque()
     others: deque[Reading] = deque()
     unused: dict[str, int] = {}
+    unmatched: dict[str, int] = {}
 
     def close(d: Reading, nxt: Reading | None):
         near: dict[tuple[str, str], Reading] = {}
@@ -217,8 +267,11 @@ def steps(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Reading, list
                 break
             others.popleft()
             if abs(o.stamp - d.stamp) > window:
-                skipped.append(f"topic {o.topic} at {o.stamp:.9f} s: no {name} reading within step_window "
-                               f"({window} s); the reading is skipped")
+                if o.kind == "joints":  # a robot's joint states come far more often than the steps
+                    unmatched[o.topic] = unmatched.get(o.topic, 0) + 1
+                else:
+                    skipped.append(f"topic {o.topic} at {o.stamp:.9f} s: no {name} reading within step_window "
+                                   f"({window} s); the reading is skipped")
                 continue
             key = (o.sensor, o.kind)
             if key in near:
@@ -236,9 +289,12 @@ def steps(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Reading, list
                                                          f"{rig.ground_truth}: {why}")
         return d, list(near.values()), true
 
+    robot_joints = rig.robot.joints if rig.robot is not None and rig.robot.urdf is not None else None
     for r in reader:
         if r.kind == "ground_truth" and truth is not None:
             truth.add(r)
+        elif r.kind == "joints" and r.sensor == robot_joints:
+            others.append(r)
         elif r.kind in DRIVING and r.sensor in driving:
             if (rig.step_sensor is None and drivers and r.sensor != drivers[-1].sensor
                     and r.stamp - drivers[-1].stamp <= window):
@@ -256,7 +312,9 @@ def steps(reader: BagReader, skipped: list[str]) -> Iterator[tuple[Reading, list
         d = drivers.popleft()
         yield close(d, drivers[0] if drivers else None)
     skipped.extend(f"topic {o.topic} at {o.stamp:.9f} s: no {name} reading within step_window ({window} s); the "
-                   "reading is skipped" for o in others)
+                   "reading is skipped" for o in others if o.kind != "joints")
+    skipped.extend(f"topic {topic}: {n} joint state(s) near no step (step_window {window} s) are not used"
+                   for topic, n in unmatched.items())
     skipped.extend(f"topic {topic}: {n} message(s) read and validated; a detection rig makes no factor of them"
                    for topic, n in unused.items())
 
@@ -270,8 +328,9 @@ def observations(reader: BagReader, skipped: list[str], predict: Callable[[], gt
     model = reader.rig.object_model() if reader.rig.clouds else None
     icp = {c.name: IcpRegistration(model, max_correspondence_distance=c.max_correspondence_distance)
            for c in reader.rig.clouds}
+    robot = urdf_robot(reader.rig)
     for driver, members, truth in steps(reader, skipped):
-        obs = _step_of(reader.rig, driver, members, skipped, predict(), icp)
+        obs = _step_of(reader.rig, driver, members, skipped, predict(), icp, robot)
         if obs is not None:
             yield obs, truth
 
@@ -507,6 +566,23 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
     if result.interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def urdf_robot(rig: Rig):
+    """The URDF robot a rig names (:class:`manipgraph.robots.model.RobotModel`), or None."""
+    if rig.robot is None or rig.robot.urdf is None:
+        return None
+    path = rig.path(rig.robot.urdf)
+    if not path.is_file():
+        raise ConfigError(f"robot.urdf: no file {path}")
+    return _urdf(str(path), rig.robot.tool_link)
+
+
+@lru_cache(maxsize=4)
+def _urdf(path: str, tool_link: str):
+    from manipgraph.robots.model import RobotModel
+
+    return RobotModel.from_urdf(path, tool_link=tool_link)
 
 
 def robot_arms(model: str) -> dict:

@@ -11,8 +11,10 @@ message                                    record
 ``sensor_msgs/Image`` (32FC1, 64FC1)       :class:`~manipgraph.records.TactileDepthImage` (metres)
 ``sensor_msgs/Range``                      :class:`~manipgraph.records.ProximityBeams` (one beam along +z of
                                            its frame, placed in the rig's ``mount_frame``; +inf: no return)
-``sensor_msgs/JointState``                 :class:`~manipgraph.records.JointReading`
-``sensor_msgs/PointCloud2``                :class:`~manipgraph.records.PointCloud`
+``sensor_msgs/JointState``                 :class:`~manipgraph.records.JointReading` (with a URDF robot's
+                                           ``base_frame``: ``W_T_F`` its root's world pose)
+``sensor_msgs/PointCloud2``                :class:`~manipgraph.records.PointCloud` (a contact sensor's: its contact
+                                           points in its own frame, placed by the robot's kinematics)
 ``geometry_msgs/PoseStamped``              ground truth ``W_T_O``; planned grasp ``G_T_O`` (:class:`PoseReading`)
 ``geometry_msgs/PoseWithCovarianceStamped``  an arm's base calibration ``W_T_B`` (:class:`PoseReading`)
 ``std_msgs/String``                        a grasp event (its text; stamped by its log time: no header)
@@ -292,6 +294,8 @@ class BagReader:
             self._sensors[j.topic] = (j.name, "joints", j)
         for c in rig.clouds:
             self._sensors[c.topic] = (c.name, "cloud", c)
+        for c in rig.contacts:
+            self._sensors[c.topic] = (c.name, "contact", c)
         for a in rig.arms:
             self._sensors[a.base_topic] = (a.name, "base", a)
         if rig.grasps is not None:
@@ -425,9 +429,12 @@ class BagReader:
 
     def _frames(self, topic: str, msg) -> tuple[str, str | None] | None:
         """(frame, parent) a message's record needs from TF (parent None: the world), or None."""
-        _, kind, spec = self._sensors[topic]
+        sensor, kind, spec = self._sensors[topic]
         if kind == "range" and spec.mount_frame is not None:
             return msg.header.frame_id, spec.mount_frame
+        robot = self.rig.robot
+        if kind == "joints" and robot is not None and robot.joints == sensor and robot.base_frame is not None:
+            return robot.base_frame, None  # the URDF's root in the world, for its kinematics
         return (msg.header.frame_id, None) if kind in ("detection", "range", "cloud") else None
 
     def _decode(self, raw, msgtype: str):

@@ -154,12 +154,52 @@ class CloudSpec(_Robust):
         "m and rad: σ of the prior on the depth camera's extrinsic W_T_C taken from TF (extrinsic 'estimated')"))
 
 
-class RobotSpec(_Strict):
-    """The robot whose kinematics turn joint readings into gripper poses (a model of the library)."""
+Pose6 = tuple[float, float, float, float, float, float]
 
-    model: Literal["rubiks_cell"] = Field(..., description=(
+
+class RobotSpec(_Strict):
+    """The robot whose kinematics turn joint readings into sensor and gripper poses: a model of the library
+    (``model``, grasp rigs) or any URDF (``urdf``, with its tool link and the ``joints`` entry that drives it;
+    sensors in ``contacts`` are mounted on its links)."""
+
+    model: Literal["rubiks_cell"] | None = Field(None, description=(
         "'rubiks_cell': the two-arm cell of the pre-touch Rubik's cube thesis (manipgraph.robots.cell.rubiks_cell: "
         "two Panda arms 'left' and 'right' with PR2 grippers)"))
+    urdf: str | None = Field(None, description="a URDF file (relative paths: from the rig file's folder)")
+    tool_link: str | None = Field(None, description="the URDF's tool link (the flange or gripper link)")
+    tcp: Pose6 = Field((0.0,) * 6, description=(
+        "the tool-centre point in the tool link: x, y, z (m) and a rotation vector (rad); the frame `tcp` a "
+        "contact sensor may be mounted on"))
+    joints: str | None = Field(None, description=(
+        "name of the `joints` entry whose JointState messages drive the URDF (names as in the URDF, any order)"))
+    base_frame: str | None = Field(None, description=(
+        "TF frame of the URDF's root link (its world pose is looked up at each joint reading); null: the world "
+        "frame"))
+
+    @model_validator(mode="after")
+    def _one_robot(self):
+        if (self.model is None) == (self.urdf is None):
+            raise ValueError("give exactly one of robot.model (a library robot) or robot.urdf (a URDF file)")
+        if self.urdf is not None and (self.tool_link is None or self.joints is None):
+            raise ValueError("robot.urdf needs robot.tool_link and robot.joints (the joints entry that drives it)")
+        return self
+
+
+class ContactSpec(_Strict):
+    """A fingertip contact sensor: its contact points (and optional normals) in its own frame as
+    ``sensor_msgs/PointCloud2`` (float32/float64 x, y, z in metres; normal_x… are read past), mounted on a link
+    of the URDF robot: its pose is the robot's forward kinematics at the step's joint reading, with the joint
+    noise carried to it (J Σq Jᵀ), and its points pull the object's surface onto them (the tactile-patch
+    factor)."""
+
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    link: str = Field(..., description="the URDF link it is mounted on, or `tcp` (the robot's tool-centre point)")
+    mount: Pose6 = Field((0.0,) * 6, description=(
+        "the sensor's pose in that link: x, y, z (m) and a rotation vector (rad)"))
+    sigma: float = Field(1e-3, gt=0, le=0.02, description="m: noise of each contact point")
+    point_kernel: Literal["huber", "cauchy", "none"] = Field("huber", description="per-point IRLS kernel")
+    point_k: float = Field(1.345, gt=0, description="per-point kernel width (whitened units)")
 
 
 class ArmSpec(_Strict):
@@ -251,7 +291,8 @@ class Rig(_Strict):
     ranges: tuple[RangeSpec, ...] = Field((), description="ToF / proximity sensors")
     joints: tuple[JointsSpec, ...] = Field((), description="encoder readings")
     clouds: tuple[CloudSpec, ...] = Field((), description="depth cameras' point clouds, registered by ICP")
-    robot: RobotSpec | None = Field(None, description="the robot model of a grasp rig")
+    contacts: tuple[ContactSpec, ...] = Field((), description="fingertip contact sensors on the URDF robot")
+    robot: RobotSpec | None = Field(None, description="the robot: a library model (grasp rig) or a URDF")
     arms: tuple[ArmSpec, ...] = Field((), description="the robot's arms (grasp rig)")
     grasps: GraspsSpec | None = Field(None, description="grasp events and their noise (an object moved by grasps)")
     motion: MotionSpec = Field(MotionSpec(), description="the process model between two steps")
@@ -288,9 +329,10 @@ class Rig(_Strict):
 
     @model_validator(mode="after")
     def _distinct(self):
-        names = [s.name for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds) for s in group]
-        topics = [s.topic for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds)
-                  for s in group] + [t.pose_topic for t in self.tactile] + [a.base_topic for a in self.arms]
+        groups = (self.cameras, self.tactile, self.ranges, self.joints, self.clouds, self.contacts)
+        names = [s.name for group in groups for s in group]
+        topics = [s.topic for group in groups for s in group] + [t.pose_topic for t in self.tactile] + [
+            a.base_topic for a in self.arms]
         for what, items in (("sensor name", names), ("topic", topics)):
             dup = sorted({n for n in items if items.count(n) > 1})
             if dup:
@@ -310,6 +352,13 @@ class Rig(_Strict):
                                  f"{arm.gripper_frame!r}")
         if self.arms and self.robot is None:
             raise ValueError("arms: name the robot they belong to (`robot`)")
+        if self.grasps is not None and self.robot.model is None:
+            raise ValueError("robot: a grasp-sequence rig needs a library robot (robot.model)")
+        urdf = self.robot is not None and self.robot.urdf is not None
+        if self.contacts and not urdf:
+            raise ValueError("contacts: a contact sensor is placed by the robot's kinematics; give robot.urdf")
+        if urdf and self.robot.joints not in joints:
+            raise ValueError(f"robot.joints: no joints entry named {self.robot.joints!r} (have {sorted(joints)})")
         pose_sensors = [s.name for s in (*self.cameras, *self.clouds)]
         if self.step_sensor is not None and self.step_sensor not in pose_sensors:
             raise ValueError(f"step_sensor: {self.step_sensor!r} is not a camera or cloud of the rig "
@@ -324,7 +373,7 @@ class Rig(_Strict):
             out[t.pose_topic] = "geometry_msgs/msg/PoseWithCovarianceStamped"
         out |= {r.topic: "sensor_msgs/msg/Range" for r in self.ranges}
         out |= {j.topic: "sensor_msgs/msg/JointState" for j in self.joints}
-        out |= {c.topic: "sensor_msgs/msg/PointCloud2" for c in self.clouds}
+        out |= {c.topic: "sensor_msgs/msg/PointCloud2" for c in (*self.clouds, *self.contacts)}
         out |= {a.base_topic: "geometry_msgs/msg/PoseWithCovarianceStamped" for a in self.arms}
         if self.grasps is not None:
             out[self.grasps.events] = "std_msgs/msg/String"
@@ -333,16 +382,18 @@ class Rig(_Strict):
             out[self.ground_truth] = "geometry_msgs/msg/PoseStamped"
         return out
 
+    def path(self, name: str) -> Path:
+        """A file the rig names: relative paths are from the rig file's folder."""
+        path = Path(name)
+        return path if path.is_absolute() or self._source is None else Path(self._source).parent / path
+
     def object_model(self):
         """The object model the rig names (catalogue entry or mesh)."""
         from manipgraph import objects
 
         if self.object.name is not None:
             return objects.get(self.object.name)
-        mesh = Path(self.object.mesh)
-        if not mesh.is_absolute() and self._source is not None:
-            mesh = Path(self._source).parent / mesh
-        return objects.from_mesh(mesh, units=self.object.unit)
+        return objects.from_mesh(self.path(self.object.mesh), units=self.object.unit)
 
 
 def _models(annotation) -> list[type[BaseModel]]:
