@@ -286,6 +286,7 @@ class OnlineTracker:
         self._seen: set[int] = set()
         self._bodies = [0]
         self._estimate: Estimate | None = None
+        self._last: tuple[gtsam.Pose3, np.ndarray] | None = None
         self.rejected: list[Rejection] = []
         self.steps = 0
 
@@ -294,9 +295,10 @@ class OnlineTracker:
             return obs
         if all(v.gate is None for v in obs.all_views()):
             return obs
-        t, dt = self.steps - 1, obs.stamp - self._previous
+        dt = obs.stamp - self._previous
         Q = dt * np.diag([self.motion.sigma_rot ** 2] * 3 + [self.motion.sigma_trans ** 2] * 3)
-        gated, reasons = gate(obs, self._estimate.pose(X(t)), self._estimate.covariance(X(t)) + Q)
+        W_T_X, cov = self.last()
+        gated, reasons = gate(obs, W_T_X, cov + Q)
         self.rejected += [Rejection(self.steps, VISION_POSE, (X(self.steps),), r) for r in reasons]
         return gated
 
@@ -312,5 +314,13 @@ class OnlineTracker:
             fitted = self._fit.solve(alone)
             s = Step(s.factors, {k: fitted.value(k) for k in s.values}, stamp=s.stamp)
         self.steps += 1
-        self._estimate = self.tracker.update(s)
+        self._estimate, self._last = self.tracker.update(s), None
         return self._estimate, obs
+
+    def last(self) -> tuple[gtsam.Pose3, np.ndarray]:
+        """The latest step's online pose and marginal covariance (computed once per step: the caller's output
+        and the next step's gate share it)."""
+        if self._last is None:
+            t = X(self.steps - 1)
+            self._last = (self._estimate.pose(t), self._estimate.covariance(t))
+        return self._last

@@ -347,11 +347,10 @@ class _DetectionRun:
     def steps(self, reader: BagReader, skipped: list[str]):
         last: list[gtsam.Pose3 | None] = [None]  # the latest online estimate (a cloud's ICP starts from it)
         for obs, truth in observations(reader, skipped, lambda: last[0]):
-            estimate, obs = self.online.update(obs)
-            t = len(self.seen)
+            _, obs = self.online.update(obs)
             self.seen.append(obs)
-            last[0] = estimate.pose(X(t))
-            yield obs.stamp, last[0], estimate.covariance(X(t)), truth, obs
+            last[0], cov = self.online.last()
+            yield obs.stamp, last[0], cov, truth, obs
 
     def rejected(self) -> list[str]:
         return [r.message for r in self.online.rejected]
