@@ -181,7 +181,10 @@ def covariances_accepted(cov: np.ndarray, sigmas: tuple[Quantity, ...] = ()) -> 
     asym = np.abs(safe - safe.transpose(0, 2, 1)) - (1e-12 + 1e-9 * scale)[:, None, None] - 1e-5 * np.abs(
         safe.transpose(0, 2, 1))  # np.allclose(cov, cov.T, atol=…) in covariance
     ok &= (asym <= 0.0).all(axis=(1, 2))
-    ok &= np.linalg.eigvalsh(safe).min(axis=1) > 0.0
+    try:  # one factorisation of the stack when every matrix is positive definite (the usual case)
+        np.linalg.cholesky(safe)
+    except np.linalg.LinAlgError:
+        ok &= np.linalg.eigvalsh(safe).min(axis=1) > 0.0
     sigma = np.sqrt(np.abs(np.diagonal(safe, axis1=1, axis2=2)))
     for k, quantity in enumerate(sigmas):
         block = sigma[:, 3 * k:3 * k + 3]

@@ -47,6 +47,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import sqlite3
+import struct
 import tempfile
 from collections import deque
 from collections.abc import Iterator
@@ -97,6 +98,7 @@ _ROS_ORDER = np.r_[3:6, 0:3]  # ROS [x, y, z, rot x, rot y, rot z] → [ω; v]
 
 #: pose messages read as their float64s straight from little-endian CDR: type → how many (pose 7, covariance 36)
 _NUMBERS = {"geometry_msgs/msg/PoseWithCovarianceStamped": 43, "geometry_msgs/msg/PoseStamped": 7}
+_HEADER = struct.Struct("<iII")  # a CDR header's stamp (sec, nanosec) and its frame_id's length
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,6 +122,38 @@ class _Numbers:
     values: np.ndarray
     raw: object
     msgtype: str
+
+
+_IMAGE = "sensor_msgs/msg/Image"
+
+
+@dataclass(frozen=True, slots=True)
+class _Image:
+    """A ``sensor_msgs/Image`` read straight from little-endian CDR (its pixels a view of the message's bytes)."""
+
+    header: _Header
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: np.ndarray
+
+
+def _image(raw, header: _Header, at: int) -> _Image:
+    """The Image fields after its header (``at``: the byte after the frame id); CDR aligns each field to its
+    size, counted from the payload after the 4-byte encapsulation."""
+    def aligned(offset: int, size: int) -> int:
+        return 4 + ((offset - 4 + size - 1) & ~(size - 1))
+
+    at = aligned(at, 4)
+    height, width, n = struct.unpack_from("<III", raw, at)
+    encoding = bytes(raw[at + 12:at + 11 + n]).decode()
+    at += 12 + n
+    bigendian = raw[at]
+    at = aligned(at + 1, 4)
+    step, size = struct.unpack_from("<II", raw, at)
+    return _Image(header, height, width, encoding, bigendian, step, np.frombuffer(raw, np.uint8, size, at + 8))
 
 
 def _numbers(msg, covariance: bool) -> np.ndarray:
@@ -441,13 +475,14 @@ class BagReader:
         """A message from its bytes: a pose message of a ROS 2 recording as its numbers (:class:`_Numbers`: the
         fixed layout read straight from the CDR bytes), any other through rosbags."""
         count = _NUMBERS.get(msgtype)
-        if count is None or not self._cdr or raw[1] != 1:  # 1: little-endian CDR
+        if (count is None and msgtype != _IMAGE) or not self._cdr or raw[1] != 1:  # 1: little-endian CDR
             return self._deserialize(raw, msgtype)
-        n = int.from_bytes(raw[12:16], "little")  # header: stamp (8 bytes), frame_id (length, chars + NUL)
+        sec, nanosec, n = _HEADER.unpack_from(raw, 4)  # header: stamp, frame_id (length, chars + NUL)
+        if count is None:
+            return _image(raw, _Header(_Time(sec, nanosec), bytes(raw[16:15 + n]).decode()), 16 + n)
         start = 4 + (((12 + n) + 7) & ~7)  # the pose's float64s, aligned to 8 in the payload after 4 bytes
         values = np.frombuffer(raw, "<f8", count, start)
-        time = _Time(int.from_bytes(raw[4:8], "little", signed=True), int.from_bytes(raw[8:12], "little"))
-        return _Numbers(_Header(time, bytes(raw[16:15 + n]).decode()), values, raw, msgtype)
+        return _Numbers(_Header(_Time(sec, nanosec), bytes(raw[16:15 + n]).decode()), values, raw, msgtype)
 
     def _ready(self, topic: str, item, stamp: float, tf: TfTree) -> bool:
         frames = self._frames(topic, item[0])
@@ -483,7 +518,7 @@ class BagReader:
                 J[:, :3, :3] = J[:, 3:, 3:] = R.transpose(0, 2, 1)  # about the header's axes → the body's
                 cov = J @ cov @ J.transpose(0, 2, 1)
                 ok &= V.covariances_accepted(cov, (V.POSE_SIGMA_R, V.POSE_SIGMA_T) if kind == "detection" else ())
-            for j in np.flatnonzero(ok):
+            for j in np.flatnonzero(ok).tolist():
                 i, (w, qx, qy, qz) = index[j], q[j].tolist()
                 T = gtsam.Pose3(gtsam.Rot3.Quaternion(w, qx, qy, qz), t[j])
                 if kind == "detection":

@@ -144,3 +144,44 @@ def test_writers_never_overwrite(tmp_path):
         bag.BagWriter(tmp_path / "b")
     with pytest.raises(ConfigError, match="format"):
         bag.BagWriter(tmp_path / "c", "hdf5")
+
+
+@pytest.mark.parametrize("frame", ["g", "ab", "pad", "gel0", "gelsi", "gelsig", "gelsigh", "gelsight"])
+def test_pose_and_image_bytes_read_as_rosbags_reads_them(tmp_path, frame):
+    """The reader takes pose messages and images straight from their CDR bytes: for every alignment the frame
+    id leaves, in both byte orders and with padded rows, the records equal those of rosbags' own messages."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store, rng = get_typestore(Stores.ROS2_HUMBLE), np.random.default_rng(len(frame))
+    T = store.types
+    spec = rig.parse({"object": {"name": "tomato_soup_can"}, "world_frame": frame,
+                      "tactile": [{"name": "g", "topic": "/g/depth", "pose_topic": "/g/pose", "pixel_pitch": 2e-4,
+                                   "max_depth": 1.5e-3, "depth_sigma": 2e-5, "patch_sigma": 1e-4}]})
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=3, nanosec=141), frame_id=frame)
+    W_T_S = se3.random_pose(rng, 1.0, 0.3)
+    q, p = W_T_S.rotation().toQuaternion(), W_T_S.translation()
+    A = rng.normal(size=(6, 6))
+    cov = (A @ A.T + np.eye(6)) * 1e-6  # ROS order, about the header frame
+    pose = T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=header, pose=T["geometry_msgs/msg/PoseWithCovariance"](
+        pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                                         orientation=T["geometry_msgs/msg/Quaternion"](x=q.x(), y=q.y(), z=q.z(),
+                                                                                      w=q.w())),
+        covariance=cov.ravel()))
+    depth = rng.uniform(0.0, 1e-3, (3, 5))
+    big = len(frame) % 2 == 1
+    pixels = depth.astype(">f4" if big else "<f4")
+    rows = np.zeros((3, 5 * 4 + 4), dtype=np.uint8)  # each row padded by 4 bytes
+    rows[:, :20] = pixels.view(np.uint8).reshape(3, 20)
+    image = T["sensor_msgs/msg/Image"](header=header, height=3, width=5, encoding="32FC1", is_bigendian=int(big),
+                                       step=24, data=rows.ravel())
+    with Writer(tmp_path / "b", version=9) as w:
+        for topic, msg in (("/g/pose", pose), ("/g/depth", image)):
+            conn = w.add_connection(topic, msg.__msgtype__, typestore=store)
+            w.write(conn, 3 * 10**9, store.serialize_cdr(msg, msg.__msgtype__))
+    pad, img = list(bag.BagReader(tmp_path / "b", spec))
+    assert pad.stamp == img.stamp == 3.000000141
+    assert np.abs(se3.local(pad.record.pose, W_T_S)).max() < 1e-15
+    assert np.allclose(pad.record.covariance, bag.ros_to_gtsam_covariance(cov.ravel(), pad.record.pose), rtol=0,
+                       atol=1e-18)
+    assert np.array_equal(img.record.depth, pixels.astype(float))
