@@ -441,19 +441,24 @@ def _type(annotation) -> str:
         return " \\| ".join(f"`{a}`" for a in args)
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return f"[{annotation.__name__}](#{annotation.__name__.lower()})"
-    if origin is tuple:
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
         return f"list of {_type(args[0])}"
-    if args and type(None) in args:
-        return " \\| ".join(_type(a) for a in args if a is not type(None)) + " \\| null"
+    if origin is tuple and len(args) != 2 or origin is tuple and args[1] is not Ellipsis:
+        if len(set(args)) == 1:
+            return f"list of {len(args)} {_type(args[0])}s"
+        return "list of " + ", ".join(_type(a) for a in args)
+    if args:  # a union
+        return " \\| ".join(_type(a) for a in args if a is not type(None)) + (
+            " \\| null" if type(None) in args else "")
     return {float: "number", int: "integer", str: "text", bool: "true \\| false"}.get(annotation, str(annotation))
 
 
 def _default(value) -> str:
     if isinstance(value, BaseModel):
         return "its defaults"
-    text = {None: "null", (): "[]", True: "true", False: "false"}.get(value, value) if not isinstance(
-        value, float) else value
-    return f"`{text}`"
+    if isinstance(value, bool):
+        return f"`{str(value).lower()}`"
+    return "`null`" if value is None else "`[]`" if value == () else f"`{value}`"
 
 
 def reference() -> str:
