@@ -11,8 +11,10 @@ message                                    record
 ``sensor_msgs/Image`` (32FC1, 64FC1)       :class:`~manipgraph.records.TactileDepthImage` (metres)
 ``sensor_msgs/Range``                      :class:`~manipgraph.records.ProximityBeams` (one beam along +z of
                                            its frame, placed in the rig's ``mount_frame``; +inf: no return)
-``sensor_msgs/JointState``                 :class:`~manipgraph.records.JointReading`
-``sensor_msgs/PointCloud2``                :class:`~manipgraph.records.PointCloud`
+``sensor_msgs/JointState``                 :class:`~manipgraph.records.JointReading` (with a URDF robot's
+                                           ``base_frame``: ``W_T_F`` its root's world pose)
+``sensor_msgs/PointCloud2``                :class:`~manipgraph.records.PointCloud` (a contact sensor's: its contact
+                                           points in its own frame, placed by the robot's kinematics)
 ``geometry_msgs/PoseStamped``              ground truth ``W_T_O``; planned grasp ``G_T_O`` (:class:`PoseReading`)
 ``geometry_msgs/PoseWithCovarianceStamped``  an arm's base calibration ``W_T_B`` (:class:`PoseReading`)
 ``std_msgs/String``                        a grasp event (its text; stamped by its log time: no header)
@@ -20,10 +22,12 @@ message                                    record
                                            each reading carries ``W_T_F`` of its frame
 =========================================  ===========================================================
 
-Covariances: ROS orders a pose covariance (x, y, z, rx, ry, rz); GTSAM orders its
-tangent [ω; v] (rotation first).  Both are read as the body-frame covariance of
-the pose (GTSAM's right perturbation) and permuted at this boundary
-(:func:`ros_to_gtsam_covariance`), nowhere else.
+Covariances: a ``geometry_msgs/PoseWithCovariance`` carries its covariance in ROS order (x, y, z, rx, ry,
+rz) about the axes of the message's header frame (REP 103: the position error and the rotation error about
+the fixed axes of the parent); the library's is [ω; v] (rotation first) in the pose's body frame (GTSAM's
+right perturbation).  :func:`ros_to_gtsam_covariance` converts at this boundary, at the message's own pose,
+and :func:`gtsam_to_ros_covariance` back (both :func:`manipgraph.se3.cov_from_ros` / ``cov_to_ros``),
+nowhere else; docs/io.md, "Covariances", is the one description.
 
 Messages are merged across topics by the bag's log time (the writers log each
 message at its header stamp), one at a time: memory does not grow with the
@@ -40,6 +44,11 @@ reads back as the records it was made from (bit for bit with the 64FC1 encoding)
 
 from __future__ import annotations
 
+import heapq
+import itertools
+import sqlite3
+import struct
+import tempfile
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -53,7 +62,15 @@ from manipgraph import se3
 from manipgraph import validate as V
 from manipgraph.errors import ConfigError, MeasurementError
 from manipgraph.io.rig import Rig
-from manipgraph.records import JointReading, PointCloud, PoseDetection, ProximityBeams, TactileDepthImage
+from manipgraph.records import (
+    INDENTATION,
+    JointReading,
+    PointCloud,
+    PoseDetection,
+    ProximityBeams,
+    TactileDepthImage,
+    trusted,
+)
 
 Format = Literal["ros2", "mcap", "ros1"]
 FORMATS: tuple[str, ...] = ("ros2", "mcap", "ros1")
@@ -63,15 +80,99 @@ _ENCODINGS = {"32FC1": np.dtype("<f4"), "64FC1": np.dtype("<f8")}
 _FIELD_TYPES = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
 
 
-def ros_to_gtsam_covariance(cov_ros) -> np.ndarray:
-    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz order) as GTSAM's 6×6 [ω; v] matrix
-    (:func:`manipgraph.se3.cov_from_ros`, the order only)."""
-    return se3.cov_from_ros(cov_ros)
+def ros_to_gtsam_covariance(cov_ros, parent_T_child: gtsam.Pose3) -> np.ndarray:
+    """A 36-element ROS pose covariance (x, y, z, rx, ry, rz; about the header frame's axes) of the message's
+    pose ``parent_T_child`` as the library's 6×6 body-frame [ω; v] covariance (:func:`manipgraph.se3.cov_from_ros`)."""
+    return se3.cov_from_ros(cov_ros, parent_T_child)
 
 
-def gtsam_to_ros_covariance(cov: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order."""
-    return se3.cov_to_ros(cov).ravel()
+def gtsam_to_ros_covariance(cov: np.ndarray, parent_T_child: gtsam.Pose3) -> np.ndarray:
+    """Inverse of :func:`ros_to_gtsam_covariance`: 36 floats in ROS order about the header frame's axes."""
+    return se3.cov_to_ros(cov, parent_T_child).ravel()
+
+
+BLOCK = 64  # messages deserialised and converted together (the reader's vectorised conversions)
+_BATCHED = ("detection", "pad_pose", "base", "ground_truth", "planned")  # kinds converted a block at a time
+_ROS_ORDER = np.r_[3:6, 0:3]  # ROS [x, y, z, rot x, rot y, rot z] → [ω; v]
+
+
+#: pose messages read as their float64s straight from little-endian CDR: type → how many (pose 7, covariance 36)
+_NUMBERS = {"geometry_msgs/msg/PoseWithCovarianceStamped": 43, "geometry_msgs/msg/PoseStamped": 7}
+_HEADER = struct.Struct("<iII")  # a CDR header's stamp (sec, nanosec) and its frame_id's length
+
+
+@dataclass(frozen=True, slots=True)
+class _Time:
+    sec: int
+    nanosec: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Header:
+    stamp: _Time
+    frame_id: str
+
+
+@dataclass(frozen=True, slots=True)
+class _Numbers:
+    """A pose message as its header and its float64s (x y z qx qy qz qw, then a covariance's 36), with its bytes
+    for rosbags where the block's check refuses it."""
+
+    header: _Header
+    values: np.ndarray
+    raw: object
+    msgtype: str
+
+
+_IMAGE = "sensor_msgs/msg/Image"
+
+
+@dataclass(frozen=True, slots=True)
+class _Image:
+    """A ``sensor_msgs/Image`` read straight from little-endian CDR (its pixels a view of the message's bytes)."""
+
+    header: _Header
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: np.ndarray
+
+
+def _image(raw, header: _Header, at: int) -> _Image:
+    """The Image fields after its header (``at``: the byte after the frame id); CDR aligns each field to its
+    size, counted from the payload after the 4-byte encapsulation."""
+    def aligned(offset: int, size: int) -> int:
+        return 4 + ((offset - 4 + size - 1) & ~(size - 1))
+
+    at = aligned(at, 4)
+    height, width, n = struct.unpack_from("<III", raw, at)
+    encoding = bytes(raw[at + 12:at + 11 + n]).decode()
+    at += 12 + n
+    bigendian = raw[at]
+    at = aligned(at + 1, 4)
+    step, size = struct.unpack_from("<II", raw, at)
+    return _Image(header, height, width, encoding, bigendian, step, np.frombuffer(raw, np.uint8, size, at + 8))
+
+
+def _numbers(msg, covariance: bool) -> np.ndarray:
+    """The float64s of a pose message (:class:`_Numbers`, or a rosbags message)."""
+    if isinstance(msg, _Numbers):
+        return msg.values
+    pose = msg.pose.pose if covariance else msg.pose
+    p, o = pose.position, pose.orientation
+    head = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+    return np.array(head + list(msg.pose.covariance) if covariance else head, dtype=float)
+
+
+def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (w, x, y, z) → (N, 3, 3) rotation matrices, as Eigen forms them (a quaternion that is
+    not of unit norm gives a matrix that is not a rotation, which the check then refuses)."""
+    w, x, y, z = q.T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
 
 
 def stamp_seconds(stamp) -> float:
@@ -197,9 +298,7 @@ class TfTree:
                     f"{self.tolerance} s; transforms are interpolated, never extrapolated")
             return T0
         t1, T1 = nxt
-        if t == t1:
-            return T1
-        return T0.compose(gtsam.Pose3.Expmap(((t - t0) / (t1 - t0)) * gtsam.Pose3.Logmap(T0.between(T1))))
+        return se3.interpolate(T0, T1, 1.0 if t == t1 else (t - t0) / (t1 - t0))
 
 
 class BagReader:
@@ -229,6 +328,8 @@ class BagReader:
             self._sensors[j.topic] = (j.name, "joints", j)
         for c in rig.clouds:
             self._sensors[c.topic] = (c.name, "cloud", c)
+        for c in rig.contacts:
+            self._sensors[c.topic] = (c.name, "contact", c)
         for a in rig.arms:
             self._sensors[a.base_topic] = (a.name, "base", a)
         if rig.grasps is not None:
@@ -243,65 +344,213 @@ class BagReader:
         self.skipped.append(message)
 
     def __iter__(self) -> Iterator[Reading]:
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-
         policy = self.rig.policy
-        try:
-            reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        except Exception as exc:  # rosbags' reader errors carry no common base
-            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: {exc}"
-                                   ) from None
-        with reader:
-            present = {c.topic: c.msgtype for c in reader.connections}
-            for topic, msgtype in self.rig.topics().items():
-                if topic not in present:
-                    self._defect(policy.missing_topic, f"topic {topic}: named in the rig but absent from {self.path}")
-                elif present[topic] != msgtype:
-                    raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
-            wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
-            self.total = sum(c.msgcount for c in wanted)
-            tf = TfTree(self.rig.world_frame, self.rig.tf_tolerance)
-            last: dict[str, float] = {}
-            held: deque[tuple[str, object, float]] = deque()  # messages waiting for /tf to reach their stamp
-            for connection, log_ns, raw in reader.messages(connections=wanted):
-                msg = reader.deserialize(raw, connection.msgtype)
-                self.messages_read += 1
-                topic = connection.topic
-                if topic in TF_TOPICS:
-                    tf.add(msg, static=topic == "/tf_static")
-                else:  # std_msgs/String has no header: its log time is its stamp
-                    stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
-                    if topic in last and stamp <= last[topic]:
-                        same = stamp == last[topic]
-                        self._defect(policy.duplicate_stamp if same else policy.out_of_order,
-                                     f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} "
-                                     f"the previous one ({last[topic]:.9f} s); messages on a topic must arrive in "
-                                     "strictly increasing stamp order")
-                        continue
-                    last[topic] = stamp
-                    held.append((topic, msg, stamp))
-                while held and self._ready(*held[0], tf):
-                    reading = self._reading(*held.popleft(), tf)
-                    if reading is not None:
-                        yield reading
-            while held:  # the recording ended: what still waits for /tf is looked up within the tolerance
+        tf = TfTree(self.rig.world_frame, self.rig.tf_tolerance)
+        last: dict[str, float] = {}
+        released = -np.inf  # the newest stamp the reorder buffer has let through
+        newest = -np.inf  # the newest stamp seen
+        pending: list[tuple[float, int, str, object]] = []  # the reorder buffer: a heap by header stamp
+        held: deque[tuple[str, object, float]] = deque()  # messages waiting for /tf to reach their stamp
+        window = self.rig.reorder_window
+
+        def release(stamp: float, topic: str, msg) -> None:
+            nonlocal released
+            if topic in last and stamp <= last[topic] or stamp < released:
+                previous = last.get(topic, released) if stamp <= last.get(topic, -np.inf) else released
+                same = stamp == previous
+                self._defect(policy.duplicate_stamp if same else policy.out_of_order,
+                             f"topic {topic}: stamp {stamp:.9f} s {'repeats' if same else 'is older than'} the "
+                             f"previous one ({previous:.9f} s) and arrived beyond the rig's reorder_window "
+                             f"({window} s); messages must arrive within reorder_window of their stamp's order")
+                return
+            last[topic] = released = stamp
+            held.append((topic, msg, stamp))
+
+        def ready() -> Iterator[Reading]:
+            while held and self._ready(*held[0], tf):
                 reading = self._reading(*held.popleft(), tf)
                 if reading is not None:
                     yield reading
 
+        messages = self._messages()
+        while block := [(topic, log_ns, self._decode(raw, msgtype))
+                        for topic, msgtype, log_ns, raw in itertools.islice(messages, BLOCK)]:
+            records = self._block_records(block)
+            for i, (topic, log_ns, msg) in enumerate(block):
+                self.messages_read += 1
+                if topic in TF_TOPICS:
+                    tf.add(msg, static=topic == "/tf_static")
+                else:  # std_msgs/String has no header: its log time is its stamp
+                    stamp = stamp_seconds(msg.header.stamp if hasattr(msg, "header") else _time(log_ns))
+                    heapq.heappush(pending, (stamp, self.messages_read, topic, (msg, records.get(i))))
+                    newest = max(newest, stamp)
+                    while pending and pending[0][0] <= newest - window:
+                        stamp, _, topic, msg = heapq.heappop(pending)
+                        release(stamp, topic, msg)
+                yield from ready()
+        while pending:  # the recording ended: the reorder buffer empties, in stamp order
+            stamp, _, topic, msg = heapq.heappop(pending)
+            release(stamp, topic, msg)
+        yield from ready()
+        while held:  # what still waits for /tf is looked up within the tolerance
+            reading = self._reading(*held.popleft(), tf)
+            if reading is not None:
+                yield reading
+
+    def _messages(self) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, message type, log time ns, raw bytes) of every message on the topics read, in log order; a
+        recording that cannot be read to its end is the ``damaged`` policy's (module docstring)."""
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        typestore = get_typestore(Stores.ROS2_HUMBLE)
+        self._deserialize, self._cdr = typestore.deserialize_cdr, self.path.is_dir()
+        try:
+            reader = AnyReader([self.path], default_typestore=typestore)
+            reader.open()
+        except Exception as exc:  # rosbags' reader errors carry no common base
+            if self.path.is_dir() and (any(self.path.glob("*.db3")) or any(self.path.glob("*.mcap"))):
+                yield from self._salvage(_one_line(exc))
+                return
+            raise MeasurementError(f"bag {self.path}: cannot be opened as a ROS 1/ROS 2/MCAP recording: "
+                                   f"{_one_line(exc)}") from None
+        self._deserialize = reader.deserialize
+        try:
+            self._check_topics({c.topic: c.msgtype for c in reader.connections})
+            wanted = [c for c in reader.connections if c.topic in self._sensors or c.topic in TF_TOPICS]
+            self.total = sum(c.msgcount for c in wanted)
+            read, log_ns = 0, 0
+            try:
+                for connection, log_ns, raw in reader.messages(connections=wanted):
+                    read += 1
+                    yield connection.topic, connection.msgtype, log_ns, raw
+            except Exception as exc:  # a corrupt chunk or page in an indexed recording
+                self._damaged(_one_line(exc), read, log_ns)
+        finally:
+            reader.close()
+
+    def _check_topics(self, present: dict[str, str]) -> None:
+        for topic, msgtype in self.rig.topics().items():
+            if topic not in present:
+                self._defect(self.rig.policy.missing_topic, f"topic {topic}: named in the rig but absent from "
+                                                            f"{self.path}")
+            elif present[topic] != msgtype:
+                raise MeasurementError(f"topic {topic}: carries {present[topic]}, the rig expects {msgtype}")
+
+    def _damaged(self, reason: str, read: int, log_ns: int) -> None:
+        """A recording readable only to its ``read``-th message (log time ``log_ns``): one line, or tracked so far."""
+        where = f"{read} messages readable, to log time {log_ns * 1e-9:.3f} s" if read else "no message readable"
+        self._defect(self.rig.policy.damaged, f"bag {self.path}: damaged ({reason}); {where}"
+                     + (" (policy.damaged: skip tracks them)" if read and self.rig.policy.damaged == "raise" else ""))
+
+    def _salvage(self, reason: str) -> Iterator[tuple[str, str, int, bytes]]:
+        """A ROS 2 bag rosbags cannot open (cut: no index, no footer): its messages read in file order up to
+        the damage, under the ``damaged`` policy (raise: one line saying how far it could be read)."""
+        if self.rig.policy.damaged == "raise":
+            read, log_ns = 0, 0
+            for row in _salvage_rows(self.path):
+                read, log_ns = read + 1, row[2]
+            self._damaged(reason, read, log_ns)
+        rows = _salvage_rows(self.path)
+        present, read, log_ns = {}, 0, 0
+        for topic, msgtype, log_ns, raw in rows:
+            present[topic] = msgtype
+            if topic in self._sensors or topic in TF_TOPICS:
+                read += 1
+                yield topic, msgtype, log_ns, raw
+        self._check_topics(present)
+        self._damaged(reason, read, log_ns)
+
     def _frames(self, topic: str, msg) -> tuple[str, str | None] | None:
         """(frame, parent) a message's record needs from TF (parent None: the world), or None."""
-        _, kind, spec = self._sensors[topic]
+        sensor, kind, spec = self._sensors[topic]
         if kind == "range" and spec.mount_frame is not None:
             return msg.header.frame_id, spec.mount_frame
+        robot = self.rig.robot
+        if kind == "joints" and robot is not None and robot.joints == sensor and robot.base_frame is not None:
+            return robot.base_frame, None  # the URDF's root in the world, for its kinematics
         return (msg.header.frame_id, None) if kind in ("detection", "range", "cloud") else None
 
-    def _ready(self, topic: str, msg, stamp: float, tf: TfTree) -> bool:
-        frames = self._frames(topic, msg)
+    def _decode(self, raw, msgtype: str):
+        """A message from its bytes: a pose message of a ROS 2 recording as its numbers (:class:`_Numbers`: the
+        fixed layout read straight from the CDR bytes), any other through rosbags."""
+        count = _NUMBERS.get(msgtype)
+        if (count is None and msgtype != _IMAGE) or not self._cdr or raw[1] != 1:  # 1: little-endian CDR
+            return self._deserialize(raw, msgtype)
+        sec, nanosec, n = _HEADER.unpack_from(raw, 4)  # header: stamp, frame_id (length, chars + NUL)
+        if count is None:
+            return _image(raw, _Header(_Time(sec, nanosec), bytes(raw[16:15 + n]).decode()), 16 + n)
+        start = 4 + (((12 + n) + 7) & ~7)  # the pose's float64s, aligned to 8 in the payload after 4 bytes
+        values = np.frombuffer(raw, "<f8", count, start)
+        return _Numbers(_Header(_Time(sec, nanosec), bytes(raw[16:15 + n]).decode()), values, raw, msgtype)
+
+    def _ready(self, topic: str, item, stamp: float, tf: TfTree) -> bool:
+        frames = self._frames(topic, item[0])
         return frames is None or tf.covers(frames[0], stamp, frames[1])
 
-    def _reading(self, topic: str, msg, stamp: float, tf: TfTree) -> Reading | None:
+    def _block_records(self, block: list[tuple[str, int, object]]) -> dict[int, object]:
+        """The records of a block's pose messages, converted and checked at once (vectorised): index in the
+        block → record.  A message the check refuses is left to :func:`_record`, which names what is wrong."""
+        out: dict[int, object] = {}
+        groups: dict[str, list[int]] = {}
+        for i, (topic, _, _) in enumerate(block):
+            kind = self._sensors[topic][1] if topic in self._sensors else None
+            if kind in _BATCHED:
+                groups.setdefault(kind, []).append(i)
+            elif kind == "depth":
+                record = self._depth_record(topic, block[i][2])
+                if record is not None:
+                    out[i] = record
+        for kind, index in groups.items():
+            msgs = [block[i][2] for i in index]
+            covariance = kind in ("detection", "pad_pose", "base")
+            values = np.stack([_numbers(m, covariance) for m in msgs])  # x y z qx qy qz qw [covariance]
+            t, q = values[:, :3], values[:, [6, 3, 4, 5]]
+            stamps = np.array([stamp_seconds(m.header.stamp) for m in msgs])
+            R = _quaternion_matrices(q)
+            ok = V.rotations_accepted(R) & np.isfinite(t).all(axis=1) & (stamps >= 0.0) if kind == "detection" \
+                else np.isfinite(R).all(axis=(1, 2)) & np.isfinite(t).all(axis=1)
+            if kind == "detection":
+                ok &= np.abs(t).max(axis=1) <= V.SCENE_LENGTH.high
+            if covariance:
+                cov = values[:, 7:].reshape(-1, 6, 6)[:, _ROS_ORDER][:, :, _ROS_ORDER]
+                J = np.zeros((len(msgs), 6, 6))
+                J[:, :3, :3] = J[:, 3:, 3:] = R.transpose(0, 2, 1)  # about the header's axes → the body's
+                cov = J @ cov @ J.transpose(0, 2, 1)
+                ok &= V.covariances_accepted(cov, (V.POSE_SIGMA_R, V.POSE_SIGMA_T) if kind == "detection" else ())
+            for j in np.flatnonzero(ok).tolist():
+                i, (w, qx, qy, qz) = index[j], q[j].tolist()
+                T = gtsam.Pose3(gtsam.Rot3.Quaternion(w, qx, qy, qz), t[j])
+                if kind == "detection":
+                    cov[j].setflags(write=False)
+                    out[i] = trusted(PoseDetection, C_T_O=T, covariance=cov[j], stamp=float(stamps[j]),
+                                     unobserved=None)
+                else:
+                    out[i] = PoseReading(T, cov[j] if covariance else None, float(stamps[j]))
+        return out
+
+    def _depth_record(self, topic: str, msg) -> TactileDepthImage | None:
+        """A depth image's record when it passes :class:`TactileDepthImage`'s checks (its pitch and depth limit are
+        the rig's, checked to the record's bounds by the rig); None leaves it to :func:`_record`."""
+        sensor, _, spec = self._sensors[topic]
+        if msg.encoding not in _ENCODINGS:
+            return None
+        try:
+            depth = _depth(msg)
+        except MeasurementError:
+            return None
+        stamp = stamp_seconds(msg.header.stamp)
+        if not (depth.size and np.isfinite(depth.sum()) and depth.min() >= 0.0 and depth.max() <= INDENTATION.high
+                and stamp >= 0.0):
+            return None
+        depth.setflags(write=False)
+        return trusted(TactileDepthImage, depth=depth, pixel_pitch=float(spec.pixel_pitch),
+                       max_depth=float(spec.max_depth), sensor=sensor, stamp=stamp, correlation_length=0.0)
+
+    def _reading(self, topic: str, item, stamp: float, tf: TfTree) -> Reading | None:
+        msg, record = item
+        if record is None and isinstance(msg, _Numbers):  # refused by the block's check: rosbags' message says why
+            msg = self._deserialize(msg.raw, msg.msgtype)
         sensor, kind, spec = self._sensors[topic]
         policy = self.rig.policy
         frames = self._frames(topic, msg)
@@ -329,7 +578,8 @@ class BagReader:
             return None
         try:
             mounted = kind == "range" and spec.mount_frame is not None
-            record = _record(kind, msg, spec, sensor, stamp, P_T_F if mounted else None)
+            if record is None:
+                record = _record(kind, msg, spec, sensor, stamp, P_T_F if mounted else None)
         except MeasurementError as exc:
             self._defect(policy.bad_measurement, f"topic {topic} at {stamp:.9f} s: {exc}")
             return None
@@ -343,27 +593,19 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 
         return str(msg.data)
     if kind == "detection":
         p = msg.pose
-        return PoseDetection(_pose_of(p.pose.position, p.pose.orientation), ros_to_gtsam_covariance(p.covariance),
-                             stamp=stamp)
+        C_T_O = _pose_of(p.pose.position, p.pose.orientation)
+        return PoseDetection(C_T_O, ros_to_gtsam_covariance(p.covariance, C_T_O), stamp=stamp)
     if kind in ("pad_pose", "ground_truth", "planned", "base"):
         if kind in ("pad_pose", "base"):
             pose = _pose_of(msg.pose.pose.position, msg.pose.pose.orientation)
-            cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance), "covariance", 6)
+            cov = V.covariance(ros_to_gtsam_covariance(msg.pose.covariance, pose), "covariance", 6)
         else:
             pose, cov = _pose_of(msg.pose.position, msg.pose.orientation), None
         if not np.all(np.isfinite(pose.matrix())):
             raise MeasurementError("pose: contains NaN or inf")
         return PoseReading(pose, cov, stamp)
     if kind == "depth":
-        dtype = _ENCODINGS[msg.encoding].newbyteorder(">" if msg.is_bigendian else "<")
-        row = msg.width * dtype.itemsize
-        if msg.step < row or len(msg.data) < msg.step * msg.height:
-            raise MeasurementError(f"image: {len(msg.data)} bytes, step {msg.step} cannot hold "
-                                   f"{msg.height}×{msg.width} {msg.encoding}")
-        data = np.frombuffer(np.asarray(msg.data, dtype=np.uint8).tobytes(), dtype=np.uint8)
-        rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
-        depth = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width).astype(float)
-        return TactileDepthImage(depth, spec.pixel_pitch, spec.max_depth, sensor=sensor, stamp=stamp)
+        return TactileDepthImage(_depth(msg), spec.pixel_pitch, spec.max_depth, sensor=sensor, stamp=stamp)
     if kind == "range":  # +inf: no return (REP 117); the beam is free space up to max_range
         value, max_range = float(msg.range), float(msg.max_range)
         returned = bool(np.isfinite(value))
@@ -376,6 +618,18 @@ def _record(kind: str, msg, spec, sensor: str, stamp: float, M_T_S: gtsam.Pose3 
     if kind == "joints":
         return JointReading(tuple(msg.name), np.asarray(msg.position, dtype=float), spec.sigma, stamp=stamp)
     return PointCloud(_cloud_points(msg), sensor=sensor, stamp=stamp)
+
+
+def _depth(msg) -> np.ndarray:
+    """A 32FC1 / 64FC1 image's pixels (metres) as a float64 array (rows of ``step`` bytes, either byte order)."""
+    dtype = _ENCODINGS[msg.encoding].newbyteorder(">" if msg.is_bigendian else "<")
+    row = msg.width * dtype.itemsize
+    if msg.step < row or len(msg.data) < msg.step * msg.height:
+        raise MeasurementError(f"image: {len(msg.data)} bytes, step {msg.step} cannot hold "
+                               f"{msg.height}×{msg.width} {msg.encoding}")
+    data = np.asarray(msg.data, dtype=np.uint8)  # rosbags' own array: no copy
+    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
+    return np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width).astype(float)
 
 
 def _cloud_points(msg) -> np.ndarray:
@@ -396,6 +650,79 @@ def _cloud_points(msg) -> np.ndarray:
     pts = np.frombuffer(data[: n * msg.point_step], dtype=dtype)
     p = np.stack([pts["x"], pts["y"], pts["z"]], axis=1).astype(float)
     return p[np.all(np.isfinite(p), axis=1)] if not msg.is_dense else p
+
+
+def _one_line(exc: Exception) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _salvage_rows(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, type, log ns, raw) of a cut ROS 2 bag folder, in file order, up to where it breaks off."""
+
+    for db in sorted(path.glob("*.db3")):
+        data = db.read_bytes()
+        page = int.from_bytes(data[16:18], "big") or 65536  # the sqlite header: page size, page count
+        pages = int.from_bytes(data[28:32], "big")
+        with tempfile.TemporaryDirectory() as tmp:  # padded to its declared size, sqlite reads the pages left
+            copy = Path(tmp) / db.name
+            copy.write_bytes(data + b"\0" * max(0, page * pages - len(data)))
+            del data
+            con = sqlite3.connect(f"file:{copy}?mode=ro", uri=True)
+            try:
+                topics = {i: (name, kind) for i, name, kind in con.execute("SELECT id, name, type FROM topics")}
+                for topic_id, log_ns, raw in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+                    yield (*topics[topic_id], log_ns, raw)
+            except sqlite3.DatabaseError:
+                return
+            finally:
+                con.close()
+    for file in sorted(path.glob("*.mcap")):
+        data = file.read_bytes()
+        if data[:8] != _MCAP_MAGIC:
+            return
+        yield from _mcap_records(memoryview(data)[8:], {}, {})
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_records(buf: memoryview, schemas: dict, channels: dict) -> Iterator[tuple[str, str, int, bytes]]:
+    """The messages of MCAP records in ``buf`` (a file after its magic, or a chunk's records), in file order,
+    up to the first record the buffer cuts off; an uncompressed chunk cut off is read as far as it goes."""
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    def string(b: memoryview, at: int) -> tuple[str, int]:
+        n = int.from_bytes(b[at:at + 4], "little")
+        return bytes(b[at + 4:at + 4 + n]).decode(), at + 4 + n
+
+    at = 0
+    while at + 9 <= len(buf):
+        op, size = buf[at], int.from_bytes(buf[at + 1:at + 9], "little")
+        body = buf[at + 9:at + 9 + size]
+        cut = len(body) < size
+        at += 9 + size
+        if op == 0x03 and not cut:  # schema: id, name, encoding, data
+            schemas[int.from_bytes(body[:2], "little")] = string(body, 2)[0]
+        elif op == 0x04 and not cut:  # channel: id, schema id, topic, ...
+            topic, _ = string(body, 4)
+            channels[int.from_bytes(body[:2], "little")] = (topic, schemas.get(int.from_bytes(body[2:4], "little")))
+        elif op == 0x05 and not cut:  # message: channel, sequence, log time, publish time, data
+            topic, msgtype = channels[int.from_bytes(body[:2], "little")]
+            yield topic, msgtype, int.from_bytes(body[6:14], "little"), bytes(body[22:])
+        elif op == 0x06 and len(body) >= 32:  # chunk: start, end, size, crc, compression, records
+            compression, i = string(body, 28)
+            n = int.from_bytes(body[i:i + 8], "little")
+            records = body[i + 8:i + 8 + n]
+            if compression == "":
+                yield from _mcap_records(records, schemas, channels)
+            elif len(records) == n:
+                size = int.from_bytes(body[16:24], "little")
+                crc = int.from_bytes(body[24:28], "little")
+                yield from _mcap_records(memoryview(decompress(bytes(records), compression, size, crc)), schemas,
+                                         channels)
+        if cut:
+            return
 
 
 class BagWriter:
@@ -477,9 +804,10 @@ class BagWriter:
         self._write("/tf_static" if static else "/tf", self.types["tf2_msgs/msg/TFMessage"](transforms=tfs), stamp)
 
     def pose_with_covariance(self, topic: str, frame: str, stamp: float, T: gtsam.Pose3, cov: np.ndarray) -> None:
-        """``PoseWithCovarianceStamped``: ``frame_T_B`` with its body-frame [ω; v] 6×6 covariance."""
+        """``PoseWithCovarianceStamped``: ``frame_T_B`` with its body-frame [ω; v] 6×6 covariance (written, as ROS
+        has it, about the axes of ``frame``)."""
         pwc = self.types["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(T),
-                                                                  covariance=gtsam_to_ros_covariance(cov))
+                                                                  covariance=gtsam_to_ros_covariance(cov, T))
         self._write(topic, self.types["geometry_msgs/msg/PoseWithCovarianceStamped"](
             header=self._header(stamp, frame), pose=pwc), stamp)
 

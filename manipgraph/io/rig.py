@@ -31,7 +31,7 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
@@ -66,11 +66,31 @@ class ObjectSpec(_Strict):
         return self
 
 
-class CameraSpec(_Strict):
+Kernel = Literal["none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"]
+
+
+class _Robust(_Strict):
+    """Outlier handling of a pose sensor (a camera's detections, a depth camera's registered clouds).
+
+    ``gate``: with a motion model, each reading is tested against the online prediction of its step (the
+    previous estimate carried by the random walk), with the covariance of the prediction, of the reading and of
+    the camera prior: a squared Mahalanobis distance beyond the χ²(6) quantile of ``1 − gate`` rejects the
+    reading (left out of the online and the smoothed graph, listed in report.json and on stdout); None: no gate.
+    Without a motion model a step has no prediction and nothing is gated.  ``kernel``: a robust kernel on the
+    reading's factor (whitened width ``kernel_k``) for what the gate lets through."""
+
+    gate: float | None = Field(1e-6, gt=0, lt=0.5, description=(
+        "probability that a reading which agrees with the model is rejected (χ²(6) gate against the prediction; "
+        "needs a motion model); null: no gate"))
+    kernel: Kernel = Field("none", description="robust kernel of the reading's pose factor")
+    kernel_k: float = Field(1.345, gt=0, description="the kernel's width (whitened units)")
+
+
+class CameraSpec(_Robust):
     """A camera publishing object detections (``geometry_msgs/PoseWithCovarianceStamped`` in its frame)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     frame: str = Field(..., description="TF frame of the camera; the detections' header.frame_id must name it")
     extrinsic: Literal["estimated", "known"] = Field("estimated", description=(
         "'estimated': the extrinsic W_T_C is one variable over the recording with a prior at its TF pose; "
@@ -84,8 +104,8 @@ class TactileSpec(_Strict):
     """A GelSight-style pad: depth images (``sensor_msgs/Image``, 32FC1 or 64FC1, metres of indentation)
     and its proprioceptive pose (``PoseWithCovarianceStamped`` in the world frame)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     pose_topic: str = Field(..., description="the pad pose W_T_S with its covariance, stamped as the images")
     pixel_pitch: float = Field(..., gt=0, le=0.01, description="m per pixel of the published image")
     max_depth: float = Field(..., gt=0, le=0.05, description=(
@@ -101,9 +121,9 @@ class RangeSpec(_Strict):
     """A ToF / proximity sensor (``sensor_msgs/Range``): one beam along +z of its frame.  A range of +inf is
     "no return" (REP 117): the beam is free space up to ``max_range``."""
 
-    name: str
-    topic: str
-    frame: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    frame: str = Field(..., description="TF frame of its readings (header.frame_id)")
     sigma: float = Field(..., gt=0, le=0.1, description="m: range noise")
     mount_frame: str | None = Field(None, description=(
         "TF frame the beam is expressed in (e.g. the gripper carrying the sensor, whose pose is estimated); "
@@ -113,19 +133,19 @@ class RangeSpec(_Strict):
 class JointsSpec(_Strict):
     """Encoder readings (``sensor_msgs/JointState``)."""
 
-    name: str
-    topic: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
     sigma: float = Field(..., gt=0, le=0.1, description="rad (or m for prismatic joints): encoder noise")
 
 
-class CloudSpec(_Strict):
+class CloudSpec(_Robust):
     """A depth camera's point cloud (``sensor_msgs/PointCloud2``, float32/float64 x, y, z in metres), registered
     to the object by ICP (:class:`manipgraph.frontends.icp.IcpRegistration`, point-to-plane, with its covariance)
     from the step's prediction; the result is a pose measurement of the camera frame like a detection."""
 
-    name: str
-    topic: str
-    frame: str
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    frame: str = Field(..., description="TF frame of its readings (header.frame_id)")
     sigma: float = Field(2e-3, gt=0, le=0.05, description="m: per-point noise of the cloud")
     max_correspondence_distance: float = Field(0.01, gt=0, le=0.25, description=(
         "m: ICP's correspondence radius (how far the prediction may be off)"))
@@ -134,12 +154,52 @@ class CloudSpec(_Strict):
         "m and rad: σ of the prior on the depth camera's extrinsic W_T_C taken from TF (extrinsic 'estimated')"))
 
 
-class RobotSpec(_Strict):
-    """The robot whose kinematics turn joint readings into gripper poses (a model of the library)."""
+Pose6 = tuple[float, float, float, float, float, float]
 
-    model: Literal["rubiks_cell"] = Field(..., description=(
+
+class RobotSpec(_Strict):
+    """The robot whose kinematics turn joint readings into sensor and gripper poses: a model of the library
+    (``model``, grasp rigs) or any URDF (``urdf``, with its tool link and the ``joints`` entry that drives it;
+    sensors in ``contacts`` are mounted on its links)."""
+
+    model: Literal["rubiks_cell"] | None = Field(None, description=(
         "'rubiks_cell': the two-arm cell of the pre-touch Rubik's cube thesis (manipgraph.robots.cell.rubiks_cell: "
         "two Panda arms 'left' and 'right' with PR2 grippers)"))
+    urdf: str | None = Field(None, description="a URDF file (relative paths: from the rig file's folder)")
+    tool_link: str | None = Field(None, description="the URDF's tool link (the flange or gripper link)")
+    tcp: Pose6 = Field((0.0,) * 6, description=(
+        "the tool-centre point in the tool link: x, y, z (m) and a rotation vector (rad); the frame `tcp` a "
+        "contact sensor may be mounted on"))
+    joints: str | None = Field(None, description=(
+        "name of the `joints` entry whose JointState messages drive the URDF (names as in the URDF, any order)"))
+    base_frame: str | None = Field(None, description=(
+        "TF frame of the URDF's root link (its world pose is looked up at each joint reading); null: the world "
+        "frame"))
+
+    @model_validator(mode="after")
+    def _one_robot(self):
+        if (self.model is None) == (self.urdf is None):
+            raise ValueError("give exactly one of robot.model (a library robot) or robot.urdf (a URDF file)")
+        if self.urdf is not None and (self.tool_link is None or self.joints is None):
+            raise ValueError("robot.urdf needs robot.tool_link and robot.joints (the joints entry that drives it)")
+        return self
+
+
+class ContactSpec(_Strict):
+    """A fingertip contact sensor: its contact points (and optional normals) in its own frame as
+    ``sensor_msgs/PointCloud2`` (float32/float64 x, y, z in metres; normal_x… are read past), mounted on a link
+    of the URDF robot: its pose is the robot's forward kinematics at the step's joint reading, with the joint
+    noise carried to it (J Σq Jᵀ), and its points pull the object's surface onto them (the tactile-patch
+    factor)."""
+
+    name: str = Field(..., description="the sensor's name (distinct across the rig)")
+    topic: str = Field(..., description="its topic")
+    link: str = Field(..., description="the URDF link it is mounted on, or `tcp` (the robot's tool-centre point)")
+    mount: Pose6 = Field((0.0,) * 6, description=(
+        "the sensor's pose in that link: x, y, z (m) and a rotation vector (rad)"))
+    sigma: float = Field(1e-3, gt=0, le=0.02, description="m: noise of each contact point")
+    point_kernel: Literal["huber", "cauchy", "none"] = Field("huber", description="per-point IRLS kernel")
+    point_k: float = Field(1.345, gt=0, description="per-point kernel width (whitened units)")
 
 
 class ArmSpec(_Strict):
@@ -173,18 +233,21 @@ class GraspsSpec(_Strict):
     gate: float = Field(0.016, gt=0, le=0.05, description=(
         "m: a beam whose residual at the predicted pose exceeds this is left out of the graph"))
     free_samples: int = Field(3, ge=0, le=20, description="free-space samples per beam of the proximity factor")
-    robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = "huber"
+    robust: Literal["huber", "cauchy", "tukey", "geman_mcclure", "dcs", "welsch"] = Field("huber", description=(
+        "robust kernel of the proximity factor"))
     robust_k: float = Field(1.345, gt=0, description="robust kernel width of the proximity factor (whitened)")
 
 
 class MotionSpec(_Strict):
-    """How the object moves between two steps of a detection recording (the process model).
+    """How the object moves between two steps of a detection recording (the process model), e.g.
+    ``motion: {model: constant_pose, sigma_rot: 0.05, sigma_trans: 0.01}``.
 
     'none': steps are independent re-detections.  'constant_pose': a random walk,
     ``X(t+1) = X(t) · Exp(ξ)``, ξ ~ N(0, Δt · diag(σ_rot², σ_rot², σ_rot², σ_trans², σ_trans², σ_trans²))
     in the object's body frame (a Wiener process on the pose: the variance grows with the time between steps)."""
 
-    model: Literal["none", "constant_pose"] = "none"
+    model: Literal["none", "constant_pose"] = Field("none", description=(
+        "'none': independent steps; 'constant_pose': the random walk above"))
     sigma_rot: float = Field(0.05, gt=0, le=10.0, description="rad/√s: rotation process noise density")
     sigma_trans: float = Field(0.01, gt=0, le=10.0, description="m/√s: translation process noise density")
 
@@ -209,33 +272,51 @@ class Policy(_Strict):
     missing_frame: Action = Field("raise", description="a header.frame_id TF cannot place in the world")
     missing_topic: Action = Field("raise", description="a topic the rig names that the recording lacks")
     bad_measurement: Action = Field("raise", description="a message whose record fails validation (NaN, mm, …)")
+    missing_truth: Action = Field("raise", description=(
+        "a step whose true pose cannot be interpolated within ground_truth_tolerance ('skip': its errors are left "
+        "out, listed)"))
+    damaged: Action = Field("raise", description=(
+        "a recording that cannot be read to its end (cut, corrupt): 'skip' tracks what was readable and lists "
+        "how far that was"))
 
 
 class Rig(_Strict):
-    """One recording's setup (see the module docstring)."""
+    """One recording's setup: the object, the world frame, the sensors with their topics, frames and noise, the
+    robot, the motion model, the ground truth and how stamps are matched, the estimator and the defect policy."""
 
-    object: ObjectSpec
+    object: ObjectSpec = Field(..., description="the tracked object")
     world_frame: str = Field("world", description="root frame of /tf and /tf_static; trajectories are in it")
-    cameras: tuple[CameraSpec, ...] = ()
-    tactile: tuple[TactileSpec, ...] = ()
-    ranges: tuple[RangeSpec, ...] = ()
-    joints: tuple[JointsSpec, ...] = ()
-    clouds: tuple[CloudSpec, ...] = ()
-    robot: RobotSpec | None = None
-    arms: tuple[ArmSpec, ...] = ()
-    grasps: GraspsSpec | None = None
-    motion: MotionSpec = MotionSpec()
+    cameras: tuple[CameraSpec, ...] = Field((), description="cameras publishing object detections")
+    tactile: tuple[TactileSpec, ...] = Field((), description="GelSight-style pads (depth images and pad poses)")
+    ranges: tuple[RangeSpec, ...] = Field((), description="ToF / proximity sensors")
+    joints: tuple[JointsSpec, ...] = Field((), description="encoder readings")
+    clouds: tuple[CloudSpec, ...] = Field((), description="depth cameras' point clouds, registered by ICP")
+    contacts: tuple[ContactSpec, ...] = Field((), description="fingertip contact sensors on the URDF robot")
+    robot: RobotSpec | None = Field(None, description="the robot: a library model (grasp rig) or a URDF")
+    arms: tuple[ArmSpec, ...] = Field((), description="the robot's arms (grasp rig)")
+    grasps: GraspsSpec | None = Field(None, description="grasp events and their noise (an object moved by grasps)")
+    motion: MotionSpec = Field(MotionSpec(), description="the process model between two steps")
     ground_truth: str | None = Field(None, description="PoseStamped topic of the true object pose W_T_O, if any")
     tf_tolerance: float = Field(0.0, ge=0.0, le=1.0, description=(
         "s: how far a lookup may lie outside the stamps of a /tf transform (held at the nearest one); beyond it "
         "the reading is refused (missing_frame policy); between two stamps transforms are interpolated on SE(3)"))
+    ground_truth_tolerance: float = Field(0.1, ge=0.0, le=10.0, description=(
+        "s: the truth at a step's stamp is interpolated on SE(3) between the ground-truth samples around it, "
+        "each at most this far from the stamp; beyond it the step's truth is refused (missing_truth policy)"))
+    step_sensor: str | None = Field(None, description=(
+        "name of the camera or cloud whose readings define the steps (a step's stamp is its reading's); "
+        "null: any camera's or cloud's reading starts a step, another one's within step_window joins it"))
     step_window: float = Field(0.0, ge=0.0, le=1.0, description=(
-        "s: a step gathers the messages stamped within this window after its first one (0: one exact stamp); "
-        "a topic may appear once per step"))
+        "s: a step gathers the other sensors' readings stamped within this window of its step-sensor reading "
+        "(each to the nearest step; 0: the exact stamp); in a grasp rig, the messages within this window after "
+        "a step's first one"))
+    reorder_window: float = Field(0.5, ge=0.0, le=10.0, description=(
+        "s: the reader re-sorts messages by header stamp within this window of the newest stamp seen (a bag "
+        "logged in arrival order); a message later than that is out of order (out_of_order policy)"))
     estimator: EstimatorConfig = Field(DETECTION_ESTIMATOR, description=(
         "the online estimator and the smoother of the whole recording (manipgraph.estimator_config); the keys "
         "given apply on top of DETECTION_ESTIMATOR, or GRASP_ESTIMATOR for a rig with grasps"))
-    policy: Policy = Policy()
+    policy: Policy = Field(Policy(), description="what the reader does with each defect of a recording")
     _source: str | None = PrivateAttr(None)  # the file this rig was read from (set by parse/load)
 
     @model_validator(mode="before")
@@ -248,9 +329,10 @@ class Rig(_Strict):
 
     @model_validator(mode="after")
     def _distinct(self):
-        names = [s.name for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds) for s in group]
-        topics = [s.topic for group in (self.cameras, self.tactile, self.ranges, self.joints, self.clouds)
-                  for s in group] + [t.pose_topic for t in self.tactile] + [a.base_topic for a in self.arms]
+        groups = (self.cameras, self.tactile, self.ranges, self.joints, self.clouds, self.contacts)
+        names = [s.name for group in groups for s in group]
+        topics = [s.topic for group in groups for s in group] + [t.pose_topic for t in self.tactile] + [
+            a.base_topic for a in self.arms]
         for what, items in (("sensor name", names), ("topic", topics)):
             dup = sorted({n for n in items if items.count(n) > 1})
             if dup:
@@ -270,6 +352,17 @@ class Rig(_Strict):
                                  f"{arm.gripper_frame!r}")
         if self.arms and self.robot is None:
             raise ValueError("arms: name the robot they belong to (`robot`)")
+        if self.grasps is not None and self.robot.model is None:
+            raise ValueError("robot: a grasp-sequence rig needs a library robot (robot.model)")
+        urdf = self.robot is not None and self.robot.urdf is not None
+        if self.contacts and not urdf:
+            raise ValueError("contacts: a contact sensor is placed by the robot's kinematics; give robot.urdf")
+        if urdf and self.robot.joints not in joints:
+            raise ValueError(f"robot.joints: no joints entry named {self.robot.joints!r} (have {sorted(joints)})")
+        pose_sensors = [s.name for s in (*self.cameras, *self.clouds)]
+        if self.step_sensor is not None and self.step_sensor not in pose_sensors:
+            raise ValueError(f"step_sensor: {self.step_sensor!r} is not a camera or cloud of the rig "
+                             f"(have {pose_sensors})")
         return self
 
     def topics(self) -> dict[str, str]:
@@ -280,7 +373,7 @@ class Rig(_Strict):
             out[t.pose_topic] = "geometry_msgs/msg/PoseWithCovarianceStamped"
         out |= {r.topic: "sensor_msgs/msg/Range" for r in self.ranges}
         out |= {j.topic: "sensor_msgs/msg/JointState" for j in self.joints}
-        out |= {c.topic: "sensor_msgs/msg/PointCloud2" for c in self.clouds}
+        out |= {c.topic: "sensor_msgs/msg/PointCloud2" for c in (*self.clouds, *self.contacts)}
         out |= {a.base_topic: "geometry_msgs/msg/PoseWithCovarianceStamped" for a in self.arms}
         if self.grasps is not None:
             out[self.grasps.events] = "std_msgs/msg/String"
@@ -289,24 +382,118 @@ class Rig(_Strict):
             out[self.ground_truth] = "geometry_msgs/msg/PoseStamped"
         return out
 
+    def path(self, name: str) -> Path:
+        """A file the rig names: relative paths are from the rig file's folder."""
+        path = Path(name)
+        return path if path.is_absolute() or self._source is None else Path(self._source).parent / path
+
     def object_model(self):
         """The object model the rig names (catalogue entry or mesh)."""
         from manipgraph import objects
 
         if self.object.name is not None:
             return objects.get(self.object.name)
-        mesh = Path(self.object.mesh)
-        if not mesh.is_absolute() and self._source is not None:
-            mesh = Path(self._source).parent / mesh
-        return objects.from_mesh(mesh, units=self.object.unit)
+        return objects.from_mesh(self.path(self.object.mesh), units=self.object.unit)
+
+
+def _models(annotation) -> list[type[BaseModel]]:
+    """The rig models an annotation holds (a model, a tuple of models, an optional model)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in get_args(annotation) for m in _models(arg)]
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The model whose key ``loc`` names (list indexes skipped), for an unknown key's allowed keys."""
+    model: type[BaseModel] | None = Rig
+    for part in loc:
+        if isinstance(part, int) or model is None:
+            continue
+        field = model.model_fields.get(part)
+        found = _models(field.annotation) if field is not None else []
+        model = found[0] if found else None
+    return model
+
+
+def _problem(error: dict) -> str:
+    where = ".".join(str(p) for p in error["loc"]) or "(rig)"
+    if error["type"] == "extra_forbidden":
+        model = _model_at(error["loc"][:-1])
+        if model is not None:
+            return (f"{where}: unknown key; {_section(model)} takes {', '.join(model.model_fields)} "
+                    "(`manipgraph rig --schema` describes each)")
+    if error["type"] == "model_type":
+        model = _model_at(error["loc"])
+        if model is not None:
+            return (f"{where}: {error['input']!r} is not a section; give a mapping of {', '.join(model.model_fields)}"
+                    f" (e.g. {{{next(iter(model.model_fields))}: …}}; `manipgraph rig --schema`)")
+    return f"{where}: {error['msg']}"
+
+
+def _section(model: type[BaseModel]) -> str:
+    return "the rig" if model is Rig else model.__name__
+
+
+def _type(annotation) -> str:
+    """A field's type as the rig file spells it."""
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin is Literal:
+        return " \\| ".join(f"`{a}`" for a in args)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return f"[{annotation.__name__}](#{annotation.__name__.lower()})"
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        return f"list of {_type(args[0])}"
+    if origin is tuple and len(args) != 2 or origin is tuple and args[1] is not Ellipsis:
+        if len(set(args)) == 1:
+            return f"list of {len(args)} {_type(args[0])}s"
+        return "list of " + ", ".join(_type(a) for a in args)
+    if args:  # a union
+        return " \\| ".join(_type(a) for a in args if a is not type(None)) + (
+            " \\| null" if type(None) in args else "")
+    return {float: "number", int: "integer", str: "text", bool: "true \\| false"}.get(annotation, str(annotation))
+
+
+def _default(value) -> str:
+    if isinstance(value, BaseModel):
+        return "its defaults"
+    if isinstance(value, bool):
+        return f"`{str(value).lower()}`"
+    return "`null`" if value is None else "`[]`" if value == () else f"`{value}`"
+
+
+def reference() -> str:
+    """The rig file's reference (Markdown), generated from the models themselves: every section, every key
+    with its type, its default (or "required") and its description.  ``docs/rig.md`` is this text (tested)."""
+    lines = ["# The rig file: reference", "",
+             "Generated from the rig's models (`manipgraph/io/rig.py`) by `manipgraph rig --schema`; "
+             "`tests/io/test_rig.py` checks that this page is current.  A rig is YAML or TOML; unknown keys are "
+             "refused with the keys the section takes.", ""]
+    seen: list[type[BaseModel]] = []
+    todo = [Rig]
+    while todo:
+        model = todo.pop(0)
+        if model in seen:
+            continue
+        seen.append(model)
+        doc = " ".join((model.__doc__ or "").split())
+        lines += [f"## {model.__name__}", "", doc, "", "| key | type | default | description |",
+                  "| --- | --- | --- | --- |"]
+        for name, field in model.model_fields.items():
+            default = "required" if field.is_required() else _default(field.default)
+            description = " ".join((field.description or "").split()).replace("|", "\\|")
+            lines.append(f"| `{name}` | {_type(field.annotation)} | {default} | {description} |")
+            todo += _models(field.annotation)
+        lines.append("")
+    return "\n".join(lines)
 
 
 def parse(data: dict, source: str | None = None) -> Rig:
-    """Validate a rig given as a mapping; one ConfigError naming every bad key."""
+    """Validate a rig given as a mapping; one ConfigError naming every bad key (an unknown key with the keys its
+    section takes)."""
     try:
         rig = Rig.model_validate(data)
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '(rig)'}: {e['msg']}" for e in exc.errors())
+        problems = "; ".join(_problem(e) for e in exc.errors())
         raise ConfigError(f"rig{f' {source}' if source else ''}: {problems}") from None
     rig._source = source
     return rig
