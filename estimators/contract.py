@@ -26,6 +26,7 @@ relinearised) is treated the same way by the estimator that holds it: rejected a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Literal, Protocol, runtime_checkable
 
@@ -111,19 +112,22 @@ class Admission:
         return type_disagreement(f, kinds) or evaluation_failure(f, point)
 
     @staticmethod
-    def linearize(f: Factor, point: gtsam.Values) -> tuple[gtsam.GaussianFactor | None, str | None]:
-        """A factor's whitened linearisation at ``point`` (exactly its own keys), checked for one Jacobian
-        column per tangent dimension and finiteness; else ``(None, reason)``."""
+    def linearize(f: Factor, point: gtsam.Values) -> tuple[gtsam.GaussianFactor | None, np.ndarray | None,
+                                                            str | None]:
+        """A factor's whitened linearisation at ``point`` (exactly its own keys) and its whitened Jacobian
+        ``A``, checked for one Jacobian column per tangent dimension and finiteness; else
+        ``(None, None, reason)``."""
         try:
             linear = f.factor.linearize(point)
         except UPDATE_ERRORS as exc:
-            return None, describe_failure(exc)
+            return None, None, describe_failure(exc)
         A, b = linear.jacobian()
         if A.shape != (f.factor.dim(), point.dim()):
-            return None, f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {point.dim()})"
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-            return None, "non-finite Jacobian or residual at the linearisation point"
-        return linear, None
+            return None, None, f"whitened Jacobian has shape {A.shape}, expected ({f.factor.dim()}, {point.dim()})"
+        # A finite sum means every entry is finite (one pass); a non-finite one may be an overflow: look closer.
+        if not math.isfinite(A.sum() + b.sum()) and not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+            return None, None, "non-finite Jacobian or residual at the linearisation point"
+        return linear, A, None
 
     def verdict(self, step: int, f: Factor, reason: str | None) -> bool:
         """True when ``reason`` is None; else reject-and-record (False) or raise, by the policy."""
@@ -148,8 +152,9 @@ FIXED_LAG_RELINEARIZE_SIGMA = 1.0
 
 def tangent_delta(a, b) -> np.ndarray:
     """``b ⊖ a`` in the tangent space of ``a`` (``localCoordinates`` for a manifold value, ``b − a`` otherwise)."""
-    if hasattr(a, "localCoordinates"):
-        return np.asarray(a.localCoordinates(b), dtype=float)
+    local = getattr(a, "localCoordinates", None)
+    if local is not None:  # a GTSAM manifold value: a float64 vector already
+        return local(b)
     return np.atleast_1d(np.asarray(b, dtype=float) - np.asarray(a, dtype=float))
 
 
@@ -157,5 +162,5 @@ def whitened_shift(A: np.ndarray, linpoint: tuple, current: tuple) -> float:
     """``‖A δ‖``: how much a factor's whitened residual predicts the move ``δ`` of its variables from the
     linearisation point to ``current`` changes it — the move measured in σ of what the factor itself observes,
     per direction (a direction the factor does not see costs nothing; a tightly measured one costs a lot)."""
-    delta = np.concatenate([tangent_delta(a, b) for a, b in zip(linpoint, current)])
-    return float(np.linalg.norm(A @ delta))
+    move = A @ np.concatenate([tangent_delta(a, b) for a, b in zip(linpoint, current)])
+    return math.sqrt(move @ move)

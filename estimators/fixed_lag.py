@@ -233,8 +233,8 @@ class FixedLagTracker:
         point = gtsam.Values()
         for k in f.keys:
             point.insert(k, value_at(theta, k, kinds[k]))
-        linear, reason = Admission.linearize(f, point)
-        return reason if reason is not None else _Proxy.at(f, linear, point, kinds)
+        linear, A, reason = Admission.linearize(f, point)
+        return reason if reason is not None else _Proxy.at(f, linear, A, point, kinds)
 
     def _moved(self, kinds: dict[int, str]) -> list[tuple[int, _Proxy]]:
         """``(slot, fresh linearisation)`` of each held Python factor whose variables have moved by more than
@@ -247,9 +247,9 @@ class FixedLagTracker:
             point = gtsam.Values()
             for k, v in zip(p.factor.keys, current):
                 point.insert(k, v)
-            linear, reason = Admission.linearize(p.factor, point)
+            linear, A, reason = Admission.linearize(p.factor, point)
             if reason is None:
-                out.append((slot, _Proxy.at(p.factor, linear, point, kinds)))
+                out.append((slot, _Proxy.at(p.factor, linear, A, point, kinds)))
             else:  # keeps its last linearisation; reported (or raised) by the policy
                 self._admission.verdict(self._step, p.factor, f"relinearisation failed, kept its last "
                                                               f"linearisation: {reason}")
@@ -339,9 +339,10 @@ class _Proxy:
     A: np.ndarray
 
     @staticmethod
-    def at(f: Factor, linear: gtsam.GaussianFactor, point: gtsam.Values, kinds: dict[int, str]) -> _Proxy:
+    def at(f: Factor, linear: gtsam.GaussianFactor, A: np.ndarray, point: gtsam.Values,
+           kinds: dict[int, str]) -> _Proxy:
         linpoint = tuple(value_at(point, k, kinds[k]) for k in f.keys)
-        return _Proxy(f, gtsam.LinearContainerFactor(linear, point), linpoint, linear.jacobian()[0])
+        return _Proxy(f, gtsam.LinearContainerFactor(linear, point), linpoint, A)
 
 
 def _first_line(exc: BaseException) -> str:

@@ -302,12 +302,11 @@ class IncrementalTracker:
         if not isinstance(f.factor, gtsam.CustomFactor):
             reason = Admission.evaluate(f, point, kinds)
             return self._reject(f, reason) if reason is not None else _Held(f, f.factor)
-        linear, reason = Admission.linearize(f, point)  # evaluated once: its residual and Jacobian are checked
+        linear, A, reason = Admission.linearize(f, point)  # evaluated once: its residual and Jacobian are checked
         if reason is not None:
             return self._reject(f, reason)
         if self._proxy:
-            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys),
-                         linear.jacobian()[0])
+            return _Held(f, gtsam.LinearContainerFactor(linear, point), tuple(points.value(k) for k in f.keys), A)
         return _Held(f, f.factor)
 
     def _reject(self, f: Factor, reason: str) -> None:
@@ -390,13 +389,13 @@ class IncrementalTracker:
         for i in ids:
             h = self._held[i]
             linpoint, A = self._swaps[i][1:] if i in self._swaps else (h.linpoint, h.A)
-            if sigma > 0 and whitened_shift(A, linpoint, tuple(points.value(k) for k in h.factor.keys)) <= sigma:
+            at = tuple(points.value(k) for k in h.factor.keys)
+            if sigma > 0 and whitened_shift(A, linpoint, at) <= sigma:
                 continue  # (sigma 0: every factor iSAM2 marked is linearised again — exact Gauss–Newton)
             point = points.of(h.factor.keys)
-            linear, reason = Admission.linearize(h.factor, point)
+            linear, A, reason = Admission.linearize(h.factor, point)
             if reason is None:
-                at = tuple(points.value(k) for k in h.factor.keys)
-                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), at, linear.jacobian()[0])
+                self._swaps[i] = (gtsam.LinearContainerFactor(linear, point), at, A)
             else:
                 self._swaps.pop(i, None)
                 self._drops.add(i)

@@ -3,7 +3,8 @@
 :func:`track` reads a bag with :class:`~manipgraph.io.bag.BagReader` (streaming,
 merged by stamp), gathers the readings of one header stamp into one step
 (:func:`observations`), updates the rig's online estimator after each step (the
-online estimate, as the robot would have had it: iSAM2 unless the rig's
+online estimate, as the robot would have had it: for a detection recording a fixed-lag
+smoother that keeps the camera extrinsics, for a grasp recording iSAM2, unless the rig's
 ``estimator.kind`` names another) and, once the recording ends, solves the whole
 sequence in batch (offline, the rig's ``estimator.smoother``).  It writes into ``out``:
 
@@ -45,7 +46,12 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
+<<<<<<< HEAD
 from manipgraph.errors import ConfigError, MeasurementError
+=======
+from manipgraph.errors import MeasurementError
+from manipgraph.estimators.estimate import Estimate
+>>>>>>> 4690983 (Long detection recordings at flat per-step cost (fixed-lag online tracker keeping the camera extrinsics; track returns the online and smoothed estimates; bench_io times track per step to 50,000 detection steps; the detection recording sways instead of drifting away); Python-factor linearisation checked once with its Jacobian kept; docs: the rubiks step's profile)
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.io import tum
 from manipgraph.io.bag import BagReader, Reading
@@ -75,6 +81,8 @@ class TrackResult:
     messages: int = 0
     errors: dict | None = None
     interrupted: bool = False
+    online_estimate: Estimate | None = None  # the online tracker's after the last step (calibration variables too)
+    smoothed_estimate: Estimate | None = None  # the batch solution of the whole recording
 
 
 DRIVING = ("detection", "cloud")  # the kinds of reading that can define a detection rig's steps
@@ -355,8 +363,11 @@ class _DetectionRun:
     def rejected(self) -> list[str]:
         return [r.message for r in self.online.rejected]
 
+    def estimate(self):
+        return self.online.tracker.estimate()
+
     def report(self):
-        return self.online.tracker.estimate().report()
+        return self.estimate().report()
 
     def smooth(self):
         est = smooth(self.model, self.seen, estimator=self.rig.estimator, initial_fit=self.rig.object.initial_fit,
@@ -470,11 +481,16 @@ class _GraspRun:
         tracker.scan(arm, q, _sweep(beams, self.ranges[self.arms[arm].tof].sigma) if beams else None)
         return stamp, tracker.W_T_O(), tracker.covariance(), truth, None
 
+<<<<<<< HEAD
     def rejected(self) -> list[str]:
         return []
+=======
+    def estimate(self):
+        return self.tracker.tracker.estimate()
+>>>>>>> 4690983 (Long detection recordings at flat per-step cost (fixed-lag online tracker keeping the camera extrinsics; track returns the online and smoothed estimates; bench_io times track per step to 50,000 detection steps; the detection recording sways instead of drifting away); Python-factor linearisation checked once with its Jacobian kept; docs: the rubiks step's profile)
 
     def report(self):
-        return self.tracker.tracker.estimate().report()
+        return self.estimate().report()
 
     def smooth(self):
         return self.tracker.smooth(), self.keys
@@ -535,6 +551,7 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
         if not result.stamps:
             what = rig.grasps.events if rig.grasps is not None else [c.topic for c in rig.cameras]
             raise MeasurementError(f"bag {bag}: no step (a detection, or a scan event) on {what}")
+        result.online_estimate = run.estimate()
         frame = rig.world_frame
         n = len(result.stamps)
         tum.write_trajectory(out / "online.tum", result.stamps, result.online, frame=frame)
@@ -544,6 +561,7 @@ def track(bag: str | Path, rig: Rig, out: str | Path, *, progress: Callable[[int
         report["online"]["rejected"] += result.rejected
         if not result.interrupted:
             smoothed, keys = run.smooth()
+            result.smoothed_estimate = smoothed
             result.smoothed = [smoothed.pose(k) for k in keys[:n]]
             if recording.enabled:
                 _record_smoothed(recording, model, result.stamps, smoothed, keys[:n],

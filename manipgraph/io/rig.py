@@ -252,11 +252,13 @@ class MotionSpec(_Strict):
     sigma_trans: float = Field(0.01, gt=0, le=10.0, description="m/√s: translation process noise density")
 
 
-# The estimators a rig starts from (its `estimator` keys are applied on top): detections are tracked by iSAM2
-# with the tracker's defaults, the recording smoothed by Powell's dogleg (a 20 µm tactile patch makes LM's damping
-# too weak to stop a bad first step); a grasp sequence is short, so iSAM2 checks every variable at every update
-# and takes one update per event, and the run is smoothed by LM (the rubiks study, docs/scenarios/rubiks.md).
-DETECTION_ESTIMATOR = EstimatorConfig(kind="isam2", smoother="dogleg", batch=BatchSettings(max_iterations=50))
+# The estimators a rig starts from (its `estimator` keys are applied on top): detections are tracked by the
+# fixed-lag smoother with the tracker's defaults, every camera extrinsic kept in its window (every detection ties
+# its step to the camera: over the whole history iSAM2's step grows with the recording, over the window it does
+# not; docs/io.md), the recording smoothed by Powell's dogleg (a 20 µm tactile patch makes LM's damping too weak
+# to stop a bad first step); a grasp sequence is short, so iSAM2 checks every variable at every update and takes
+# one update per event, and the run is smoothed by LM (the rubiks study, docs/scenarios/rubiks.md).
+DETECTION_ESTIMATOR = EstimatorConfig(kind="fixed_lag", smoother="dogleg", batch=BatchSettings(max_iterations=50))
 GRASP_ESTIMATOR = EstimatorConfig(kind="isam2", smoother="lm", batch=BatchSettings(check_observability=False),
                                   isam2=Isam2Settings(relinearize_threshold=0.01, relinearize_skip=1,
                                                       partial_relinearization_check=False, step_iterations=0))
