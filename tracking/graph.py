@@ -29,7 +29,8 @@ side wall alone (:func:`lateral_surface`) and then solves on the full object
 from there — a patch near the rim lies closer to a cap than to the side wall
 from the image pose, and the full SDF would pull it onto the cap (the thesis's
 90° failure, §4.3.3).  :class:`OnlineTracker` is the online estimator's update per
-step (iSAM2 unless the estimator configuration names another), the step's new
+step (for a detection recording the fixed-lag smoother with every camera extrinsic kept in its window —
+``DETECTION_ESTIMATOR`` — unless the estimator configuration names another), the step's new
 variables initialised the same way; :func:`estimate` is whichever of the two the
 configuration's kind names.
 """
