@@ -46,12 +46,8 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 from manipgraph import se3
-<<<<<<< HEAD
 from manipgraph.errors import ConfigError, MeasurementError
-=======
-from manipgraph.errors import MeasurementError
 from manipgraph.estimators.estimate import Estimate
->>>>>>> 4690983 (Long detection recordings at flat per-step cost (fixed-lag online tracker keeping the camera extrinsics; track returns the online and smoothed estimates; bench_io times track per step to 50,000 detection steps; the detection recording sways instead of drifting away); Python-factor linearisation checked once with its Jacobian kept; docs: the rubiks step's profile)
 from manipgraph.frontends.tactile import depth_image_to_patch
 from manipgraph.io import tum
 from manipgraph.io.bag import BagReader, Reading
@@ -481,13 +477,11 @@ class _GraspRun:
         tracker.scan(arm, q, _sweep(beams, self.ranges[self.arms[arm].tof].sigma) if beams else None)
         return stamp, tracker.W_T_O(), tracker.covariance(), truth, None
 
-<<<<<<< HEAD
     def rejected(self) -> list[str]:
         return []
-=======
+
     def estimate(self):
         return self.tracker.tracker.estimate()
->>>>>>> 4690983 (Long detection recordings at flat per-step cost (fixed-lag online tracker keeping the camera extrinsics; track returns the online and smoothed estimates; bench_io times track per step to 50,000 detection steps; the detection recording sways instead of drifting away); Python-factor linearisation checked once with its Jacobian kept; docs: the rubiks step's profile)
 
     def report(self):
         return self.estimate().report()
