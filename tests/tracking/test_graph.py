@@ -57,7 +57,7 @@ def test_the_online_camera_after_marginalisation_is_the_batch_one():
     online, whole = (OnlineTracker(model, initial_fit="lateral_surface", estimator=EstimatorConfig(
         **on_top_of(DETECTION_ESTIMATOR, {"fixed_lag": {"lag": lag}}))) for lag in (0.25, 10.0))
     for obs in steps:
-        est, kept = online.update(obs), whole.update(obs)
+        (est, _), (kept, _) = online.update(obs), whole.update(obs)
     assert X(0) not in est and C(0) in est and X(0) in kept
     batch = smooth(model, steps, initial_fit="lateral_surface")
     sigma = np.sqrt(np.diag(batch.covariance(C(0))))

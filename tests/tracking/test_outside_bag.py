@@ -40,14 +40,15 @@ def _body_cov(C_T_O: gtsam.Pose3, cov_C: np.ndarray) -> np.ndarray:
 
 
 def _chain(data: outside.Outside, keep=lambda k: True):
-    """The batch and the iSAM2 solution of the same problem, built here with plain GTSAM."""
+    """The batch and the online (fixed-lag, the camera kept in the window) solution of the same problem, built here
+    with plain GTSAM."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     graph.add(gtsam.PriorFactorPose3(C(0), outside.W_T_C, gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
     values.insert(C(0), outside.W_T_C)
-    params = gtsam.ISAM2Params()  # the online tracker's documented iSAM2 settings
-    params.setRelinearizeThreshold(0.01)
-    params.relinearizeSkip = 10
-    isam = gtsam.ISAM2(params)
+    params = gtsam.ISAM2Params()  # the online tracker's documented settings: a 5 s window, the camera kept
+    params.setRelinearizeThreshold(1e-3)
+    params.relinearizeSkip = 1
+    isam = gtsam.IncrementalFixedLagSmoother(5.0, params)
     online = []
     for k, (t, z) in enumerate(zip(data.stamps, data.C_T_O)):
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -63,8 +64,8 @@ def _chain(data: outside.Outside, keep=lambda k: True):
             dt = t - data.stamps[k - 1]
             sig = np.sqrt(dt) * np.r_[[outside.SIGMA_ROT] * 3, [outside.SIGMA_TRANS] * 3]
             g.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(sig)))
-        isam.update(g, v)
-        online.append(isam.calculateEstimate().atPose3(X(k)))
+        isam.update(g, v, {X(k): t, C(0): t})
+        online.append(isam.calculateEstimatePose3(X(k)))
         for i in range(g.size()):
             if k or i:
                 graph.add(g.at(i))
