@@ -6,8 +6,9 @@ estimator became a setting (identical, docs/estimators.md).
 """
 
 import pytest
+from gtsam.symbol_shorthand import C
 
-from manipgraph.estimators import BatchSmoother, IncrementalTracker
+from manipgraph.estimators import BatchSmoother, FixedLagTracker, IncrementalTracker
 from manipgraph.estimators.config import batch_smoother, get_estimator
 from manipgraph.io.rig import DETECTION_ESTIMATOR, GRASP_ESTIMATOR
 from manipgraph.scenarios import registry
@@ -40,9 +41,10 @@ def test_rubiks_tracks_with_its_isam2_and_smooths_with_lm():
     assert _batch(batch_smoother(config)) == ("lm", 100, 1e-5, 1e-5, False)
 
 
-def test_a_detection_rig_tracks_with_default_isam2_and_smooths_with_dogleg():
-    tracker = get_estimator(DETECTION_ESTIMATOR)
-    default = IncrementalTracker()
-    assert type(tracker) is IncrementalTracker and tracker._step_iterations == default._step_iterations
-    assert tracker._params.relinearizeSkip == default._params.relinearizeSkip
+def test_a_detection_rig_tracks_with_a_fixed_lag_window_and_smooths_with_dogleg():
+    """A detection recording's online estimate is the fixed-lag window with the tracker's own settings (flat cost
+    per step over a long recording, the rig's camera extrinsics kept in the window); the smoothed one Dogleg."""
+    tracker = get_estimator(DETECTION_ESTIMATOR, persistent=[C(0)])
+    default = FixedLagTracker(DETECTION_ESTIMATOR.fixed_lag.lag)
+    assert type(tracker) is FixedLagTracker and tracker.lag == default.lag == 5.0
     assert _batch(batch_smoother(DETECTION_ESTIMATOR)) == ("dogleg", 50, 1e-5, 1e-5, True)
