@@ -70,8 +70,8 @@ class FixedLagTracker:
         factor enters as its linearisation (``gtsam.LinearContainerFactor``, moved to first order in C++) and is
         linearised again by the tracker once its variables have moved by more than ``relinearize_sigma`` σ of
         what it observes (:func:`~manipgraph.estimators.contract.whitened_shift`): inside the smoother every
-        update would re-evaluate every Python factor of the window (×8 the cost of a step on the rubiks-like
-        workload, docs/estimators.md); ``linearize_python="gtsam"`` leaves them inside it."""
+        update would re-evaluate every Python factor of the window (several times the cost of a step,
+        docs/estimators.md); ``linearize_python="gtsam"`` leaves them inside it."""
         if linearize_python not in ("tracker", "gtsam"):
             raise ConfigError(f"linearize_python: must be 'tracker' or 'gtsam', got {linearize_python!r}")
         if not (np.isfinite(relinearize_sigma) and relinearize_sigma >= 0):

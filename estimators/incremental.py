@@ -154,24 +154,24 @@ class IncrementalTracker:
         ``relinearize_skip`` is the number of updates between iSAM2's own relinearisation checks
         (``ISAM2Params.relinearizeSkip``; GTSAM's default 10, as in the iSAM2 paper's experiments): a check
         relinearises every built-in factor on a variable beyond the threshold and re-eliminates the tree from
-        there to the root, so checking at every update tripled iSAM2's share of a step on the rubiks-like
-        workload.  ``python_relinearize_skip`` is the same period for the tracker's check of its linearised
+        there to the root, so checking at every update multiplies iSAM2's share of a step.
+        ``python_relinearize_skip`` is the same period for the tracker's check of its linearised
         Python factors (default every update: it looks only at the variables iSAM2 just touched, and a
-        check that waits 10 updates gathers them into one step that costs ×4 a plain one).
+        check that waits 10 updates gathers them into one step that costs several plain ones).
         ``relinearize_sigma`` / ``relinearize_threshold`` / ``wildfire_threshold`` 0 make every update exact
         Gauss–Newton (then :meth:`refine` converges to the batch solution; with the defaults it ends within
         a small fraction of σ of it, the wildfire threshold's partial back-substitution; docs/estimators.md).
         ``partial_relinearization_check`` (default on) looks for
         variables to relinearise only from the root of the Bayes tree down while they exceed the threshold
         (``ISAM2Params.enablePartialRelinearizationCheck``) instead of over all of them: the full check visits
-        every variable of the sequence (at 5,000 steps of a pose chain ×4 the cost of an update); the partial
+        every variable of the sequence (a cost that grows with its length); the partial
         one can miss a variable below a clique that did not move, which the next check or :meth:`refine`
         (threshold 0: every clique) picks up.  ``step_iterations`` is how many more iSAM2 updates a step may
         take while its check finds Python factors to linearise again: each swaps them in at once (one more
         Gauss–Newton step) instead of at the next step, so the estimate returned after a slip, a regrasp or
         the first step is already the converged one (a step whose factors stayed linear takes none).  The
         default 3 is what the in-hand Monte Carlo needs for honest online covariances
-        (``docs/inhand-monte-carlo.md``: ANEES 6.26 inside the band, 6.62 with 0); 0 leaves the swaps for the
+        (``docs/inhand-monte-carlo.md`` measures both); 0 leaves the swaps for the
         next step, as plain iSAM2 does."""
         threshold = _threshold_pair(relinearize_threshold)
         sigma_ok = isinstance(relinearize_sigma, (int, float)) and np.isfinite(relinearize_sigma)

@@ -170,8 +170,8 @@ def _single_thread(deterministic: bool | None = None):
     """Torch on one thread (and, with ``deterministic``, deterministic kernels) inside the block, restored after.
 
     The images are small (64 × 36): intra-op threads do not pay for them, and
-    on a busy CPU they spin against other processes — one image encoded in
-    ~5 ms on one thread took ~50 ms on two.
+    on a busy CPU they spin against other processes, an order of magnitude
+    slower per image than one thread.
     """
     import torch
 

@@ -44,9 +44,8 @@ SIGMA_CONTACT = 0.0005
 # Contacts land within ±10 mm of the pad's face centre, 18.5 mm from the face's edges.  The pads do not observe
 # the object's in-face translation (x, z), which only vision and the regrasp chain do (σ 3.6 mm at the
 # Cramér–Rao bound, up to 15 mm off at the dead-reckoning start): contacts closer to an edge get carried
-# over it by the estimate, where the box SDF creases, and the problem stops being near-Gaussian (at ±15 mm,
-# design seed 11: a second basin of LM, z-translation RMSE 1.5× the bound at steps 19–24, ANEES 315 against
-# a 95 % band of [297, 303] over 300 trials).
+# over it by the estimate, where the box SDF creases, and the problem stops being near-Gaussian (at ±15 mm
+# LM finds a second basin and the ANEES leaves its 95 % band).
 CONTACT_SPREAD = 0.010
 SIGMA_TOF = 0.001
 OUTLIER_ROT, OUTLIER_T = 1.0, 0.25  # gross vision errors: rad, m

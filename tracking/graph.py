@@ -205,10 +205,10 @@ def smooth(model, observations: Sequence[Observation], *, estimator: EstimatorCo
     The solve ends with ``polish`` Gauss–Newton iterations from the solver's result.  A trust-region solver
     stops on the change of the error, which floating point resolves only to ~1e-14 of its value: in a
     direction only the image observes (σ 0.06 rad) that leaves the pose undetermined at ~1e-8 rad, so a
-    recording of the trial (poses through quaternions) and the trial itself stopped apart by up to 3.5e-9 rad
-    (measured on the 2-pad can).  Gauss–Newton's fixed point is where the gradient vanishes, which is
-    resolved to round-off (the per-point IRLS weights make the iteration converge linearly, ~×0.3 per
-    iteration on the can, hence 10); after it both agree to ~1e-14.
+    recording of the trial (poses through quaternions) and the trial itself stop apart by nanoradians.
+    Gauss–Newton's fixed point is where the gradient vanishes, which is
+    resolved to round-off (the per-point IRLS weights make the iteration converge linearly, hence 10
+    iterations); after it both agree to round-off.
     """
     smoother = batch_smoother(estimator)
     start = None
