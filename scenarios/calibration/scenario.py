@@ -114,7 +114,7 @@ def log_camera(record, k: int, method: str, W_T_C: gtsam.Pose3, offset: float, c
                report=None) -> None:
     """``method``'s camera extrinsic after ``k`` touched cubes, its offset metric and (graph) NEES and χ² per
     factor family (``report``), in a 3-D view of its own beside the scene."""
-    record.view(method, hide=[m for m in METHODS if m != method], focus=["true", method])  # cubes and cameras
+    record.view(method, hide=[m for m in METHODS if m != method])
     record.step(k)
     record.frame(f"{method}/camera", W_T_C, axis_length=0.1)
     record.scalar(f"offset_m/{method}", offset)

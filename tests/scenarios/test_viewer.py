@@ -46,7 +46,7 @@ REGION = (slice(0.12, 0.70), slice(0.17, 0.57))  # rows, columns (clear of the p
 COLOURED = 80  # a pixel is coloured when its largest and smallest channel differ by more than this
 THRESHOLD = 0.005  # fraction of coloured pixels in the region that means "the scene is drawn"
 TIMEOUT = 300.0  # s a recording may take to appear
-ARTIFACTS = Path(os.environ.get("MANIPGRAPH_ARTIFACTS", Path(__file__).resolve().parents[3] / "test-artifacts"))
+ARTIFACTS = Path(os.environ.get("MANIPGRAPH_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 LOCAL = {"127.0.0.1", "localhost", "::1", "[::1]"}
 # one small trial per scenario: (seed, config fields)
 TRIALS = {
