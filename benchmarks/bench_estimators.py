@@ -183,20 +183,6 @@ def _nonlinear(graph: Graph) -> gtsam.NonlinearFactorGraph:
     return nl
 
 
-def first_poses(graph: Graph, n: int | None) -> Graph:
-    """The sub-graph of the poses with keys below ``n`` and the factors among them (all of it for None)."""
-    if n is None:
-        return graph
-    values, out = graph.initial(), Graph()
-    for k in graph.keys():
-        if k < n:
-            out.insert(k, values.atPose3(k))
-    for f in graph.factors:
-        if all(k < n for k in f.keys):
-            out.add(f)
-    return out
-
-
 def gnc_row(clean: Graph, label: str) -> dict:
     """``BatchSmoother("gnc")`` (defaults) against ``gtsam.GncLMOptimizer`` on ``clean`` with 5 % false loop
     closures; both solutions scored on the clean graph."""
@@ -241,7 +227,7 @@ def pose_graph_rows(name: str = "sphere2500.txt", gnc_sizes: tuple[int | None, .
              "final_error": ours, "gtsam_final_error": ref, "relative_difference": abs(ours - ref) / ref,
              "unobserved": len(est.report().unobserved)}]
     for n in gnc_sizes:
-        rows.append(gnc_row(first_poses(clean, n), label if n is None else f"{label}[:{n}]"))
+        rows.append(gnc_row(g2o.first_poses(clean, n), label if n is None else f"{label}[:{n}]"))
     return rows
 
 

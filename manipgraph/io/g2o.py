@@ -108,6 +108,21 @@ def load(path: str | os.PathLike, *, anchor: bool = True) -> Graph:
     return graph
 
 
+def first_poses(graph: Graph, n: int | None) -> Graph:
+    """The sub-graph of the poses with keys below ``n`` and the factors among them (all of it for None): a
+    prefix of a public pose graph such as sphere2500, for studies at several sizes."""
+    if n is None:
+        return graph
+    values, out = graph.initial(), Graph()
+    for k in graph.keys():
+        if k < n:
+            out.insert(k, values.atPose3(k))
+    for f in graph.factors:
+        if all(k < n for k in f.keys):
+            out.add(f)
+    return out
+
+
 def _compose_missing(edges, initial: dict, path: Path) -> None:
     """Initial values of the poses without a VERTEX line, composed along the edges from the known ones (the
     first pose is the origin when no vertex is given)."""

@@ -96,21 +96,8 @@ def test_gnc_and_robust_kernels_survive_ten_percent_gross_outliers():
     assert gnc.report().solver["outliers"] == {"vision_pose": 3}  # exactly the injected ones
 
 
-def _sphere2500_prefix(n):
-    """The first ``n`` poses of GTSAM's sphere2500 and the factors among them."""
-    full = g2o.load(f"{gtsam.__path__[0]}/Data/sphere2500.txt")
-    values, graph = full.initial(), mg.Graph()
-    for k in full.keys():
-        if k < n:
-            graph.insert(k, values.atPose3(k))
-    for f in full.factors:
-        if all(k < n for k in f.keys):
-            graph.add(f)
-    return graph
-
-
 def test_gnc_defaults_reject_exactly_the_false_loop_closures_and_end_at_the_clean_optimum():
-    clean = _sphere2500_prefix(120)
+    clean = g2o.first_poses(g2o.load(f"{gtsam.__path__[0]}/Data/sphere2500.txt"), 120)
     dirty, injected = with_random_loop_closures(clean, 0.05, seed=0, translation_range=10.0)
     assert len(injected) >= 3
     est = BatchSmoother("gnc").solve(dirty)  # defaults: the anchor and the odometry chain trusted
